@@ -4,10 +4,17 @@ the same form as a learner's greedy path.
 
 from __future__ import annotations
 
+import heapq
+import itertools
+import math
+from dataclasses import dataclass
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from gridnav.actions import MOVES
+from gridnav.maps import _check_cell, neighbours
 
 
 def distance_field(obstacles: jax.Array, goal: jax.Array, connectivity: int = 4) -> jax.Array:
@@ -57,3 +64,271 @@ def distance_field(obstacles: jax.Array, goal: jax.Array, connectivity: int = 4)
 
     dist, _ = jax.lax.while_loop(cond, body, (dist0, jnp.array(True)))
     return jnp.where(dist >= big, -1, dist)
+
+
+# ---------------------------------------------------------------------------------------------
+# Host-side planners (NumPy + the standard library). Each takes ``obstacles`` bool[H, W] indexed
+# [y, x], ``start`` and ``goal`` cells (x, y) and ``connectivity`` 4 or 8; every move costs 1
+# (diagonals included) and legal moves are those of ``gridnav.maps.neighbours`` (diagonals never
+# cut a blocked corner). A start or goal on an obstacle is unreachable.
+# ---------------------------------------------------------------------------------------------
+
+PLANNERS = ("astar", "fewest_turns", "potential_field")
+
+# Why a potential-field run stopped (``PotentialFieldResult.reason``).
+REACHED_GOAL = "reached_goal"
+LOCAL_MINIMUM = "local_minimum"
+OSCILLATION = "oscillation"
+STEP_LIMIT = "step_limit"
+BLOCKED = "blocked"
+PF_REASONS = (REACHED_GOAL, LOCAL_MINIMUM, OSCILLATION, STEP_LIMIT, BLOCKED)
+
+
+def _check_problem(obstacles, start, goal, connectivity):
+    """Validated ``(obstacles bool[H, W], start, goal)``; raises ValueError naming the field."""
+    obs = np.asarray(obstacles)
+    if obs.ndim != 2 or 0 in obs.shape:
+        raise ValueError(f"obstacles: got an array of shape {obs.shape}, allowed a 2-D [H, W]")
+    if obs.dtype != bool:
+        if not np.isin(obs, (0, 1)).all():
+            raise ValueError("obstacles: got values other than 0/1, allowed a boolean array")
+        obs = obs.astype(bool)
+    if isinstance(connectivity, bool) or connectivity not in (4, 8):
+        raise ValueError(f"connectivity: got {connectivity!r}, allowed 4 or 8")
+    h, w = obs.shape
+    return obs, _check_cell("start", start, w, h), _check_cell("goal", goal, w, h)
+
+
+def _heuristic(cell, goal, connectivity) -> int:
+    """Admissible, consistent lower bound on the moves left: Manhattan (4) or Chebyshev (8)."""
+    dx, dy = abs(cell[0] - goal[0]), abs(cell[1] - goal[1])
+    return dx + dy if connectivity == 4 else max(dx, dy)
+
+
+def _walk_back(parent, node):
+    path = []
+    while node is not None:
+        path.append(node)
+        node = parent[node]
+    return path[::-1]
+
+
+def astar(obstacles, start, goal, connectivity: int = 4) -> list | None:
+    """A shortest path from ``start`` to ``goal`` by A* search, or None if unreachable.
+
+    Unit cost per move; heuristic Manhattan (4-connected) or Chebyshev (8-connected), both
+    admissible and consistent, so the path is shortest. Ties in ``f = g + h`` go to the smaller
+    ``h`` (deeper node), then to the earlier push; neighbours are pushed in ``Action`` order, so
+    the result is deterministic.
+    """
+    obs, start, goal = _check_problem(obstacles, start, goal, connectivity)
+    if obs[start[1], start[0]] or obs[goal[1], goal[0]]:
+        return None
+    g = {start: 0}
+    parent = {start: None}
+    closed = set()
+    counter = itertools.count()
+    h0 = _heuristic(start, goal, connectivity)
+    frontier = [(h0, h0, next(counter), start)]
+    while frontier:
+        _, _, _, cell = heapq.heappop(frontier)
+        if cell in closed:
+            continue
+        if cell == goal:
+            return _walk_back(parent, cell)
+        closed.add(cell)
+        g_next = g[cell] + 1
+        for nxt in neighbours(obs, *cell, connectivity):
+            if nxt in closed or g.get(nxt, g_next + 1) <= g_next:
+                continue
+            g[nxt] = g_next
+            parent[nxt] = cell
+            h = _heuristic(nxt, goal, connectivity)
+            heapq.heappush(frontier, (g_next + h, h, next(counter), nxt))
+    return None
+
+
+def _octant(dx: int, dy: int) -> int:
+    """Heading of a unit move in multiples of 45 degrees, 0..7 counter-clockwise from RIGHT."""
+    return int(round(math.atan2(dy, dx) / (math.pi / 4))) % 8
+
+
+def fewest_turns_path(obstacles, start, goal, connectivity: int = 4) -> list | None:
+    """Among the shortest paths, one with the fewest heading changes, then the least total
+    absolute heading change; None if unreachable.
+
+    Dijkstra over states ``(cell, heading)`` with the lexicographic cost
+    ``(length, turns, heading change)``: each move adds ``(1, [heading changed], |delta|)``, with
+    ``|delta|`` the absolute angle between consecutive headings in units of 45 degrees (a
+    90-degree turn adds 2, a reversal 4), kept as integers so the comparison is exact. Ties go to
+    the earlier push (neighbours in ``Action`` order), so the result is deterministic. This is the
+    reference for path smoothness.
+    """
+    obs, start, goal = _check_problem(obstacles, start, goal, connectivity)
+    if obs[start[1], start[0]] or obs[goal[1], goal[0]]:
+        return None
+    first = (start, None)  # heading None: no move made yet
+    best = {first: (0, 0, 0)}
+    parent = {first: None}
+    done = set()
+    counter = itertools.count()
+    frontier = [((0, 0, 0), next(counter), first)]
+    while frontier:
+        cost, _, state = heapq.heappop(frontier)
+        if state in done:
+            continue
+        cell, heading = state
+        if cell == goal:
+            return [s[0] for s in _walk_back(parent, state)]
+        done.add(state)
+        length, n_turns, change = cost
+        for nxt in neighbours(obs, *cell, connectivity):
+            new_heading = _octant(nxt[0] - cell[0], nxt[1] - cell[1])
+            if heading is None:
+                turn, delta = 0, 0
+            else:
+                delta = abs(new_heading - heading) % 8
+                delta = min(delta, 8 - delta)
+                turn = int(delta != 0)
+            new_state = (nxt, new_heading)
+            new_cost = (length + 1, n_turns + turn, change + delta)
+            if new_state in done or (new_state in best and best[new_state] <= new_cost):
+                continue  # at equal cost the first path found is kept
+            best[new_state] = new_cost
+            parent[new_state] = state
+            heapq.heappush(frontier, (new_cost, next(counter), new_state))
+    return None
+
+
+@dataclass(frozen=True)
+class PotentialFieldResult:
+    """What a potential-field run did: the cells it walked and whether and why it stopped."""
+
+    path: list
+    """Cells (x, y) walked, from start to where it stopped (the goal only if ``reached_goal``)."""
+    reached_goal: bool
+    """True only if the walk ended on the goal."""
+    reason: str
+    """Why it stopped: one of ``PF_REASONS`` ("reached_goal", "local_minimum", "oscillation",
+    "step_limit", "blocked" for a start or goal on an obstacle)."""
+
+    @property
+    def steps(self) -> int:
+        """Moves made: ``len(path) - 1`` (0 if blocked)."""
+        return max(len(self.path) - 1, 0)
+
+
+def _check_positive(name: str, value, allow_zero: bool = False) -> float:
+    bad = isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating)
+    if not bad:
+        value = float(value)
+        bad = not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero)
+    if bad:
+        allowed = "a finite number >= 0" if allow_zero else "a finite number > 0"
+        raise ValueError(f"{name}: got {value!r}, allowed {allowed}")
+    return value
+
+
+def potential_field_path(
+    obstacles,
+    start,
+    goal,
+    connectivity: int = 4,
+    max_steps: int | None = None,
+    *,
+    attraction: float = 1.0,
+    repulsion: float = 1.0,
+    influence_radius: float = 2.0,
+    strict: bool = True,
+) -> PotentialFieldResult:
+    """Greedy descent on an artificial potential field (Khatib 1986) over the grid's legal moves.
+
+    The potential of a cell ``c`` (Euclidean distances between cell centres):
+
+        U(c) = attraction * |c - goal|
+               + repulsion * sum_{obstacle o, |c - o| <= rho} 0.5 * (1 / |c - o| - 1 / rho)^2
+
+    with ``rho = influence_radius``. At each step the robot moves to the legal neighbour of
+    lowest potential (ties: the first in ``Action`` order). It stops and says why, in
+    ``PotentialFieldResult.reason``; it never reports success unless it stands on the goal:
+
+    - ``"reached_goal"``: it reached the goal (``reached_goal`` True, the only success);
+    - ``"local_minimum"``: with ``strict`` (the default), no legal neighbour has a lower
+      potential than the current cell, or there is no legal move at all;
+    - ``"oscillation"``: with ``strict=False`` the robot takes the best neighbour even uphill, so
+      it can leave a local minimum; since its choice depends only on its cell, returning to a
+      cell it has visited means it would cycle for ever, and the walk stops there (the repeated
+      cell is the last of ``path``). With ``strict`` the potential falls at every step, so no
+      cycle is possible;
+    - ``"step_limit"``: it made ``max_steps`` moves (default ``4 * H * W``) without stopping;
+    - ``"blocked"``: the start or the goal is an obstacle (``path`` is empty).
+    """
+    obs, start, goal = _check_problem(obstacles, start, goal, connectivity)
+    h, w = obs.shape
+    if max_steps is None:
+        max_steps = 4 * h * w
+    elif isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer):
+        raise ValueError(f"max_steps: got {max_steps!r}, allowed an integer >= 0 or None")
+    elif max_steps < 0:
+        raise ValueError(f"max_steps: got {max_steps}, allowed an integer >= 0 or None")
+    attraction = _check_positive("attraction", attraction)
+    repulsion = _check_positive("repulsion", repulsion, allow_zero=True)
+    rho = _check_positive("influence_radius", influence_radius)
+    if not isinstance(strict, bool):
+        raise ValueError(f"strict: got {strict!r}, allowed True or False")
+    if obs[start[1], start[0]] or obs[goal[1], goal[0]]:
+        return PotentialFieldResult([], False, BLOCKED)
+
+    reach = int(math.floor(rho))
+    cache: dict = {}
+
+    def potential(cell) -> float:
+        if cell not in cache:
+            x, y = cell
+            u = attraction * math.hypot(x - goal[0], y - goal[1])
+            y0, y1 = max(y - reach, 0), min(y + reach, h - 1)
+            x0, x1 = max(x - reach, 0), min(x + reach, w - 1)
+            for oy, ox in np.argwhere(obs[y0 : y1 + 1, x0 : x1 + 1]):
+                d = math.hypot(int(ox) + x0 - x, int(oy) + y0 - y)
+                if d <= rho:
+                    u += repulsion * 0.5 * (1.0 / d - 1.0 / rho) ** 2
+            cache[cell] = u
+        return cache[cell]
+
+    path = [start]
+    visited = {start}
+    cell = start
+    while cell != goal:
+        if len(path) - 1 >= max_steps:
+            return PotentialFieldResult(path, False, STEP_LIMIT)
+        best, best_u = None, math.inf
+        for nxt in neighbours(obs, *cell, connectivity):
+            u = potential(nxt)
+            if u < best_u:
+                best, best_u = nxt, u
+        if best is None or (strict and best_u >= potential(cell)):
+            return PotentialFieldResult(path, False, LOCAL_MINIMUM)
+        path.append(best)
+        if best in visited:
+            return PotentialFieldResult(path, False, OSCILLATION)
+        visited.add(best)
+        cell = best
+    return PotentialFieldResult(path, True, REACHED_GOAL)
+
+
+def plan(name: str, grid_map, **kwargs) -> list | None:
+    """The path planner ``name`` (one of ``PLANNERS``) finds on ``grid_map``, or None.
+
+    ``grid_map`` is a ``gridnav.maps.GridMap``; its start, goal and connectivity are used and
+    ``kwargs`` go to the planner. ``"potential_field"`` gives its path only if it reached the goal,
+    else None; call ``potential_field_path`` for the cells walked and the reason it stopped.
+    """
+    args = (grid_map.obstacles, grid_map.start, grid_map.goal, grid_map.connectivity)
+    if name == "astar":
+        return astar(*args, **kwargs)
+    if name == "fewest_turns":
+        return fewest_turns_path(*args, **kwargs)
+    if name == "potential_field":
+        result = potential_field_path(*args, **kwargs)
+        return result.path if result.reached_goal else None
+    raise ValueError(f"name: got {name!r}, allowed one of {', '.join(PLANNERS)}")
