@@ -7,8 +7,9 @@ A map is host-side data (NumPy); the JAX world takes it through ``EnvParams``. O
 from __future__ import annotations
 
 import math
-from collections import deque
+import operator
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -31,9 +32,16 @@ def _check_size(name: str, value) -> int:
     return int(value)
 
 
+def _as_int(value) -> int:
+    """``value`` as an int if it is an integer (not a bool, not a float); else TypeError."""
+    if isinstance(value, bool | np.bool_):
+        raise TypeError("bool")
+    return operator.index(value)
+
+
 def _check_cell(name: str, cell, width: int, height: int) -> tuple[int, int]:
     try:
-        x, y = (int(c) for c in cell)
+        x, y = (_as_int(c) for c in cell)
     except (TypeError, ValueError):
         raise ValueError(f"{name}: got {cell!r}, allowed a cell (x, y) of integers") from None
     if not (0 <= x < width and 0 <= y < height):
@@ -69,8 +77,9 @@ class GridMap:
             obs = obs.astype(bool)
         _check_size("height", obs.shape[0])
         _check_size("width", obs.shape[1])
-        if self.connectivity not in (4, 8):
-            raise ValueError(f"connectivity: got {self.connectivity!r}, allowed 4 or 8")
+        _check_connectivity(self.connectivity)
+        if not isinstance(self.name, str):
+            raise ValueError(f"name: got {self.name!r}, allowed a string")
         h, w = obs.shape
         start = _check_cell("start", self.start, w, h)
         goal = _check_cell("goal", self.goal, w, h)
@@ -85,11 +94,13 @@ class GridMap:
         object.__setattr__(self, "obstacles", obs)
         object.__setattr__(self, "start", start)
         object.__setattr__(self, "goal", goal)
-        if shortest_length(obs, start, goal, self.connectivity) is None:
+        length = shortest_length(obs, start, goal, self.connectivity)
+        if length is None:
             raise ValueError(
                 f"obstacles: no {self.connectivity}-connected path from start {start} to goal "
                 f"{goal}; allowed only solvable maps"
             )
+        self.__dict__["optimal_length"] = length  # seeds the cached_property below
 
     @property
     def width(self) -> int:
@@ -106,7 +117,7 @@ class GridMap:
         """Number of blocked cells."""
         return int(self.obstacles.sum())
 
-    @property
+    @cached_property
     def optimal_length(self) -> int:
         """Moves on a shortest path from start to goal (breadth-first search)."""
         return shortest_length(self.obstacles, self.start, self.goal, self.connectivity)
@@ -142,29 +153,76 @@ def neighbours(obstacles: np.ndarray, x: int, y: int, connectivity: int = 4):
 
 
 def shortest_length(obstacles, start, goal, connectivity: int = 4) -> int | None:
-    """Moves on a shortest path (breadth-first search), or None if the goal is unreachable."""
+    """Moves on a shortest path (breadth-first search), or None if the goal is unreachable.
+
+    The moves are those of :func:`neighbours` (diagonals never cut a blocked corner). None also
+    when start or goal lies outside the grid or the goal is an obstacle.
+    """
     obstacles = np.asarray(obstacles, dtype=bool)
-    start, goal = tuple(start), tuple(goal)
-    seen = {start: 0}
-    queue = deque([start])
-    while queue:
-        cell = queue.popleft()
-        if cell == goal:
-            return seen[cell]
-        for nxt in neighbours(obstacles, *cell, connectivity):
-            if nxt not in seen:
-                seen[nxt] = seen[cell] + 1
-                queue.append(nxt)
+    connectivity = _check_connectivity(connectivity)
+    h, w = obstacles.shape
+    (sx, sy), (gx, gy) = ((int(c) for c in cell) for cell in (start, goal))
+    if not (0 <= sx < w and 0 <= sy < h and 0 <= gx < w and 0 <= gy < h):
+        return None
+    if (sx, sy) == (gx, gy):
+        return 0
+    # Flat indices into the grid padded with a blocked border: no bounds checks in the loop.
+    stride = w + 2
+    blocked = np.pad(obstacles, 1, constant_values=True).ravel()
+    seen = bytearray(blocked.tobytes())  # blocked cells count as already seen
+    blocked = seen[:]
+    src, dst = (sy + 1) * stride + sx + 1, (gy + 1) * stride + gx + 1
+    straight = [int(dy) * stride + int(dx) for dx, dy in MOVES[:4]]
+    diagonal = [(int(dy) * stride + int(dx), int(dx), int(dy) * stride) for dx, dy in MOVES[4:8]]
+    seen[src] = 1
+    frontier, depth = [src], 0
+    while frontier:
+        depth += 1
+        nxt = []
+        for c in frontier:
+            for off in straight:
+                n = c + off
+                if not seen[n]:
+                    if n == dst:
+                        return depth
+                    seen[n] = 1
+                    nxt.append(n)
+            if connectivity == 8:
+                for off, side_x, side_y in diagonal:
+                    n = c + off
+                    if not seen[n] and not blocked[c + side_x] and not blocked[c + side_y]:
+                        if n == dst:
+                            return depth
+                        seen[n] = 1
+                        nxt.append(n)
+        frontier = nxt
     return None
 
 
-def _check_density(density) -> tuple[float, float]:
+def _check_connectivity(connectivity) -> int:
     try:
+        value = _as_int(connectivity)
+    except TypeError:
+        value = None
+    if value not in (4, 8):
+        raise ValueError(f"connectivity: got {connectivity!r}, allowed 4 or 8")
+    return value
+
+
+def _check_density(density) -> tuple[float, float]:
+    allowed = "allowed a fraction in [0, 1) or a pair (low, high) with 0 <= low <= high < 1"
+    if isinstance(density, int | float | np.integer | np.floating) and not isinstance(
+        density, bool
+    ):
+        density = (density, density)
+    try:
+        if isinstance(density, str | bytes) or any(isinstance(d, bool) for d in density):
+            raise TypeError
         lo, hi = (float(d) for d in density)
     except (TypeError, ValueError):
-        raise ValueError(f"density: got {density!r}, allowed a pair (low, high) in [0, 1)") from None
+        raise ValueError(f"density: got {density!r}, {allowed}") from None
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi < 1):
-        raise ValueError(f"density: got ({lo}, {hi}), allowed 0 <= low <= high < 1")
+        raise ValueError(f"density: got ({lo}, {hi}), {allowed}")
     return lo, hi
 
 
@@ -181,22 +239,27 @@ def generate_map(
     max_tries: int = 100,
     name: str | None = None,
 ) -> GridMap:
-    """A random solvable map from ``seed``.
+    """A random solvable map from ``seed``; the same arguments always give the same map.
 
-    The obstacle count is ``count`` if given, else drawn uniformly from
-    ``[round(low * free), round(high * free)]`` with ``free`` the cells other than start and goal.
-    Obstacles never cover start or goal. Layouts without a path are redrawn, at most ``max_tries``
-    times, then a ``ValueError`` says so.
+    Start defaults to the lower-left cell ``(0, 0)``, goal to the upper-right
+    ``(width - 1, height - 1)``. The obstacle count is ``count`` if given, else drawn uniformly
+    from ``[round(low * free), round(high * free)]`` with ``(low, high) = density`` (a single
+    number means ``low == high``) and ``free`` the cells other than start and goal. Obstacles
+    never cover start or goal. A layout without a ``connectivity``-connected path is redrawn (with
+    a new count), at most ``max_tries`` times, then a ``ValueError`` says so.
     """
     width, height = _check_size("width", width), _check_size("height", height)
     start = _check_cell("start", (0, 0) if start is None else start, width, height)
     goal = _check_cell("goal", (width - 1, height - 1) if goal is None else goal, width, height)
     if start == goal:
         raise ValueError(f"goal: got {goal}, equal to start; allowed any other cell")
-    if isinstance(max_tries, bool) or not isinstance(max_tries, int) or max_tries < 1:
+    connectivity = _check_connectivity(connectivity)
+    if isinstance(max_tries, bool) or not isinstance(max_tries, int | np.integer) or max_tries < 1:
         raise ValueError(f"max_tries: got {max_tries!r}, allowed an integer >= 1")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed: got {seed!r}, allowed an integer >= 0")
+    if name is not None and not isinstance(name, str):
+        raise ValueError(f"name: got {name!r}, allowed a string or None")
     free = width * height - 2
     if count is None:
         lo, hi = _check_density(density)
@@ -207,12 +270,12 @@ def generate_map(
         if not 0 <= count <= free:
             raise ValueError(f"count: got {count}, allowed an integer in [0, {free}]")
         low = high = int(count)
-    rng = np.random.default_rng(seed)
-    candidates = np.array(
-        [c for c in range(width * height) if c not in (start[1] * width + start[0],
-                                                      goal[1] * width + goal[0])]
+    rng = np.random.default_rng(int(seed))
+    # Flat cell ids y * width + x, in increasing order, less start and goal.
+    candidates = np.delete(
+        np.arange(width * height), sorted({start[1] * width + start[0], goal[1] * width + goal[0]})
     )
-    for _ in range(max_tries):
+    for _ in range(int(max_tries)):
         n = int(rng.integers(low, high + 1))
         obstacles = np.zeros(width * height, dtype=bool)
         obstacles[rng.choice(candidates, size=n, replace=False)] = True
@@ -227,5 +290,4 @@ def generate_map(
 
 def paper_map(connectivity: int = 4) -> GridMap:
     """The paper's world: 10x10, start (0, 0), goal (9, 9), obstacles from seed ``PAPER_SEED``."""
-    return generate_map(PAPER_SEED, PAPER_SIZE, PAPER_SIZE, connectivity=connectivity,
-                        name="paper")
+    return generate_map(PAPER_SEED, PAPER_SIZE, PAPER_SIZE, connectivity=connectivity, name="paper")
