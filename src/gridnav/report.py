@@ -1,0 +1,771 @@
+"""The report of a run folder: summary tables, figures, ``report.md`` and one offline HTML file.
+
+``build_report(run_dir)`` writes, into the run folder, ``summary.csv``, ``comparisons.csv``,
+``figures/`` (PNG + SVG), ``report.md`` and ``report.html`` (figures embedded as base64 PNG, no
+external URL, no script). Everything is first written into a temporary folder inside the run
+folder and moved into place at the end, so a failure leaves no partial report. Building twice
+from the same folder gives the same bytes except the one line that says when it was generated.
+
+Run it from a shell with ``python -m gridnav.report RUN_DIR``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from gridnav import __version__
+from gridnav.stats import (
+    COMPARISON_COLUMNS,
+    CONFIDENCE,
+    DEFAULT_RESAMPLES,
+    METRIC_BY_NAME,
+    SUMMARY_COLUMNS,
+    Run,
+    compare_learners,
+    describe,
+    load_run,
+    method_label,
+    read_summary_csv,
+    summarise,
+    write_csv,
+)
+
+HEADLINE_METRICS = (
+    "train_collisions",
+    "success",
+    "length_ratio",
+    "turns",
+    "heading_change",
+    "first_success_episode",
+)
+"""The metrics of the compact tables (terminal and the report's first table)."""
+
+SHORT_LABELS = {
+    "train_collisions": "train collisions",
+    "mean_return": "mean return",
+    "first_success_episode": "first success ep.",
+    "success": "success",
+    "spl": "SPL",
+    "length_ratio": "length ratio",
+    "path_length": "path length",
+    "turns": "turns",
+    "reversals": "reversals",
+    "heading_change": "heading change (rad)",
+    "eval_collisions": "greedy collisions",
+}
+"""Column names of the compact tables."""
+
+# metric -> (verb phrase for the best method, unit after the numbers)
+_PHRASES = {
+    "train_collisions": ("collided least in training", "collisions per experiment"),
+    "mean_return": ("earned the highest mean return", "per episode"),
+    "first_success_episode": ("first reached the goal earliest", "(first successful episode)"),
+    "success": ("succeeded most often", "of greedy paths reached the goal"),
+    "spl": ("scored the highest SPL", "SPL"),
+    "length_ratio": ("took the shortest successful paths", "x the shortest length"),
+    "path_length": ("took the shortest successful paths", "moves"),
+    "turns": ("made the fewest turns", "turns per successful path"),
+    "reversals": ("reversed least", "reversals per successful path"),
+    "heading_change": ("turned least", "rad of heading change per successful path"),
+    "eval_collisions": ("collided least on its greedy path", "collisions"),
+}
+
+# ---------------------------------------------------------------------------------------------
+# Number formatting
+# ---------------------------------------------------------------------------------------------
+
+
+def _decimals(x: float, metric: str | None = None) -> int:
+    if metric in ("length_ratio", "spl"):
+        return 3
+    if not math.isfinite(x) or x == 0:
+        return 0 if metric in ("turns", "reversals", "train_collisions") else 2
+    return max(0, 2 - math.floor(math.log10(abs(x))))
+
+
+def fmt_value(x: float, metric: str | None = None, decimals: int | None = None) -> str:
+    """A number for tables and captions: about 3 significant digits, ``n/a`` for NaN."""
+    if x is None or not math.isfinite(x):
+        return "n/a"
+    if metric == "success":
+        return f"{100 * x:.0f}%"
+    d = _decimals(x, metric) if decimals is None else decimals
+    return f"{x:.{d}f}"
+
+
+def fmt_ci(row: dict, stat: str = "mean", metric: str | None = None) -> str:
+    """``"point [lo, hi]"`` of a summary row for ``stat`` (mean, median or iqm)."""
+    metric = metric or row.get("metric")
+    point, lo, hi = row[stat], row[f"{stat}_lo"], row[f"{stat}_hi"]
+    if row.get("n", 1) == 0 or not math.isfinite(point):
+        return "n/a"
+    if metric == "success":
+        return f"{100 * point:.0f}% [{100 * lo:.0f}, {100 * hi:.0f}]"
+    d = _decimals(point if point else max(abs(lo), abs(hi)), metric)
+    return f"{point:.{d}f} [{lo:.{d}f}, {hi:.{d}f}]"
+
+
+def fmt_p(p: float) -> str:
+    """``p < 0.001`` or ``p = 0.034``."""
+    if p is None or not math.isfinite(p):
+        return "p n/a"
+    return "p < 0.001" if p < 0.001 else f"p = {p:.3f}"
+
+
+# ---------------------------------------------------------------------------------------------
+# Findings: sentences computed from the numbers
+# ---------------------------------------------------------------------------------------------
+
+
+class _Facts:
+    """Lookups over the summary and comparison rows of one run."""
+
+    def __init__(self, run: Run, summary: list[dict], comparisons: list[dict]):
+        self.run = run
+        self.summary = {(r["method"], r["metric"]): r for r in summary}
+        self.comparisons = {(r["metric"], r["a"], r["b"]): r for r in comparisons}
+
+    def row(self, method, metric):
+        r = self.summary.get((method, metric))
+        return r if r is not None and r["n"] > 0 else None
+
+    def ranked(self, metric, methods=None) -> list[str]:
+        """Methods with values for ``metric``, best mean first (ties keep house order)."""
+        methods = self.run.learners if methods is None else methods
+        have = [m for m in methods if self.row(m, metric) is not None]
+        sign = 1 if METRIC_BY_NAME[metric].better == "lower" else -1
+        return sorted(have, key=lambda m: sign * self.row(m, metric)["mean"])
+
+    def comparison(self, metric, a, b):
+        """(p, P(a better than b)) or (nan, nan)."""
+        r = self.comparisons.get((metric, a, b))
+        if r is not None:
+            return r["p_value"], r["prob_improvement"]
+        r = self.comparisons.get((metric, b, a))
+        if r is not None:
+            return r["p_value"], 1 - r["prob_improvement"]
+        return math.nan, math.nan
+
+    def overlap(self, metric, a, b) -> bool:
+        ra, rb = self.row(metric=metric, method=a), self.row(metric=metric, method=b)
+        return ra["mean_lo"] <= rb["mean_hi"] and rb["mean_lo"] <= ra["mean_hi"]
+
+    def ci(self, method, metric) -> str:
+        r = self.row(method, metric)
+        return "n/a" if r is None else fmt_ci(r, "mean", metric)
+
+    def verdict(self, metric, methods=None, unit=None) -> str:
+        """One sentence: who is best on ``metric``, against the runner-up, with p and overlap."""
+        verb, default_unit = _PHRASES[metric]
+        unit = unit or default_unit
+        ranked = self.ranked(metric, methods)
+        if not ranked:
+            return f"No method has values for {metric}."
+        best = ranked[0]
+        head = f"{method_label(best)} {verb}: {self.ci(best, metric)} {unit}"
+        if len(ranked) == 1:
+            return head + " (no other learner to compare with)."
+        second = ranked[1]
+        p, prob = self.comparison(metric, best, second)
+        rest = "".join(f", {method_label(m)} {self.ci(m, metric)}" for m in ranked[2:])
+        text = (
+            f"{head}, against {method_label(second)} {self.ci(second, metric)}{rest} "
+            f"({fmt_p(p)}, P({method_label(best)} better than {method_label(second)}) = "
+            f"{fmt_value(prob, decimals=2)})"
+        )
+        rb, rs = self.row(best, metric), self.row(second, metric)
+        if rb["mean"] == rs["mean"]:
+            text += "; the means tie, so neither is better"
+        elif self.overlap(metric, best, second):
+            if math.isfinite(p) and p < 0.05:
+                text += (
+                    "; the 95% CIs of the two means overlap, though the rank test finds a "
+                    "difference"
+                )
+            else:
+                text += (
+                    "; the 95% CIs overlap and the rank test finds no difference, so this "
+                    "lead is not clear"
+                )
+        elif math.isfinite(p) and p >= 0.05:
+            text += "; the CIs do not overlap but the rank test finds no difference"
+        return text + "."
+
+    def pair_reading(self, a, b, metrics, alpha: float = 0.05) -> str:
+        """One sentence: on which metrics ``a`` or ``b`` is better (p < alpha) and where not."""
+        wins = {a: [], b: []}
+        unclear = []
+        for metric in metrics:
+            p, prob = self.comparison(metric, a, b)
+            if not math.isfinite(p):
+                continue
+            label = SHORT_LABELS.get(metric, metric)
+            if p < alpha and prob != 0.5:
+                wins[a if prob > 0.5 else b].append(label)
+            else:
+                unclear.append(f"{label} ({fmt_p(p)})")
+        la, lb = method_label(a), method_label(b)
+        parts = [f"{method_label(m)} is better on {', '.join(w)}" for m, w in wins.items() if w]
+        if unclear:
+            parts.append("no clear difference on " + ", ".join(unclear))
+        body = "; ".join(parts) if parts else "no metric could be compared"
+        return f"{la} vs {lb} (p < {alpha} counted as a difference): {body}."
+
+
+def _experiments(run: Run) -> int:
+    return max((len(v) for k, v in run.paths.items() if k in run.learners), default=0)
+
+
+def _episodes(run: Run) -> int:
+    return int(run.episodes["episode"].max()) + 1
+
+
+def _path_stats(run: Run, method: str):
+    from gridnav.plots import most_common_path
+
+    path, count = most_common_path(run.paths[method])
+    reached = tuple(path[-1]) == tuple(run.grid_map.goal)
+    return path, count, len(run.paths[method]), reached
+
+
+def _window_means(run: Run, column: str, frac: float = 0.1):
+    """Per learner: (k, mean over the first k episodes, mean over the last k) per experiment."""
+    out = {}
+    for m in run.learners:
+        mat = run.episode_matrix(m, column)
+        k = max(1, int(round(frac * mat.shape[1])))
+        out[m] = (k, np.nanmean(mat[:, :k], axis=1), np.nanmean(mat[:, -k:], axis=1))
+    return out
+
+
+def captions(run: Run, facts: _Facts) -> dict[str, str]:
+    """One sentence per figure that states what the data show."""
+    m = run.grid_map
+    caps = {}
+    cells = m.width * m.height
+    ft = facts.row("fewest_turns", "turns")
+    ft_text = f", and the smoothest shortest path makes {ft['mean']:.0f} turns" if ft else ""
+    caps["fig1_environment"] = (
+        f"The {m.width}×{m.height} map '{m.name}' has {m.num_obstacles} obstacles "
+        f"({100 * m.num_obstacles / cells:.0f}% of the cells); its shortest path from start "
+        f"{m.start} to goal {m.goal} takes {m.optimal_length} moves{ft_text}."
+    )
+
+    parts = []
+    for method in [x for x in run.methods if run.paths.get(x)]:
+        path, count, n, reached = _path_stats(run, method)
+        shape = f"{len(path) - 1} moves" if reached else "goal not reached"
+        parts.append(f"{method_label(method)} {count}/{n} ({shape})")
+    caps["fig2_paths"] = (
+        "How many experiments produced each method's most common final greedy path: "
+        + ", ".join(parts)
+        + "."
+    )
+
+    parts = []
+    for method in [x for x in run.learners if run.paths.get(x)]:
+        distinct = len({tuple(map(tuple, p)) for p in run.paths[method]})
+        parts.append(f"{method_label(method)} {distinct}")
+    caps["fig2b_visitation"] = (
+        f"Distinct final greedy paths across {_experiments(run)} experiments: "
+        + ", ".join(parts)
+        + " (fewer means the learner converges to the same route more reliably)."
+    )
+
+    caps["fig3_collisions"] = facts.verdict(
+        "train_collisions", unit=f"collisions per experiment (sum over {_episodes(run)} episodes)"
+    )
+
+    parts = []
+    for method, (_k, first, last) in _window_means(run, "collisions").items():
+        parts.append(
+            f"{method_label(method)} {fmt_value(float(np.mean(first)))} → "
+            f"{fmt_value(float(np.mean(last)))}"
+        )
+    k = max(1, int(round(0.1 * _episodes(run))))
+    caps["fig3b_learning_curve"] = (
+        f"Mean collisions per episode, first {k} → last {k} episodes: "
+        + ", ".join(parts)
+        + "; the band is mean ± 1.96 SEM over experiments (normal approximation, no bootstrap)."
+    )
+
+    ref = facts.row("fewest_turns", "turns")
+    caps["fig4_smoothness"] = facts.verdict("turns")[:-1] + (
+        f"; the fewest-turns optimum is {ref['mean']:.0f} turns." if ref else "."
+    )
+
+    succ = ", ".join(f"{method_label(x)} {facts.ci(x, 'success')}" for x in facts.ranked("success"))
+    ratio = facts.ranked("length_ratio")
+    ratio_text = (
+        "; successful paths were "
+        + ", ".join(f"{method_label(x)} {facts.ci(x, 'length_ratio')}" for x in ratio)
+        + " × the shortest length"
+        if ratio
+        else "; no learner reached the goal"
+    )
+    caps["fig5_success_length"] = f"Greedy success rate: {succ}{ratio_text}."
+
+    parts = []
+    for method, (_k, _first, last) in _window_means(run, "return").items():
+        d = describe(last)
+        row = {"metric": "mean_return", **d.as_dict()}
+        parts.append((d.mean, f"{method_label(method)} {fmt_ci(row)}"))
+    parts.sort(key=lambda t: -t[0])
+    caps["fig6_returns"] = (
+        f"Mean return over the last {k} episodes (95% bootstrap CI over experiments): "
+        + ", ".join(p for _, p in parts)
+        + "; the band is mean ± 1.96 SEM over experiments."
+    )
+    return caps
+
+
+# ---------------------------------------------------------------------------------------------
+# The document: a list of blocks rendered to Markdown and to HTML
+# ---------------------------------------------------------------------------------------------
+
+# Blocks: ("h1"|"h2"|"h3"|"p"|"stamp", text), ("list", [text]), ("table", headers, rows),
+# ("pre", text), ("details", summary, text), ("figure", name, number, caption).
+
+FIGURE_TITLES = {
+    "fig1_environment": "The environment",
+    "fig2_paths": "Greedy paths",
+    "fig2b_visitation": "Where the greedy paths go",
+    "fig3_collisions": "Training collisions per experiment (the paper's figure)",
+    "fig3b_learning_curve": "Collisions per episode",
+    "fig4_smoothness": "Path smoothness",
+    "fig5_success_length": "Success and path length",
+    "fig6_returns": "Returns",
+}
+
+
+def figure_number(name: str) -> str:
+    """The paper-style number of a figure file: ``fig2b_visitation`` -> ``2b``."""
+    return name.split("_", 1)[0].removeprefix("fig")
+
+
+def _seeds_text(seeds) -> str:
+    seeds = [int(s) for s in seeds] if isinstance(seeds, list) else seeds
+    if not isinstance(seeds, list) or not seeds:
+        return str(seeds)
+    if seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}..{seeds[-1]} ({len(seeds)} seeds)"
+    if len(seeds) <= 6:
+        return ", ".join(map(str, seeds))
+    return f"{seeds[0]}, {seeds[1]}, {seeds[2]}, ..., {seeds[-1]} ({len(seeds)} seeds)"
+
+
+def _document(run: Run, summary, comparisons, stamp: str) -> list[tuple]:
+    from gridnav.plots import FIGURES
+
+    facts = _Facts(run, summary, comparisons)
+    caps = captions(run, facts)
+    man, cfg = run.manifest, run.config
+    protocol = cfg.get("protocol", {}) if isinstance(cfg.get("protocol"), dict) else {}
+    n_exp = protocol.get("experiments", _experiments(run))
+    n_ep = protocol.get("episodes", _episodes(run))
+    learners = ", ".join(method_label(m) for m in run.learners)
+    planners = ", ".join(method_label(m) for m in run.methods if m not in run.learners)
+    number = {name: figure_number(name) for name in FIGURES}
+    blocks = [
+        ("h1", f"gridnav report: {run.grid_map.name} map, {learners}"),
+        ("stamp", stamp),
+        (
+            "p",
+            f"{n_exp} independent experiments of {n_ep} training episodes for each learner "
+            f"({learners}), then one greedy evaluation per experiment; classic planners "
+            f"({planners or 'none'}) as references. Every interval is a {CONFIDENCE:.0%} "
+            f"percentile bootstrap over experiments ({DEFAULT_RESAMPLES} resamples, seed 0).",
+        ),
+        ("h2", "What was run"),
+    ]
+    info = [
+        (
+            "map",
+            f"{run.grid_map.name}, {run.grid_map.width}×{run.grid_map.height}, "
+            f"{run.grid_map.num_obstacles} obstacles, {run.grid_map.connectivity}-connected",
+        ),
+        ("observation", str((cfg.get("env") or {}).get("observation", "n/a"))),
+        ("protocol", f"{n_exp} experiments × {n_ep} episodes, seed {protocol.get('seed', 'n/a')}"),
+        ("gridnav", str(man.get("gridnav_version", "n/a"))),
+        ("git revision", str(man.get("git_revision", "n/a"))),
+        ("run created", str(man.get("created", "n/a"))),
+        ("python", str(man.get("python", "n/a"))),
+        ("wall time", f"{fmt_value(float(man['wall_s']))} s" if "wall_s" in man else "n/a"),
+    ]
+    blocks.append(("table", ["item", "value"], [list(r) for r in info]))
+    blocks.append(
+        ("figure", "fig1_environment", number["fig1_environment"], caps["fig1_environment"])
+    )
+    timings = man.get("timings") or {}
+    if timings:
+        rows = [
+            [
+                method_label(a),
+                fmt_value(float(t.get("compile_s", math.nan)), decimals=2),
+                fmt_value(float(t.get("run_s", math.nan)), decimals=2),
+            ]
+            for a, t in timings.items()
+        ]
+        blocks += [("h3", "Timings"), ("table", ["method", "compile (s)", "run (s)"], rows)]
+    seeds = man.get("seeds") or {}
+    if seeds:
+        blocks += [
+            ("h3", "Seeds"),
+            (
+                "table",
+                ["method", "seeds"],
+                [[method_label(a), _seeds_text(s)] for a, s in seeds.items()],
+            ),
+            ("details", "All seeds", "\n".join(f"{a}: {json.dumps(s)}" for a, s in seeds.items())),
+        ]
+    packages = man.get("packages") or {}
+    if packages:
+        blocks += [
+            ("h3", "Versions"),
+            ("table", ["package", "version"], [[k, str(v)] for k, v in packages.items()]),
+        ]
+    if man.get("machine"):
+        blocks.append(("details", "Machine", json.dumps(man["machine"], indent=2)))
+    blocks.append(("details", "Resolved config (config.json)", json.dumps(cfg, indent=2)))
+
+    # SUMMARY
+    blocks += [
+        ("h2", "Results"),
+        (
+            "p",
+            "Mean with 95% CI per method; path metrics count successful greedy paths only, "
+            "training metrics learners only. Fewer is better except success.",
+        ),
+    ]
+    headers = ["method"] + [METRIC_BY_NAME[m].label for m in HEADLINE_METRICS]
+    rows = []
+    for method in run.methods:
+        rows.append(
+            [method_label(method)]
+            + [
+                fmt_ci(facts.summary[(method, m)]) if (method, m) in facts.summary else "-"
+                for m in HEADLINE_METRICS
+            ]
+        )
+    blocks.append(("table", headers, rows))
+    for name in FIGURES[1:]:
+        blocks.append(("figure", name, number[name], caps[name]))
+
+    # HONEST READING
+    blocks.append(("h2", "Reading the results"))
+    reading = (*HEADLINE_METRICS, "mean_return")
+    items = [facts.verdict(k) for k in reading]
+    pair = ("dqn", "ppo") if {"dqn", "ppo"} <= set(run.learners) else tuple(run.learners[:2])
+    if len(pair) == 2:
+        items.insert(0, facts.pair_reading(*pair, reading))
+    n_tests = sum(1 for r in comparisons if math.isfinite(r["p_value"]))
+    items.append(
+        f"The p-values are two-sided Mann-Whitney U tests between experiments, {n_tests} in all "
+        "and not corrected for multiple comparisons; P(A better than B) counts ties as half."
+    )
+    items.append(
+        "The planners see the whole map and are references, not competitors: A* gives the "
+        "optimal length (ratio 1 by construction) and the fewest-turns planner the smoothest "
+        "shortest path."
+    )
+    blocks.append(("list", items))
+
+    # FULL TABLES
+    blocks += [
+        ("h2", "All statistics"),
+        ("p", "Also in summary.csv (one row per method × metric) and comparisons.csv."),
+    ]
+    rows = []
+    for r in summary:
+        rows.append(
+            [
+                method_label(r["method"]),
+                r["metric"],
+                str(r["n"]),
+                fmt_ci(r, "mean"),
+                fmt_ci(r, "median"),
+                fmt_ci(r, "iqm"),
+            ]
+        )
+    blocks.append(
+        (
+            "table",
+            ["method", "metric", "n", "mean [95% CI]", "median [95% CI]", "IQM [95% CI]"],
+            rows,
+        )
+    )
+    rows = []
+    for r in comparisons:
+        if r["metric"] not in HEADLINE_METRICS:
+            continue
+        rows.append(
+            [
+                r["metric"],
+                f"{method_label(r['a'])} vs {method_label(r['b'])}",
+                fmt_value(r["mean_a"], r["metric"]),
+                fmt_value(r["mean_b"], r["metric"]),
+                fmt_p(r["p_value"]).removeprefix("p ").removeprefix("= "),
+                fmt_value(r["prob_improvement"], decimals=2),
+            ]
+        )
+    if rows:
+        blocks += [
+            ("h3", "Pairwise comparisons"),
+            (
+                "table",
+                ["metric", "A vs B", "mean A", "mean B", "p (Mann-Whitney)", "P(A better)"],
+                rows,
+            ),
+        ]
+    blocks.append(
+        (
+            "p",
+            "IQM: interquartile mean, scipy.stats.trim_mean(x, 0.25) (the mean after "
+            "cutting floor(n/4) values from each end). Figures are also in figures/ "
+            "as SVG.",
+        )
+    )
+    return blocks
+
+
+def _md_escape_cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def render_markdown(blocks) -> str:
+    """The blocks as Markdown (figures referenced as ``figures/NAME.png``)."""
+    out = []
+    for b in blocks:
+        kind = b[0]
+        if kind in ("h1", "h2", "h3"):
+            out.append("#" * int(kind[1]) + " " + b[1])
+        elif kind == "p":
+            out.append(b[1])
+        elif kind == "stamp":
+            out.append(f"_{b[1]}_")
+        elif kind == "list":
+            out.append("\n".join(f"- {t}" for t in b[1]))
+        elif kind == "table":
+            headers, rows = b[1], b[2]
+            lines = [
+                "| " + " | ".join(_md_escape_cell(h) for h in headers) + " |",
+                "|" + "|".join(" --- " for _ in headers) + "|",
+            ]
+            lines += ["| " + " | ".join(_md_escape_cell(c) for c in r) + " |" for r in rows]
+            out.append("\n".join(lines))
+        elif kind == "pre":
+            out.append("```\n" + b[1] + "\n```")
+        elif kind == "details":
+            out.append(
+                f"<details><summary>{html.escape(b[1])}</summary>\n\n```\n{b[2]}\n```\n\n</details>"
+            )
+        elif kind == "figure":
+            name, number, caption = b[1], b[2], b[3]
+            out.append(
+                f"![Figure {number}: {FIGURE_TITLES.get(name, name)}](figures/{name}.png)"
+                f"\n\n**Figure {number}.** {caption}"
+            )
+    return "\n\n".join(out) + "\n"
+
+
+CSS = """
+:root { color-scheme: light; }
+body { margin: 0; background: #fafafa; color: #1a1a1a;
+  font: 15px/1.5 -apple-system, "Segoe UI", "DejaVu Sans", Helvetica, Arial, sans-serif; }
+main { max-width: 62rem; margin: 0 auto; padding: 1.5rem 2rem 3rem; background: #fff; }
+h1 { font-size: 1.6rem; margin: 0.5rem 0 0.2rem; }
+h2 { font-size: 1.25rem; margin-top: 2.2rem; border-bottom: 1px solid #ddd; padding-bottom: .2rem; }
+h3 { font-size: 1.05rem; margin-top: 1.4rem; }
+.stamp { color: #666; font-size: 0.85rem; margin-top: 0; }
+table { border-collapse: collapse; margin: 0.8rem 0; font-size: 0.85rem; }
+th, td { border-bottom: 1px solid #e3e3e3; padding: 0.3rem 0.6rem; text-align: left;
+  vertical-align: top; }
+th { background: #f2f2f2; font-weight: 600; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
+tr:hover td { background: #f7f9fc; }
+figure { margin: 1.6rem 0; }
+figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
+figcaption { font-size: 0.9rem; color: #333; margin-top: 0.4rem; }
+details { margin: 0.6rem 0; }
+summary { cursor: pointer; color: #0072B2; }
+pre { background: #f5f5f5; padding: 0.7rem; overflow-x: auto; font-size: 0.8rem; }
+li { margin: 0.35rem 0; }
+"""
+
+
+def _is_number(text: str) -> bool:
+    t = text.strip().lstrip("<=> ")
+    return bool(t) and (t[0].isdigit() or (t[0] == "-" and t[1:2].isdigit()) or t == "n/a")
+
+
+def render_html(blocks, figure_dir: Path, title: str) -> str:
+    """The blocks as one self-contained HTML page (figures as base64 PNG, no URL, no script)."""
+    e = html.escape
+    out = [
+        "<!DOCTYPE html>",
+        '<html lang="en">',
+        "<head>",
+        '<meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<title>{e(title)}</title>",
+        f"<style>{CSS}</style>",
+        "</head>",
+        "<body>",
+        "<main>",
+    ]
+    for b in blocks:
+        kind = b[0]
+        if kind in ("h1", "h2", "h3"):
+            out.append(f"<{kind}>{e(b[1])}</{kind}>")
+        elif kind == "p":
+            out.append(f"<p>{e(b[1])}</p>")
+        elif kind == "stamp":
+            out.append(f'<p class="stamp">{e(b[1])}</p>')
+        elif kind == "list":
+            out.append("<ul>" + "".join(f"<li>{e(t)}</li>" for t in b[1]) + "</ul>")
+        elif kind == "table":
+            head = "".join(f"<th>{e(h)}</th>" for h in b[1])
+            body = []
+            for r in b[2]:
+                cells = "".join(
+                    f'<td class="num">{e(c)}</td>' if i and _is_number(c) else f"<td>{e(c)}</td>"
+                    for i, c in enumerate(r)
+                )
+                body.append(f"<tr>{cells}</tr>")
+            out.append(
+                f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+            )
+        elif kind == "pre":
+            out.append(f"<pre>{e(b[1])}</pre>")
+        elif kind == "details":
+            out.append(f"<details><summary>{e(b[1])}</summary><pre>{e(b[2])}</pre></details>")
+        elif kind == "figure":
+            name, number, caption = b[1], b[2], b[3]
+            data = base64.b64encode((figure_dir / f"{name}.png").read_bytes()).decode("ascii")
+            alt = f"Figure {number}: {FIGURE_TITLES.get(name, name)}"
+            out.append(
+                f'<figure id="{e(name)}"><img alt="{e(alt)}" src="data:image/png;base64,{data}">'
+                f"<figcaption><strong>Figure {number}.</strong> {e(caption)}</figcaption></figure>"
+            )
+    out += ["</main>", "</body>", "</html>", ""]
+    return "\n".join(out)
+
+
+# ---------------------------------------------------------------------------------------------
+# Building
+# ---------------------------------------------------------------------------------------------
+
+REPORT_FILES = ("summary.csv", "comparisons.csv", "report.md", "report.html")
+"""Files ``build_report`` writes into the run folder (besides ``figures/``)."""
+
+
+def build_report(run_dir, *, now: datetime | None = None) -> Path:
+    """Write the report of ``run_dir`` into it and return the path of ``report.html``.
+
+    Writes ``summary.csv``, ``comparisons.csv``, ``figures/`` (PNG and SVG), ``report.md`` and
+    ``report.html``, replacing earlier ones only once everything has been built. A missing
+    folder, a folder without results or a missing or corrupt file is a ``ValueError`` naming the
+    file, and leaves the folder as it was. ``now`` fixes the timestamp line (the only line that
+    differs between two builds of the same folder).
+    """
+    from gridnav.plots import render_all
+
+    run = load_run(run_dir)
+    stamp_time = (now or datetime.now(UTC)).isoformat(timespec="seconds")
+    stamp = f"Report generated {stamp_time} by gridnav {__version__} from {run.path.name}/"
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=run.path))
+    except OSError as err:
+        raise ValueError(f"{run.path}: cannot write the report here ({err.strerror})") from None
+    try:
+        summary = summarise(run)
+        comparisons = compare_learners(run)
+        write_csv(summary, tmp / "summary.csv", SUMMARY_COLUMNS)
+        write_csv(comparisons, tmp / "comparisons.csv", COMPARISON_COLUMNS)
+        render_all(run, tmp / "figures", summary=summary)
+        blocks = _document(run, summary, comparisons, stamp)
+        (tmp / "report.md").write_text(render_markdown(blocks), encoding="utf-8")
+        title = blocks[0][1]
+        (tmp / "report.html").write_text(
+            render_html(blocks, tmp / "figures", title), encoding="utf-8"
+        )
+        # MOVE INTO PLACE (figures first, report.html last)
+        figures = run.path / "figures"
+        if figures.exists():
+            os.replace(figures, tmp / "figures.old")
+        os.replace(tmp / "figures", figures)
+        for name in REPORT_FILES:
+            os.replace(tmp / name, run.path / name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return run.path / "report.html"
+
+
+def format_summary_table(source, metrics=HEADLINE_METRICS) -> str:
+    """A compact plain-text table, method x headline metrics, ``mean [95% CI]`` per cell.
+
+    ``source`` is a run folder (its ``summary.csv`` if present, else computed) or summary rows.
+    """
+    if isinstance(source, str | os.PathLike):
+        path = Path(source)
+        rows = (
+            read_summary_csv(path / "summary.csv")
+            if (path / "summary.csv").is_file()
+            else (summarise(path))
+        )
+    else:
+        rows = list(source)
+    lookup = {(r["method"], r["metric"]): r for r in rows}
+    methods = []
+    for r in rows:
+        if r["method"] not in methods:
+            methods.append(r["method"])
+    headers = ["method"] + [SHORT_LABELS.get(m, m) for m in metrics]
+    table = [headers] + [
+        [method_label(m)] + [fmt_ci(lookup[(m, k)]) if (m, k) in lookup else "-" for k in metrics]
+        for m in methods
+    ]
+    widths = [max(len(r[i]) for r in table) for i in range(len(headers))]
+    lines = []
+    for j, r in enumerate(table):
+        lines.append(
+            "  ".join(
+                c.ljust(w) if i == 0 else c.rjust(w)
+                for i, (c, w) in enumerate(zip(r, widths, strict=True))
+            ).rstrip()
+        )
+        if j == 0:
+            lines.append("  ".join("-" * w for w in widths))
+    lines.append("mean [95% bootstrap CI over experiments]; path metrics: successful paths only")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """``python -m gridnav.report RUN_DIR``: build the report and print the summary table."""
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1 or argv[0] in ("-h", "--help"):
+        print("usage: python -m gridnav.report RUN_DIR", file=sys.stderr)
+        return 2
+    try:
+        path = build_report(argv[0])
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    print(format_summary_table(path.parent))
+    print(f"report: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

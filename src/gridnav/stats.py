@@ -1,0 +1,558 @@
+"""Statistics over a run folder: bootstrap confidence intervals, comparisons, the summary table.
+
+Every interval is a 95 % percentile bootstrap over experiments (``scipy.stats.bootstrap``, seeded,
+so the same data always give the same numbers). The unit of replication is the experiment: one
+value per experiment and metric, never per episode.
+
+A run folder holds ``config.json``, ``map.txt``, ``episodes.parquet``, ``evaluation.parquet``,
+``paths.json`` and ``manifest.json``; :func:`load_run` reads and checks them, and every problem
+with the folder is a ``ValueError`` whose one line names the file.
+"""
+
+from __future__ import annotations
+
+import csv
+import inspect
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+# ---------------------------------------------------------------------------------------------
+# Methods and metrics
+# ---------------------------------------------------------------------------------------------
+
+LEARNERS = ("dqn", "ppo", "qlearning", "random")
+"""The learners, in the order tables and figures show them."""
+PLANNERS = ("astar", "fewest_turns")
+"""The classic planners (one deterministic row each, experiment 0)."""
+METHOD_LABELS = {
+    "dqn": "DQN",
+    "ppo": "PPO",
+    "qlearning": "Q-learning",
+    "random": "Random",
+    "astar": "A*",
+    "fewest_turns": "Fewest turns",
+}
+
+
+def method_label(method: str) -> str:
+    """The display name of a method ("dqn" -> "DQN"); unknown methods are shown as given."""
+    return METHOD_LABELS.get(method, method)
+
+
+def order_methods(methods) -> list[str]:
+    """``methods`` in the house order: learners, then planners, then any others sorted."""
+    known = [m for m in LEARNERS + PLANNERS if m in methods]
+    return known + sorted(m for m in set(methods) if m not in known)
+
+
+@dataclass(frozen=True)
+class Metric:
+    """What one summary metric measures and which direction is better."""
+
+    name: str
+    """Column name in ``summary.csv`` (``metric``)."""
+    label: str
+    """Axis or table label, with units."""
+    better: str
+    """"lower" or "higher": the direction in which the method is better."""
+    training: bool
+    """True if it describes training (learners only); False for the final greedy path."""
+    success_only: bool
+    """True if only experiments whose greedy path reached the goal count."""
+    doc: str
+    """One line saying exactly what one value (one experiment) is."""
+
+
+# name, label (with units), better, training, success_only, doc
+# fmt: off
+_METRIC_TABLE = (
+    ("train_collisions", "training collisions per experiment", "lower", True, False,
+     "collisions summed over the experiment's training episodes"),
+    ("mean_return", "mean return per episode", "higher", True, False,
+     "return averaged over the experiment's training episodes"),
+    ("first_success_episode", "first successful episode (0-based)", "lower", True, False,
+     "first training episode that reached the goal; experiments that never did are left out"),
+    ("success", "greedy success rate", "higher", False, False,
+     "1 if the final greedy path reached the goal, else 0"),
+    ("spl", "SPL", "higher", False, False,
+     "success x optimal length / max(path length, optimal length); 0 on failure"),
+    ("length_ratio", "path length / optimal length", "lower", False, True,
+     "greedy path length over the shortest path length (successful paths)"),
+    ("path_length", "path length (moves)", "lower", False, True,
+     "moves on the greedy path (successful paths)"),
+    ("turns", "turns per path", "lower", False, True,
+     "heading changes on the greedy path (successful paths)"),
+    ("reversals", "reversals per path", "lower", False, True,
+     "180-degree heading changes on the greedy path (successful paths)"),
+    ("heading_change", "total heading change (rad)", "lower", False, True,
+     "sum of absolute heading changes, a reversal counting pi (successful paths)"),
+    ("eval_collisions", "collisions on the greedy path", "lower", False, False,
+     "collisions during the final greedy evaluation"),
+)
+# fmt: on
+METRICS = tuple(Metric(*row) for row in _METRIC_TABLE)
+"""The metrics of ``summary.csv``, in table order."""
+METRIC_BY_NAME = {m.name: m for m in METRICS}
+
+SUMMARY_COLUMNS = (
+    "method",
+    "metric",
+    "n",
+    "mean",
+    "mean_lo",
+    "mean_hi",
+    "median",
+    "median_lo",
+    "median_hi",
+    "iqm",
+    "iqm_lo",
+    "iqm_hi",
+)
+COMPARISON_COLUMNS = (
+    "metric",
+    "a",
+    "b",
+    "better",
+    "n_a",
+    "n_b",
+    "mean_a",
+    "mean_b",
+    "p_value",
+    "prob_improvement",
+)
+
+DEFAULT_RESAMPLES = 2000
+CONFIDENCE = 0.95
+
+# ---------------------------------------------------------------------------------------------
+# Point statistics and intervals
+# ---------------------------------------------------------------------------------------------
+
+
+def _sample(x) -> np.ndarray:
+    """``x`` as a 1-D float array with NaNs dropped."""
+    a = np.asarray(x, dtype=np.float64).ravel()
+    return a[~np.isnan(a)]
+
+
+def iqm(x, axis=-1):
+    """Interquartile mean: ``scipy.stats.trim_mean(x, 0.25)``.
+
+    It sorts the sample, cuts ``floor(0.25 * n)`` values from each end and averages the rest, so
+    for n = 8 it is the mean of the 3rd..6th values; for n < 4 nothing is cut and it is the mean.
+    """
+    from scipy.stats import trim_mean
+
+    return trim_mean(x, 0.25, axis=axis)
+
+
+_STATISTICS = {
+    "mean": lambda x, axis=-1: np.mean(x, axis=axis),
+    "median": lambda x, axis=-1: np.median(x, axis=axis),
+    "iqm": iqm,
+}
+
+
+@dataclass(frozen=True)
+class Description:
+    """Mean, median and IQM of one sample, each with a 95 % percentile bootstrap interval."""
+
+    n: int
+    """Number of values (NaNs dropped)."""
+    mean: float
+    mean_lo: float
+    mean_hi: float
+    median: float
+    median_lo: float
+    median_hi: float
+    iqm: float
+    iqm_lo: float
+    iqm_hi: float
+
+    def as_dict(self) -> dict:
+        """The fields as a dict, in ``SUMMARY_COLUMNS`` order (without method and metric)."""
+        return {k: getattr(self, k) for k in SUMMARY_COLUMNS[2:]}
+
+
+def _rng_kwargs(seed: int) -> dict:
+    from scipy.stats import bootstrap
+
+    rng = np.random.default_rng(seed)
+    name = "rng" if "rng" in inspect.signature(bootstrap).parameters else "random_state"
+    return {name: rng}
+
+
+def describe(x, seed: int = 0, n_resamples: int = DEFAULT_RESAMPLES) -> Description:
+    """Mean, median and IQM of ``x`` with 95 % percentile bootstrap intervals (over its values).
+
+    NaNs are dropped first (``n`` counts what is left). A constant sample or a single value gives
+    a zero-width interval at the value; an empty sample gives ``n = 0`` and NaN everywhere.
+    Each statistic is resampled with a generator seeded by ``seed``, so results are
+    deterministic and the three statistics see the same resamples.
+    """
+    from scipy.stats import bootstrap
+
+    if isinstance(n_resamples, bool) or not isinstance(n_resamples, int) or n_resamples < 1:
+        raise ValueError(f"n_resamples: got {n_resamples!r}, allowed an integer >= 1")
+    a = _sample(x)
+    out = {"n": int(a.size)}
+    for name, fn in _STATISTICS.items():
+        if a.size == 0:
+            point = lo = hi = math.nan
+        else:
+            point = float(fn(a))
+            if a.size == 1 or np.all(a == a[0]):
+                lo = hi = point
+            else:
+                res = bootstrap(
+                    (a,),
+                    fn,
+                    n_resamples=n_resamples,
+                    confidence_level=CONFIDENCE,
+                    method="percentile",
+                    vectorized=True,
+                    **_rng_kwargs(seed),
+                )
+                lo = float(res.confidence_interval.low)
+                hi = float(res.confidence_interval.high)
+        out[name], out[f"{name}_lo"], out[f"{name}_hi"] = point, lo, hi
+    return Description(**out)
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Method ``a`` against method ``b`` on one metric."""
+
+    n_a: int
+    n_b: int
+    p_value: float
+    """Two-sided Mann-Whitney U test (``scipy.stats.mannwhitneyu``); 1.0 when every value ties."""
+    prob_improvement: float
+    """P(a better than b) + 0.5 P(a = b) over all pairs (one value of each)."""
+
+
+def compare(a, b, better: str = "lower") -> Comparison:
+    """Mann-Whitney U p-value (two-sided) and the probability that ``a`` improves on ``b``.
+
+    With ``better="lower"`` (collisions, path length, turns) the probability of improvement is
+    ``P(a < b) + 0.5 P(a = b)``; with ``better="higher"`` (success, return) it is
+    ``P(a > b) + 0.5 P(a = b)``, both over all ``n_a * n_b`` pairs. 0.5 means no difference.
+    NaNs are dropped; an empty side is an error.
+    """
+    from scipy.stats import mannwhitneyu
+
+    if better not in ("lower", "higher"):
+        raise ValueError(f"better: got {better!r}, allowed 'lower' or 'higher'")
+    xa, xb = _sample(a), _sample(b)
+    for name, s in (("a", xa), ("b", xb)):
+        if s.size == 0:
+            raise ValueError(
+                f"{name}: got an empty sample (after dropping NaN), allowed >= 1 value"
+            )
+    diff = xa[:, None] - xb[None, :]
+    wins = (diff < 0) if better == "lower" else (diff > 0)
+    prob = float(wins.mean() + 0.5 * (diff == 0).mean())
+    if np.all(diff == 0):
+        p = 1.0
+    else:
+        p = float(mannwhitneyu(xa, xb, alternative="two-sided").pvalue)
+        if math.isnan(p):
+            p = 1.0
+    return Comparison(int(xa.size), int(xb.size), p, prob)
+
+
+def normal_band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean over axis 0 with a 95 % normal-approximation band: mean +/- 1.96 * SEM.
+
+    ``values`` is f[N, T] (experiments x episodes, NaN where missing); returns three f[T]. With
+    one experiment the band has zero width.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    count = np.sum(~np.isnan(v), axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.nanmean(v, axis=0) if v.size else np.zeros(v.shape[1:])
+        sd = np.nanstd(v, axis=0, ddof=1) if v.shape[0] > 1 else np.zeros(v.shape[1:])
+        sem = np.where(count > 1, sd / np.sqrt(np.maximum(count, 1)), 0.0)
+    return mean, mean - 1.96 * sem, mean + 1.96 * sem
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading a run folder
+# ---------------------------------------------------------------------------------------------
+
+RUN_FILES = (
+    "config.json",
+    "map.txt",
+    "episodes.parquet",
+    "evaluation.parquet",
+    "paths.json",
+    "manifest.json",
+)
+EPISODE_COLUMNS = (
+    "algorithm",
+    "experiment",
+    "episode",
+    "return",
+    "length",
+    "collisions",
+    "success",
+)
+EVALUATION_COLUMNS = (
+    "algorithm",
+    "experiment",
+    "success",
+    "path_length",
+    "optimal_length",
+    "length_ratio",
+    "spl",
+    "turns",
+    "reversals",
+    "heading_change",
+    "collisions",
+    "train_collisions",
+    "first_success_episode",
+)
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split()) or type(err).__name__
+
+
+@dataclass(frozen=True, eq=False)
+class Run:
+    """A run folder read into memory (host-side NumPy; no pandas)."""
+
+    path: Path
+    """The run folder."""
+    config: dict
+    """The resolved config (``config.json``)."""
+    grid_map: object
+    """The map (``map.txt``) as a ``gridnav.maps.GridMap``."""
+    episodes: dict
+    """Column name -> array over the rows of ``episodes.parquet``."""
+    evaluation: dict
+    """Column name -> array over the rows of ``evaluation.parquet``."""
+    paths: dict
+    """Method -> list of paths, each a list of (x, y) cells (``paths.json``)."""
+    manifest: dict
+    """Versions, seeds and timings (``manifest.json``)."""
+
+    @property
+    def learners(self) -> list[str]:
+        """Methods with training episodes, in house order."""
+        return order_methods(set(self.episodes["algorithm"].tolist()))
+
+    @property
+    def methods(self) -> list[str]:
+        """Methods with an evaluation row, in house order."""
+        return order_methods(set(self.evaluation["algorithm"].tolist()))
+
+    def eval_column(self, method: str, column: str) -> np.ndarray:
+        """``evaluation.parquet[column]`` of ``method``, ordered by experiment."""
+        rows = np.flatnonzero(self.evaluation["algorithm"] == method)
+        rows = rows[np.argsort(self.evaluation["experiment"][rows], kind="stable")]
+        return self.evaluation[column][rows]
+
+    def episode_matrix(self, method: str, column: str) -> np.ndarray:
+        """``episodes.parquet[column]`` of ``method`` as f64[N, M] (experiment x episode).
+
+        Row i is the i-th experiment present (sorted), column j episode j; NaN where missing.
+        """
+        rows = self.episodes["algorithm"] == method
+        exp = self.episodes["experiment"][rows]
+        ep = self.episodes["episode"][rows]
+        vals = self.episodes[column][rows].astype(np.float64)
+        experiments, exp_index = np.unique(exp, return_inverse=True)
+        out = np.full((experiments.size, int(ep.max()) + 1 if ep.size else 0), np.nan)
+        out[exp_index, ep] = vals
+        return out
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path}: cannot be read as JSON ({_one_line(err)})") from None
+
+
+def _read_table(path: Path, columns) -> dict:
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(path)
+    except Exception as err:  # pyarrow raises several unrelated types for a bad file
+        raise ValueError(f"{path}: cannot be read as Parquet ({_one_line(err)})") from None
+    missing = [c for c in columns if c not in table.column_names]
+    if missing:
+        raise ValueError(
+            f"{path}: missing column(s) {', '.join(missing)}; required {', '.join(columns)}"
+        )
+    if table.num_rows == 0:
+        raise ValueError(f"{path}: has no rows; a run folder needs results")
+    out = {}
+    for c in columns:
+        col = table.column(c)
+        if c == "algorithm":
+            out[c] = np.array([str(v) for v in col.to_pylist()], dtype=object)
+        else:
+            out[c] = np.asarray(col.to_numpy(zero_copy_only=False))
+    return out
+
+
+def load_run(run_dir) -> Run:
+    """Read and check a run folder; any problem is a one-line ``ValueError`` naming the file."""
+    from gridnav.mapfiles import parse_ascii
+
+    if isinstance(run_dir, Run):
+        return run_dir
+    path = Path(run_dir)
+    if not path.exists():
+        raise ValueError(f"{path}: run folder does not exist")
+    if not path.is_dir():
+        raise ValueError(f"{path}: not a folder; allowed a run folder")
+    if not any((path / f).exists() for f in ("episodes.parquet", "evaluation.parquet")):
+        raise ValueError(
+            f"{path}: no results in this folder (episodes.parquet and evaluation.parquet missing)"
+        )
+    for name in RUN_FILES:
+        if not (path / name).is_file():
+            raise ValueError(f"{path / name}: missing; a run folder holds {', '.join(RUN_FILES)}")
+    config = _read_json(path / "config.json")
+    if not isinstance(config, dict):
+        raise ValueError(
+            f"{path / 'config.json'}: got a {type(config).__name__}, allowed an object"
+        )
+    connectivity = (config.get("map") or {}).get("connectivity", 4)
+    try:
+        text = (path / "map.txt").read_text(encoding="utf-8")
+        grid_map = parse_ascii(
+            text, connectivity=connectivity, name=str((config.get("map") or {}).get("name", "map"))
+        )
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise ValueError(f"{path / 'map.txt'}: {_one_line(err)}") from None
+    episodes = _read_table(path / "episodes.parquet", EPISODE_COLUMNS)
+    evaluation = _read_table(path / "evaluation.parquet", EVALUATION_COLUMNS)
+    paths = _read_json(path / "paths.json")
+    if not isinstance(paths, dict) or not all(isinstance(v, list) for v in paths.values()):
+        raise ValueError(f"{path / 'paths.json'}: allowed an object method -> list of paths")
+    try:
+        paths = {m: [[(int(c[0]), int(c[1])) for c in p] for p in ps] for m, ps in paths.items()}
+    except (TypeError, ValueError, IndexError, KeyError):
+        raise ValueError(f"{path / 'paths.json'}: a path is not a list of [x, y] cells") from None
+    manifest = _read_json(path / "manifest.json")
+    if not isinstance(manifest, dict):
+        raise ValueError(f"{path / 'manifest.json'}: allowed a JSON object")
+    return Run(path, config, grid_map, episodes, evaluation, paths, manifest)
+
+
+# ---------------------------------------------------------------------------------------------
+# Per-experiment values, the summary and the comparisons
+# ---------------------------------------------------------------------------------------------
+
+
+def metric_values(run: Run, method: str, metric: str) -> np.ndarray:
+    """One value per experiment of ``metric`` for ``method`` (f64[n]); see ``METRICS``.
+
+    Training metrics are empty for methods without training episodes (the planners); path
+    metrics (``success_only``) keep only experiments whose greedy path reached the goal.
+    """
+    m = METRIC_BY_NAME.get(metric)
+    if m is None:
+        raise ValueError(f"metric: got {metric!r}, allowed one of {', '.join(METRIC_BY_NAME)}")
+    if m.training and method not in run.learners:
+        return np.zeros(0)
+    if metric == "mean_return":
+        return np.nanmean(run.episode_matrix(method, "return"), axis=1)
+    column = {"eval_collisions": "collisions"}.get(metric, metric)
+    values = run.eval_column(method, column).astype(np.float64)
+    if metric == "first_success_episode":
+        values = values[values >= 0]
+    if m.success_only:
+        values = values[run.eval_column(method, "success").astype(bool)]
+    return values
+
+
+def summarise(run_dir, seed: int = 0, n_resamples: int = DEFAULT_RESAMPLES) -> list[dict]:
+    """The summary table: one dict per method x metric, keys ``SUMMARY_COLUMNS``.
+
+    Rows for a metric a method has no values for (training metrics of planners) are left out.
+    """
+    run = load_run(run_dir)
+    rows = []
+    for method in run.methods:
+        for m in METRICS:
+            values = metric_values(run, method, m.name)
+            if m.training and method not in run.learners:
+                continue
+            d = describe(values, seed=seed, n_resamples=n_resamples)
+            rows.append({"method": method, "metric": m.name, **d.as_dict()})
+    return rows
+
+
+def compare_learners(run_dir) -> list[dict]:
+    """Every pair of learners (a before b in house order) on every metric, keys
+    ``COMPARISON_COLUMNS``; ``prob_improvement`` is P(a better than b) + 0.5 P(tie)."""
+    run = load_run(run_dir)
+    learners = [m for m in run.learners if m in run.methods]
+    rows = []
+    for i, a in enumerate(learners):
+        for b in learners[i + 1 :]:
+            for m in METRICS:
+                va, vb = metric_values(run, a, m.name), metric_values(run, b, m.name)
+                if va.size == 0 or vb.size == 0:
+                    p, prob = math.nan, math.nan
+                else:
+                    c = compare(va, vb, m.better)
+                    p, prob = c.p_value, c.prob_improvement
+                rows.append(
+                    {
+                        "metric": m.name,
+                        "a": a,
+                        "b": b,
+                        "better": m.better,
+                        "n_a": int(va.size),
+                        "n_b": int(vb.size),
+                        "mean_a": float(np.mean(va)) if va.size else math.nan,
+                        "mean_b": float(np.mean(vb)) if vb.size else math.nan,
+                        "p_value": p,
+                        "prob_improvement": prob,
+                    }
+                )
+    return rows
+
+
+def _csv_cell(v) -> str:
+    if isinstance(v, float | np.floating):
+        return "nan" if math.isnan(v) else repr(round(float(v), 10))
+    return str(v)
+
+
+def write_csv(rows: list[dict], path, columns) -> Path:
+    """Write ``rows`` as CSV with the given column order (floats rounded to 10 digits)."""
+    path = Path(path)
+    with path.open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(columns)
+        for r in rows:
+            w.writerow([_csv_cell(r[c]) for c in columns])
+    return path
+
+
+def read_summary_csv(path) -> list[dict]:
+    """Read a ``summary.csv`` back (numbers as float, ``n`` as int)."""
+    path = Path(path)
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+        out = []
+        for r in rows:
+            d = {"method": r["method"], "metric": r["metric"], "n": int(r["n"])}
+            d.update({c: float(r[c]) for c in SUMMARY_COLUMNS[3:]})
+            out.append(d)
+    except (OSError, KeyError, ValueError, TypeError) as err:
+        raise ValueError(f"{path}: cannot be read as a summary table ({_one_line(err)})") from None
+    return out
