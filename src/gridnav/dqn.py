@@ -1,0 +1,301 @@
+"""Deep Q-Network (Mnih et al. 2015), the paper's Eq. 1-2, for one experiment.
+
+The runner vmaps :meth:`DQN.init` and :meth:`DQN.iterate` over experiments. One iteration is
+``train_freq`` env steps (epsilon-greedy, stored in a uniform replay buffer held in the state)
+followed by one Adam step on the squared TD error
+``(r + gamma * (1 - terminated) * max_a' Q(s', a'; theta') - Q(s, a; theta))^2``.
+A time-out is not terminal: the target bootstraps through truncation. ``theta'`` is a hard copy of
+``theta`` every ``target_update`` env steps. Double DQN and a dueling head are options.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from gridnav import validation as v
+from gridnav.env import GridNavEnv, auto_reset
+from gridnav.episodes import EpisodeLog, active, empty_log, freeze, record_step
+from gridnav.networks import count_macs, mlp_apply, mlp_init
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Hyper-parameters of DQN (defaults tuned for the paper's protocol; see the README)."""
+
+    hidden: tuple[int, ...] = (32, 32)
+    """Widths of the Q-network's hidden layers."""
+    lr: float = 3e-3
+    """Adam learning rate."""
+    gamma: float = 0.95
+    """Discount factor, in (0, 1]."""
+    buffer_size: int = 10_000
+    """Replay capacity in transitions."""
+    batch_size: int = 32
+    """Transitions per gradient step (<= buffer_size)."""
+    train_freq: int = 2
+    """Env steps per gradient step."""
+    learning_starts: int = 256
+    """Transitions stored before the first gradient step."""
+    target_update: int = 50
+    """Env steps between hard copies of the online network into the target network."""
+    eps_start: float = 1.0
+    """Initial exploration rate."""
+    eps_end: float = 0.05
+    """Final exploration rate."""
+    eps_decay_steps: int = 3_000
+    """Env steps of the linear decay from eps_start to eps_end."""
+    loss: str = "mse"
+    """`mse` (the paper's squared TD error) or `huber`."""
+    double: bool = False
+    """Double DQN: the online network picks a', the target network values it."""
+    dueling: bool = False
+    """Dueling head: Q = V + A - mean(A)."""
+    max_grad_norm: float = 10.0
+    """Global gradient-norm clip (0 = off)."""
+    q_init: float = 1.0
+    """Initial bias of the Q outputs: a value above the true ones is optimistic and drives
+    exploration towards untried moves (Sutton & Barto, sec. 2.6)."""
+
+    def __post_init__(self):
+        if not isinstance(self.hidden, tuple) or not self.hidden:
+            object.__setattr__(self, "hidden", tuple(self.hidden) if self.hidden else ())
+        if not self.hidden:
+            raise ValueError("hidden: got (), allowed one or more layer widths >= 1")
+        for width in self.hidden:
+            v.positive_int("hidden", width, 4096)
+        v.finite("lr", self.lr, 0, 1, low_open=True)
+        v.finite("gamma", self.gamma, 0, 1, low_open=True)
+        v.positive_int("buffer_size", self.buffer_size, 10_000_000)
+        v.positive_int("batch_size", self.batch_size)
+        if self.batch_size > self.buffer_size:
+            raise ValueError(
+                f"batch_size: got {self.batch_size}, allowed at most buffer_size "
+                f"({self.buffer_size})"
+            )
+        v.positive_int("train_freq", self.train_freq)
+        v.nonnegative_int("learning_starts", self.learning_starts)
+        v.positive_int("target_update", self.target_update)
+        v.finite("eps_start", self.eps_start, 0, 1)
+        v.finite("eps_end", self.eps_end, 0, 1)
+        v.positive_int("eps_decay_steps", self.eps_decay_steps)
+        v.choice("loss", self.loss, ("mse", "huber"))
+        for name in ("double", "dueling"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
+        v.finite("max_grad_norm", self.max_grad_norm, 0)
+        v.finite("q_init", self.q_init)
+
+
+class Buffer(NamedTuple):
+    """Uniform replay memory of one experiment (a ring buffer)."""
+
+    obs: jax.Array  # f32[C, D]
+    action: jax.Array  # i32[C]
+    reward: jax.Array  # f32[C]
+    next_obs: jax.Array  # f32[C, D]
+    terminated: jax.Array  # bool[C]
+    ptr: jax.Array  # i32[], next slot to write
+    size: jax.Array  # i32[], filled slots
+
+
+class DQNState(NamedTuple):
+    """Training state of one experiment."""
+
+    params: list  # online network
+    target: list  # target network
+    opt_state: tuple
+    buffer: Buffer
+    env_state: object
+    obs: jax.Array  # f32[D]
+    log: EpisodeLog
+    key: jax.Array
+    step: jax.Array  # i32[], env steps so far
+
+
+class DQN:
+    """DQN on a :class:`GridNavEnv`; pure functions of the state, one experiment at a time."""
+
+    name = "dqn"
+
+    def __init__(self, env: GridNavEnv, config: DQNConfig | None = None):
+        import optax
+
+        self.env = env
+        self.config = config or DQNConfig()
+        c = self.config
+        chain = [optax.clip_by_global_norm(c.max_grad_norm)] if c.max_grad_norm > 0 else []
+        self.optimizer = optax.chain(*chain, optax.adam(c.lr))
+
+    @property
+    def steps_per_iteration(self) -> int:
+        """Env steps in one call of :meth:`iterate`."""
+        return self.config.train_freq
+
+    # ------------------------------------------------------------------ network
+    def init_params(self, key):
+        """Online-network parameters for one experiment."""
+        c, d, a = self.config, self.env.observation_size, self.env.num_actions
+        if not c.dueling:
+            q = mlp_init(key, (d, *c.hidden, a))
+            q[-1]["b"] = q[-1]["b"] + c.q_init
+            return {"q": q}
+        k1, k2, k3 = jax.random.split(key, 3)
+        value = mlp_init(k2, (c.hidden[-1], 1))
+        value[-1]["b"] = value[-1]["b"] + c.q_init
+        return {
+            "trunk": mlp_init(k1, (d, *c.hidden)),
+            "value": value,
+            "advantage": mlp_init(k3, (c.hidden[-1], a)),
+        }
+
+    def q_values(self, params, obs):
+        """f32[..., D] -> f32[..., A]."""
+        obs = obs.reshape(*obs.shape[: obs.ndim - len(self.env.observation_shape)], -1)
+        if not self.config.dueling:
+            return mlp_apply(params["q"], obs)
+        h = jax.nn.relu(mlp_apply(params["trunk"], obs))
+        adv = mlp_apply(params["advantage"], h)
+        return mlp_apply(params["value"], h) + adv - adv.mean(axis=-1, keepdims=True)
+
+    def flops_per_iteration(self) -> int:
+        """FLOPs of one iteration: acting forwards plus one batched update (fwd + bwd ~ 3x)."""
+        c = self.config
+        macs = count_macs((self.env.observation_size, *c.hidden, self.env.num_actions))
+        forwards_per_sample = 1 + 3 + (1 if c.double else 0)  # target, online fwd+bwd, double
+        return 2 * macs * (c.train_freq + c.batch_size * forwards_per_sample)
+
+    # ------------------------------------------------------------------ state
+    def init(self, key, env_params, num_episodes: int) -> DQNState:
+        """A fresh experiment: random network, empty buffer, first episode started."""
+        c, d = self.config, self.env.observation_size
+        k_net, k_reset, key = jax.random.split(key, 3)
+        params = self.init_params(k_net)
+        obs, env_state = self.env.reset(k_reset, env_params)
+        buffer = Buffer(
+            obs=jnp.zeros((c.buffer_size, d), jnp.float32),
+            action=jnp.zeros(c.buffer_size, jnp.int32),
+            reward=jnp.zeros(c.buffer_size, jnp.float32),
+            next_obs=jnp.zeros((c.buffer_size, d), jnp.float32),
+            terminated=jnp.zeros(c.buffer_size, bool),
+            ptr=jnp.zeros((), jnp.int32),
+            size=jnp.zeros((), jnp.int32),
+        )
+        return DQNState(
+            params=params,
+            target=params,
+            opt_state=self.optimizer.init(params),
+            buffer=buffer,
+            env_state=env_state,
+            obs=obs.reshape(-1),
+            log=empty_log(num_episodes),
+            key=key,
+            step=jnp.zeros((), jnp.int32),
+        )
+
+    def epsilon(self, step):
+        """Linear decay from eps_start to eps_end over eps_decay_steps, then constant."""
+        c = self.config
+        frac = jnp.clip(step / c.eps_decay_steps, 0.0, 1.0)
+        return c.eps_start + frac * (c.eps_end - c.eps_start)
+
+    def greedy_action(self, state: DQNState, obs, env_state, key):
+        """argmax_a Q(obs, a) under the online network."""
+        del env_state, key
+        return jnp.argmax(self.q_values(state.params, obs.reshape(-1)))
+
+    def policy_params(self, state: DQNState):
+        """What a saved policy needs: the online network."""
+        return state.params
+
+    # ------------------------------------------------------------------ loss
+    def td_target(self, target_params, online_params, reward, next_obs, terminated):
+        """r + gamma * (1 - terminated) * Q'(s', a*), a* = argmax Q' (or argmax Q if double)."""
+        q_next = self.q_values(target_params, next_obs)
+        if self.config.double:
+            a_star = jnp.argmax(self.q_values(online_params, next_obs), axis=-1)
+        else:
+            a_star = jnp.argmax(q_next, axis=-1)
+        best = jnp.take_along_axis(q_next, a_star[..., None], axis=-1)[..., 0]
+        return reward + self.config.gamma * (1.0 - terminated) * best
+
+    def loss(self, params, target_params, batch):
+        """Mean squared (or Huber) TD error over a batch of transitions."""
+        obs, action, reward, next_obs, terminated = batch
+        y = jax.lax.stop_gradient(
+            self.td_target(target_params, params, reward, next_obs, terminated)
+        )
+        q = self.q_values(params, obs)
+        q_sa = jnp.take_along_axis(q, action[:, None], axis=-1)[:, 0]
+        td = q_sa - y
+        if self.config.loss == "huber":
+            import optax
+
+            return optax.huber_loss(td).mean()
+        return jnp.mean(td**2)
+
+    # ------------------------------------------------------------------ one iteration
+    def iterate(self, state: DQNState, env_params) -> DQNState:
+        """``train_freq`` env steps, then one gradient step (skipped before learning_starts)."""
+        c = self.config
+
+        # COLLECT TRANSITIONS
+        def env_step(s: DQNState, _):
+            key, k_eps, k_rand, k_env, k_reset = jax.random.split(s.key, 5)
+            q = self.q_values(s.params, s.obs)
+            explore = jax.random.uniform(k_eps) < self.epsilon(s.step)
+            rand = jax.random.randint(k_rand, (), 0, self.env.num_actions)
+            action = jnp.where(explore, rand, jnp.argmax(q))
+            next_obs, env_state, reward, term, trunc, info = self.env.step(
+                k_env, s.env_state, action, env_params
+            )
+            next_obs = next_obs.reshape(-1)
+            b = s.buffer
+            buffer = Buffer(
+                obs=b.obs.at[b.ptr].set(s.obs),
+                action=b.action.at[b.ptr].set(action),
+                reward=b.reward.at[b.ptr].set(reward),
+                next_obs=b.next_obs.at[b.ptr].set(next_obs),
+                terminated=b.terminated.at[b.ptr].set(term),
+                ptr=(b.ptr + 1) % c.buffer_size,
+                size=jnp.minimum(b.size + 1, c.buffer_size),
+            )
+            done = term | trunc
+            log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
+            obs, env_state = auto_reset(self.env, k_reset, env_params, next_obs, env_state, done)
+            return s._replace(
+                buffer=buffer,
+                env_state=env_state,
+                obs=obs.reshape(-1),
+                log=log,
+                key=key,
+                step=s.step + 1,
+            ), None
+
+        new, _ = jax.lax.scan(env_step, state, None, length=c.train_freq)
+
+        # UPDATE NETWORK
+        key, k_idx = jax.random.split(new.key)
+        b = new.buffer
+        idx = jax.random.randint(k_idx, (c.batch_size,), 0, jnp.maximum(b.size, 1))
+        batch = (
+            b.obs[idx],
+            b.action[idx],
+            b.reward[idx],
+            b.next_obs[idx],
+            b.terminated[idx].astype(jnp.float32),
+        )
+        grads = jax.grad(self.loss)(new.params, new.target, batch)
+        updates, opt_state = self.optimizer.update(grads, new.opt_state, new.params)
+        import optax
+
+        params = optax.apply_updates(new.params, updates)
+        learn = (b.size >= c.learning_starts) & active(new.log)
+        params = freeze(learn, params, new.params)
+        opt_state = freeze(learn, opt_state, new.opt_state)
+        crossed = (state.step // c.target_update) != (new.step // c.target_update)
+        target = freeze(crossed & active(new.log), params, new.target)
+        return new._replace(params=params, target=target, opt_state=opt_state, key=key)

@@ -1,0 +1,66 @@
+"""The uniformly random policy: a reference learner that never learns."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+
+from gridnav.env import GridNavEnv, auto_reset
+from gridnav.episodes import EpisodeLog, empty_log, record_step
+
+
+@dataclass(frozen=True)
+class RandomConfig:
+    """The random policy has no settings."""
+
+
+class RandomState(NamedTuple):
+    """State of one experiment."""
+
+    env_state: object
+    obs: jax.Array
+    log: EpisodeLog
+    key: jax.Array
+
+
+class RandomPolicy:
+    """Uniform actions; one env step per iteration."""
+
+    name = "random"
+    steps_per_iteration = 1
+
+    def __init__(self, env: GridNavEnv, config: RandomConfig | None = None):
+        self.env = env
+        self.config = config or RandomConfig()
+
+    def flops_per_iteration(self) -> int:
+        """No network: zero FLOPs."""
+        return 0
+
+    def init(self, key, env_params, num_episodes: int) -> RandomState:
+        """First episode started, nothing recorded."""
+        k_reset, key = jax.random.split(key)
+        obs, env_state = self.env.reset(k_reset, env_params)
+        return RandomState(env_state, obs, empty_log(num_episodes), key)
+
+    def greedy_action(self, state, obs, env_state, key):
+        """A uniform action (the random policy has nothing greedy to follow)."""
+        return jax.random.randint(key, (), 0, self.env.num_actions)
+
+    def policy_params(self, state):
+        """Nothing to save."""
+        return {}
+
+    def iterate(self, state: RandomState, env_params) -> RandomState:
+        """One uniformly random step."""
+        key, k_act, k_env, k_reset = jax.random.split(state.key, 4)
+        action = jax.random.randint(k_act, (), 0, self.env.num_actions)
+        obs, env_state, reward, term, trunc, info = self.env.step(
+            k_env, state.env_state, action, env_params
+        )
+        done = term | trunc
+        log = record_step(state.log, reward, info["collided"], info["reached_goal"], done)
+        obs, env_state = auto_reset(self.env, k_reset, env_params, obs, env_state, done)
+        return RandomState(env_state, obs, log, key)

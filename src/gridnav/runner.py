@@ -1,0 +1,160 @@
+"""Host-side driver: N independent experiments of one learner, advanced together in compiled chunks.
+
+Every learner is a pure ``init(key, env_params, M)`` / ``iterate(state, env_params)`` pair for one
+experiment. The runner vmaps both over experiments (independent keys from ``fold_in(key(seed), i)``),
+scans ``iterate`` for a chunk of iterations inside one ``jit``, and loops on the host until every
+experiment has finished its M episodes. After training it rolls out each greedy policy once.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gridnav.episodes import active
+
+
+def experiment_keys(seed: int, experiments: int):
+    """key[N]: experiment i gets ``fold_in(key(seed), i)``, independent of N."""
+    base = jax.random.key(seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(experiments))
+
+
+@dataclass
+class TrainResult:
+    """What one learner's batched run produced (host NumPy arrays, axis 0 = experiment)."""
+
+    algorithm: str
+    returns: np.ndarray  # f32[N, M]
+    lengths: np.ndarray  # i32[N, M]
+    collisions: np.ndarray  # i32[N, M]
+    success: np.ndarray  # bool[N, M]
+    env_steps: np.ndarray  # i32[N], steps taken while active
+    paths: list  # N lists of (x, y), the greedy path of each experiment
+    eval_collisions: np.ndarray  # i32[N], blocked moves during the greedy rollout
+    eval_success: np.ndarray  # bool[N]
+    policy: object  # pytree with a leading N axis (the final parameters)
+    compile_s: float = 0.0
+    run_s: float = 0.0
+    iterations: int = 0
+    flops_per_experiment: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+
+def make_chunk(learner, chunk: int):
+    """jit(vmap(scan(iterate))) over ``chunk`` iterations; compiled once per shape."""
+
+    def run_one(state, env_params):
+        def body(s, _):
+            return learner.iterate(s, env_params), None
+
+        state, _ = jax.lax.scan(body, state, None, length=chunk)
+        return state
+
+    return jax.jit(jax.vmap(run_one, in_axes=(0, None)), donate_argnums=0)
+
+
+def greedy_rollout(learner, state, env_params, key, max_steps: int):
+    """Positions i32[T+1, 2] of the greedy policy from the start, with its collision flags.
+
+    Positions after the goal is reached repeat the goal cell; ``T = max_steps``.
+    """
+    env = learner.env
+    obs, env_state = env.reset(key, env_params)
+
+    def body(carry, k):
+        obs, env_state, done = carry
+        action = learner.greedy_action(state, obs, env_state, k)
+        nobs, nstate, _, term, trunc, info = env.step(k, env_state, action, env_params)
+        nstate = jax.tree.map(lambda n, o: jnp.where(done, o, n), nstate, env_state)
+        nobs = jnp.where(done, obs, nobs)
+        collided = info["collided"] & ~done
+        return (nobs, nstate, done | term), (nstate.pos, collided, done | term)
+
+    keys = jax.random.split(key, max_steps)
+    _, (pos, collided, reached) = jax.lax.scan(body, (obs, env_state, jnp.array(False)), keys)
+    pos = jnp.concatenate([env_params.start[None], pos])
+    return pos, collided, reached
+
+
+def train(
+    learner,
+    env_params,
+    experiments: int,
+    episodes: int,
+    seed: int = 0,
+    chunk_steps: int = 2000,
+    progress=None,
+    max_iterations: int | None = None,
+):
+    """Run ``experiments`` independent experiments of ``episodes`` episodes each.
+
+    ``progress(done_episodes, total_episodes, collisions_so_far)`` is called after every chunk.
+    ``max_iterations`` bounds the loop (a safety net: every learner here always ends episodes
+    through the env's time limit, so the loop terminates on its own).
+    """
+    keys = experiment_keys(seed, experiments)
+    chunk = max(1, chunk_steps // learner.steps_per_iteration)
+    t0 = time.perf_counter()
+    init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, None)), static_argnums=2)
+    state = init(keys, env_params, episodes)
+    advance = make_chunk(learner, chunk)
+    compiled = advance.lower(state, env_params).compile()
+    compile_s = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    iterations = 0
+    total = experiments * episodes
+    while True:
+        state = compiled(state, env_params)
+        iterations += chunk
+        log = state.log
+        count = np.asarray(log.count)
+        if progress is not None:
+            progress(int(count.sum()), total, int(np.asarray(log.collisions).sum()))
+        if not np.asarray(active(log)).any():
+            break
+        if max_iterations is not None and iterations >= max_iterations:
+            raise RuntimeError(
+                f"max_iterations: {learner.name} still had unfinished experiments after "
+                f"{iterations} iterations"
+            )
+    jax.block_until_ready(state)
+    run_s = time.perf_counter() - t1
+
+    max_steps = int(env_params.max_steps)
+    eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, 1_000_003))(keys)
+    rollout = jax.jit(jax.vmap(lambda s, k: greedy_rollout(learner, s, env_params, k, max_steps)))
+    pos, collided, reached = (np.asarray(a) for a in rollout(state, eval_keys))
+    paths = [trim_path(pos[i], reached[i]) for i in range(experiments)]
+    eval_collisions = np.array(
+        [collided[i, : len(paths[i]) - 1].sum() for i in range(experiments)], np.int32
+    )
+    log = jax.tree.map(np.asarray, state.log)
+    return TrainResult(
+        algorithm=learner.name,
+        returns=log.returns,
+        lengths=log.lengths,
+        collisions=log.collisions,
+        success=log.success,
+        env_steps=log.steps,
+        paths=paths,
+        eval_collisions=eval_collisions,
+        eval_success=reached.any(axis=1),
+        policy=jax.tree.map(np.asarray, learner.policy_params(state)),
+        compile_s=compile_s,
+        run_s=run_s,
+        iterations=iterations,
+        flops_per_experiment=float(learner.flops_per_iteration()) * iterations,
+    )
+
+
+def trim_path(pos: np.ndarray, reached: np.ndarray) -> list:
+    """The cells visited up to and including the step that reached the goal (or all of them)."""
+    hit = np.flatnonzero(reached)
+    end = hit[0] + 2 if hit.size else len(pos)
+    return [(int(x), int(y)) for x, y in pos[:end]]

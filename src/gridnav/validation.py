@@ -1,0 +1,67 @@
+"""Boundary checks shared by every config: each raises ValueError naming field, value and rule."""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+
+
+def positive_int(name: str, value, maximum: int | None = None) -> int:
+    """``value`` as an int >= 1 (and <= maximum)."""
+    rule = "an integer >= 1" + (f" and <= {maximum}" if maximum is not None else "")
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{name}: got {value!r}, allowed {rule}")
+    if value < 1 or (maximum is not None and value > maximum):
+        raise ValueError(f"{name}: got {value!r}, allowed {rule}")
+    return value
+
+
+def nonnegative_int(name: str, value) -> int:
+    """``value`` as an int >= 0."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"{name}: got {value!r}, allowed an integer >= 0")
+    return value
+
+
+def finite(name: str, value, low=None, high=None, low_open=False, high_open=False) -> float:
+    """``value`` as a finite float inside the given (open or closed) bounds."""
+    lo = "(" if low_open else "["
+    hi = ")" if high_open else "]"
+    rule = "a finite number"
+    if low is not None or high is not None:
+        rule += f" in {lo}{'-inf' if low is None else low}, {'inf' if high is None else high}{hi}"
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{name}: got {value!r}, allowed {rule}")
+    v = float(value)
+    bad = not math.isfinite(v)
+    if low is not None:
+        bad |= v <= low if low_open else v < low
+    if high is not None:
+        bad |= v >= high if high_open else v > high
+    if bad:
+        raise ValueError(f"{name}: got {value!r}, allowed {rule}")
+    return v
+
+
+def choice(name: str, value, allowed) -> str:
+    """``value`` if it is one of ``allowed``, else an error suggesting the nearest name."""
+    if value in allowed:
+        return value
+    near = difflib.get_close_matches(str(value), [str(a) for a in allowed], n=1)
+    hint = f" (did you mean {near[0]!r}?)" if near else ""
+    raise ValueError(f"{name}: got {value!r}, allowed one of {', '.join(map(str, allowed))}{hint}")
+
+
+def from_dict(cls, data: dict, where: str = ""):
+    """Build the dataclass ``cls`` from ``data``, refusing unknown keys with a suggestion."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{where or cls.__name__}: got {data!r}, allowed a table of settings")
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in data:
+        if key not in names:
+            near = difflib.get_close_matches(key, names, n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            prefix = f"{where}." if where else ""
+            raise ValueError(f"{prefix}{key}: unknown setting{hint}; allowed {', '.join(names)}")
+    return cls(**data)
