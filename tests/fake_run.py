@@ -19,6 +19,7 @@ import pyarrow.parquet as pq
 
 from gridnav.mapfiles import format_ascii, parse_ascii
 from gridnav.maps import neighbours, paper_map
+from gridnav.metrics import path_metrics
 
 SMALL_MAP = """\
 ....G
@@ -78,25 +79,21 @@ def fewest_turns_path(grid_map):
     raise AssertionError("unreachable goal")
 
 
-def path_shape(path):
-    """(turns, reversals, total absolute heading change in radians) of a path."""
-    headings = [math.atan2(b[1] - a[1], b[0] - a[0]) for a, b in zip(path, path[1:], strict=False)]
-    turns = reversals = 0
-    total = 0.0
-    for h0, h1 in zip(headings, headings[1:], strict=False):
-        d = abs((h1 - h0 + math.pi) % (2 * math.pi) - math.pi)
-        if d > 1e-9:
-            turns += 1
-            total += d
-        if abs(d - math.pi) < 1e-9:
-            reversals += 1
-    return turns, reversals, total
-
-
 def write_fake_run(
-    run_dir, *, experiments: int = 3, episodes: int = 20, grid: str = "paper", seed: int = 0
+    run_dir,
+    *,
+    experiments: int = 3,
+    episodes: int = 20,
+    grid: str = "paper",
+    seed: int = 0,
+    learners=LEARNERS,
+    planners: bool = True,
 ) -> Path:
-    """Write a complete synthetic run folder into ``run_dir`` (created) and return it."""
+    """Write a complete synthetic run folder into ``run_dir`` (created) and return it.
+
+    ``grid`` is "paper" (the 10x10 paper map) or "small" (a 5x5 map); ``learners`` picks which
+    of the four learners appear and ``planners`` whether A* and fewest-turns rows are written.
+    """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -135,28 +132,31 @@ def write_fake_run(
     paths = {}
 
     def add_eval(algo, exp, path, train_collisions, first_success):
-        ok = path[-1] == grid_map.goal
-        moves = len(path) - 1
-        turns, reversals, heading = path_shape(path)
-        row = dict(
+        shape = path_metrics(path, grid_map.goal, optimal)
+        row = {
+            k: shape[k]
+            for k in (
+                "success",
+                "path_length",
+                "optimal_length",
+                "length_ratio",
+                "spl",
+                "turns",
+                "reversals",
+                "heading_change",
+            )
+        }
+        row.update(
             algorithm=algo,
             experiment=exp,
-            success=ok,
-            path_length=moves,
-            optimal_length=optimal,
-            length_ratio=moves / optimal if ok else math.nan,
-            spl=optimal / max(moves, optimal) if ok else 0.0,
-            turns=turns,
-            reversals=reversals,
-            heading_change=heading,
-            collisions=0 if ok else int(rng.integers(0, 5)),
+            collisions=0 if shape["success"] else int(rng.integers(0, 5)),
             train_collisions=train_collisions,
             first_success_episode=first_success,
         )
         for k, v in row.items():
             ev_rows[k].append(v)
 
-    for algo in LEARNERS:
+    for algo in learners:
         c0, decay, floor, speed, weights = PROFILES[algo]
         paths[algo] = []
         for exp in range(experiments):
@@ -182,7 +182,7 @@ def write_fake_run(
             path = [shortest, smooth, detour, failure][choice]
             paths[algo].append([list(c) for c in path])
             add_eval(algo, exp, path, int(collisions.sum()), first)
-    for algo, path in (("astar", shortest), ("fewest_turns", smooth)):
+    for algo, path in (("astar", shortest), ("fewest_turns", smooth)) if planners else ():
         paths[algo] = [[list(c) for c in path]]
         add_eval(algo, 0, path, 0, -1)
 
@@ -240,8 +240,8 @@ def write_fake_run(
         "python": "3.11.2",
         "packages": {"jax": "0.4.35", "numpy": "2.1.0", "optax": "0.2.3"},
         "machine": {"platform": "Linux-x86_64", "cpu_count": 2},
-        "seeds": {a: [seed * 1000 + i for i in range(experiments)] for a in LEARNERS},
-        "timings": {a: {"compile_s": 1.5, "run_s": 4.25} for a in LEARNERS},
+        "seeds": {a: [seed * 1000 + i for i in range(experiments)] for a in learners},
+        "timings": {a: {"compile_s": 1.5, "run_s": 4.25} for a in learners},
         "wall_s": 25.0,
     }
     (run_dir / "config.json").write_text(json.dumps(config, indent=2), encoding="utf-8")

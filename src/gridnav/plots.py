@@ -105,6 +105,7 @@ def _save(fig, out_dir: Path, name: str) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     png, svg = out_dir / f"{name}.png", out_dir / f"{name}.svg"
     fig.savefig(png, dpi=DPI, metadata={"Software": None})
+    fig.set_layout_engine("none")  # keep the layout just computed: the SVG reuses it
     fig.savefig(svg, metadata={"Date": None, "Creator": None})
     return [png, svg]
 
@@ -139,14 +140,13 @@ def _draw_map(ax, grid_map, *, markers: bool = True, ticks: bool = True) -> None
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(-0.5, h - 0.5)
     ax.set_aspect("equal")
-    ax.set_xticks(np.arange(-0.5, w, 1.0), minor=True)
-    ax.set_yticks(np.arange(-0.5, h, 1.0), minor=True)
     step = max(1, int(np.ceil(max(w, h) / 10)))
     ax.set_xticks(np.arange(0, w, step))
     ax.set_yticks(np.arange(0, h, step))
-    ax.grid(False, which="major")
-    ax.grid(True, which="minor", color="#BBBBBB", linewidth=0.5)
-    ax.tick_params(which="minor", length=0)
+    ax.grid(False)
+    # Cell borders as two line collections (far cheaper than a minor tick per border).
+    ax.vlines(np.arange(0.5, w - 1, 1.0), -0.5, h - 0.5, color="#BBBBBB", lw=0.5, zorder=0.5)
+    ax.hlines(np.arange(0.5, h - 1, 1.0), -0.5, w - 0.5, color="#BBBBBB", lw=0.5, zorder=0.5)
     if not ticks:
         ax.tick_params(labelbottom=False, labelleft=False)
     for side in ("top", "right"):
@@ -277,7 +277,7 @@ def fig2_paths(run: Run, out_dir: Path, summary=None) -> list[Path]:
     cols = min(3, max(1, len(methods)))
     rows = -(-len(methods) // cols)
     fig = _figure(2.9 * cols + 0.3, 2.95 * rows + 0.45)
-    axes = fig.subplots(rows, cols, squeeze=False)
+    axes = fig.subplots(rows, cols, squeeze=False, sharex=True, sharey=True)
     for ax in axes.ravel()[len(methods) :]:
         ax.set_visible(False)
     goal = tuple(run.grid_map.goal)
@@ -335,7 +335,7 @@ def fig2b_visitation(run: Run, out_dir: Path, summary=None) -> list[Path]:
     cols = min(4, len(learners))
     rows = -(-len(learners) // cols)
     fig = _figure(2.55 * cols + 0.9, 2.75 * rows + 0.5)
-    axes = fig.subplots(rows, cols, squeeze=False)
+    axes = fig.subplots(rows, cols, squeeze=False, sharex=True, sharey=True)
     for ax in axes.ravel()[len(learners) :]:
         ax.set_visible(False)
     image = None
@@ -394,6 +394,8 @@ def fig3_collisions(run: Run, out_dir: Path, summary=None) -> list[Path]:
     episodes = 0
     for method in run.learners:
         v = metric_values(run, method, "train_collisions")
+        if v.size == 0:
+            continue
         episodes = max(episodes, run.episode_matrix(method, "collisions").shape[1])
         curves.append(v)
         x = np.arange(1, v.size + 1)

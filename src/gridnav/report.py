@@ -16,6 +16,7 @@ import html
 import json
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -599,14 +600,18 @@ figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
 figcaption { font-size: 0.9rem; color: #333; margin-top: 0.4rem; }
 details { margin: 0.6rem 0; }
 summary { cursor: pointer; color: #0072B2; }
-pre { background: #f5f5f5; padding: 0.7rem; overflow-x: auto; font-size: 0.8rem; }
+pre { background: #f5f5f5; padding: 0.7rem; overflow-x: auto; font-size: 0.8rem;
+  white-space: pre-wrap; overflow-wrap: anywhere; }
 li { margin: 0.35rem 0; }
 """
 
 
+_NUMBER = re.compile(r"(n/a|-|[<>=]? ?-?\d[\d.]*%?( \[-?[\d.]+, -?[\d.]+\])?)")
+
+
 def _is_number(text: str) -> bool:
-    t = text.strip().lstrip("<=> ")
-    return bool(t) and (t[0].isdigit() or (t[0] == "-" and t[1:2].isdigit()) or t == "n/a")
+    """True for a table cell that is a number, ``n/a``, ``-`` or ``point [lo, hi]``."""
+    return _NUMBER.fullmatch(text.strip()) is not None
 
 
 def render_html(blocks, figure_dir: Path, title: str) -> str:

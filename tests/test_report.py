@@ -1,0 +1,226 @@
+"""The report: every file, a self-contained HTML page, determinism and no partial output."""
+
+from __future__ import annotations
+
+import base64
+import shutil
+from datetime import UTC, datetime
+from html.parser import HTMLParser
+
+import pytest
+from fake_run import write_fake_run
+
+from gridnav import plots, report, stats
+
+T1 = datetime(2024, 1, 2, 3, 4, 5, tzinfo=UTC)
+T2 = datetime(2025, 6, 7, 8, 9, 10, tzinfo=UTC)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    run_dir = write_fake_run(tmp_path_factory.mktemp("run") / "run", experiments=3, episodes=20)
+    html_path = report.build_report(run_dir, now=T1)
+    return run_dir, html_path
+
+
+class _Collector(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.tags = []
+        self.attrs = []
+        self.text = []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append(tag)
+        self.attrs += [(tag, k, v or "") for k, v in attrs]
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+
+def _listing(path):
+    return sorted(str(p.relative_to(path)) for p in path.rglob("*"))
+
+
+def test_every_file_is_written(built):
+    run_dir, html_path = built
+    assert html_path == run_dir / "report.html"
+    for name in report.REPORT_FILES:
+        assert (run_dir / name).stat().st_size > 0, name
+    for name in plots.FIGURES:
+        png = (run_dir / "figures" / f"{name}.png").read_bytes()
+        svg = (run_dir / "figures" / f"{name}.svg").read_text()
+        assert png.startswith(b"\x89PNG"), name
+        assert "<svg" in svg and "Date" not in svg, name
+    assert not [p for p in run_dir.iterdir() if p.name.startswith(".report-")]
+
+
+def test_html_parses_embeds_every_figure_and_has_no_external_url(built):
+    run_dir, html_path = built
+    text = html_path.read_text(encoding="utf-8")
+    parser = _Collector()
+    parser.feed(text)
+    parser.close()
+    assert "script" not in parser.tags and "link" not in parser.tags
+    srcs = [v for tag, k, v in parser.attrs if k == "src"]
+    hrefs = [v for tag, k, v in parser.attrs if k == "href"]
+    assert len(srcs) == len(plots.FIGURES)
+    prefix = "data:image/png;base64,"
+    assert all(s.startswith(prefix) for s in srcs)
+    embedded = {base64.b64decode(s[len(prefix) :]) for s in srcs}
+    for name in plots.FIGURES:
+        assert (run_dir / "figures" / f"{name}.png").read_bytes() in embedded, name
+    assert not [h for h in hrefs if "http" in h or "//" in h]
+    # Outside the embedded images, no URL at all.
+    stripped = text
+    for s in srcs:
+        stripped = stripped.replace(s, "")
+    assert "http" not in stripped and "url(" not in stripped
+
+
+def test_report_states_findings_from_the_data(built):
+    run_dir, _ = built
+    md = (run_dir / "report.md").read_text(encoding="utf-8")
+    rows = stats.read_summary_csv(run_dir / "summary.csv")
+    by = {(r["method"], r["metric"]): r for r in rows}
+    learners = ["dqn", "ppo", "qlearning", "random"]
+    best = min(learners, key=lambda m: by[(m, "train_collisions")]["mean"])
+    sentence = f"{stats.method_label(best)} collided least in training: " + report.fmt_ci(
+        by[(best, "train_collisions")]
+    )
+    assert sentence in md
+    for name in plots.FIGURES:
+        assert f"figures/{name}.png" in md
+        assert f"**Figure {report.figure_number(name)}.**" in md
+    assert "0123456789abcdef" in md  # git revision from the manifest
+    assert "## Reading the results" in md and "DQN vs PPO" in md
+
+
+def test_summary_table_text(built):
+    run_dir, _ = built
+    text = report.format_summary_table(run_dir)
+    lines = text.splitlines()
+    assert lines[0].startswith("method") and "train collisions" in lines[0]
+    for label in ("DQN", "PPO", "Q-learning", "Random", "A*", "Fewest turns"):
+        assert any(line.startswith(label) for line in lines), label
+    rows = stats.read_summary_csv(run_dir / "summary.csv")
+    assert report.format_summary_table(rows) == text
+
+
+def test_rebuild_is_identical_apart_from_timestamp(built, tmp_path):
+    run_dir, _ = built
+    copy = tmp_path / "copy"
+    shutil.copytree(run_dir, copy)
+    before = {p: (copy / p).read_bytes() for p in ("summary.csv", "comparisons.csv")}
+    figures = {n: (copy / "figures" / f"{n}.png").read_bytes() for n in plots.FIGURES}
+    md1 = (copy / "report.md").read_text().splitlines()
+    html1 = (copy / "report.html").read_text().splitlines()
+    report.build_report(copy, now=T2)
+    for p, data in before.items():
+        assert (copy / p).read_bytes() == data, p
+    for n, data in figures.items():
+        assert (copy / "figures" / f"{n}.png").read_bytes() == data, n
+    md2 = (copy / "report.md").read_text().splitlines()
+    html2 = (copy / "report.html").read_text().splitlines()
+    for a, b in ((md1, md2), (html1, html2)):
+        assert len(a) == len(b)
+        diff = [(x, y) for x, y in zip(a, b, strict=True) if x != y]
+        assert len(diff) == 1
+        assert T1.isoformat() in diff[0][0] and T2.isoformat() in diff[0][1]
+
+
+# --- bad input ------------------------------------------------------------------------------------
+
+
+def test_missing_folder(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        report.build_report(tmp_path / "missing")
+    assert not (tmp_path / "missing").exists()
+
+
+def test_folder_without_results_is_left_alone(tmp_path):
+    (tmp_path / "config.json").write_text("{}")
+    with pytest.raises(ValueError, match="no results"):
+        report.build_report(tmp_path)
+    assert _listing(tmp_path) == ["config.json"]
+
+
+@pytest.mark.parametrize("name", ["episodes.parquet", "manifest.json", "map.txt"])
+def test_corrupt_or_missing_file_leaves_no_partial_report(tmp_path, name):
+    d = write_fake_run(tmp_path / "run", experiments=2, episodes=5)
+    (d / name).write_bytes(b"\x00garbage")
+    before = _listing(d)
+    with pytest.raises(ValueError) as e:
+        report.build_report(d)
+    assert name in str(e.value) and "\n" not in str(e.value)
+    assert _listing(d) == before
+
+
+def test_failure_while_drawing_leaves_the_old_report_untouched(built, tmp_path, monkeypatch):
+    run_dir, _ = built
+    copy = tmp_path / "copy"
+    shutil.copytree(run_dir, copy)
+    before = {p: (copy / p).read_bytes() for p in _listing(copy) if (copy / p).is_file()}
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("drawing failed")
+
+    monkeypatch.setitem(plots._DRAWERS, "fig2_paths", broken)
+    with pytest.raises(RuntimeError, match="drawing failed"):
+        report.build_report(copy, now=T2)
+    after = {p: (copy / p).read_bytes() for p in _listing(copy) if (copy / p).is_file()}
+    assert after == before
+
+
+def test_main_prints_the_table_and_fails_cleanly(built, tmp_path, capsys):
+    run_dir, _ = built
+    copy = tmp_path / "copy"
+    shutil.copytree(run_dir, copy)
+    assert report.main([str(copy)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("method") and "report.html" in out
+    assert report.main([str(tmp_path / "missing")]) == 1
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_small_map_figures(tmp_path):
+    import matplotlib
+
+    d = write_fake_run(tmp_path / "small", experiments=3, episodes=10, grid="small")
+    run = stats.load_run(d)
+    assert (run.grid_map.width, run.grid_map.height) == (5, 5)
+    with matplotlib.rc_context(plots.STYLE):
+        for draw in (plots.fig1_environment, plots.fig2_paths, plots.fig2b_visitation):
+            png, svg = draw(run, tmp_path / "figs")
+            assert png.read_bytes().startswith(b"\x89PNG") and svg.stat().st_size > 0
+
+
+def test_most_common_path_and_visitation():
+    a, b = [[0, 0], [1, 0]], [[0, 0], [0, 1]]
+    assert plots.most_common_path([a, b, b]) == (b, 2)
+    assert plots.most_common_path([a, b]) == (a, 1)  # a tie goes to the earliest
+    share = plots.visitation([a, b, [[0, 0], [1, 0], [0, 0]]], width=2, height=2)
+    # [y, x]: (0, 0) on every path, (1, 0) on two of three, (0, 1) on one.
+    assert share[0, 0] == 1.0 and share[0, 1] == pytest.approx(2 / 3)
+    assert share[1, 0] == pytest.approx(1 / 3) and share[1, 1] == 0.0
+
+
+def test_single_learner_without_planners(tmp_path):
+    d = write_fake_run(
+        tmp_path / "one", experiments=2, episodes=8, learners=("dqn",), planners=False
+    )
+    report.build_report(d, now=T1)
+    md = (d / "report.md").read_text(encoding="utf-8")
+    assert "(no other learner to compare with)" in md
+    assert all((d / "figures" / f"{n}.png").is_file() for n in plots.FIGURES)
+    assert "fewest-turns optimum" not in md
+
+
+def test_formatting_helpers():
+    assert report.fmt_p(0.0004) == "p < 0.001"
+    assert report.fmt_p(0.0342) == "p = 0.034"
+    row = {"metric": "success", "n": 3, "mean": 0.5, "mean_lo": 0.25, "mean_hi": 0.75}
+    assert report.fmt_ci(row) == "50% [25, 75]"
+    row = {"metric": "train_collisions", "n": 3, "mean": 242.4, "mean_lo": 239.0, "mean_hi": 245.6}
+    assert report.fmt_ci(row) == "242 [239, 246]"
+    assert report.figure_number("fig2b_visitation") == "2b"
