@@ -112,14 +112,18 @@ def test_rebuild_is_identical_apart_from_timestamp(built, tmp_path):
     copy = tmp_path / "copy"
     shutil.copytree(run_dir, copy)
     before = {p: (copy / p).read_bytes() for p in ("summary.csv", "comparisons.csv")}
-    figures = {n: (copy / "figures" / f"{n}.png").read_bytes() for n in plots.FIGURES}
+    figures = {
+        f"{n}.{ext}": (copy / "figures" / f"{n}.{ext}").read_bytes()
+        for n in plots.FIGURES
+        for ext in ("png", "svg")
+    }
     md1 = (copy / "report.md").read_text().splitlines()
     html1 = (copy / "report.html").read_text().splitlines()
     report.build_report(copy, now=T2)
     for p, data in before.items():
         assert (copy / p).read_bytes() == data, p
     for n, data in figures.items():
-        assert (copy / "figures" / f"{n}.png").read_bytes() == data, n
+        assert (copy / "figures" / n).read_bytes() == data, n
     md2 = (copy / "report.md").read_text().splitlines()
     html2 = (copy / "report.html").read_text().splitlines()
     for a, b in ((md1, md2), (html1, html2)):
@@ -213,7 +217,7 @@ def test_single_learner_without_planners(tmp_path):
     md = (d / "report.md").read_text(encoding="utf-8")
     assert "(no other learner to compare with)" in md
     assert all((d / "figures" / f"{n}.png").is_file() for n in plots.FIGURES)
-    assert "fewest-turns optimum" not in md
+    assert "fewest-turns optimum" not in md and "The planners" not in md
 
 
 def test_formatting_helpers():

@@ -74,7 +74,7 @@ _PHRASES = {
     "first_success_episode": ("first reached the goal earliest", "(first successful episode)"),
     "success": ("succeeded most often", "of greedy paths reached the goal"),
     "spl": ("scored the highest SPL", "SPL"),
-    "length_ratio": ("took the shortest successful paths", "x the shortest length"),
+    "length_ratio": ("took the shortest successful paths", "× the shortest length"),
     "path_length": ("took the shortest successful paths", "moves"),
     "turns": ("made the fewest turns", "turns per successful path"),
     "reversals": ("reversed least", "reversals per successful path"),
@@ -174,9 +174,12 @@ class _Facts:
         if not ranked:
             return f"No method has values for {metric}."
         best = ranked[0]
-        head = f"{method_label(best)} {verb}: {self.ci(best, metric)} {unit}"
         if len(ranked) == 1:
-            return head + " (no other learner to compare with)."
+            return (
+                f"{method_label(best)}, {METRIC_BY_NAME[metric].label}: "
+                f"{self.ci(best, metric)} {unit} (no other learner to compare with)."
+            )
+        head = f"{method_label(best)} {verb}: {self.ci(best, metric)} {unit}"
         second = ranked[1]
         p, prob = self.comparison(metric, best, second)
         rest = "".join(f", {method_label(m)} {self.ci(m, metric)}" for m in ranked[2:])
@@ -471,15 +474,18 @@ def _document(run: Run, summary, comparisons, stamp: str) -> list[tuple]:
     if len(pair) == 2:
         items.insert(0, facts.pair_reading(*pair, reading))
     n_tests = sum(1 for r in comparisons if math.isfinite(r["p_value"]))
-    items.append(
-        f"The p-values are two-sided Mann-Whitney U tests between experiments, {n_tests} in all "
-        "and not corrected for multiple comparisons; P(A better than B) counts ties as half."
-    )
-    items.append(
-        "The planners see the whole map and are references, not competitors: A* gives the "
-        "optimal length (ratio 1 by construction) and the fewest-turns planner the smoothest "
-        "shortest path."
-    )
+    if n_tests:
+        items.append(
+            f"The p-values are two-sided Mann-Whitney U tests between experiments, {n_tests} in "
+            "all and not corrected for multiple comparisons; P(A better than B) counts ties as "
+            "half."
+        )
+    if planners:
+        items.append(
+            f"The planners ({planners}) see the whole map and are references, not competitors: "
+            "A* gives the optimal length (ratio 1 by construction) and the fewest-turns planner "
+            "the smoothest shortest path."
+        )
     blocks.append(("list", items))
 
     # FULL TABLES

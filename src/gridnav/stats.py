@@ -485,9 +485,9 @@ def summarise(run_dir, seed: int = 0, n_resamples: int = DEFAULT_RESAMPLES) -> l
     rows = []
     for method in run.methods:
         for m in METRICS:
-            values = metric_values(run, method, m.name)
             if m.training and method not in run.learners:
                 continue
+            values = metric_values(run, method, m.name)
             d = describe(values, seed=seed, n_resamples=n_resamples)
             rows.append({"method": method, "metric": m.name, **d.as_dict()})
     return rows
