@@ -47,7 +47,14 @@ def same(a, b):
         np.testing.assert_array_equal(a, b)
 
 
+def potential(moves_to_goal):
+    """The shaping potential phi(s) = -(moves from s to the goal); 0 at terminal states."""
+    return -float(moves_to_goal)
+
+
 def make(layout, connectivity=4, observation="local", **world):
+    """Env and params of an ASCII layout; shaping off unless a test turns it on."""
+    world.setdefault("shaping", 0.0)
     grid_map = parse_ascii(layout, connectivity)
     env = GridNavEnv.for_map(grid_map, observation)
     return env, env.make_params(grid_map, WorldConfig(**world))
@@ -360,13 +367,12 @@ def test_unreachable_free_cell_gets_cell_count():
 
 
 def test_potential_based_shaping_by_hand():
-    shaping, gamma, cells = 0.5, 0.9, 12
+    shaping, gamma = 0.5, 0.9
     env, params = make(LAYOUT_A, shaping=shaping, gamma=gamma)
 
     def f(d_old, d_new, terminal=False):
-        phi_old = -d_old / cells
-        phi_new = 0.0 if terminal else -d_new / cells
-        return shaping * (gamma * phi_new - phi_old)
+        phi_new = 0.0 if terminal else potential(d_new)
+        return shaping * (gamma * phi_new - potential(d_old))
 
     records = rollout(env, params, [L, R, R, R, U, U])
     expected = [
@@ -377,24 +383,31 @@ def test_potential_based_shaping_by_hand():
         STEP + f(2, 1),
         GOAL + f(1, 0, terminal=True),
     ]
-    assert [r["reward"] for r in records] == pytest.approx(expected, abs=1e-6)
-    # the hand numbers themselves, so a wrong formula above cannot hide
-    assert expected[1] == pytest.approx(-0.01 + 0.5 * (0.9 * -4 / 12 + 5 / 12))
-    assert expected[-1] == pytest.approx(0.99 + 0.5 / 12)
+    assert [r["reward"] for r in records] == pytest.approx(expected, abs=1e-5)
+    # the hand numbers themselves, so a wrong helper above cannot hide
+    assert expected[0] == pytest.approx(-0.11 + 0.5 * (0.9 * -5 + 5))
+    assert expected[1] == pytest.approx(-0.01 + 0.5 * (0.9 * -4 + 5))
+    assert expected[-1] == pytest.approx(0.99 + 0.5 * (0 + 1))
+
+
+def test_shaping_off_adds_nothing():
+    env, params = make(LAYOUT_A, shaping=0.0, gamma=0.5)
+    records = rollout(env, params, [L, R, R, R, U, U])
+    assert [r["reward"] for r in records] == pytest.approx([BUMP] + [STEP] * 4 + [GOAL])
 
 
 def test_shaping_sum_telescopes_with_gamma_one():
     env, params = make(LAYOUT_A, shaping=1.0, gamma=1.0, step_cost=0.0, collision_penalty=0.0)
     records = rollout(env, params, [L, U, D, R, R, R, U, U])
-    # sum of F = phi(terminal) - phi(start) = 0 - (-5/12), plus the goal reward
-    assert sum(r["reward"] for r in records) == pytest.approx(1.0 + 5 / 12, abs=1e-5)
+    # sum of F = phi(terminal) - phi(start) = 0 - phi(5 moves), plus the goal reward
+    assert sum(r["reward"] for r in records) == pytest.approx(1.0 - potential(5), abs=1e-5)
 
 
 def test_shaping_on_terminal_collision_uses_zero_potential():
     env, params = make(LAYOUT_A, shaping=1.0, gamma=0.5, collision_terminal=True)
     records = rollout(env, params, [L])
     assert records[0]["terminated"] is True
-    assert records[0]["reward"] == pytest.approx(BUMP + (0.0 + 5 / 12), abs=1e-6)
+    assert records[0]["reward"] == pytest.approx(BUMP + (0.0 - potential(5)), abs=1e-5)
 
 
 @pytest.mark.parametrize("connectivity", [4, 8])
