@@ -1,2 +1,250 @@
-def main():
+"""The command line: ``gridnav reproduce | train | report | map``.
+
+Every error is one line on stderr and exit status 2 (``--debug`` shows the traceback).
+Config fields are exposed as options generated from the dataclasses, with their docstrings as
+help, e.g. ``--dqn.lr 0.001`` or ``--world.shaping 0``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import sys
+import textwrap
+from pathlib import Path
+
+from gridnav.learners import LEARNERS, METHODS
+
+
+def _field_docs(cls) -> dict:
+    """The docstring written under each field of a dataclass."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):
+        return {}
+    body = tree.body[0].body
+    docs = {}
+    for a, b in zip(body, body[1:], strict=False):
+        if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name):
+            if isinstance(b, ast.Expr) and isinstance(getattr(b, "value", None), ast.Constant):
+                docs[a.target.id] = " ".join(str(b.value.value).split())
+    return docs
+
+
+def _parse_value(text: str, default):
+    if isinstance(default, bool):
+        low = text.lower()
+        if low in ("true", "1", "yes"):
+            return True
+        if low in ("false", "0", "no"):
+            return False
+        return text
+    if isinstance(default, tuple):
+        try:
+            return tuple(int(x) for x in text.replace("(", "").replace(")", "").split(",") if x)
+        except ValueError:
+            return text
+    if isinstance(default, int) or default is None:
+        try:
+            return int(text)
+        except ValueError:
+            pass
+    if isinstance(default, float | int) or default is None:
+        try:
+            return float(text)
+        except ValueError:
+            return text
+    return text
+
+
+def _add_config_options(parser, prefix: str, cls):
+    group = parser.add_argument_group(f"{prefix} settings")
+    docs = _field_docs(cls)
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else None
+        group.add_argument(
+            f"--{prefix}.{f.name}",
+            dest=f"{prefix}.{f.name}",
+            metavar="V",
+            default=None,
+            help=f"{docs.get(f.name, '')} (default: {default})",
+        )
+
+
+def _overrides(args, prefix: str, cls) -> dict:
+    out = {}
+    for f in dataclasses.fields(cls):
+        raw = getattr(args, f"{prefix}.{f.name}", None)
+        if raw is not None:
+            default = f.default if f.default is not dataclasses.MISSING else None
+            out[f.name] = _parse_value(raw, default)
+    return out
+
+
+def _add_study_options(p, algos_default: str):
+    from gridnav.env import WorldConfig
+    from gridnav.learners import learner_classes
+
+    p.add_argument(
+        "--map",
+        default="paper",
+        help="paper, a bundled map, random:SEED[:WxH], an ASCII .txt or a ROS .yaml",
+    )
+    p.add_argument("--experiments", type=int, default=100, help="independent experiments (N)")
+    p.add_argument("--episodes", type=int, default=500, help="episodes per experiment (M)")
+    p.add_argument("--seed", type=int, default=0, help="base seed")
+    p.add_argument("--connectivity", type=int, default=4, help="4 or 8")
+    p.add_argument("--observation", default="local", help="local, onehot or grid")
+    p.add_argument("--out", default=None, help="run folder (default runs/<name>)")
+    p.add_argument("--name", default=None, help="run name under runs/")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _add_config_options(p, "world", WorldConfig)
+    for name in LEARNERS:
+        _add_config_options(p, name, learner_classes(name)[1])
+
+
+def _study_config(args, methods):
+    from gridnav.config import ProtocolConfig, StudyConfig
+    from gridnav.env import WorldConfig
+    from gridnav.learners import learner_classes
+    from gridnav.validation import from_dict
+
+    world = from_dict(WorldConfig, _overrides(args, "world", WorldConfig), "world")
+    algos = {}
+    for name in LEARNERS:
+        cls = learner_classes(name)[1]
+        algos[name] = from_dict(cls, _overrides(args, name, cls), name)
+    return StudyConfig(
+        map=args.map,
+        connectivity=args.connectivity,
+        observation=args.observation,
+        methods=tuple(methods),
+        world=world,
+        protocol=ProtocolConfig(args.experiments, args.episodes, args.seed),
+        algos=algos,
+    )
+
+
+def _out_dir(args, default_name: str) -> Path:
+    if args.out:
+        return Path(args.out)
+    return Path("runs") / (args.name or default_name)
+
+
+def _cmd_reproduce(args):
+    from gridnav.report import build_report, format_summary_table
+    from gridnav.study import run_study
+
+    methods = [m.strip() for m in args.algos.split(",") if m.strip()]
+    config = _study_config(args, methods)
+    out = _out_dir(args, "paper" if args.map == "paper" else Path(args.map).stem)
+    run_study(config, out, progress=not args.no_progress, log=_info)
+    html = build_report(out)
+    print(format_summary_table(out))
+    print(f"report: {html}")
+    print(f"        {out / 'report.md'}")
+
+
+def _cmd_train(args):
+    from gridnav.study import run_study
+
+    config = _study_config(args, [args.algo])
+    out = _out_dir(args, f"{args.algo}-{Path(args.map).stem}")
+    run_study(config, out, progress=not args.no_progress, log=_info)
+    print(f"run folder: {out}")
+
+
+def _cmd_report(args):
+    from gridnav.report import build_report, format_summary_table
+
+    run_dir = Path(args.run_dir)
+    if not run_dir.is_dir():
+        raise ValueError(f"run_dir: {run_dir} is not a folder")
+    html = build_report(run_dir)
+    print(format_summary_table(run_dir))
+    print(f"report: {html}")
+
+
+def _cmd_map(args):
+    from gridnav.mapfiles import format_ascii, load_map
+
+    grid_map = load_map(args.spec, connectivity=args.connectivity)
+    print(format_ascii(grid_map), end="")
+    print(
+        f"{grid_map.width}x{grid_map.height}, {grid_map.num_obstacles} obstacles, "
+        f"start {grid_map.start}, goal {grid_map.goal}, shortest path "
+        f"{grid_map.optimal_length} moves"
+    )
+
+
+def _info(msg):
+    print(msg, file=sys.stderr)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (exposed for tests and docs)."""
+    parser = argparse.ArgumentParser(
+        prog="gridnav", description="Reinforcement-learning robot navigation on grids."
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("reproduce", help="the paper's study: every method, figures, report")
+    _add_study_options(p, ",".join(METHODS))
+    p.add_argument(
+        "--algos",
+        default=",".join(METHODS),
+        help=f"comma-separated methods (default: {','.join(METHODS)})",
+    )
+    p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("train", help="one learner's N x M protocol into a run folder")
+    p.add_argument("--algo", required=True, help=f"one of {', '.join(LEARNERS)}")
+    _add_study_options(p, "")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("report", help="figures, tables and report of a saved run")
+    p.add_argument("run_dir")
+    p.set_defaults(func=_cmd_report)
+
+    p = sub.add_parser("map", help="print a map and its shortest-path length")
+    p.add_argument("spec", nargs="?", default="paper")
+    p.add_argument("--connectivity", type=int, default=4)
+    p.set_defaults(func=_cmd_map)
+    return parser
+
+
+class _Parser(argparse.ArgumentParser):
     pass
+
+
+def main(argv=None) -> int:
+    """Entry point; returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:
+        return int(e.code or 0)
+    try:
+        if getattr(args, "command", None) == "train":
+            from gridnav.validation import choice
+
+            choice("algo", args.algo, LEARNERS)
+        args.func(args)
+    except (ValueError, OSError) as e:
+        if args.debug:
+            raise
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        print(f"gridnav: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("gridnav: interrupted; no results were written", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

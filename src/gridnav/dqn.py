@@ -46,7 +46,7 @@ class DQNConfig:
     """Initial exploration rate."""
     eps_end: float = 0.05
     """Final exploration rate."""
-    eps_decay_steps: int = 3_000
+    eps_decay_steps: int = 1_500
     """Env steps of the linear decay from eps_start to eps_end."""
     loss: str = "mse"
     """`mse` (the paper's squared TD error) or `huber`."""
@@ -56,7 +56,7 @@ class DQNConfig:
     """Dueling head: Q = V + A - mean(A)."""
     max_grad_norm: float = 10.0
     """Global gradient-norm clip (0 = off)."""
-    q_init: float = 1.0
+    q_init: float = 5.0
     """Initial bias of the Q outputs: a value above the true ones is optimistic and drives
     exploration towards untried moves (Sutton & Barto, sec. 2.6)."""
 

@@ -60,9 +60,10 @@ class WorldConfig:
     """Cost paid on every step."""
     collision_penalty: float = 0.1
     """Extra cost of a blocked move (into an obstacle or off the grid)."""
-    shaping: float = 0.0
-    """Weight of potential-based shaping F = gamma*phi(s') - phi(s), phi = -distance/(W*H)."""
-    gamma: float = 0.99
+    shaping: float = 0.2
+    """Weight w of potential-based shaping F = w * (gamma * phi(s') - phi(s)), phi = -(moves to
+    the goal); 0 turns it off. Policy-invariant (Ng et al. 1999); see the README's ablation."""
+    gamma: float = 0.95
     """Discount the shaping is written for (use the learner's gamma)."""
     collision_terminal: bool = False
     """If true a collision ends the episode (terminated)."""
@@ -106,8 +107,10 @@ class GridNavEnv:
     def __post_init__(self):
         for name in ("width", "height"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not (
-                MIN_SIZE <= value <= MAX_SIZE
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int)
+                or not (MIN_SIZE <= value <= MAX_SIZE)
             ):
                 raise ValueError(
                     f"{name}: got {value!r}, allowed an integer in [{MIN_SIZE}, {MAX_SIZE}]"
@@ -200,8 +203,8 @@ class GridNavEnv:
         terminated = reached | (blocked & params.collision_terminal)
         truncated = (t >= params.max_steps) & ~terminated
 
-        phi_old = -params.distance[state.pos[1], state.pos[0]] / (self.width * self.height)
-        phi_new = -params.distance[pos[1], pos[0]] / (self.width * self.height)
+        phi_old = -params.distance[state.pos[1], state.pos[0]]
+        phi_new = -params.distance[pos[1], pos[0]]
         # phi(terminal) = 0 keeps the shaping potential-based (policy-invariant).
         phi_new = jnp.where(terminated, 0.0, phi_new)
         reward = (

@@ -426,12 +426,14 @@ def load_run(run_dir) -> Run:
         raise ValueError(
             f"{path / 'config.json'}: got a {type(config).__name__}, allowed an object"
         )
-    connectivity = (config.get("map") or {}).get("connectivity", 4)
+    map_cfg = config.get("map")
+    if isinstance(map_cfg, dict):  # {"name", "connectivity", ...}
+        connectivity, map_name = map_cfg.get("connectivity", 4), map_cfg.get("name", "map")
+    else:  # StudyConfig: "map" is the spec, connectivity a top-level field
+        connectivity, map_name = config.get("connectivity", 4), Path(str(map_cfg or "map")).stem
     try:
         text = (path / "map.txt").read_text(encoding="utf-8")
-        grid_map = parse_ascii(
-            text, connectivity=connectivity, name=str((config.get("map") or {}).get("name", "map"))
-        )
+        grid_map = parse_ascii(text, connectivity=connectivity, name=str(map_name))
     except (OSError, UnicodeDecodeError, ValueError) as err:
         raise ValueError(f"{path / 'map.txt'}: {_one_line(err)}") from None
     episodes = _read_table(path / "episodes.parquet", EPISODE_COLUMNS)

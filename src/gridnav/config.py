@@ -1,0 +1,151 @@
+"""The study's configuration: what map, what world, which methods, how many experiments.
+
+Every part is a frozen, validated dataclass; ``StudyConfig.to_dict`` is what ``config.json``
+holds and ``StudyConfig.from_dict`` reads it back (unknown keys are refused with a suggestion).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+
+from gridnav import validation as v
+from gridnav.env import OBSERVATION_MODES, WorldConfig
+from gridnav.learners import LEARNERS, METHODS, learner_classes
+
+# Above this estimated training-state size a run is refused (the machine has 24 GiB).
+MAX_STATE_BYTES = 8 * 1024**3
+MAX_EXPERIMENTS = 100_000
+MAX_EPISODES = 1_000_000
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """The paper's protocol: N independent experiments of M episodes each."""
+
+    experiments: int = 100
+    """Independent experiments per learner (N)."""
+    episodes: int = 500
+    """Episodes per experiment (M); an experiment stops learning when its M-th ends."""
+    seed: int = 0
+    """Base seed; experiment i uses fold_in(key(seed), i)."""
+
+    def __post_init__(self):
+        v.positive_int("experiments", self.experiments, MAX_EXPERIMENTS)
+        v.positive_int("episodes", self.episodes, MAX_EPISODES)
+        v.nonnegative_int("seed", self.seed)
+
+
+def _default_algo_configs():
+    return {name: learner_classes(name)[1]() for name in LEARNERS}
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """Everything a run needs; ``config.json`` of a run folder."""
+
+    map: str = "paper"
+    """Map spec: a name (`paper`, a bundled map), `random:SEED[:WxH]`, an ASCII .txt or ROS .yaml."""
+    connectivity: int = 4
+    """4- or 8-connected moves."""
+    observation: str = "local"
+    """Observation encoding: `local`, `onehot` or `grid`."""
+    methods: tuple[str, ...] = METHODS
+    """Learners and planners to run."""
+    world: WorldConfig = field(default_factory=WorldConfig)
+    """Reward and episode settings."""
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+    """Experiments, episodes, seed."""
+    algos: dict = field(default_factory=_default_algo_configs)
+    """Per-learner hyper-parameters, by learner name."""
+
+    def __post_init__(self):
+        if not isinstance(self.map, str) or not self.map:
+            raise ValueError(f"map: got {self.map!r}, allowed a map name or file path")
+        if self.connectivity not in (4, 8) or isinstance(self.connectivity, bool):
+            raise ValueError(f"connectivity: got {self.connectivity!r}, allowed 4 or 8")
+        v.choice("observation", self.observation, OBSERVATION_MODES)
+        methods = tuple(self.methods)
+        if not methods:
+            raise ValueError("methods: got none, allowed one or more of " + ", ".join(METHODS))
+        for m in methods:
+            v.choice("algos", m, METHODS)
+        if len(set(methods)) != len(methods):
+            raise ValueError(f"methods: got {list(methods)}, allowed each method at most once")
+        object.__setattr__(self, "methods", methods)
+        algos = _default_algo_configs()
+        for name, cfg in dict(self.algos).items():
+            v.choice("algos", name, LEARNERS)
+            cls = learner_classes(name)[1]
+            if isinstance(cfg, dict):
+                cfg = v.from_dict(cls, cfg, where=name)
+            if not isinstance(cfg, cls):
+                raise ValueError(f"algos.{name}: got {cfg!r}, allowed a {cls.__name__}")
+            algos[name] = cfg
+        object.__setattr__(self, "algos", algos)
+
+    @property
+    def learners(self) -> tuple[str, ...]:
+        """The methods that are trained."""
+        return tuple(m for m in self.methods if m in LEARNERS)
+
+    @property
+    def planners(self) -> tuple[str, ...]:
+        """The methods that are planned."""
+        return tuple(m for m in self.methods if m not in LEARNERS)
+
+    def to_dict(self) -> dict:
+        """A JSON-ready nested dict (tuples become lists)."""
+        d = dataclasses.asdict(self)
+        d["methods"] = list(self.methods)
+        d["algos"] = {k: dataclasses.asdict(c) for k, c in self.algos.items()}
+        return json.loads(json.dumps(d))
+
+    @classmethod
+    def from_dict(cls, data: dict) -> StudyConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are refused with the nearest valid one."""
+        if not isinstance(data, dict):
+            raise ValueError(f"config: got {type(data).__name__}, allowed a table of settings")
+        data = dict(data)
+        names = [f.name for f in dataclasses.fields(cls)]
+        for key in data:
+            if key not in names:
+                v.from_dict(cls, {key: None})
+        if "world" in data:
+            data["world"] = v.from_dict(WorldConfig, data["world"], "world")
+        if "protocol" in data:
+            data["protocol"] = v.from_dict(ProtocolConfig, data["protocol"], "protocol")
+        if "algos" in data:
+            algos = {}
+            for name, cfg in dict(data["algos"]).items():
+                v.choice("algos", name, LEARNERS)
+                cfg = dict(cfg)
+                if "hidden" in cfg:
+                    cfg["hidden"] = tuple(cfg["hidden"])
+                algos[name] = v.from_dict(learner_classes(name)[1], cfg, name)
+            data["algos"] = algos
+        if "methods" in data:
+            data["methods"] = tuple(data["methods"])
+        return cls(**data)
+
+    def fingerprint(self) -> str:
+        """A short hash of the resolved config: equal configs, equal fingerprints."""
+        text = json.dumps(self.to_dict(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def diff(self, other: StudyConfig) -> list[str]:
+        """Dotted names of the fields that differ from ``other``."""
+
+        def flat(d, prefix=""):
+            out = {}
+            for k, val in d.items():
+                if isinstance(val, dict):
+                    out.update(flat(val, f"{prefix}{k}."))
+                else:
+                    out[f"{prefix}{k}"] = val
+            return out
+
+        a, b = flat(self.to_dict()), flat(other.to_dict())
+        return sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))

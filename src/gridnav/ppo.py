@@ -1,0 +1,279 @@
+"""Proximal Policy Optimization (Schulman et al. 2017), the paper's Eq. 3-4, for one experiment.
+
+One iteration: a rollout of ``n_steps`` env steps that crosses episode boundaries, GAE(lambda)
+advantages, then ``epochs`` passes of ``minibatches`` Adam steps on the clipped surrogate
+``-E[min(rho A, clip(rho, 1 - eps, 1 + eps) A)] + c_v (V - R)^2 / 2 - c_e H[pi]``, with the
+advantages normalised per minibatch and the global gradient norm clipped. Bootstrapping uses
+``1 - terminated``; a time-out cuts the advantage recursion but still bootstraps from V(s'), the
+value of the true next state (kept from before the auto-reset).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from gridnav import validation as v
+from gridnav.env import GridNavEnv, auto_reset
+from gridnav.episodes import EpisodeLog, active, empty_log, freeze, record_step
+from gridnav.networks import count_macs, mlp_apply, mlp_init
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Hyper-parameters of PPO (defaults tuned for the paper's protocol; see the README)."""
+
+    hidden: tuple[int, ...] = (64, 64)
+    """Widths of the hidden layers of the actor and of the critic (separate networks)."""
+    lr: float = 1e-3
+    """Adam learning rate."""
+    gamma: float = 0.95
+    """Discount factor, in (0, 1]."""
+    gae_lambda: float = 0.9
+    """GAE(lambda) trace parameter, in [0, 1]."""
+    n_steps: int = 128
+    """Env steps per rollout."""
+    epochs: int = 4
+    """Passes over each rollout."""
+    minibatches: int = 2
+    """Minibatches per pass (must divide n_steps)."""
+    clip_eps: float = 0.2
+    """Clip threshold epsilon of the surrogate, > 0."""
+    vf_coef: float = 0.5
+    """Weight of the value loss."""
+    ent_coef: float = 0.01
+    """Weight of the entropy bonus."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip (0 = off)."""
+    normalize_advantages: bool = True
+    """Normalise advantages to zero mean, unit variance per minibatch."""
+
+    def __post_init__(self):
+        object.__setattr__(self, "hidden", tuple(self.hidden))
+        if not self.hidden:
+            raise ValueError("hidden: got (), allowed one or more layer widths >= 1")
+        for width in self.hidden:
+            v.positive_int("hidden", width, 4096)
+        v.finite("lr", self.lr, 0, 1, low_open=True)
+        v.finite("gamma", self.gamma, 0, 1, low_open=True)
+        v.finite("gae_lambda", self.gae_lambda, 0, 1)
+        v.positive_int("n_steps", self.n_steps, 1_000_000)
+        v.positive_int("epochs", self.epochs, 1000)
+        v.positive_int("minibatches", self.minibatches)
+        if self.n_steps % self.minibatches:
+            raise ValueError(
+                f"minibatches: got {self.minibatches}, allowed a divisor of n_steps "
+                f"({self.n_steps})"
+            )
+        v.finite("clip_eps", self.clip_eps, 0, low_open=True)
+        v.finite("vf_coef", self.vf_coef, 0)
+        v.finite("ent_coef", self.ent_coef, 0)
+        v.finite("max_grad_norm", self.max_grad_norm, 0)
+        if not isinstance(self.normalize_advantages, bool):
+            raise ValueError(
+                f"normalize_advantages: got {self.normalize_advantages!r}, allowed true or false"
+            )
+
+
+class PPOState(NamedTuple):
+    """Training state of one experiment."""
+
+    params: dict  # {"actor": mlp, "critic": mlp}
+    opt_state: tuple
+    env_state: object
+    obs: jax.Array  # f32[D]
+    log: EpisodeLog
+    key: jax.Array
+
+
+class Rollout(NamedTuple):
+    """One rollout, time-major: every field has leading axis T = n_steps."""
+
+    obs: jax.Array  # f32[T, D]
+    action: jax.Array  # i32[T]
+    logp: jax.Array  # f32[T], log pi_old(a_t | s_t)
+    value: jax.Array  # f32[T], V(s_t)
+    reward: jax.Array  # f32[T]
+    next_value: jax.Array  # f32[T], V(s_{t+1}) of the true next state
+    terminated: jax.Array  # f32[T]
+    done: jax.Array  # f32[T], terminated or truncated
+
+
+def gae(reward, value, next_value, terminated, done, gamma, lam):
+    """GAE(lambda) advantages and returns by a reverse ``lax.scan`` (all f32[T]).
+
+    ``delta_t = r_t + gamma (1 - terminated_t) V(s_{t+1}) - V(s_t)`` and
+    ``A_t = delta_t + gamma lambda (1 - done_t) A_{t+1}``; returns ``A_t + V(s_t)``.
+    """
+    delta = reward + gamma * (1.0 - terminated) * next_value - value
+
+    def body(next_adv, xs):
+        d, cut = xs
+        adv = d + gamma * lam * (1.0 - cut) * next_adv
+        return adv, adv
+
+    _, adv = jax.lax.scan(body, jnp.zeros(()), (delta, done), reverse=True)
+    return adv, adv + value
+
+
+class PPO:
+    """PPO on a :class:`GridNavEnv`; pure functions of the state, one experiment at a time."""
+
+    name = "ppo"
+
+    def __init__(self, env: GridNavEnv, config: PPOConfig | None = None):
+        import optax
+
+        self.env = env
+        self.config = config or PPOConfig()
+        c = self.config
+        chain = [optax.clip_by_global_norm(c.max_grad_norm)] if c.max_grad_norm > 0 else []
+        self.optimizer = optax.chain(*chain, optax.adam(c.lr, eps=1e-5))
+
+    @property
+    def steps_per_iteration(self) -> int:
+        """Env steps in one call of :meth:`iterate`."""
+        return self.config.n_steps
+
+    def flops_per_iteration(self) -> int:
+        """FLOPs of one iteration: rollout forwards (actor, critic x2) and the updates (3x)."""
+        c, d, a = self.config, self.env.observation_size, self.env.num_actions
+        actor = count_macs((d, *c.hidden, a))
+        critic = count_macs((d, *c.hidden, 1))
+        rollout = c.n_steps * (actor + 2 * critic)
+        update = c.epochs * c.n_steps * 3 * (actor + critic)
+        return 2 * (rollout + update)
+
+    # ------------------------------------------------------------------ network
+    def init_params(self, key):
+        """Actor (small last layer: a near-uniform first policy) and critic parameters."""
+        c, d, a = self.config, self.env.observation_size, self.env.num_actions
+        k_actor, k_critic = jax.random.split(key)
+        return {
+            "actor": mlp_init(k_actor, (d, *c.hidden, a), last_scale=0.01),
+            "critic": mlp_init(k_critic, (d, *c.hidden, 1)),
+        }
+
+    def logits(self, params, obs):
+        """f32[..., D] -> f32[..., A]."""
+        return mlp_apply(params["actor"], obs)
+
+    def value(self, params, obs):
+        """f32[..., D] -> f32[...]."""
+        return mlp_apply(params["critic"], obs)[..., 0]
+
+    # ------------------------------------------------------------------ state
+    def init(self, key, env_params, num_episodes: int) -> PPOState:
+        """A fresh experiment: random networks, first episode started."""
+        k_net, k_reset, key = jax.random.split(key, 3)
+        params = self.init_params(k_net)
+        obs, env_state = self.env.reset(k_reset, env_params)
+        return PPOState(
+            params=params,
+            opt_state=self.optimizer.init(params),
+            env_state=env_state,
+            obs=obs.reshape(-1),
+            log=empty_log(num_episodes),
+            key=key,
+        )
+
+    def greedy_action(self, state: PPOState, obs, env_state, key):
+        """The most probable action."""
+        del env_state, key
+        return jnp.argmax(self.logits(state.params, obs.reshape(-1)))
+
+    def policy_params(self, state: PPOState):
+        """What a saved policy needs: actor and critic."""
+        return state.params
+
+    # ------------------------------------------------------------------ loss
+    def loss(self, params, batch: Rollout, advantages, returns):
+        """Clipped surrogate + value loss - entropy bonus, over one minibatch."""
+        c = self.config
+        logp_all = jax.nn.log_softmax(self.logits(params, batch.obs))
+        logp = jnp.take_along_axis(logp_all, batch.action[:, None], axis=-1)[:, 0]
+        ratio = jnp.exp(logp - batch.logp)
+        if c.normalize_advantages:
+            advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+        surrogate = jnp.minimum(
+            ratio * advantages, jnp.clip(ratio, 1 - c.clip_eps, 1 + c.clip_eps) * advantages
+        )
+        value_loss = 0.5 * jnp.mean((self.value(params, batch.obs) - returns) ** 2)
+        entropy = -jnp.mean(jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1))
+        return -surrogate.mean() + c.vf_coef * value_loss - c.ent_coef * entropy
+
+    # ------------------------------------------------------------------ one iteration
+    def iterate(self, state: PPOState, env_params) -> PPOState:
+        """One rollout and its update (skipped if the experiment finished during the rollout)."""
+        import optax
+
+        c = self.config
+
+        # COLLECT TRAJECTORIES
+        def env_step(s: PPOState, _):
+            key, k_act, k_env, k_reset = jax.random.split(s.key, 4)
+            logits = self.logits(s.params, s.obs)
+            action = jax.random.categorical(k_act, logits)
+            logp = jax.nn.log_softmax(logits)[action]
+            next_obs, env_state, reward, term, trunc, info = self.env.step(
+                k_env, s.env_state, action, env_params
+            )
+            next_obs = next_obs.reshape(-1)
+            done = term | trunc
+            step = Rollout(
+                obs=s.obs,
+                action=action,
+                logp=logp,
+                value=self.value(s.params, s.obs),
+                reward=reward,
+                next_value=self.value(s.params, next_obs),
+                terminated=term.astype(jnp.float32),
+                done=done.astype(jnp.float32),
+            )
+            log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
+            obs, env_state = auto_reset(self.env, k_reset, env_params, next_obs, env_state, done)
+            return s._replace(env_state=env_state, obs=obs.reshape(-1), log=log, key=key), step
+
+        new, rollout = jax.lax.scan(env_step, state, None, length=c.n_steps)
+
+        # CALCULATE ADVANTAGE
+        advantages, returns = gae(
+            rollout.reward,
+            rollout.value,
+            rollout.next_value,
+            rollout.terminated,
+            rollout.done,
+            c.gamma,
+            c.gae_lambda,
+        )
+
+        # UPDATE NETWORK
+        size = c.n_steps // c.minibatches
+
+        def epoch(carry, key):
+            params, opt_state = carry
+            perm = jax.random.permutation(key, c.n_steps).reshape(c.minibatches, size)
+
+            def minibatch(carry, idx):
+                params, opt_state = carry
+                batch = jax.tree.map(lambda x: x[idx], rollout)
+                grads = jax.grad(self.loss)(params, batch, advantages[idx], returns[idx])
+                updates, opt_state = self.optimizer.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), None
+
+            carry, _ = jax.lax.scan(minibatch, (params, opt_state), perm)
+            return carry, None
+
+        key, k_epochs = jax.random.split(new.key)
+        (params, opt_state), _ = jax.lax.scan(
+            epoch, (new.params, new.opt_state), jax.random.split(k_epochs, c.epochs)
+        )
+        learn = active(new.log)
+        return new._replace(
+            params=freeze(learn, params, new.params),
+            opt_state=freeze(learn, opt_state, new.opt_state),
+            key=key,
+        )

@@ -1,0 +1,306 @@
+"""The paper's study: every method on one map, N experiments x M episodes, written to a run folder.
+
+``run_study(config, out)`` trains the learners (each vmapped over its experiments), plans with
+the classic planners, evaluates every greedy path with the same metrics, and writes
+``config.json``, ``map.txt``, ``episodes.parquet``, ``evaluation.parquet``, ``paths.json``,
+``policies/<learner>.npz`` and ``manifest.json``. Files are first written to a staging folder
+beside ``out`` and moved into place at the end, so an interrupted run leaves no partial results.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from gridnav import __version__, storage
+from gridnav.config import MAX_STATE_BYTES, StudyConfig
+
+RESULT_FILES = (
+    "config.json",
+    "map.txt",
+    "episodes.parquet",
+    "evaluation.parquet",
+    "paths.json",
+    "manifest.json",
+)
+
+
+def resolve_map(config: StudyConfig):
+    """The study's GridMap."""
+    from gridnav.mapfiles import load_map
+
+    return load_map(config.map, connectivity=config.connectivity)
+
+
+def estimate_state_bytes(config: StudyConfig, obs_size: int) -> int:
+    """Rough bytes of the batched training state of the largest learner."""
+    n, m = config.protocol.experiments, config.protocol.episodes
+    per = 13 * m
+    if "dqn" in config.learners:
+        per += config.algos["dqn"].buffer_size * (2 * obs_size + 3) * 4
+    if "ppo" in config.learners:
+        per += config.algos["ppo"].n_steps * (obs_size + 8) * 4 * 4
+    return n * per
+
+
+def check_output(out: Path, config: StudyConfig) -> str:
+    """``"new"``, or ``"finished"`` for a finished run of the same config; else a ValueError."""
+    out = Path(out)
+    if out.is_symlink() and not out.exists():
+        raise ValueError(f"out: {out} is a broken or looping symbolic link")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out: {out} exists and is not a folder; allowed a new or run folder")
+    if not out.exists() or not any(out.iterdir()):
+        parent = out if out.exists() else _existing_parent(out)
+        if not os.access(parent, os.W_OK):
+            raise ValueError(f"out: {parent} is not writable")
+        return "new"
+    cfg_file = out / "config.json"
+    if not (out / "manifest.json").exists() or not cfg_file.exists():
+        raise ValueError(
+            f"out: {out} is not empty and holds no gridnav run; allowed a new or empty folder, "
+            "or a run folder of the same config"
+        )
+    try:
+        old = StudyConfig.from_dict(json.loads(cfg_file.read_text()))
+    except (ValueError, json.JSONDecodeError) as e:
+        raise ValueError(f"out: {cfg_file} is not a valid gridnav config ({e})") from None
+    differing = old.diff(config)
+    if differing:
+        raise ValueError(
+            f"out: {out} holds a run of a different config (differs in {', '.join(differing)}); "
+            "allowed a new folder"
+        )
+    missing = [f for f in RESULT_FILES if not (out / f).exists()]
+    if missing:
+        raise ValueError(f"out: {out} is a run folder missing {', '.join(missing)}")
+    return "finished"
+
+
+def _existing_parent(path: Path) -> Path:
+    for parent in [path, *path.parents]:
+        if parent.exists():
+            return parent
+    return Path(".")
+
+
+def _git_revision() -> str:
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5
+        )
+        return out.stdout.strip() if out.returncode == 0 else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _packages() -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in ("jax", "jaxlib", "optax", "numpy", "scipy", "matplotlib", "pyarrow", "gymnasium"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def evaluation_rows(name, paths, grid_map, eval_collisions, train, first_success):
+    """One dict per experiment with the path metrics of :func:`gridnav.metrics.path_metrics`."""
+    from gridnav.metrics import path_metrics
+
+    rows = []
+    for i, path in enumerate(paths):
+        pm = path_metrics(path, grid_map.goal, grid_map.optimal_length)
+        rows.append(
+            {
+                "algorithm": name,
+                "experiment": i,
+                "success": bool(pm["success"]),
+                "path_length": int(pm["path_length"]),
+                "optimal_length": grid_map.optimal_length,
+                "length_ratio": float(pm["length_ratio"]),
+                "spl": float(pm["spl"]),
+                "turns": int(pm["turns"]),
+                "reversals": int(pm["reversals"]),
+                "heading_change": float(pm["heading_change"]),
+                "collisions": int(eval_collisions[i]),
+                "train_collisions": int(train[i]),
+                "first_success_episode": int(first_success[i]),
+            }
+        )
+    return rows
+
+
+def run_study(config: StudyConfig, out, progress: bool = True, log=print) -> Path:
+    """Run the whole study into ``out`` (see the module docstring); returns ``out``."""
+    import jax
+
+    from gridnav import runner
+    from gridnav.env import GridNavEnv
+    from gridnav.learners import learner_classes
+    from gridnav.mapfiles import format_ascii
+    from gridnav.planners import plan
+
+    out = Path(out)
+    state = check_output(out, config)
+    if state == "finished":
+        log(f"{out} already holds this finished run; nothing to recompute")
+        return out
+    t_start = time.perf_counter()
+    grid_map = resolve_map(config)
+    env = GridNavEnv.for_map(grid_map, config.observation)
+    need = estimate_state_bytes(config, env.observation_size)
+    if need > MAX_STATE_BYTES:
+        raise ValueError(
+            f"experiments: {config.protocol.experiments} experiments x "
+            f"{config.protocol.episodes} episodes need about {need / 1024**3:.1f} GiB of "
+            f"training state; allowed at most {MAX_STATE_BYTES / 1024**3:.0f} GiB"
+        )
+    env_params = env.make_params(grid_map, config.world)
+    n, m, seed = (config.protocol.experiments, config.protocol.episodes, config.protocol.seed)
+
+    episodes = {c: [] for c in storage.EPISODE_COLUMNS}
+    evaluation, paths, timings, policies, steps = [], {}, {}, {}, {}
+    for name in config.learners:
+        cls, _ = learner_classes(name)
+        learner = cls(env, config.algos[name])
+        bar = _progress_bar(name, n * m, progress)
+        result = runner.train(learner, env_params, n, m, seed=seed, progress=bar.update_to)
+        bar.close()
+        timings[name] = {
+            "compile_s": round(result.compile_s, 3),
+            "run_s": round(result.run_s, 3),
+            "env_steps_max": int(result.env_steps.max()),
+            "env_steps_mean": float(result.env_steps.mean()),
+            "gflop_per_experiment": result.flops_per_experiment / 1e9,
+        }
+        exp = np.repeat(np.arange(n, dtype=np.int32), m)
+        episodes["algorithm"] += [name] * (n * m)
+        episodes["experiment"].append(exp)
+        episodes["episode"].append(np.tile(np.arange(m, dtype=np.int32), n))
+        episodes["return"].append(result.returns.reshape(-1).astype(np.float32))
+        episodes["length"].append(result.lengths.reshape(-1).astype(np.int32))
+        episodes["collisions"].append(result.collisions.reshape(-1).astype(np.int32))
+        episodes["success"].append(result.success.reshape(-1))
+        first = np.where(result.success.any(1), result.success.argmax(1), -1)
+        evaluation += evaluation_rows(
+            name, result.paths, grid_map, result.eval_collisions, result.collisions.sum(1), first
+        )
+        paths[name] = [[list(c) for c in p] for p in result.paths]
+        leaves, _ = jax.tree_util.tree_flatten_with_path(result.policy)
+        policies[name] = {jax.tree_util.keystr(k): np.asarray(x) for k, x in leaves}
+        steps[name] = result.env_steps
+    for name in config.planners:
+        path = plan(name, grid_map)
+        path = path if path is not None else [grid_map.start]
+        evaluation += evaluation_rows(name, [path], grid_map, [0], [0], [-1])
+        paths[name] = [[list(c) for c in path]]
+
+    staging = _staging_dir(out)
+    try:
+        storage.write_json(staging / "config.json", config.to_dict())
+        storage.write_text(staging / "map.txt", format_ascii(grid_map))
+        if config.learners:
+            for c in storage.EPISODE_COLUMNS[1:]:
+                episodes[c] = np.concatenate(episodes[c])
+            storage.write_parquet(staging / "episodes.parquet", episodes)
+        else:
+            storage.write_parquet(staging / "episodes.parquet", _empty_episodes())
+        storage.write_parquet(
+            staging / "evaluation.parquet", {k: [r[k] for r in evaluation] for k in evaluation[0]}
+        )
+        storage.write_json(staging / "paths.json", paths)
+        (staging / "policies").mkdir()
+        for name, arrays in policies.items():
+            storage.write_npz(staging / "policies" / f"{name}.npz", arrays)
+        manifest = {
+            "gridnav_version": __version__,
+            "git_revision": _git_revision(),
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
+            "python": sys.version.split()[0],
+            "packages": _packages(),
+            "machine": {
+                "platform": platform.platform(),
+                "processor": platform.machine(),
+                "cpus": os.cpu_count(),
+                "jax_backend": jax.default_backend(),
+            },
+            "seeds": {
+                name: {
+                    "base_seed": seed,
+                    "experiment_keys": f"fold_in(key({seed}), i) for i in 0..{n - 1}",
+                }
+                for name in config.learners
+            },
+            "config_fingerprint": config.fingerprint(),
+            "timings": timings,
+            "wall_s": round(time.perf_counter() - t_start, 3),
+        }
+        storage.write_json(staging / "manifest.json", manifest)
+        _move_into_place(staging, out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return out
+
+
+def _empty_episodes():
+    return {
+        "algorithm": np.array([], str),
+        "experiment": np.array([], np.int32),
+        "episode": np.array([], np.int32),
+        "return": np.array([], np.float32),
+        "length": np.array([], np.int32),
+        "collisions": np.array([], np.int32),
+        "success": np.array([], bool),
+    }
+
+
+def _staging_dir(out: Path) -> Path:
+    import tempfile
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
+
+
+def _move_into_place(staging: Path, out: Path) -> None:
+    if out.exists():
+        out.rmdir()  # check_output allowed only an empty folder here
+    os.replace(staging, out)
+
+
+class _NoBar:
+    def update_to(self, done, total, collisions):
+        pass
+
+    def close(self):
+        pass
+
+
+def _progress_bar(name: str, total: int, enabled: bool):
+    if not enabled:
+        return _NoBar()
+    from tqdm.auto import tqdm
+
+    bar = tqdm(
+        total=total, desc=f"{name:>9}", unit="ep", dynamic_ncols=True, leave=True, file=sys.stderr
+    )
+
+    def update_to(done, total_, collisions):
+        bar.n = done
+        bar.set_postfix(collisions=collisions, refresh=False)
+        bar.refresh()
+
+    bar.update_to = update_to
+    return bar
