@@ -27,9 +27,9 @@ def _field_docs(cls) -> dict:
     body = tree.body[0].body
     docs = {}
     for a, b in zip(body, body[1:], strict=False):
-        if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name):
-            if isinstance(b, ast.Expr) and isinstance(getattr(b, "value", None), ast.Constant):
-                docs[a.target.id] = " ".join(str(b.value.value).split())
+        named = isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
+        if named and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant):
+            docs[a.target.id] = " ".join(str(b.value.value).split())
     return docs
 
 

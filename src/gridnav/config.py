@@ -47,7 +47,7 @@ class StudyConfig:
     """Everything a run needs; ``config.json`` of a run folder."""
 
     map: str = "paper"
-    """Map spec: a name (`paper`, a bundled map), `random:SEED[:WxH]`, an ASCII .txt or ROS .yaml."""
+    """Map spec: `paper`, a bundled map, `random:SEED[:WxH]`, an ASCII .txt or a ROS .yaml."""
     connectivity: int = 4
     """4- or 8-connected moves."""
     observation: str = "local"

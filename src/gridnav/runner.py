@@ -1,9 +1,10 @@
 """Host-side driver: N independent experiments of one learner, advanced together in compiled chunks.
 
-Every learner is a pure ``init(key, env_params, M)`` / ``iterate(state, env_params)`` pair for one
-experiment. The runner vmaps both over experiments (independent keys from ``fold_in(key(seed), i)``),
-scans ``iterate`` for a chunk of iterations inside one ``jit``, and loops on the host until every
-experiment has finished its M episodes. After training it rolls out each greedy policy once.
+Every learner is a pure ``init(key, env_params, M)`` / ``iterate(state, env_params)`` pair for
+one experiment. The runner vmaps both over experiments (independent keys from
+``fold_in(key(seed), i)``), scans ``iterate`` for a chunk of iterations inside one ``jit``, and
+loops on the host until every experiment has finished its M episodes.
+After training it rolls out each greedy policy once.
 """
 
 from __future__ import annotations
