@@ -399,7 +399,10 @@ def _document(run: Run, summary, comparisons, stamp: str) -> list[tuple]:
             f"{run.grid_map.name}, {run.grid_map.width}×{run.grid_map.height}, "
             f"{run.grid_map.num_obstacles} obstacles, {run.grid_map.connectivity}-connected",
         ),
-        ("observation", str((cfg.get("env") or {}).get("observation", "n/a"))),
+        (
+            "observation",
+            str(cfg.get("observation") or (cfg.get("env") or {}).get("observation", "n/a")),
+        ),
         ("protocol", f"{n_exp} experiments × {n_ep} episodes, seed {protocol.get('seed', 'n/a')}"),
         ("gridnav", str(man.get("gridnav_version", "n/a"))),
         ("git revision", str(man.get("git_revision", "n/a"))),

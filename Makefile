@@ -1,0 +1,38 @@
+# Two commands on a fresh machine: `make reproduce` (the paper's study) and `make test`.
+# Each builds the local virtual environment it needs in .venv on first use.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+
+.PHONY: reproduce test lint bench clean
+
+$(BIN)/activate:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+
+$(VENV)/.run-deps: pyproject.toml | $(BIN)/activate
+	$(BIN)/pip install --quiet -e .
+	touch $@
+
+$(VENV)/.test-deps: pyproject.toml | $(BIN)/activate
+	$(BIN)/pip install --quiet -e '.[test,sb3]'
+	touch $@ $(VENV)/.run-deps
+
+reproduce: $(VENV)/.run-deps
+	$(BIN)/gridnav reproduce
+
+test: $(VENV)/.test-deps
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/pytest -p no:cacheprovider
+
+lint: $(VENV)/.test-deps
+	$(BIN)/ruff check --fix src tests benchmarks
+	$(BIN)/ruff format src tests benchmarks
+
+bench: $(VENV)/.run-deps
+	$(BIN)/python benchmarks/env_throughput.py
+	$(BIN)/python benchmarks/train_speed.py
+
+clean:
+	rm -rf $(VENV) runs
