@@ -1,0 +1,183 @@
+"""Tests of the command line ``gridnav.cli.main``: bad input, ``reproduce``, ``map``.
+
+Every bad input must exit with status 2, print exactly one line on stderr naming what was wrong,
+and write nothing. Tests run inside their temporary folder, so a default ``runs/`` would show.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gridnav.cli import main
+from gridnav.mapfiles import format_ascii
+from gridnav.maps import paper_map
+
+TINY = """\
+....G
+.#...
+.#.#.
+.....
+S....
+"""
+
+
+@pytest.fixture
+def here(tmp_path, monkeypatch):
+    """The test's temporary folder as working directory, with ``tiny.txt`` in it."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "tiny.txt").write_text(TINY)
+    return tmp_path
+
+
+def cli(argv, capsys):
+    code = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def assert_one_error_line(err: str, *needles: str) -> str:
+    lines = err.strip("\n").splitlines()
+    assert len(lines) == 1, f"expected one stderr line, got {lines}"
+    line = lines[0]
+    assert line.startswith("gridnav: error: "), line
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in line, f"{needle!r} not in {line!r}"
+    return line
+
+
+TRAIN = ["train", "--map", "tiny.txt", "--out", "out", "--no-progress"]
+
+BAD_INPUTS = [
+    pytest.param([*TRAIN, "--algo", "dpn"], ["algo: ", "'dpn'", "did you mean 'dqn'"], id="algo"),
+    pytest.param(
+        ["reproduce", "--map", "tiny.txt", "--out", "out", "--algos", "dqn,dpn"],
+        ["algos: ", "did you mean 'dqn'"],
+        id="algos",
+    ),
+    pytest.param([*TRAIN, "--algo", "dqn", "--experiments", "0"], ["experiments: "], id="n0"),
+    pytest.param([*TRAIN, "--algo", "dqn", "--episodes", "-1"], ["episodes: "], id="m-1"),
+    pytest.param(
+        [*TRAIN, "--algo", "dqn", "--experiments", "100000", "--dqn.buffer_size", "1000000"],
+        ["experiments: ", "GiB"],
+        id="memory",
+    ),
+    pytest.param([*TRAIN, "--algo", "dqn", "--dqn.lr", "nan"], ["lr: ", "nan"], id="lr-nan"),
+    pytest.param([*TRAIN, "--algo", "ppo", "--ppo.gamma", "1.5"], ["gamma: ", "1.5"], id="gamma"),
+    pytest.param([*TRAIN, "--algo", "ppo", "--ppo.clip_eps", "0"], ["clip_eps: "], id="clip"),
+    pytest.param(
+        [*TRAIN, "--algo", "dqn", "--dqn.batch_size", "64", "--dqn.buffer_size", "32"],
+        ["batch_size: ", "64", "buffer_size"],
+        id="batch",
+    ),
+    pytest.param([*TRAIN, "--algo", "dqn", "--dqn.lrr", "0.1"], [], id="unknown-option"),
+    pytest.param(
+        ["train", "--algo", "dqn", "--map", "missing.txt", "--out", "out"],
+        ["missing.txt", "no such file"],
+        id="map-missing",
+    ),
+    pytest.param(
+        ["train", "--algo", "dqn", "--map", "paprr", "--out", "out"],
+        ["map: ", "did you mean 'paper'"],
+        id="map-name",
+    ),
+]
+
+
+@pytest.mark.parametrize(("argv", "needles"), BAD_INPUTS)
+def test_bad_input_exits_2_with_one_line(here, capsys, argv, needles):
+    code, out, err = cli(argv, capsys)
+    assert code == 2
+    if needles:
+        assert_one_error_line(err, *needles)
+    else:  # an option argparse does not know: its own usage message, no traceback
+        assert "unrecognized arguments: --dqn.lrr" in err and "Traceback" not in err
+    assert out == ""
+    assert sorted(p.name for p in here.iterdir()) == ["tiny.txt"], "nothing may be written"
+
+
+def test_foreign_non_empty_out_folder_is_refused(here, capsys):
+    (here / "out").mkdir()
+    (here / "out" / "notes.txt").write_text("keep me")
+    code, out, err = cli([*TRAIN, "--algo", "random"], capsys)
+    assert code == 2
+    assert_one_error_line(err, "out: ", "not empty")
+    assert [p.name for p in (here / "out").iterdir()] == ["notes.txt"]
+    assert (here / "out" / "notes.txt").read_text() == "keep me"
+    assert sorted(p.name for p in here.iterdir()) == ["out", "tiny.txt"]
+
+
+def test_report_of_missing_folder(here, capsys):
+    code, out, err = cli(["report", "nowhere"], capsys)
+    assert code == 2
+    assert_one_error_line(err, "nowhere")
+    assert not (here / "nowhere").exists()
+
+
+def test_report_of_empty_folder(here, capsys):
+    (here / "empty").mkdir()
+    code, out, err = cli(["report", "empty"], capsys)
+    assert code == 2
+    assert_one_error_line(err, "empty", "no results")
+    assert list((here / "empty").iterdir()) == []
+
+
+def test_debug_flag_shows_the_exception(here, capsys):
+    with pytest.raises(ValueError, match="^algo: "):
+        main(["--debug", *TRAIN, "--algo", "dpn"])
+
+
+def test_module_entry_point_prints_no_traceback(here):
+    proc = subprocess.run(
+        [sys.executable, "-m", "gridnav.cli", *TRAIN, "--algo", "dpn"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=here,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert_one_error_line(proc.stderr, "algo: ", "did you mean 'dqn'")
+    assert proc.stdout == ""
+    assert not (here / "out").exists()
+
+
+def test_map_paper_prints_the_map_and_its_shortest_path(capsys):
+    code, out, err = cli(["map", "paper"], capsys)
+    assert code == 0 and err == ""
+    text = format_ascii(paper_map())
+    assert out.startswith(text)
+    rest = out[len(text) :].strip().splitlines()
+    assert len(rest) == 1
+    assert "shortest path 18 moves" in rest[0]
+    assert "10x10" in rest[0] and "start (0, 0)" in rest[0] and "goal (9, 9)" in rest[0]
+
+
+def test_map_of_an_ascii_file(here, capsys):
+    code, out, err = cli(["map", "tiny.txt"], capsys)
+    assert code == 0
+    assert out.startswith(TINY)
+    assert "5x5, 3 obstacles" in out and "shortest path 8 moves" in out
+
+
+@pytest.mark.slow
+def test_reproduce_end_to_end(here, capsys):
+    argv = ["reproduce", "--experiments", "2", "--episodes", "4", "--map", "tiny.txt"]
+    code, out, err = cli([*argv, "--out", "run", "--no-progress"], capsys)
+    assert code == 0, err
+    assert "Traceback" not in err
+    run = here / "run"
+    assert (run / "report.html").is_file() and (run / "report.md").is_file()
+    assert (run / "episodes.parquet").is_file() and (run / "manifest.json").is_file()
+    lines = out.splitlines()
+    assert lines[0].split()[0] == "method" and set(lines[1]) <= {"-", " "}
+    labels = [line.split("  ")[0].strip() for line in lines[2:8]]
+    assert labels == ["DQN", "PPO", "Q-learning", "Random", "A*", "Fewest turns"]
+    assert f"report: {Path('run') / 'report.html'}" in out
+    assert str(Path("run") / "report.md") in out
+    html = (run / "report.html").read_text()
+    assert "<html" in html.lower() and "DQN" in html

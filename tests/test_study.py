@@ -1,0 +1,345 @@
+"""Tests of ``gridnav.study.run_study`` (the run folder) and of ``StudyConfig``.
+
+Every study runs on a 5x5 ASCII map written into the test's temporary folder, with 2 experiments
+of 5 episodes; runs are shared through module fixtures (each learner compiles afresh).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from gridnav import storage
+from gridnav.config import ProtocolConfig, StudyConfig
+from gridnav.dqn import DQNConfig
+from gridnav.env import WorldConfig
+from gridnav.mapfiles import parse_ascii
+from gridnav.ppo import PPOConfig
+from gridnav.study import RESULT_FILES, run_study
+
+TINY = """\
+....G
+.#...
+.#.#.
+.....
+S....
+"""
+N, M = 2, 5
+
+
+def write_map(folder: Path) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "tiny.txt"
+    path.write_text(TINY)
+    return path
+
+
+def tiny_config(map_path, methods=("dqn", "random", "astar"), seed=0, **kw) -> StudyConfig:
+    return StudyConfig(
+        map=str(map_path), methods=methods, protocol=ProtocolConfig(N, M, seed), **kw
+    )
+
+
+def snapshot(folder: Path) -> dict:
+    """``{relative path: (bytes, mtime_ns)}`` of every file under ``folder``."""
+    return {
+        str(p.relative_to(folder)): (p.read_bytes(), p.stat().st_mtime_ns)
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """One finished run of dqn, random and astar: ``(config, run folder, log lines)``."""
+    base = tmp_path_factory.mktemp("study")
+    config = tiny_config(write_map(base))
+    lines = []
+    out = run_study(config, base / "run", progress=False, log=lines.append)
+    return config, out, lines
+
+
+# ---------------------------------------------------------------------------------------------
+# The run folder
+# ---------------------------------------------------------------------------------------------
+
+
+def test_run_folder_holds_every_result_file(study):
+    config, out, _ = study
+    assert out.is_dir()
+    names = {p.name for p in out.iterdir()}
+    assert set(RESULT_FILES) <= names
+    assert names == set(RESULT_FILES) | {"policies"}
+    assert sorted(p.name for p in (out / "policies").iterdir()) == ["dqn.npz", "random.npz"]
+    # no staging folder (or temporary file) left beside or inside the run
+    assert [p.name for p in out.parent.iterdir() if p.name.startswith(".")] == []
+    assert [p.name for p in out.rglob(".*")] == []
+
+
+def test_config_json_and_map_txt(study):
+    config, out, _ = study
+    saved = json.loads((out / "config.json").read_text())
+    assert saved == config.to_dict()
+    assert StudyConfig.from_dict(saved) == config
+    assert parse_ascii((out / "map.txt").read_text()) == parse_ascii(TINY)
+
+
+def test_episodes_parquet_has_n_times_m_rows_per_learner(study):
+    _, out, _ = study
+    table = pq.read_table(out / "episodes.parquet").to_pydict()
+    assert tuple(table) == storage.EPISODE_COLUMNS
+    assert len(table["algorithm"]) == 2 * N * M
+    for name in ("dqn", "random"):
+        rows = [i for i, a in enumerate(table["algorithm"]) if a == name]
+        assert len(rows) == N * M
+        pairs = [(table["experiment"][i], table["episode"][i]) for i in rows]
+        assert sorted(pairs) == [(e, k) for e in range(N) for k in range(M)]
+        assert all(table["length"][i] >= 1 for i in rows)
+        assert all(0 <= table["collisions"][i] <= table["length"][i] for i in rows)
+    assert "astar" not in table["algorithm"]
+
+
+def test_evaluation_parquet_and_paths_json(study):
+    _, out, _ = study
+    grid_map = parse_ascii(TINY)
+    ev = pq.read_table(out / "evaluation.parquet").to_pydict()
+    assert ev["algorithm"] == ["dqn", "dqn", "random", "random", "astar"]
+    assert ev["experiment"] == [0, 1, 0, 1, 0]
+    assert set(ev["optimal_length"]) == {grid_map.optimal_length}
+    paths = json.loads((out / "paths.json").read_text())
+    assert set(paths) == {"dqn", "random", "astar"}
+    assert [len(paths[m]) for m in ("dqn", "random", "astar")] == [N, N, 1]
+    astar = paths["astar"][0]
+    assert tuple(astar[0]) == grid_map.start and tuple(astar[-1]) == grid_map.goal
+    assert len(astar) - 1 == grid_map.optimal_length
+    i = ev["algorithm"].index("astar")
+    assert ev["success"][i] is True and ev["path_length"][i] == grid_map.optimal_length
+    for m, row in zip(ev["algorithm"], range(len(ev["algorithm"])), strict=True):
+        path = paths[m][ev["experiment"][row]]
+        assert tuple(path[0]) == grid_map.start
+        assert ev["success"][row] == (tuple(path[-1]) == grid_map.goal)
+
+
+def test_manifest_json(study):
+    config, out, _ = study
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["config_fingerprint"] == config.fingerprint()
+    assert set(manifest["seeds"]) == {"dqn", "random"}
+    assert manifest["seeds"]["dqn"]["base_seed"] == 0
+    assert set(manifest["timings"]) == {"dqn", "random"}
+    assert manifest["timings"]["dqn"]["env_steps_max"] >= M
+
+
+def test_policy_npz_loads_without_pickle(study):
+    _, out, _ = study
+    with np.load(out / "policies" / "dqn.npz", allow_pickle=False) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    assert arrays, "the DQN policy holds its network"
+    for name, a in arrays.items():
+        assert a.dtype == np.float32, name
+        assert a.shape[0] == N, name
+        assert np.isfinite(a).all(), name
+    # hidden (32, 32) by default: weights 12x32, 32x32, 32x4 and their biases
+    shapes = sorted(a.shape[1:] for a in arrays.values())
+    assert shapes == sorted([(12, 32), (32,), (32, 32), (32,), (32, 4), (4,)])
+
+
+# ---------------------------------------------------------------------------------------------
+# Rerunning into an existing folder
+# ---------------------------------------------------------------------------------------------
+
+
+def test_rerun_of_same_config_recomputes_nothing(study, monkeypatch):
+    config, out, _ = study
+    before = snapshot(out)
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a finished run was trained again")
+
+    monkeypatch.setattr("gridnav.runner.train", no_training)
+    lines = []
+    assert run_study(config, out, progress=False, log=lines.append) == out
+    assert len(lines) == 1 and "nothing to recompute" in lines[0]
+    assert snapshot(out) == before
+    # an equal config built afresh (from its JSON) is the same run
+    again = StudyConfig.from_dict(json.loads(json.dumps(config.to_dict())))
+    run_study(again, out, progress=False, log=lambda _: None)
+    assert snapshot(out) == before
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"protocol": ProtocolConfig(N, M + 1, 0)}, "protocol.episodes"),
+        ({"protocol": ProtocolConfig(N, M, 7)}, "protocol.seed"),
+        ({"algos": {"dqn": DQNConfig(lr=1e-3)}}, "algos.dqn.lr"),
+        ({"world": WorldConfig(shaping=0.0)}, "world.shaping"),
+    ],
+)
+def test_rerun_with_different_config_is_refused(study, change, field):
+    config, out, _ = study
+    before = snapshot(out)
+    other = StudyConfig(
+        **{"map": config.map, "methods": config.methods, "protocol": config.protocol, **change}
+    )
+    with pytest.raises(ValueError, match=r"^out: ") as err:
+        run_study(other, out, progress=False, log=lambda _: None)
+    assert field in str(err.value)
+    assert snapshot(out) == before
+
+
+def test_rerun_with_different_methods_is_refused(study):
+    config, out, _ = study
+    other = tiny_config(config.map, methods=("dqn", "astar"))
+    with pytest.raises(ValueError, match="methods"):
+        run_study(other, out, progress=False, log=lambda _: None)
+
+
+def test_foreign_non_empty_folder_is_refused(tmp_path, monkeypatch):
+    config = tiny_config(write_map(tmp_path / "maps"))
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("my notes")
+    monkeypatch.setattr("gridnav.runner.train", lambda *a, **k: pytest.fail("trained"))
+    with pytest.raises(ValueError, match=r"^out: .*not empty"):
+        run_study(config, out, progress=False, log=lambda _: None)
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
+    assert (out / "notes.txt").read_text() == "my notes"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["maps", "mine"]
+
+
+def test_out_that_is_a_file_is_refused(tmp_path):
+    config = tiny_config(write_map(tmp_path))
+    out = tmp_path / "run"
+    out.write_text("x")
+    with pytest.raises(ValueError, match=r"^out: .*not a folder"):
+        run_study(config, out, progress=False, log=lambda _: None)
+    assert out.read_text() == "x"
+
+
+def test_run_of_a_planner_only_study(tmp_path):
+    config = tiny_config(write_map(tmp_path), methods=("astar", "fewest_turns"))
+    out = run_study(config, tmp_path / "run", progress=False, log=lambda _: None)
+    assert pq.read_table(out / "episodes.parquet").num_rows == 0
+    ev = pq.read_table(out / "evaluation.parquet").to_pydict()
+    assert ev["algorithm"] == ["astar", "fewest_turns"]
+    assert all(ev["success"])
+
+
+# ---------------------------------------------------------------------------------------------
+# Determinism
+# ---------------------------------------------------------------------------------------------
+
+DETERMINISTIC = ("episodes.parquet", "evaluation.parquet", "paths.json")
+
+
+@pytest.fixture(scope="module")
+def seeded_runs(tmp_path_factory):
+    """The same random-policy + A* config with seed 0 twice and with seed 1."""
+    base = tmp_path_factory.mktemp("seeds")
+    map_path = write_map(base)
+    methods = ("random", "astar")
+    runs = {}
+    for label, seed in (("a", 0), ("b", 0), ("c", 1)):
+        config = tiny_config(map_path, methods=methods, seed=seed)
+        runs[label] = run_study(config, base / label, progress=False, log=lambda _: None)
+    return runs
+
+
+@pytest.mark.parametrize("name", DETERMINISTIC)
+def test_same_config_and_seed_give_byte_identical_files(seeded_runs, name):
+    a, b = seeded_runs["a"], seeded_runs["b"]
+    assert (a / name).read_bytes() == (b / name).read_bytes()
+
+
+def test_different_seed_gives_different_episodes(seeded_runs):
+    a, c = seeded_runs["a"], seeded_runs["c"]
+    assert (a / "episodes.parquet").read_bytes() != (c / "episodes.parquet").read_bytes()
+    ta = pq.read_table(a / "episodes.parquet").to_pydict()
+    tc = pq.read_table(c / "episodes.parquet").to_pydict()
+    assert ta["algorithm"] == tc["algorithm"] and ta["episode"] == tc["episode"]
+    assert ta["length"] != tc["length"]
+
+
+def test_seeded_runs_leave_no_staging_folders(seeded_runs):
+    base = seeded_runs["a"].parent
+    assert sorted(p.name for p in base.iterdir()) == ["a", "b", "c", "tiny.txt"]
+
+
+# ---------------------------------------------------------------------------------------------
+# StudyConfig
+# ---------------------------------------------------------------------------------------------
+
+
+def test_default_config_round_trips():
+    config = StudyConfig()
+    again = StudyConfig.from_dict(config.to_dict())
+    assert again == config
+    assert again.fingerprint() == config.fingerprint()
+    assert again.diff(config) == []
+
+
+def test_custom_config_round_trips_through_json():
+    config = StudyConfig(
+        map="random:3:8x6",
+        connectivity=8,
+        observation="onehot",
+        methods=("ppo", "dqn", "astar"),
+        world=WorldConfig(shaping=0.0, max_steps=77, collision_terminal=True),
+        protocol=ProtocolConfig(7, 11, 5),
+        algos={"dqn": DQNConfig(hidden=(16, 8), double=True), "ppo": PPOConfig(n_steps=64)},
+    )
+    text = json.dumps(config.to_dict())
+    again = StudyConfig.from_dict(json.loads(text))
+    assert again == config
+    assert again.algos["dqn"].hidden == (16, 8)
+    assert again.methods == ("ppo", "dqn", "astar")
+    assert again.learners == ("ppo", "dqn") and again.planners == ("astar",)
+    assert again.fingerprint() == config.fingerprint()
+    assert again.fingerprint() != StudyConfig().fingerprint()
+
+
+def test_diff_names_dotted_fields():
+    a = StudyConfig()
+    b = StudyConfig(protocol=ProtocolConfig(episodes=9), algos={"ppo": PPOConfig(lr=1e-4)})
+    assert a.diff(b) == ["algos.ppo.lr", "protocol.episodes"]
+
+
+@pytest.mark.parametrize(
+    ("data", "name", "suggestion"),
+    [
+        ({"protocl": {"experiments": 3}}, "protocl", "protocol"),
+        ({"protocol": {"experimnts": 3}}, "protocol.experimnts", "experiments"),
+        ({"world": {"shapng": 0.0}}, "world.shapng", "shaping"),
+        ({"algos": {"dqn": {"lrr": 0.1}}}, "dqn.lrr", "lr"),
+    ],
+)
+def test_unknown_key_suggests_the_nearest(data, name, suggestion):
+    with pytest.raises(ValueError, match=rf"^{name}: unknown setting") as err:
+        StudyConfig.from_dict(data)
+    assert f"did you mean {suggestion!r}" in str(err.value)
+
+
+def test_unknown_learner_in_algos_is_refused():
+    with pytest.raises(ValueError, match=r"did you mean 'ppo'"):
+        StudyConfig.from_dict({"algos": {"ppp": {}}})
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"protocol": {"experiments": 0}}, "experiments"),
+        ({"protocol": {"episodes": -1}}, "episodes"),
+        ({"connectivity": 6}, "connectivity"),
+        ({"observation": "pixels"}, "observation"),
+        ({"methods": []}, "methods"),
+        ({"methods": ["dqn", "dqn"]}, "methods"),
+    ],
+)
+def test_invalid_study_config_names_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=rf"^{field}: "):
+        StudyConfig.from_dict(kwargs)
