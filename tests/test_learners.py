@@ -252,10 +252,13 @@ def test_record_step_vmapped_experiments_are_independent():
     log = jax.vmap(lambda _: empty_log(1))(jnp.arange(2))
     step = jax.jit(jax.vmap(record_step))
     # experiment 0 ends its only episode at once; experiment 1 keeps going
-    log = step(log, jnp.array([1.0, -0.01]), jnp.array([False, True]), jnp.array([True, False]),
-               jnp.array([True, False]))  # fmt: skip
-    log = step(log, jnp.array([7.0, 0.5]), jnp.array([True, False]), jnp.array([False, True]),
-               jnp.array([True, True]))  # fmt: skip
+    # columns: (reward, collided, reached, done) of experiments 0 and 1
+    script = [
+        ([1.0, -0.01], [False, True], [True, False], [True, False]),
+        ([7.0, 0.5], [True, False], [False, True], [True, True]),
+    ]
+    for reward, collided, reached, done in script:
+        log = step(log, jnp.array(reward), jnp.array(collided), jnp.array(reached), jnp.array(done))
     np.testing.assert_allclose(log.returns[:, 0], [1.0, 0.49], rtol=1e-6)
     np.testing.assert_array_equal(log.lengths[:, 0], [1, 2])
     np.testing.assert_array_equal(log.collisions[:, 0], [0, 1])
