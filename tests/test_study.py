@@ -135,7 +135,7 @@ def test_manifest_json(study):
 
 
 def test_policy_npz_loads_without_pickle(study):
-    _, out, _ = study
+    config, out, _ = study
     with np.load(out / "policies" / "dqn.npz", allow_pickle=False) as npz:
         arrays = {k: npz[k] for k in npz.files}
     assert arrays, "the DQN policy holds its network"
@@ -143,9 +143,10 @@ def test_policy_npz_loads_without_pickle(study):
         assert a.dtype == np.float32, name
         assert a.shape[0] == N, name
         assert np.isfinite(a).all(), name
-    # hidden (32, 32) by default: weights 12x32, 32x32, 32x4 and their biases
-    shapes = sorted(a.shape[1:] for a in arrays.values())
-    assert shapes == sorted([(12, 32), (32,), (32, 32), (32,), (32, 4), (4,)])
+    # one weight matrix and one bias per layer: 12 (local obs) -> hidden... -> 4 actions
+    sizes = (12, *config.algos["dqn"].hidden, 4)
+    want = [(m, n) for m, n in zip(sizes[:-1], sizes[1:], strict=True)] + [(n,) for n in sizes[1:]]
+    assert sorted(a.shape[1:] for a in arrays.values()) == sorted(want)
 
 
 # ---------------------------------------------------------------------------------------------
