@@ -56,6 +56,11 @@ class DQNConfig:
     """Dueling head: Q = V + A - mean(A)."""
     max_grad_norm: float = 10.0
     """Global gradient-norm clip (0 = off)."""
+    lr_final_fraction: float = 0.1
+    """Learning rate at the end of ``lr_decay_steps`` as a fraction of ``lr`` (linear decay;
+    1 keeps it constant). A smaller final step steadies the greedy policy the run ends with."""
+    lr_decay_steps: int = 10_000
+    """Env steps of the linear learning-rate decay."""
     q_init: float = 5.0
     """Initial bias of the Q outputs: a value above the true ones is optimistic and drives
     exploration towards untried moves (Sutton & Barto, sec. 2.6)."""
@@ -87,6 +92,8 @@ class DQNConfig:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
         v.finite("max_grad_norm", self.max_grad_norm, 0)
+        v.finite("lr_final_fraction", self.lr_final_fraction, 0, 1, low_open=True)
+        v.positive_int("lr_decay_steps", self.lr_decay_steps)
         v.finite("q_init", self.q_init)
 
 
@@ -128,7 +135,10 @@ class DQN:
         self.config = config or DQNConfig()
         c = self.config
         chain = [optax.clip_by_global_norm(c.max_grad_norm)] if c.max_grad_norm > 0 else []
-        self.optimizer = optax.chain(*chain, optax.adam(c.lr))
+        lr = optax.linear_schedule(
+            c.lr, c.lr * c.lr_final_fraction, max(1, c.lr_decay_steps // c.train_freq)
+        )
+        self.optimizer = optax.chain(*chain, optax.adam(lr))
 
     @property
     def steps_per_iteration(self) -> int:
