@@ -252,13 +252,19 @@ class DQN:
         """``train_freq`` env steps, then one gradient step (skipped before learning_starts)."""
         c = self.config
 
+        # One PRNG call per iteration: threefry runs as a loop on the CPU, and a handful of
+        # separate draws per env step cost more than the env itself at N = 100.
+        keys = jax.random.split(state.key, 3 + c.train_freq)
+        key, k_bits, env_keys = keys[0], keys[1], keys[3:]
+        bits = jax.random.bits(k_bits, (c.train_freq * 2 + c.batch_size,), jnp.uint32)
+        uniforms = (bits[: c.train_freq] >> 8).astype(jnp.float32) * (2.0**-24)
+        randoms = (bits[c.train_freq : 2 * c.train_freq] % self.env.num_actions).astype(jnp.int32)
+
         # COLLECT TRANSITIONS
-        def env_step(s: DQNState, _):
-            key, k_eps, k_rand, k_env, k_reset = jax.random.split(s.key, 5)
+        def env_step(s: DQNState, xs):
+            u, rand, k_env = xs
             q = self.q_values(s.params, s.obs)
-            explore = jax.random.uniform(k_eps) < self.epsilon(s.step)
-            rand = jax.random.randint(k_rand, (), 0, self.env.num_actions)
-            action = jnp.where(explore, rand, jnp.argmax(q))
+            action = jnp.where(u < self.epsilon(s.step), rand, jnp.argmax(q))
             next_obs, env_state, reward, term, trunc, info = self.env.step(
                 k_env, s.env_state, action, env_params
             )
@@ -275,22 +281,18 @@ class DQN:
             )
             done = term | trunc
             log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
-            obs, env_state = auto_reset(self.env, k_reset, env_params, next_obs, env_state, done)
+            obs, env_state = auto_reset(self.env, k_env, env_params, next_obs, env_state, done)
             return s._replace(
-                buffer=buffer,
-                env_state=env_state,
-                obs=obs.reshape(-1),
-                log=log,
-                key=key,
-                step=s.step + 1,
+                buffer=buffer, env_state=env_state, obs=obs.reshape(-1), log=log, step=s.step + 1
             ), None
 
-        new, _ = jax.lax.scan(env_step, state, None, length=c.train_freq)
+        new, _ = jax.lax.scan(env_step, state, (uniforms, randoms, env_keys))
 
         # UPDATE NETWORK
-        key, k_idx = jax.random.split(new.key)
         b = new.buffer
-        idx = jax.random.randint(k_idx, (c.batch_size,), 0, jnp.maximum(b.size, 1))
+        # Uniform indices by modulo: the bias is below size / 2**32 < 3e-6.
+        size = jnp.maximum(b.size, 1).astype(jnp.uint32)
+        idx = (bits[2 * c.train_freq :] % size).astype(jnp.int32)
         batch = (
             b.obs[idx],
             b.action[idx],

@@ -68,18 +68,26 @@ def record_step(log: EpisodeLog, reward, collided, reached, done) -> EpisodeLog:
     def put(arr, value):
         return arr.at[i].set(jnp.where(write, value, arr[i]))
 
-    new = EpisodeLog(
-        returns=put(log.returns, ep_return),
-        lengths=put(log.lengths, ep_length),
-        collisions=put(log.collisions, ep_collisions),
-        success=put(log.success, reached),
-        count=log.count + write.astype(jnp.int32),
-        steps=log.steps + 1,
-        ep_return=jnp.where(done, 0.0, ep_return),
-        ep_length=jnp.where(done, 0, ep_length),
-        ep_collisions=jnp.where(done, 0, ep_collisions),
+    # The record arrays are guarded by `write` already; freezing them again with a select over
+    # all M slots every step cost more than the rest of a DQN env step at N = 100.
+    running = freeze(
+        live,
+        (
+            log.count + write.astype(jnp.int32),
+            log.steps + 1,
+            jnp.where(done, 0.0, ep_return),
+            jnp.where(done, 0, ep_length),
+            jnp.where(done, 0, ep_collisions),
+        ),
+        (log.count, log.steps, log.ep_return, log.ep_length, log.ep_collisions),
     )
-    return freeze(live, new, log)
+    return EpisodeLog(
+        put(log.returns, ep_return),
+        put(log.lengths, ep_length),
+        put(log.collisions, ep_collisions),
+        put(log.success, reached),
+        *running,
+    )
 
 
 def freeze(live, new, old):

@@ -223,21 +223,27 @@ class PPO:
             )
             next_obs = next_obs.reshape(-1)
             done = term | trunc
-            step = Rollout(
-                obs=s.obs,
-                action=action,
-                logp=logp,
-                value=self.value(s.params, s.obs),
-                reward=reward,
-                next_value=self.value(s.params, next_obs),
-                terminated=term.astype(jnp.float32),
-                done=done.astype(jnp.float32),
-            )
+            step = (s.obs, action, logp, reward, next_obs, term, done)
             log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
             obs, env_state = auto_reset(self.env, k_reset, env_params, next_obs, env_state, done)
             return s._replace(env_state=env_state, obs=obs.reshape(-1), log=log, key=key), step
 
-        new, rollout = jax.lax.scan(env_step, state, None, length=c.n_steps)
+        new, (obs, action, logp, reward, next_obs, term, done) = jax.lax.scan(
+            env_step, state, None, length=c.n_steps
+        )
+        # Values are not needed to act, so the critic runs once over the whole rollout (s_t and
+        # the true s_{t+1}) instead of twice per step: one batched matmul beats 2T tiny ones.
+        values = self.value(state.params, jnp.concatenate([obs, next_obs]))
+        rollout = Rollout(
+            obs=obs,
+            action=action,
+            logp=logp,
+            value=values[: c.n_steps],
+            reward=reward,
+            next_value=values[c.n_steps :],
+            terminated=term.astype(jnp.float32),
+            done=done.astype(jnp.float32),
+        )
 
         # CALCULATE ADVANTAGE
         advantages, returns = gae(

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from gridnav import validation as v
 from gridnav.env import GridNavEnv, auto_reset
-from gridnav.episodes import EpisodeLog, active, empty_log, freeze, record_step
+from gridnav.episodes import EpisodeLog, active, empty_log, record_step
 
 
 @dataclass(frozen=True)
@@ -56,10 +56,10 @@ class QLearningState(NamedTuple):
 
 
 class QLearning:
-    """Tabular Q-learning; one env step and one table update per iteration."""
+    """Tabular Q-learning; every env step updates the table."""
 
     name = "qlearning"
-    steps_per_iteration = 1
+    steps_per_iteration = 8
 
     def __init__(self, env: GridNavEnv, config: QLearningConfig | None = None):
         self.env = env
@@ -98,21 +98,29 @@ class QLearning:
         return {"table": state.table}
 
     def iterate(self, state: QLearningState, env_params) -> QLearningState:
-        """One epsilon-greedy step and its table update."""
-        c = self.config
-        key, k_eps, k_rand, k_env, k_reset = jax.random.split(state.key, 5)
-        s = self._cell(state.env_state)
-        explore = jax.random.uniform(k_eps) < self.epsilon(state.step)
-        rand = jax.random.randint(k_rand, (), 0, self.env.num_actions)
-        action = jnp.where(explore, rand, jnp.argmax(state.table[s]))
-        obs, env_state, reward, term, trunc, info = self.env.step(
-            k_env, state.env_state, action, env_params
-        )
-        s_next = self._cell(env_state)
-        target = reward + c.gamma * (1.0 - term) * state.table[s_next].max()
-        table = state.table.at[s, action].add(c.alpha * (target - state.table[s, action]))
-        table = freeze(active(state.log), table, state.table)
-        done = term | trunc
-        log = record_step(state.log, reward, info["collided"], info["reached_goal"], done)
-        obs, env_state = auto_reset(self.env, k_reset, env_params, obs, env_state, done)
-        return QLearningState(table, env_state, obs, log, key, state.step + 1)
+        """``steps_per_iteration`` epsilon-greedy steps, each with its table update."""
+        c, n = self.config, self.steps_per_iteration
+        key, k_bits, k_env = jax.random.split(state.key, 3)
+        bits = jax.random.bits(k_bits, (2, n), jnp.uint32)
+        uniforms = (bits[0] >> 8).astype(jnp.float32) * (2.0**-24)
+        randoms = (bits[1] % self.env.num_actions).astype(jnp.int32)
+
+        def one(st: QLearningState, xs):
+            u, rand = xs
+            s = self._cell(st.env_state)
+            action = jnp.where(u < self.epsilon(st.step), rand, jnp.argmax(st.table[s]))
+            obs, env_state, reward, term, trunc, info = self.env.step(
+                k_env, st.env_state, action, env_params
+            )
+            s_next = self._cell(env_state)
+            target = reward + c.gamma * (1.0 - term) * st.table[s_next].max()
+            # A finished experiment adds zero: cheaper than selecting over the whole table.
+            delta = jnp.where(active(st.log), c.alpha * (target - st.table[s, action]), 0.0)
+            table = st.table.at[s, action].add(delta)
+            done = term | trunc
+            log = record_step(st.log, reward, info["collided"], info["reached_goal"], done)
+            obs, env_state = auto_reset(self.env, k_env, env_params, obs, env_state, done)
+            return QLearningState(table, env_state, obs, log, st.key, st.step + 1), None
+
+        state, _ = jax.lax.scan(one, state, (uniforms, randoms))
+        return state._replace(key=key)

@@ -26,10 +26,11 @@ class RandomState(NamedTuple):
 
 
 class RandomPolicy:
-    """Uniform actions; one env step per iteration."""
+    """Uniform actions; ``steps_per_iteration`` env steps per iteration (no learning, so
+    batching steps only saves loop overhead)."""
 
     name = "random"
-    steps_per_iteration = 1
+    steps_per_iteration = 16
 
     def __init__(self, env: GridNavEnv, config: RandomConfig | None = None):
         self.env = env
@@ -54,13 +55,18 @@ class RandomPolicy:
         return {}
 
     def iterate(self, state: RandomState, env_params) -> RandomState:
-        """One uniformly random step."""
-        key, k_act, k_env, k_reset = jax.random.split(state.key, 4)
-        action = jax.random.randint(k_act, (), 0, self.env.num_actions)
-        obs, env_state, reward, term, trunc, info = self.env.step(
-            k_env, state.env_state, action, env_params
-        )
-        done = term | trunc
-        log = record_step(state.log, reward, info["collided"], info["reached_goal"], done)
-        obs, env_state = auto_reset(self.env, k_reset, env_params, obs, env_state, done)
-        return RandomState(env_state, obs, log, key)
+        """``steps_per_iteration`` uniformly random steps."""
+        key, k_act, k_env = jax.random.split(state.key, 3)
+        actions = jax.random.randint(k_act, (self.steps_per_iteration,), 0, self.env.num_actions)
+
+        def one(s: RandomState, action):
+            obs, env_state, reward, term, trunc, info = self.env.step(
+                k_env, s.env_state, action, env_params
+            )
+            done = term | trunc
+            log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
+            obs, env_state = auto_reset(self.env, k_env, env_params, obs, env_state, done)
+            return RandomState(env_state, obs, log, s.key), None
+
+        state, _ = jax.lax.scan(one, state, actions)
+        return state._replace(key=key)

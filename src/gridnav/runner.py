@@ -47,16 +47,25 @@ class TrainResult:
 
 
 def make_chunk(learner, chunk: int):
-    """jit(vmap(scan(iterate))) over ``chunk`` iterations; compiled once per shape."""
+    """Up to ``chunk`` iterations of every experiment, compiled once per shape.
 
-    def run_one(state, env_params):
-        def body(s, _):
-            return learner.iterate(s, env_params), None
+    A ``while_loop`` around the vmapped ``iterate`` stops as soon as every experiment has
+    finished, so the last chunk does not run on for nothing.
+    """
+    step_all = jax.vmap(learner.iterate, in_axes=(0, None))
 
-        state, _ = jax.lax.scan(body, state, None, length=chunk)
-        return state
+    def run(state, env_params):
+        def cond(carry):
+            i, s = carry
+            return (i < chunk) & jnp.any(active(s.log))
 
-    return jax.jit(jax.vmap(run_one, in_axes=(0, None)), donate_argnums=0)
+        def body(carry):
+            i, s = carry
+            return i + 1, step_all(s, env_params)
+
+        return jax.lax.while_loop(cond, body, (jnp.int32(0), state))
+
+    return jax.jit(run, donate_argnums=0)
 
 
 def greedy_rollout(learner, state, env_params, key, max_steps: int):
@@ -111,8 +120,8 @@ def train(
     iterations = 0
     total = experiments * episodes
     while True:
-        state = compiled(state, env_params)
-        iterations += chunk
+        ran, state = compiled(state, env_params)
+        iterations += int(ran)
         log = state.log
         count = np.asarray(log.count)
         if progress is not None:

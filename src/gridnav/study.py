@@ -24,6 +24,7 @@ import numpy as np
 from gridnav import __version__, storage
 from gridnav.config import MAX_STATE_BYTES, StudyConfig
 
+WORKERS = 2  # learners trained at once (the machines here have 2 cores)
 RESULT_FILES = (
     "config.json",
     "map.txt",
@@ -172,13 +173,25 @@ def run_study(config: StudyConfig, out, progress: bool = True, log=print) -> Pat
     n, m, seed = (config.protocol.experiments, config.protocol.episodes, config.protocol.seed)
 
     episodes = {c: [] for c in storage.EPISODE_COLUMNS}
-    evaluation, paths, timings, policies, steps = [], {}, {}, {}, {}
-    for name in config.learners:
+    evaluation, paths, timings, policies = [], {}, {}, {}
+
+    def train_one(position_name):
+        position, name = position_name
         cls, _ = learner_classes(name)
         learner = cls(env, config.algos[name])
-        bar = _progress_bar(name, n * m, progress)
-        result = runner.train(learner, env_params, n, m, seed=seed, progress=bar.update_to)
-        bar.close()
+        bar = _progress_bar(name, n * m, progress, position)
+        try:
+            return runner.train(learner, env_params, n, m, seed=seed, progress=bar.update_to)
+        finally:
+            bar.close()
+
+    # Two learners at a time: one XLA program keeps about one of the two cores busy, so a
+    # second one in parallel cuts the wall time by about a third (results do not depend on it).
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=WORKERS) as pool:
+        results = list(pool.map(train_one, enumerate(config.learners)))
+    for name, result in zip(config.learners, results, strict=True):
         timings[name] = {
             "compile_s": round(result.compile_s, 3),
             "run_s": round(result.run_s, 3),
@@ -201,7 +214,6 @@ def run_study(config: StudyConfig, out, progress: bool = True, log=print) -> Pat
         paths[name] = [[list(c) for c in p] for p in result.paths]
         leaves, _ = jax.tree_util.tree_flatten_with_path(result.policy)
         policies[name] = {jax.tree_util.keystr(k): np.asarray(x) for k, x in leaves}
-        steps[name] = result.env_steps
     for name in config.planners:
         path = plan(name, grid_map)
         path = path if path is not None else [grid_map.start]
@@ -288,13 +300,19 @@ class _NoBar:
         pass
 
 
-def _progress_bar(name: str, total: int, enabled: bool):
+def _progress_bar(name: str, total: int, enabled: bool, position: int = 0):
     if not enabled:
         return _NoBar()
     from tqdm.auto import tqdm
 
     bar = tqdm(
-        total=total, desc=f"{name:>9}", unit="ep", dynamic_ncols=True, leave=True, file=sys.stderr
+        total=total,
+        desc=f"{name:>9}",
+        unit="ep",
+        dynamic_ncols=True,
+        leave=True,
+        file=sys.stderr,
+        position=position,
     )
 
     def update_to(done, total_, collisions):
