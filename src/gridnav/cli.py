@@ -179,6 +179,27 @@ def _cmd_map(args):
     )
 
 
+def _enable_compilation_cache() -> None:
+    """Keep XLA's compiled programs on disk, so a rerun skips most compile time.
+
+    ``GRIDNAV_CACHE_DIR`` names the folder (default ``~/.cache/gridnav/xla``); set it empty to
+    turn the cache off. Results do not depend on it: the same program is loaded or rebuilt.
+    """
+    import os
+
+    folder = os.environ.get("GRIDNAV_CACHE_DIR", str(Path.home() / ".cache" / "gridnav" / "xla"))
+    if not folder:
+        return
+    try:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return  # an unwritable cache only costs compile time
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+
+
 def _info(msg):
     print(msg, file=sys.stderr)
 
@@ -233,6 +254,8 @@ def main(argv=None) -> int:
             from gridnav.validation import choice
 
             choice("algo", args.algo, LEARNERS)
+        if args.command in ("train", "reproduce"):
+            _enable_compilation_cache()
         args.func(args)
     except (ValueError, OSError) as e:
         if args.debug:
