@@ -1,7 +1,8 @@
 """Exact step-by-step tests of the pure JAX world ``gridnav.env``.
 
-Layouts are small ASCII maps (top text line = highest y). Rewards use the defaults
-step_cost=0.01, collision_penalty=0.1, goal_reward=1.0 unless a test says otherwise.
+Layouts are small ASCII maps (top text line = highest y). Rewards are pinned by ``make`` to
+step_cost=0.01, collision_penalty=0.1, goal_reward=1.0 and no shaping unless a test says
+otherwise, so the hand-computed numbers do not move with the defaults.
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ def potential(moves_to_goal):
 def make(layout, connectivity=4, observation="local", **world):
     """Env and params of an ASCII layout; shaping off unless a test turns it on."""
     world.setdefault("shaping", 0.0)
+    world.setdefault("collision_penalty", 0.1)
     grid_map = parse_ascii(layout, connectivity)
     env = GridNavEnv.for_map(grid_map, observation)
     return env, env.make_params(grid_map, WorldConfig(**world))

@@ -44,7 +44,7 @@ class DQNConfig:
     """Env steps between hard copies of the online network into the target network."""
     eps_start: float = 1.0
     """Initial exploration rate."""
-    eps_end: float = 0.05
+    eps_end: float = 0.02
     """Final exploration rate."""
     eps_decay_steps: int = 1_500
     """Env steps of the linear decay from eps_start to eps_end."""

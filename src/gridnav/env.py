@@ -58,13 +58,16 @@ class WorldConfig:
     """Reward for reaching the goal (the episode then terminates)."""
     step_cost: float = 0.01
     """Cost paid on every step."""
-    collision_penalty: float = 0.1
+    collision_penalty: float = 0.5
     """Extra cost of a blocked move (into an obstacle or off the grid)."""
     shaping: float = 0.2
     """Weight w of potential-based shaping F = w * (gamma * phi(s') - phi(s)), phi = -(moves to
-    the goal); 0 turns it off. Policy-invariant (Ng et al. 1999); see the README's ablation."""
-    gamma: float = 0.95
-    """Discount the shaping is written for (use the learner's gamma)."""
+    the goal), phi(terminal) = 0; 0 turns it off (Ng et al. 1999; see the README's ablation)."""
+    gamma: float = 1.0
+    """The shaping's gamma. With 1 (default) a move towards the goal earns +w, away -w and a
+    blocked move 0. With gamma < 1 a blocked move far from the goal earns w (1 - gamma) d(s) > 0,
+    a reward for colliding that we measured to triple collisions; the shortest path is optimal
+    either way, and with gamma equal to the learner's the shaping is exactly policy-invariant."""
     collision_terminal: bool = False
     """If true a collision ends the episode (terminated)."""
     max_steps: int | None = None
