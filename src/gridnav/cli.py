@@ -100,6 +100,20 @@ def _add_study_options(p, algos_default: str):
     p.add_argument("--out", default=None, help="run folder (default runs/<name>)")
     p.add_argument("--name", default=None, help="run name under runs/")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=15.0,
+        metavar="S",
+        help="seconds between checkpoints of the training state (0 = every chunk)",
+    )
+    p.add_argument(
+        "--chunk-steps",
+        type=int,
+        default=2000,
+        metavar="N",
+        help="env steps per compiled chunk (progress and checkpoint granularity)",
+    )
     _add_config_options(p, "world", WorldConfig)
     for name in LEARNERS:
         _add_config_options(p, name, learner_classes(name)[1])
@@ -133,14 +147,29 @@ def _out_dir(args, default_name: str) -> Path:
     return Path("runs") / (args.name or default_name)
 
 
+def _run(config, out, args):
+    from gridnav.study import run_study
+    from gridnav.validation import finite, positive_int
+
+    finite("checkpoint_every", args.checkpoint_every, 0)
+    positive_int("chunk_steps", args.chunk_steps)
+    run_study(
+        config,
+        out,
+        progress=not args.no_progress,
+        log=_info,
+        checkpoint_every_s=args.checkpoint_every,
+        chunk_steps=args.chunk_steps,
+    )
+
+
 def _cmd_reproduce(args):
     from gridnav.report import build_report, format_summary_table
-    from gridnav.study import run_study
 
     methods = [m.strip() for m in args.algos.split(",") if m.strip()]
     config = _study_config(args, methods)
     out = _out_dir(args, "paper" if args.map == "paper" else Path(args.map).stem)
-    run_study(config, out, progress=not args.no_progress, log=_info)
+    _run(config, out, args)
     html = build_report(out)
     print(format_summary_table(out))
     print(f"report: {html}")
@@ -148,11 +177,10 @@ def _cmd_reproduce(args):
 
 
 def _cmd_train(args):
-    from gridnav.study import run_study
 
     config = _study_config(args, [args.algo])
     out = _out_dir(args, f"{args.algo}-{Path(args.map).stem}")
-    run_study(config, out, progress=not args.no_progress, log=_info)
+    _run(config, out, args)
     print(f"run folder: {out}")
 
 
@@ -265,6 +293,13 @@ def main(argv=None) -> int:
         return 2
     except KeyboardInterrupt:
         print("gridnav: interrupted; no results were written", file=sys.stderr)
+        return 130
+    except Exception as e:
+        from gridnav.study import Interrupted
+
+        if not isinstance(e, Interrupted):
+            raise
+        print(f"gridnav: {e}", file=sys.stderr)
         return 130
     return 0
 

@@ -11,12 +11,17 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from gridnav.episodes import active
+
+
+class Interrupted(Exception):
+    """Training was asked to stop; a checkpoint was saved if one was configured."""
 
 
 def experiment_keys(seed: int, experiments: int):
@@ -100,12 +105,21 @@ def train(
     chunk_steps: int = 2000,
     progress=None,
     max_iterations: int | None = None,
+    checkpoint=None,
+    checkpoint_every_s: float = 15.0,
+    stop=None,
 ):
     """Run ``experiments`` independent experiments of ``episodes`` episodes each.
 
     ``progress(done_episodes, total_episodes, collisions_so_far)`` is called after every chunk.
     ``max_iterations`` bounds the loop (a safety net: every learner here always ends episodes
     through the env's time limit, so the loop terminates on its own).
+
+    With ``checkpoint`` (a path), the whole batched state is saved there at chunk boundaries
+    (at most every ``checkpoint_every_s`` seconds; 0 = every chunk) and a run finding one
+    resumes from it. Results do not depend on where a run was interrupted: every chunk is the
+    same deterministic program. ``stop`` (a ``threading.Event``) ends the run at the next chunk
+    boundary with a checkpoint saved, raising :class:`Interrupted`.
     """
     keys = experiment_keys(seed, experiments)
     chunk = max(1, chunk_steps // learner.steps_per_iteration)
@@ -118,16 +132,28 @@ def train(
 
     t1 = time.perf_counter()
     iterations = 0
+    meta = {"learner": learner.name, "chunk": chunk}
+    if checkpoint is not None and Path(checkpoint).exists():
+        from gridnav.checkpoint import load_state
+
+        state, iterations = load_state(checkpoint, state, meta)
+    last_save = time.perf_counter()
     total = experiments * episodes
-    while True:
+    while np.asarray(active(state.log)).any():
         ran, state = compiled(state, env_params)
         iterations += int(ran)
         log = state.log
-        count = np.asarray(log.count)
         if progress is not None:
-            progress(int(count.sum()), total, int(np.asarray(log.collisions).sum()))
-        if not np.asarray(active(log)).any():
-            break
+            progress(int(np.asarray(log.count).sum()), total, int(np.asarray(log.collisions).sum()))
+        stopping = stop is not None and stop.is_set()
+        due = time.perf_counter() - last_save >= checkpoint_every_s
+        if checkpoint is not None and (due or stopping):
+            from gridnav.checkpoint import save_state
+
+            save_state(checkpoint, state, iterations, meta)
+            last_save = time.perf_counter()
+        if stopping:
+            raise Interrupted(f"{learner.name}: stopped after {iterations} iterations")
         if max_iterations is not None and iterations >= max_iterations:
             raise RuntimeError(
                 f"max_iterations: {learner.name} still had unfinished experiments after "

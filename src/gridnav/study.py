@@ -3,7 +3,7 @@
 ``run_study(config, out)`` trains the learners (each vmapped over its experiments), plans with
 the classic planners, evaluates every greedy path with the same metrics, and writes
 ``config.json``, ``map.txt``, ``episodes.parquet``, ``evaluation.parquet``, ``paths.json``,
-``policies/<learner>.npz`` and ``manifest.json``. Files are first written to a staging folder
+``policies/<learner>.npz`` and ``manifest.json``. Files are first written to a work folder
 beside ``out`` and moved into place at the end, so an interrupted run leaves no partial results.
 """
 
@@ -15,6 +15,7 @@ import platform
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -144,8 +145,57 @@ def evaluation_rows(name, paths, grid_map, eval_collisions, train, first_success
     return rows
 
 
-def run_study(config: StudyConfig, out, progress: bool = True, log=print) -> Path:
-    """Run the whole study into ``out`` (see the module docstring); returns ``out``."""
+def work_dir(out: Path) -> Path:
+    """Where an unfinished run keeps its config and checkpoints: ``.<name>.partial`` beside it."""
+    out = Path(out)
+    return out.parent / f".{out.name}.partial"
+
+
+def _prepare_work(work: Path, config: StudyConfig) -> bool:
+    """Create the work folder, or check that it belongs to ``config``; True when resuming."""
+    cfg_file = work / "config.json"
+    if work.exists():
+        try:
+            old = StudyConfig.from_dict(json.loads(cfg_file.read_text()))
+        except (OSError, ValueError, json.JSONDecodeError) as e:
+            raise ValueError(
+                f"out: {work} holds an unfinished run whose config cannot be read ({e}); "
+                "delete it to start again"
+            ) from None
+        differing = old.diff(config)
+        if differing:
+            raise ValueError(
+                f"out: {work} holds an unfinished run of a different config (differs in "
+                f"{', '.join(differing)}); rerun with that config to resume, or delete it"
+            )
+        for stale in [*work.glob(".*.tmp"), *work.glob("checkpoints/.*.tmp")]:
+            stale.unlink(missing_ok=True)  # left by a write that was killed midway
+        return True
+    work.mkdir(parents=True)
+    (work / "checkpoints").mkdir()
+    storage.write_json(cfg_file, config.to_dict())
+    return False
+
+
+class Interrupted(Exception):
+    """The study was interrupted; its checkpoints are saved and a rerun resumes."""
+
+
+def run_study(
+    config: StudyConfig,
+    out,
+    progress: bool = True,
+    log=print,
+    checkpoint_every_s: float = 15.0,
+    chunk_steps: int = 2000,
+) -> Path:
+    """Run the whole study into ``out`` (see the module docstring); returns ``out``.
+
+    Checkpoints of every learner's batched state are written to :func:`work_dir` at chunk
+    boundaries (at most every ``checkpoint_every_s`` seconds); running the same config on the
+    same ``out`` again resumes from them. Ctrl-C saves a checkpoint and raises
+    :class:`Interrupted`.
+    """
     import jax
 
     from gridnav import runner
@@ -171,6 +221,10 @@ def run_study(config: StudyConfig, out, progress: bool = True, log=print) -> Pat
         )
     env_params = env.make_params(grid_map, config.world)
     n, m, seed = (config.protocol.experiments, config.protocol.episodes, config.protocol.seed)
+    work = work_dir(out)
+    if _prepare_work(work, config):
+        log(f"resuming the unfinished run in {work}")
+    stop = threading.Event()
 
     episodes = {c: [] for c in storage.EPISODE_COLUMNS}
     evaluation, paths, timings, policies = [], {}, {}, {}
@@ -181,7 +235,18 @@ def run_study(config: StudyConfig, out, progress: bool = True, log=print) -> Pat
         learner = cls(env, config.algos[name])
         bar = _progress_bar(name, n * m, progress, position)
         try:
-            return runner.train(learner, env_params, n, m, seed=seed, progress=bar.update_to)
+            return runner.train(
+                learner,
+                env_params,
+                n,
+                m,
+                seed=seed,
+                chunk_steps=chunk_steps,
+                progress=bar.update_to,
+                checkpoint=work / "checkpoints" / f"{name}.npz",
+                checkpoint_every_s=checkpoint_every_s,
+                stop=stop,
+            )
         finally:
             bar.close()
 
@@ -189,8 +254,18 @@ def run_study(config: StudyConfig, out, progress: bool = True, log=print) -> Pat
     # second one in parallel cuts the wall time by about a third (results do not depend on it).
     from concurrent.futures import ThreadPoolExecutor
 
-    with ThreadPoolExecutor(max_workers=WORKERS) as pool:
-        results = list(pool.map(train_one, enumerate(config.learners)))
+    pool = ThreadPoolExecutor(max_workers=WORKERS)
+    futures = [pool.submit(train_one, job) for job in enumerate(config.learners)]
+    try:
+        results = [f.result() for f in futures]
+    except (KeyboardInterrupt, runner.Interrupted):
+        stop.set()  # every running learner saves a checkpoint at its next chunk boundary
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise Interrupted(
+            f"interrupted; checkpoints are saved in {work}; run the same command again to resume"
+        ) from None
+    finally:
+        pool.shutdown(wait=True)
     for name, result in zip(config.learners, results, strict=True):
         timings[name] = {
             "compile_s": round(result.compile_s, 3),
@@ -220,50 +295,48 @@ def run_study(config: StudyConfig, out, progress: bool = True, log=print) -> Pat
         evaluation += evaluation_rows(name, [path], grid_map, [0], [0], [-1])
         paths[name] = [[list(c) for c in path]]
 
-    staging = _staging_dir(out)
-    try:
-        storage.write_json(staging / "config.json", config.to_dict())
-        storage.write_text(staging / "map.txt", format_ascii(grid_map))
-        if config.learners:
-            for c in storage.EPISODE_COLUMNS[1:]:
-                episodes[c] = np.concatenate(episodes[c])
-            storage.write_parquet(staging / "episodes.parquet", episodes)
-        else:
-            storage.write_parquet(staging / "episodes.parquet", _empty_episodes())
-        storage.write_parquet(
-            staging / "evaluation.parquet", {k: [r[k] for r in evaluation] for k in evaluation[0]}
-        )
-        storage.write_json(staging / "paths.json", paths)
-        (staging / "policies").mkdir()
-        for name, arrays in policies.items():
-            storage.write_npz(staging / "policies" / f"{name}.npz", arrays)
-        manifest = {
-            "gridnav_version": __version__,
-            "git_revision": _git_revision(),
-            "created": datetime.now(UTC).isoformat(timespec="seconds"),
-            "python": sys.version.split()[0],
-            "packages": _packages(),
-            "machine": {
-                "platform": platform.platform(),
-                "processor": platform.machine(),
-                "cpus": os.cpu_count(),
-                "jax_backend": jax.default_backend(),
-            },
-            "seeds": {
-                name: {
-                    "base_seed": seed,
-                    "experiment_keys": f"fold_in(key({seed}), i) for i in 0..{n - 1}",
-                }
-                for name in config.learners
-            },
-            "config_fingerprint": config.fingerprint(),
-            "timings": timings,
-            "wall_s": round(time.perf_counter() - t_start, 3),
-        }
-        storage.write_json(staging / "manifest.json", manifest)
-        _move_into_place(staging, out)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+    # A failure below leaves the work folder and its checkpoints for a resume.
+    storage.write_json(work / "config.json", config.to_dict())
+    storage.write_text(work / "map.txt", format_ascii(grid_map))
+    if config.learners:
+        for c in storage.EPISODE_COLUMNS[1:]:
+            episodes[c] = np.concatenate(episodes[c])
+        storage.write_parquet(work / "episodes.parquet", episodes)
+    else:
+        storage.write_parquet(work / "episodes.parquet", _empty_episodes())
+    storage.write_parquet(
+        work / "evaluation.parquet", {k: [r[k] for r in evaluation] for k in evaluation[0]}
+    )
+    storage.write_json(work / "paths.json", paths)
+    (work / "policies").mkdir()
+    for name, arrays in policies.items():
+        storage.write_npz(work / "policies" / f"{name}.npz", arrays)
+    manifest = {
+        "gridnav_version": __version__,
+        "git_revision": _git_revision(),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "python": sys.version.split()[0],
+        "packages": _packages(),
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.machine(),
+            "cpus": os.cpu_count(),
+            "jax_backend": jax.default_backend(),
+        },
+        "seeds": {
+            name: {
+                "base_seed": seed,
+                "experiment_keys": f"fold_in(key({seed}), i) for i in 0..{n - 1}",
+            }
+            for name in config.learners
+        },
+        "config_fingerprint": config.fingerprint(),
+        "timings": timings,
+        "wall_s": round(time.perf_counter() - t_start, 3),
+    }
+    storage.write_json(work / "manifest.json", manifest)
+    shutil.rmtree(work / "checkpoints", ignore_errors=True)
+    _move_into_place(work, out)
     return out
 
 
@@ -277,13 +350,6 @@ def _empty_episodes():
         "collisions": np.array([], np.int32),
         "success": np.array([], bool),
     }
-
-
-def _staging_dir(out: Path) -> Path:
-    import tempfile
-
-    out.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
 
 
 def _move_into_place(staging: Path, out: Path) -> None:

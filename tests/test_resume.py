@@ -1,0 +1,164 @@
+"""Runs survive being killed: checkpoints at chunk boundaries, resume, byte-identical results."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from gridnav.study import work_dir
+
+RESULTS = ("episodes.parquet", "evaluation.parquet", "paths.json")
+
+
+def _command(out: Path) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "gridnav.cli",
+        "train",
+        "--algo",
+        "dqn",
+        "--map",
+        "paper",
+        "--experiments",
+        "6",
+        "--episodes",
+        "150",
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--checkpoint-every",
+        "0",
+        "--chunk-steps",
+        "100",
+    ]
+
+
+def _env():
+    env = dict(os.environ)
+    env["GRIDNAV_CACHE_DIR"] = ""  # every start compiles: the kill points stay realistic
+    return env
+
+
+def _run(out: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(_command(out), env=_env(), capture_output=True, text=True, timeout=300)
+
+
+def _checkpoint(out: Path) -> Path:
+    return work_dir(out) / "checkpoints" / "dqn.npz"
+
+
+def _wait_for_new_checkpoint(proc, path: Path, after: float, timeout: float = 120) -> bool:
+    """True once ``path`` has been written after ``after`` (and the process still runs)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            return False
+        if path.exists() and path.stat().st_mtime > after:
+            return True
+        time.sleep(0.02)
+    raise AssertionError("no checkpoint was written in time")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ref") / "run"
+    done = _run(out)
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+@pytest.mark.slow
+def test_sigkill_five_times_then_resume_gives_byte_identical_results(tmp_path, reference):
+    out = tmp_path / "run"
+    rng = random.Random(1234)
+    kills = []
+    for _ in range(5):
+        before = time.time()
+        proc = subprocess.Popen(
+            _command(out), env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        if not _wait_for_new_checkpoint(proc, _checkpoint(out), before):
+            proc.wait()
+            break  # it finished before we could kill it: nothing left to interrupt
+        delay = rng.uniform(0.0, 0.4)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        kills.append(round(delay, 3))
+        assert not (out / "manifest.json").exists() or proc.returncode == 0
+    assert len(kills) >= 3, f"only {len(kills)} kills landed during training"
+    done = _run(out)
+    assert done.returncode == 0, done.stderr
+    for name in RESULTS:
+        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+    assert not work_dir(out).exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_saves_a_checkpoint_and_says_how_to_resume(tmp_path, reference):
+    out = tmp_path / "run"
+    before = time.time()
+    proc = subprocess.Popen(
+        _command(out), env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    assert _wait_for_new_checkpoint(proc, _checkpoint(out), before)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "resume" in err and "Traceback" not in err
+    assert _checkpoint(out).exists() and not out.exists()
+    done = _run(out)
+    assert done.returncode == 0, done.stderr
+    assert "resuming" in done.stderr
+    for name in RESULTS:
+        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+
+
+def test_a_different_config_refuses_to_resume_and_names_the_field(tmp_path):
+    from gridnav.config import ProtocolConfig, StudyConfig
+    from gridnav.study import _prepare_work
+
+    work = work_dir(tmp_path / "run")
+    a = StudyConfig(methods=("random",), protocol=ProtocolConfig(2, 3, 0))
+    assert _prepare_work(work, a) is False
+    (work / "checkpoints" / ".random.npz.abc.tmp").write_bytes(b"half")
+    assert _prepare_work(work, a) is True
+    assert not (work / "checkpoints" / ".random.npz.abc.tmp").exists()  # stale temp cleaned
+    b = StudyConfig(methods=("random",), protocol=ProtocolConfig(2, 4, 0))
+    with pytest.raises(ValueError, match=r"differs in protocol\.episodes"):
+        _prepare_work(work, b)
+
+
+def test_a_corrupt_or_foreign_checkpoint_is_refused_naming_the_file(tmp_path):
+    import numpy as np
+
+    from gridnav import runner
+    from gridnav.checkpoint import save_state
+    from gridnav.env import GridNavEnv
+    from gridnav.maps import GridMap
+    from gridnav.random_policy import RandomPolicy
+
+    grid_map = GridMap(np.zeros((4, 4), bool), (0, 0), (3, 3))
+    env = GridNavEnv.for_map(grid_map)
+    params = env.make_params(grid_map)
+    learner = RandomPolicy(env)
+    bad = tmp_path / "random.npz"
+    bad.write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(ValueError, match=r"checkpoint: .*random\.npz cannot be read"):
+        runner.train(learner, params, 2, 3, checkpoint=bad)
+    save_state(bad, {"x": np.zeros(3)}, 5, {"learner": "random", "chunk": 125})
+    with pytest.raises(ValueError, match=r"random\.npz holds 1 arrays"):
+        runner.train(learner, params, 2, 3, checkpoint=bad)
+    save_state(bad, {"x": np.zeros(3)}, 5, {"learner": "dqn", "chunk": 125})
+    with pytest.raises(ValueError, match=r"written for learner 'dqn', this run has 'random'"):
+        runner.train(learner, params, 2, 3, checkpoint=bad)
