@@ -1,6 +1,7 @@
 """How gridnav's batched training time grows with the number of experiments and the map size.
 
-    python benchmarks/scaling.py [--experiments 1 10 100 1000] [--sizes 10 20 50] [--out BENCHMARKS.md]
+    python benchmarks/scaling.py [--experiments 1 10 100 1000] [--sizes 10 20 50]
+                                 [--out BENCHMARKS.md]
 
 Two sweeps for DQN and PPO with their default configs and the default ``WorldConfig``:
 experiments (the paper map, 1..1000 experiments) and map size (maps from
@@ -99,12 +100,22 @@ def plot(exp_rows: list[dict], map_rows: list[dict], path) -> Path:
                      label=f"{algo.upper()} run")  # fmt: skip
             ax1.plot(n, [r["total_s"] for r in rows], "s:", color=colours[algo],
                      label=f"{algo.upper()} compile + run")  # fmt: skip
-            # One experiment's run time times N, per episode: the cost of running them one by one.
+            # The smallest run's time per env step times each row's steps: the cost of running
+            # the experiments one after another.
             one = rows[0]
-            per_episode = one["run_s"] / one["experiments"] / one["episodes"]
-            ax1.plot(n, [per_episode * r["experiments"] * r["episodes"] for r in rows], "--",
-                     color=colours[algo], alpha=0.4,
-                     label=f"{algo.upper()} N x (N = {one['experiments']} run)")  # fmt: skip
+            per_step = one["run_s"] / one["env_steps"]
+            ax1.plot(n, [per_step * r["env_steps"] for r in rows], "--", color=colours[algo],
+                     alpha=0.4, label=f"{algo.upper()} one by one (N = {one['experiments']} "
+                     "time per step)")  # fmt: skip
+            for r in rows:
+                if r["episodes"] != rows[0]["episodes"]:
+                    ax1.annotate(
+                        f"M = {r['episodes']}",
+                        (r["experiments"], r["run_s"]),
+                        textcoords="offset points",
+                        xytext=(-40, 6),
+                        fontsize=8,
+                    )
         rows = [r for r in map_rows if r["algo"] == algo]
         if rows:
             ax2.plot([r["cells"] for r in rows], [r["run_s"] for r in rows], "o-",
@@ -117,7 +128,8 @@ def plot(exp_rows: list[dict], map_rows: list[dict], path) -> Path:
         ax.set_yscale("log")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-    ax1.set_xlabel("independent experiments N (one batched run)")
+    ax1.set_xlabel(f"independent experiments N (one batched run, M = {exp_rows[0]['episodes']})"
+                   if exp_rows else "independent experiments N")  # fmt: skip
     ax1.set_ylabel("wall time (s)")
     ax1.set_title("experiments (paper map 10x10)")
     if map_rows:
@@ -187,8 +199,9 @@ def build_report(rows: list[dict], args, png: Path, elapsed: float) -> str:
         "early episodes run to the time limit).",
         "- All N experiments of a row advance together in one compiled program; run s excludes "
         "compilation, env steps / s counts the steps of all N experiments.",
-        f"- Plot: [`{png.name}`]({png.as_posix()}) (the dashed line is N times the smallest "
-        "run's time per episode, the cost of running the experiments one after another).",
+        f"- Plot: [`{png.name}`]({png.as_posix()}); the dashed line is the smallest run's time "
+        "per env step times each run's env steps, the cost of running the experiments one after "
+        "another at that rate.",
         "",
         md_table(headers, [_row(r) for r in rows]),
         "",

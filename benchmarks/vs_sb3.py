@@ -684,8 +684,8 @@ def build_report(res: dict, args) -> str:
     out += [
         f"gridnav's batch of {n}: "
         + "; ".join(
-            f"{a.upper()} compile {res['gn_n'][a].compile_s:.1f} s + run {res['gn_n'][a].run_s:.1f} s"
-            for a in args.algos
+            f"{a.upper()} compile {g.compile_s:.1f} s + run {g.run_s:.1f} s"
+            for a, g in res["gn_n"].items()
         )
         + f". SB3's time per env step includes the Gymnasium adapter's own step "
         f"({res['adapter_us']:.0f} us per step measured here: one jit dispatch and a device_get).",

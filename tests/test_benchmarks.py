@@ -18,6 +18,7 @@ def load(name: str):
         sys.path.insert(0, str(BENCHMARKS))
     spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCHMARKS / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up here
     spec.loader.exec_module(module)
     return module
 
@@ -74,13 +75,52 @@ def test_lr_schedule_matches_gridnav_decay():
 
 
 @pytest.mark.slow
+def test_translated_settings_reach_the_sb3_models():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import DQN, PPO
+
+    from gridnav.dqn import DQNConfig
+    from gridnav.gym_env import GridNavGymEnv
+    from gridnav.ppo import PPOConfig
+
+    vs = load("vs_sb3")
+    total = 500 * 200
+    env = GridNavGymEnv(map="paper")
+    d, p = DQNConfig(), PPOConfig()
+
+    kwargs, rows = vs.sb3_settings("dqn", "gridnav", total)
+    model = DQN("MlpPolicy", env, device="cpu", **kwargs)
+    assert model.gamma == d.gamma and model.batch_size == d.batch_size
+    assert model.target_update_interval == d.target_update
+    assert model.train_freq.frequency == d.train_freq
+    assert model.exploration_schedule(1.0 - d.eps_decay_steps / total) == pytest.approx(d.eps_end)
+    assert model.exploration_schedule(1.0) == pytest.approx(d.eps_start)
+    assert [m.out_features for m in model.q_net.q_net if hasattr(m, "out_features")] == [
+        *d.hidden,
+        4,
+    ]
+    assert any("not translated" in r[-1] for r in rows if r[0] == "q_init")
+    assert vs.sb3_settings("dqn", "default", total)[0] == {}
+
+    kwargs, rows = vs.sb3_settings("ppo", "gridnav", total)
+    model = PPO("MlpPolicy", env, device="cpu", **kwargs)
+    assert model.n_steps == p.n_steps and model.n_epochs == p.epochs
+    assert model.batch_size == p.n_steps // p.minibatches
+    assert model.gae_lambda == p.gae_lambda and model.ent_coef == p.ent_coef
+    assert model.vf_coef == p.vf_coef / 2  # SB3's value loss has no 1/2
+    assert model.policy.net_arch == {"pi": list(p.hidden), "vf": list(p.hidden)}
+    assert vs.sb3_settings("ppo", "default", total)[0] == {}
+
+
+@pytest.mark.slow
 def test_vs_sb3_main_smoke(tmp_path):
     pytest.importorskip("stable_baselines3")
     vs = load("vs_sb3")
     out = tmp_path / "BENCHMARKS.md"
+    # DQN only keeps it short (one gridnav compile); the PPO settings are checked above.
     argv = ["--k", "1", "--episodes", "3", "--experiments", "1", "--out", str(out)]
-    res = vs.main([*argv, "--matmul-repeats", "2"])
-    for algo in ("dqn", "ppo"):
+    res = vs.main([*argv, "--algos", "dqn", "--matmul-repeats", "2"])
+    for algo in ("dqn",):
         for variant in ("default", "gridnav"):
             (e,) = res["sb3"][algo][variant].experiments
             assert e.episodes == 3
@@ -92,6 +132,6 @@ def test_vs_sb3_main_smoke(tmp_path):
         assert res["gn_n"][algo] is res["gn_k"][algo]
     text = out.read_text()
     assert "## gridnav vs Stable-Baselines3" in text
-    assert "SB3 PPO, gridnav" in text and "gridnav DQN, N = 1" in text
+    assert "SB3 DQN, gridnav" in text and "gridnav DQN, N = 1" in text
     assert "extrapolated from K = 1" in text
     assert "numpy 1024x1024" in text
