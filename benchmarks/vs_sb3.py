@@ -86,6 +86,13 @@ def update_section(path, name: str, body: str, title: str = "# gridnav benchmark
     return path
 
 
+def load_average() -> str:
+    """The 1-, 5- and 15-minute load averages, or '-' where the OS has none."""
+    if not hasattr(os, "getloadavg"):
+        return "-"
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 def machine_line() -> str:
     """CPU model, core count, load average, OS and the date (UTC)."""
     model = platform.processor() or "unknown CPU"
@@ -96,12 +103,36 @@ def machine_line() -> str:
                 break
     except OSError:
         pass
-    load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "-"
+    load = load_average()
     date = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     return (
         f"{model}, {os.cpu_count()} cores, load average {load} at the end of the run; "
         f"{platform.system()} {platform.release()}; {date}"
     )
+
+
+def git_commit() -> str:
+    """Which gridnav source ran: the repository's HEAD (with a note if src/ has local changes),
+    or, for a copy elsewhere, the commit named in its ``COMMIT`` file (or the copy's path)."""
+    import subprocess
+
+    import gridnav
+
+    src = Path(gridnav.__file__).resolve().parents[1]
+    root = _HERE.parent
+    if src != (root / "src").resolve():
+        stamp = src / "COMMIT"
+        return stamp.read_text().strip()[:12] if stamp.exists() else f"copy at {src}"
+
+    def git(*cmd):
+        return subprocess.run(["git", *cmd], cwd=root, capture_output=True, text=True).stdout
+
+    try:
+        head = git("rev-parse", "--short", "HEAD").strip()
+        dirty = git("status", "--porcelain", "--", "src").strip()
+    except OSError:
+        return ""
+    return f"{head} + local changes in src" if head and dirty else head
 
 
 def versions_line(extra: tuple[str, ...] = ()) -> str:
@@ -110,6 +141,9 @@ def versions_line(extra: tuple[str, ...] = ()) -> str:
 
     names = ("gridnav", "jax", "jaxlib", "optax", "numpy", "gymnasium", *extra)
     parts = [f"Python {platform.python_version()}"]
+    commit = git_commit()
+    if commit:
+        parts.insert(0, f"gridnav commit {commit}")
     for name in names:
         try:
             parts.append(f"{name} {metadata.version(name)}")
@@ -584,7 +618,8 @@ def build_report(res: dict, args) -> str:
         + (f" --max-steps {args.max_steps}" if args.max_steps else "")
         + "`.",
         "",
-        f"- Machine: {machine_line()}. The machine is shared, so wall times carry some noise.",
+        f"- Machine: {machine_line()} ({res['load_start']} at the start). The machine is "
+        "shared with other work, so wall times carry noise; all rows saw the same conditions.",
         f"- Versions: {versions_line(('stable-baselines3', 'torch'))}.",
         f"- Protocol: {m} episodes per experiment on `GridNavGymEnv(map='paper')` (SB3) and on the "
         "same world through gridnav's JAX core (gridnav); default `WorldConfig` (shaping 0.2 for "
@@ -844,7 +879,7 @@ def main(argv=None) -> dict:
         print(msg, flush=True)
 
     t0 = time.perf_counter()
-    res = {"sb3": {}, "gn_k": {}, "gn_n": {}}
+    res = {"sb3": {}, "gn_k": {}, "gn_n": {}, "load_start": load_average()}
     res["adapter_us"] = adapter_step_us()
     for algo in args.algos:
         res["sb3"][algo] = {}
