@@ -162,3 +162,43 @@ def test_a_corrupt_or_foreign_checkpoint_is_refused_naming_the_file(tmp_path):
     save_state(bad, {"x": np.zeros(3)}, 5, {"learner": "dqn", "chunk": 125})
     with pytest.raises(ValueError, match=r"written for learner 'dqn', this run has 'random'"):
         runner.train(learner, params, 2, 3, checkpoint=bad)
+
+
+def test_eval_reloads_saved_policies_and_refuses_mismatched_files(tmp_path):
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    from gridnav.cli import main
+
+    layout = "...G\n.#..\n....\nS...\n"
+    (tmp_path / "tiny.txt").write_text(layout)
+    out = tmp_path / "run"
+    args = [
+        "train",
+        "--algo",
+        "qlearning",
+        "--map",
+        str(tmp_path / "tiny.txt"),
+        "--experiments",
+        "3",
+        "--episodes",
+        "40",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    assert main(args) == 0
+    assert main(["eval", str(out), "--episodes", "2"]) == 0
+    table = pq.read_table(out / "eval-tiny" / "evaluation.parquet").to_pydict()
+    trained = pq.read_table(out / "evaluation.parquet").to_pydict()
+    assert table["episode"] == [0, 0, 0, 1, 1, 1]
+    assert table["path_length"][:3] == trained["path_length"]  # the same greedy policy
+    # A policy file from another map size: the table does not fit, and the error says so.
+    np.savez(out / "policies" / "qlearning.npz", **{"['table']": np.zeros((3, 9, 4), np.float32)})
+    with pytest.raises(ValueError, match=r"qlearning\.npz array \['table'\] has shape \(3, 9, 4\)"):
+        from gridnav.evaluate import evaluate_run
+
+        evaluate_run(out)
+    (out / "policies" / "qlearning.npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match=r"qlearning\.npz cannot be read"):
+        evaluate_run(out)

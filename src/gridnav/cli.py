@@ -1,4 +1,4 @@
-"""The command line: ``gridnav reproduce | train | report | map``.
+"""The command line: ``gridnav reproduce | train | report | eval | map``.
 
 Every error is one line on stderr and exit status 2 (``--debug`` shows the traceback).
 Config fields are exposed as options generated from the dataclasses, with their docstrings as
@@ -195,6 +195,15 @@ def _cmd_report(args):
     print(f"report: {html}")
 
 
+def _cmd_eval(args):
+    from gridnav.evaluate import evaluate_run, summary_lines
+
+    out = evaluate_run(args.run_dir, map_spec=args.map, episodes=args.episodes, seed=args.seed)
+    for line in summary_lines(out):
+        print(line)
+    print(f"evaluation: {out / 'evaluation.parquet'}")
+
+
 def _cmd_map(args):
     from gridnav.mapfiles import format_ascii, load_map
 
@@ -257,6 +266,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="figures, tables and report of a saved run")
     p.add_argument("run_dir")
     p.set_defaults(func=_cmd_report)
+
+    p = sub.add_parser("eval", help="evaluate a run's saved policies, on its map or another")
+    p.add_argument("run_dir")
+    p.add_argument("--map", default=None, help="another map spec (default: the run's map)")
+    p.add_argument("--episodes", type=int, default=1, help="greedy episodes per experiment")
+    p.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
+    p.set_defaults(func=_cmd_eval)
 
     p = sub.add_parser("map", help="print a map and its shortest-path length")
     p.add_argument("spec", nargs="?", default="paper")
