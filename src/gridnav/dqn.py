@@ -6,6 +6,10 @@ followed by one Adam step on the squared TD error
 ``(r + gamma * (1 - terminated) * max_a' Q(s', a'; theta') - Q(s, a; theta))^2``.
 A time-out is not terminal: the target bootstraps through truncation. ``theta'`` is a hard copy of
 ``theta`` every ``target_update`` env steps. Double DQN and a dueling head are options.
+
+With ``safe`` the robot never tries a move its own sensing reports as blocked
+(:mod:`gridnav.masks`): greedy and exploratory actions are drawn from the allowed moves only, and
+the target's ``max_a'`` runs over the moves allowed in ``s'`` (a mask stored per transition).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import jax.numpy as jnp
 from gridnav import validation as v
 from gridnav.env import GridNavEnv, auto_reset
 from gridnav.episodes import EpisodeLog, active, empty_log, freeze, record_step
+from gridnav.masks import allowed_actions, allowed_at, masked_argmax, random_allowed
 from gridnav.networks import count_macs, mlp_apply, mlp_init
 
 
@@ -64,6 +69,10 @@ class DQNConfig:
     q_init: float = 5.0
     """Initial bias of the Q outputs: a value above the true ones is optimistic and drives
     exploration towards untried moves (Sutton & Barto, sec. 2.6)."""
+    safe: bool = False
+    """Mask moves the robot senses as blocked: act (greedy and exploring) only among the moves its
+    8 neighbour sensors allow and bootstrap from the best allowed move in s', so no training or
+    evaluation move collides (see ``gridnav.masks``)."""
 
     def __post_init__(self):
         if not isinstance(self.hidden, tuple) or not self.hidden:
@@ -88,7 +97,7 @@ class DQNConfig:
         v.finite("eps_end", self.eps_end, 0, 1)
         v.positive_int("eps_decay_steps", self.eps_decay_steps)
         v.choice("loss", self.loss, ("mse", "huber"))
-        for name in ("double", "dueling"):
+        for name in ("double", "dueling", "safe"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
         v.finite("max_grad_norm", self.max_grad_norm, 0)
@@ -107,6 +116,7 @@ class Buffer(NamedTuple):
     terminated: jax.Array  # bool[C]
     ptr: jax.Array  # i32[], next slot to write
     size: jax.Array  # i32[], filled slots
+    next_allowed: jax.Array | None = None  # bool[C, A], moves allowed in s' (only when safe)
 
 
 class DQNState(NamedTuple):
@@ -121,6 +131,7 @@ class DQNState(NamedTuple):
     log: EpisodeLog
     key: jax.Array
     step: jax.Array  # i32[], env steps so far
+    obstacles: jax.Array | None = None  # bool[H, W] the sensors read (only when safe)
 
 
 class DQN:
@@ -193,6 +204,7 @@ class DQN:
             terminated=jnp.zeros(c.buffer_size, bool),
             ptr=jnp.zeros((), jnp.int32),
             size=jnp.zeros((), jnp.int32),
+            next_allowed=jnp.zeros((c.buffer_size, self.env.num_actions), bool) if c.safe else None,
         )
         return DQNState(
             params=params,
@@ -204,6 +216,7 @@ class DQN:
             log=empty_log(num_episodes),
             key=key,
             step=jnp.zeros((), jnp.int32),
+            obstacles=env_params.obstacles if c.safe else None,
         )
 
     def epsilon(self, step):
@@ -213,30 +226,44 @@ class DQN:
         return c.eps_start + frac * (c.eps_end - c.eps_start)
 
     def greedy_action(self, state: DQNState, obs, env_state, key):
-        """argmax_a Q(obs, a) under the online network."""
-        del env_state, key
-        return jnp.argmax(self.q_values(state.params, obs.reshape(-1)))
+        """argmax_a Q(obs, a) under the online network (over the allowed moves when safe)."""
+        del key
+        q = self.q_values(state.params, obs.reshape(-1))
+        if self.config.safe:
+            return masked_argmax(q, allowed_at(self.env, env_state.pos, state.obstacles))
+        return jnp.argmax(q)
 
     def policy_params(self, state: DQNState):
         """What a saved policy needs: the online network."""
         return state.params
 
     # ------------------------------------------------------------------ loss
-    def td_target(self, target_params, online_params, reward, next_obs, terminated):
-        """r + gamma * (1 - terminated) * Q'(s', a*), a* = argmax Q' (or argmax Q if double)."""
+    def td_target(
+        self, target_params, online_params, reward, next_obs, terminated, next_allowed=None
+    ):
+        """r + gamma * (1 - terminated) * Q'(s', a*), a* = argmax Q' (or argmax Q if double).
+
+        With ``next_allowed`` bool[..., A] the argmax runs over the moves allowed in s' only.
+        """
         q_next = self.q_values(target_params, next_obs)
-        if self.config.double:
-            a_star = jnp.argmax(self.q_values(online_params, next_obs), axis=-1)
+        q_pick = self.q_values(online_params, next_obs) if self.config.double else q_next
+        if next_allowed is None:
+            a_star = jnp.argmax(q_pick, axis=-1)
         else:
-            a_star = jnp.argmax(q_next, axis=-1)
+            a_star = masked_argmax(q_pick, next_allowed)
         best = jnp.take_along_axis(q_next, a_star[..., None], axis=-1)[..., 0]
         return reward + self.config.gamma * (1.0 - terminated) * best
 
     def loss(self, params, target_params, batch):
-        """Mean squared (or Huber) TD error over a batch of transitions."""
-        obs, action, reward, next_obs, terminated = batch
+        """Mean squared (or Huber) TD error over a batch of transitions.
+
+        ``batch`` is ``(obs, action, reward, next_obs, terminated)``, with ``next_allowed`` as a
+        sixth entry when safe.
+        """
+        obs, action, reward, next_obs, terminated = batch[:5]
+        next_allowed = batch[5] if len(batch) > 5 else None
         y = jax.lax.stop_gradient(
-            self.td_target(target_params, params, reward, next_obs, terminated)
+            self.td_target(target_params, params, reward, next_obs, terminated, next_allowed)
         )
         q = self.q_values(params, obs)
         q_sa = jnp.take_along_axis(q, action[:, None], axis=-1)[:, 0]
@@ -258,18 +285,32 @@ class DQN:
         key, k_bits, env_keys = keys[0], keys[1], keys[3:]
         bits = jax.random.bits(k_bits, (c.train_freq * 2 + c.batch_size,), jnp.uint32)
         uniforms = (bits[: c.train_freq] >> 8).astype(jnp.float32) * (2.0**-24)
-        randoms = (bits[c.train_freq : 2 * c.train_freq] % self.env.num_actions).astype(jnp.int32)
+        randoms = bits[c.train_freq : 2 * c.train_freq]
+        if not c.safe:  # when safe the raw bits pick among the allowed moves instead
+            randoms = (randoms % self.env.num_actions).astype(jnp.int32)
 
         # COLLECT TRANSITIONS
         def env_step(s: DQNState, xs):
             u, rand, k_env = xs
             q = self.q_values(s.params, s.obs)
-            action = jnp.where(u < self.epsilon(s.step), rand, jnp.argmax(q))
+            explore = u < self.epsilon(s.step)
+            if c.safe:
+                allowed = allowed_actions(self.env, s.obs, s.env_state, env_params)
+                action = jnp.where(
+                    explore, random_allowed(rand, allowed), masked_argmax(q, allowed)
+                )
+            else:
+                action = jnp.where(explore, rand, jnp.argmax(q))
             next_obs, env_state, reward, term, trunc, info = self.env.step(
                 k_env, s.env_state, action, env_params
             )
             next_obs = next_obs.reshape(-1)
             b = s.buffer
+            next_allowed = None
+            if c.safe:  # the moves allowed in the true next state, before any reset
+                next_allowed = b.next_allowed.at[b.ptr].set(
+                    allowed_actions(self.env, next_obs, env_state, env_params)
+                )
             buffer = Buffer(
                 obs=b.obs.at[b.ptr].set(s.obs),
                 action=b.action.at[b.ptr].set(action),
@@ -278,6 +319,7 @@ class DQN:
                 terminated=b.terminated.at[b.ptr].set(term),
                 ptr=(b.ptr + 1) % c.buffer_size,
                 size=jnp.minimum(b.size + 1, c.buffer_size),
+                next_allowed=next_allowed,
             )
             done = term | trunc
             log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
@@ -300,6 +342,8 @@ class DQN:
             b.next_obs[idx],
             b.terminated[idx].astype(jnp.float32),
         )
+        if c.safe:
+            batch = (*batch, b.next_allowed[idx])
         grads = jax.grad(self.loss)(new.params, new.target, batch)
         updates, opt_state = self.optimizer.update(grads, new.opt_state, new.params)
         import optax

@@ -332,3 +332,89 @@ def plan(name: str, grid_map, **kwargs) -> list | None:
         result = potential_field_path(*args, **kwargs)
         return result.path if result.reached_goal else None
     raise ValueError(f"name: got {name!r}, allowed one of {', '.join(PLANNERS)}")
+
+
+@dataclass(frozen=True)
+class SensingResult:
+    """What a sensing replanner's walk did: the cells it walked and what it learned on the way."""
+
+    path: list
+    """Cells (x, y) walked, from start to the goal (or to where it gave up); empty if blocked."""
+    reached_goal: bool
+    """True only if the walk ended on the goal."""
+    replans: int
+    """Plans made after the first, each because a newly sensed obstacle blocked the plan."""
+    collisions: int
+    """Moves of ``path`` into a true obstacle, off the grid or across a blocked corner (counted
+    from the true map; 0 whenever the robot plans only through cells it has sensed free)."""
+    sensed: int
+    """Distinct cells inside the grid the robot sensed (its start cell included)."""
+
+    @property
+    def steps(self) -> int:
+        """Moves made: ``len(path) - 1`` (0 if blocked)."""
+        return max(len(self.path) - 1, 0)
+
+
+def _legal_move(obstacles: np.ndarray, a, b) -> bool:
+    """True if the unit move a -> b is legal on ``obstacles`` (inside, free, no cut corner)."""
+    h, w = obstacles.shape
+    (ax, ay), (bx, by) = a, b
+    if not (0 <= bx < w and 0 <= by < h) or obstacles[by, bx]:
+        return False
+    return not (ax != bx and ay != by and (obstacles[ay, bx] or obstacles[by, ax]))
+
+
+def sensing_replanner(
+    obstacles, start, goal, connectivity: int = 4, sense_radius: int = 1
+) -> SensingResult:
+    """Walk to ``goal`` knowing only what the robot has sensed, replanning when that blocks it.
+
+    The robot starts knowing nothing: its belief is a map whose unknown cells are assumed free.
+    On every cell it senses the true occupancy of the cells within Chebyshev distance
+    ``sense_radius`` (radius 1: its 8 neighbours) and plans :func:`astar` on its belief. It
+    follows the plan one move at a time, sensing after each; when a newly sensed obstacle lies on
+    the rest of the plan or makes one of its diagonals cut a corner, it replans from where it
+    stands. The next move's cells are always within radius 1, so they are sensed before the
+    move: the robot never collides. Believed obstacles are true ones, so a plan exists whenever
+    the goal is reachable, and every replan follows new knowledge of a finite map, so the walk
+    ends; it gives up (``reached_goal`` False) only when its belief has no path to the goal.
+    """
+    obs, start, goal = _check_problem(obstacles, start, goal, connectivity)
+    if (
+        isinstance(sense_radius, bool)
+        or not isinstance(sense_radius, int | np.integer)
+        or sense_radius < 1
+    ):
+        raise ValueError(f"sense_radius: got {sense_radius!r}, allowed an integer >= 1")
+    r = int(sense_radius)
+    h, w = obs.shape
+    if obs[start[1], start[0]] or obs[goal[1], goal[0]]:
+        return SensingResult([], False, 0, 0, 0)
+
+    belief = np.zeros_like(obs)  # obstacles sensed so far; unknown cells count as free
+    known = np.zeros_like(obs)
+
+    def sense(cell) -> bool:
+        """Sense around ``cell``; True if an obstacle not known before was found."""
+        x, y = cell
+        y0, y1, x0, x1 = max(y - r, 0), min(y + r, h - 1) + 1, max(x - r, 0), min(x + r, w - 1) + 1
+        new = obs[y0:y1, x0:x1] & ~known[y0:y1, x0:x1]
+        known[y0:y1, x0:x1] = True
+        belief[y0:y1, x0:x1] |= new
+        return bool(new.any())
+
+    sense(start)
+    route = astar(belief, start, goal, connectivity)
+    path, replans, collisions, i = [start], 0, 0, 0
+    while route is not None and path[-1] != goal:
+        here, nxt = route[i], route[i + 1]
+        collisions += not _legal_move(obs, here, nxt)
+        path.append(nxt)
+        i += 1
+        if sense(nxt) and not all(
+            _legal_move(belief, a, b) for a, b in itertools.pairwise(route[i:])
+        ):
+            route, i = astar(belief, nxt, goal, connectivity), 0
+            replans += 1
+    return SensingResult(path, path[-1] == goal, replans, collisions, int(known.sum()))

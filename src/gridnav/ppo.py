@@ -6,6 +6,11 @@ advantages, then ``epochs`` passes of ``minibatches`` Adam steps on the clipped 
 advantages normalised per minibatch and the global gradient norm clipped. Bootstrapping uses
 ``1 - terminated``; a time-out cuts the advantage recursion but still bootstraps from V(s'), the
 value of the true next state (kept from before the auto-reset).
+
+With ``safe`` the policy is restricted to the moves the robot's own sensing allows
+(:mod:`gridnav.masks`): disallowed logits are set to a large negative number, so they get
+probability 0 in the rollout, in the update's ratio and in the entropy (the mask is stored per
+rollout step), and the greedy action is the most probable allowed move.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import jax.numpy as jnp
 from gridnav import validation as v
 from gridnav.env import GridNavEnv, auto_reset
 from gridnav.episodes import EpisodeLog, active, empty_log, freeze, record_step
+from gridnav.masks import allowed_actions, allowed_at, mask_logits
 from gridnav.networks import count_macs, mlp_apply, mlp_init
 
 
@@ -50,6 +56,10 @@ class PPOConfig:
     """Global gradient-norm clip (0 = off)."""
     normalize_advantages: bool = True
     """Normalise advantages to zero mean, unit variance per minibatch."""
+    safe: bool = False
+    """Mask moves the robot senses as blocked: the policy gives probability 0 to every move its
+    8 neighbour sensors report as blocked, so no training or evaluation move collides (see
+    ``gridnav.masks``)."""
 
     def __post_init__(self):
         object.__setattr__(self, "hidden", tuple(self.hidden))
@@ -72,10 +82,9 @@ class PPOConfig:
         v.finite("vf_coef", self.vf_coef, 0)
         v.finite("ent_coef", self.ent_coef, 0)
         v.finite("max_grad_norm", self.max_grad_norm, 0)
-        if not isinstance(self.normalize_advantages, bool):
-            raise ValueError(
-                f"normalize_advantages: got {self.normalize_advantages!r}, allowed true or false"
-            )
+        for name in ("normalize_advantages", "safe"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
 
 
 class PPOState(NamedTuple):
@@ -87,6 +96,7 @@ class PPOState(NamedTuple):
     obs: jax.Array  # f32[D]
     log: EpisodeLog
     key: jax.Array
+    obstacles: jax.Array | None = None  # bool[H, W] the sensors read (only when safe)
 
 
 class Rollout(NamedTuple):
@@ -100,6 +110,7 @@ class Rollout(NamedTuple):
     next_value: jax.Array  # f32[T], V(s_{t+1}) of the true next state
     terminated: jax.Array  # f32[T]
     done: jax.Array  # f32[T], terminated or truncated
+    allowed: jax.Array | None = None  # bool[T, A], moves allowed in s_t (only when safe)
 
 
 def gae(reward, value, next_value, terminated, done, gamma, lam):
@@ -178,12 +189,16 @@ class PPO:
             obs=obs.reshape(-1),
             log=empty_log(num_episodes),
             key=key,
+            obstacles=env_params.obstacles if self.config.safe else None,
         )
 
     def greedy_action(self, state: PPOState, obs, env_state, key):
-        """The most probable action."""
-        del env_state, key
-        return jnp.argmax(self.logits(state.params, obs.reshape(-1)))
+        """The most probable action (the most probable allowed one when safe)."""
+        del key
+        logits = self.logits(state.params, obs.reshape(-1))
+        if self.config.safe:
+            logits = mask_logits(logits, allowed_at(self.env, env_state.pos, state.obstacles))
+        return jnp.argmax(logits)
 
     def policy_params(self, state: PPOState):
         """What a saved policy needs: actor and critic."""
@@ -193,7 +208,10 @@ class PPO:
     def loss(self, params, batch: Rollout, advantages, returns):
         """Clipped surrogate + value loss - entropy bonus, over one minibatch."""
         c = self.config
-        logp_all = jax.nn.log_softmax(self.logits(params, batch.obs))
+        logits = self.logits(params, batch.obs)
+        if c.safe:
+            logits = mask_logits(logits, batch.allowed)
+        logp_all = jax.nn.log_softmax(logits)
         logp = jnp.take_along_axis(logp_all, batch.action[:, None], axis=-1)[:, 0]
         ratio = jnp.exp(logp - batch.logp)
         if c.normalize_advantages:
@@ -216,6 +234,10 @@ class PPO:
         def env_step(s: PPOState, _):
             key, k_act, k_env, k_reset = jax.random.split(s.key, 4)
             logits = self.logits(s.params, s.obs)
+            allowed = None
+            if c.safe:
+                allowed = allowed_actions(self.env, s.obs, s.env_state, env_params)
+                logits = mask_logits(logits, allowed)
             action = jax.random.categorical(k_act, logits)
             logp = jax.nn.log_softmax(logits)[action]
             next_obs, env_state, reward, term, trunc, info = self.env.step(
@@ -223,12 +245,12 @@ class PPO:
             )
             next_obs = next_obs.reshape(-1)
             done = term | trunc
-            step = (s.obs, action, logp, reward, next_obs, term, done)
+            step = (s.obs, action, logp, reward, next_obs, term, done, allowed)
             log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
             obs, env_state = auto_reset(self.env, k_reset, env_params, next_obs, env_state, done)
             return s._replace(env_state=env_state, obs=obs.reshape(-1), log=log, key=key), step
 
-        new, (obs, action, logp, reward, next_obs, term, done) = jax.lax.scan(
+        new, (obs, action, logp, reward, next_obs, term, done, allowed) = jax.lax.scan(
             env_step, state, None, length=c.n_steps
         )
         # Values are not needed to act, so the critic runs once over the whole rollout (s_t and
@@ -243,6 +265,7 @@ class PPO:
             next_value=values[c.n_steps :],
             terminated=term.astype(jnp.float32),
             done=done.astype(jnp.float32),
+            allowed=allowed,
         )
 
         # CALCULATE ADVANTAGE
