@@ -88,15 +88,25 @@ def _add_study_options(p, algos_default: str):
     from gridnav.learners import learner_classes
 
     p.add_argument(
-        "--map",
-        default="paper",
-        help="paper, a bundled map, random:SEED[:WxH], an ASCII .txt or a ROS .yaml",
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="a TOML or JSON study config (a run's config.json works); options win",
     )
-    p.add_argument("--experiments", type=int, default=100, help="independent experiments (N)")
-    p.add_argument("--episodes", type=int, default=500, help="episodes per experiment (M)")
-    p.add_argument("--seed", type=int, default=0, help="base seed")
-    p.add_argument("--connectivity", type=int, default=4, help="4 or 8")
-    p.add_argument("--observation", default="local", help="local, onehot or grid")
+    p.add_argument(
+        "--map",
+        default=None,
+        help="paper (default), a bundled map, random:SEED[:WxH], an ASCII .txt or a ROS .yaml",
+    )
+    p.add_argument(
+        "--experiments", type=int, default=None, help="independent experiments N (default 100)"
+    )
+    p.add_argument(
+        "--episodes", type=int, default=None, help="episodes per experiment M (default 500)"
+    )
+    p.add_argument("--seed", type=int, default=None, help="base seed (default 0)")
+    p.add_argument("--connectivity", type=int, default=None, help="4 (default) or 8")
+    p.add_argument("--observation", default=None, help="local (default), onehot or grid")
     p.add_argument("--out", default=None, help="run folder (default runs/<name>)")
     p.add_argument("--name", default=None, help="run name under runs/")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -120,25 +130,32 @@ def _add_study_options(p, algos_default: str):
 
 
 def _study_config(args, methods):
-    from gridnav.config import ProtocolConfig, StudyConfig
+    """The study's config: ``--config FILE`` as the base, explicit options on top."""
+    from gridnav.config import StudyConfig, read_config_file
     from gridnav.env import WorldConfig
     from gridnav.learners import learner_classes
-    from gridnav.validation import from_dict
 
-    world = from_dict(WorldConfig, _overrides(args, "world", WorldConfig), "world")
-    algos = {}
+    data = read_config_file(args.config) if args.config else {}
+    for key in ("map", "connectivity", "observation"):
+        if getattr(args, key) is not None:
+            data[key] = getattr(args, key)
+    protocol = dict(data.get("protocol") or {})
+    for key in ("experiments", "episodes", "seed"):
+        if getattr(args, key) is not None:
+            protocol[key] = getattr(args, key)
+    data["protocol"] = protocol
+    if methods is not None:
+        data["methods"] = list(methods)
+    world = dict(data.get("world") or {})
+    world.update(_overrides(args, "world", WorldConfig))
+    data["world"] = world
+    algos = {k: dict(v) for k, v in dict(data.get("algos") or {}).items()}
     for name in LEARNERS:
-        cls = learner_classes(name)[1]
-        algos[name] = from_dict(cls, _overrides(args, name, cls), name)
-    return StudyConfig(
-        map=args.map,
-        connectivity=args.connectivity,
-        observation=args.observation,
-        methods=tuple(methods),
-        world=world,
-        protocol=ProtocolConfig(args.experiments, args.episodes, args.seed),
-        algos=algos,
-    )
+        given = _overrides(args, name, learner_classes(name)[1])
+        if given:
+            algos.setdefault(name, {}).update(given)
+    data["algos"] = algos
+    return StudyConfig.from_dict(data)
 
 
 def _out_dir(args, default_name: str) -> Path:
@@ -166,9 +183,11 @@ def _run(config, out, args):
 def _cmd_reproduce(args):
     from gridnav.report import build_report, format_summary_table
 
-    methods = [m.strip() for m in args.algos.split(",") if m.strip()]
+    methods = (
+        None if args.algos is None else [m.strip() for m in args.algos.split(",") if m.strip()]
+    )
     config = _study_config(args, methods)
-    out = _out_dir(args, "paper" if args.map == "paper" else Path(args.map).stem)
+    out = _out_dir(args, Path(config.map).stem.split(":")[0])
     _run(config, out, args)
     html = build_report(out)
     print(format_summary_table(out))
@@ -177,9 +196,8 @@ def _cmd_reproduce(args):
 
 
 def _cmd_train(args):
-
     config = _study_config(args, [args.algo])
-    out = _out_dir(args, f"{args.algo}-{Path(args.map).stem}")
+    out = _out_dir(args, f"{args.algo}-{Path(config.map).stem.split(':')[0]}")
     _run(config, out, args)
     print(f"run folder: {out}")
 
@@ -253,7 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_study_options(p, ",".join(METHODS))
     p.add_argument(
         "--algos",
-        default=",".join(METHODS),
+        default=None,
         help=f"comma-separated methods (default: {','.join(METHODS)})",
     )
     p.set_defaults(func=_cmd_reproduce)

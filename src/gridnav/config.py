@@ -149,3 +149,39 @@ class StudyConfig:
 
         a, b = flat(self.to_dict()), flat(other.to_dict())
         return sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+
+
+MAX_CONFIG_BYTES = 1024 * 1024
+
+
+def read_config_file(path) -> dict:
+    """A study config as a dict from a ``.toml`` or ``.json`` file (1 MiB at most)."""
+    import tomllib
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"config: {path} does not exist")
+    if not path.is_file():
+        raise ValueError(f"config: {path} is not a file")
+    if path.stat().st_size > MAX_CONFIG_BYTES:
+        raise ValueError(f"config: {path} is larger than {MAX_CONFIG_BYTES} bytes")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ValueError(f"config: {path} is not UTF-8 text") from None
+    if path.suffix.lower() == ".toml":
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"config: {path} does not parse as TOML ({e})") from None
+    elif path.suffix.lower() == ".json":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"config: {path} does not parse as JSON ({e})") from None
+    else:
+        raise ValueError(f"config: {path} has suffix {path.suffix!r}, allowed .toml or .json")
+    if not isinstance(data, dict):
+        raise ValueError(f"config: {path} holds a {type(data).__name__}, allowed a table")
+    return data

@@ -28,6 +28,11 @@ from gridnav.maps import MAX_SIZE, MIN_SIZE, GridMap, generate_map, paper_map
 
 ASCII_CHARS = "#.SG"
 
+
+def _a(noun: str) -> str:
+    """``noun`` with its indefinite article."""
+    return ("an " if noun[:1].lower() in "aeiou" else "a ") + noun
+
 MAX_MAP_FILE_BYTES = 4 * 1024 * 1024
 """The largest map file (ASCII text, ROS YAML or PGM image) gridnav reads: 4 MiB. A 256x256 map,
 the largest gridnav allows, needs at most about 400 KiB in any of these formats."""
@@ -163,12 +168,12 @@ def read_bytes(path, what: str = "map file") -> bytes:
             f"{path}: cannot read ({err.strerror}); allowed a readable {what}"
         ) from err
     if stat.S_ISDIR(info.st_mode):
-        raise ValueError(f"{path}: is a directory; allowed a {what} file")
+        raise ValueError(f"{path}: is a directory; allowed {_a(what)} file")
     if not stat.S_ISREG(info.st_mode):
-        raise ValueError(f"{path}: is not a regular file; allowed a {what} file")
+        raise ValueError(f"{path}: is not a regular file; allowed {_a(what)} file")
     too_big = (
         f"{path}: is larger than MAX_MAP_FILE_BYTES = {MAX_MAP_FILE_BYTES} bytes (4 MiB); "
-        f"allowed a {what} of at most that size"
+        f"allowed {_a(what)} of at most that size"
     )
     if info.st_size > MAX_MAP_FILE_BYTES:
         raise ValueError(too_big)

@@ -40,7 +40,13 @@ def resolve_map(config: StudyConfig):
     """The study's GridMap."""
     from gridnav.mapfiles import load_map
 
-    return load_map(config.map, connectivity=config.connectivity)
+    try:
+        return load_map(config.map, connectivity=config.connectivity)
+    except ValueError as e:
+        msg = str(e)
+        if not msg.startswith("map"):  # name the field, once
+            msg = f"map: {msg}".replace(f"map: {config.map}: map: ", f"map: {config.map}: ")
+        raise ValueError(msg) from None
 
 
 def estimate_state_bytes(config: StudyConfig, obs_size: int) -> int:
@@ -57,6 +63,10 @@ def estimate_state_bytes(config: StudyConfig, obs_size: int) -> int:
 def check_output(out: Path, config: StudyConfig) -> str:
     """``"new"``, or ``"finished"`` for a finished run of the same config; else a ValueError."""
     out = Path(out)
+    try:
+        out.resolve(strict=False)
+    except (RuntimeError, OSError):  # a symbolic-link loop on the way
+        raise ValueError(f"out: {out} goes through a looping symbolic link") from None
     if out.is_symlink() and not out.exists():
         raise ValueError(f"out: {out} is a broken or looping symbolic link")
     if out.exists() and not out.is_dir():

@@ -26,8 +26,8 @@ def nonnegative_int(name: str, value) -> int:
 
 def finite(name: str, value, low=None, high=None, low_open=False, high_open=False) -> float:
     """``value`` as a finite float inside the given (open or closed) bounds."""
-    lo = "(" if low_open else "["
-    hi = ")" if high_open else "]"
+    lo = "(" if low_open or low is None else "["
+    hi = ")" if high_open or high is None else "]"
     rule = "a finite number"
     if low is not None or high is not None:
         rule += f" in {lo}{'-inf' if low is None else low}, {'inf' if high is None else high}{hi}"
