@@ -488,7 +488,14 @@ def fig4_smoothness(run: Run, out_dir: Path, summary=None) -> list[Path]:
                 label=f"fewest-turns\noptimum ({ref['mean']:.3g})",
             )
         ax.set_ylim(bottom=0)
-        if metric == "heading_change":
+        top = ax.dataLim.ymax
+        if ref is not None and ref["n"] > 0 and top > 20 * max(ref["mean"], 1.0):
+            # A random walk's hundred turns would flatten every learner onto the axis: linear
+            # up to 10, logarithmic above.
+            ax.set_yscale("symlog", linthresh=10, linscale=1.5)
+            ax.set_ylim(0, top * 1.3)
+            ax.set_ylabel(f"{label}\n(linear to 10, log above)")
+        elif metric == "heading_change":
             _pi_ticks(ax)
         _strip_legend(ax, line)
     axes[0].set_title("Turns on successful greedy paths")
