@@ -15,7 +15,7 @@ import sys
 import textwrap
 from pathlib import Path
 
-from gridnav.learners import LEARNERS, METHODS
+from gridnav.learners import DEFAULT_METHODS, LEARNERS, METHODS
 
 
 def _field_docs(cls) -> dict:
@@ -272,7 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--algos",
         default=None,
-        help=f"comma-separated methods (default: {','.join(METHODS)})",
+        help=f"comma-separated methods of {', '.join(METHODS)} "
+        f"(default: {','.join(DEFAULT_METHODS)})",
     )
     p.set_defaults(func=_cmd_reproduce)
 

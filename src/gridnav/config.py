@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 from gridnav import validation as v
 from gridnav.env import OBSERVATION_MODES, WorldConfig
-from gridnav.learners import LEARNERS, METHODS, learner_classes
+from gridnav.learners import DEFAULT_METHODS, LEARNERS, METHODS, learner_classes
 
 # Above this estimated training-state size a run is refused (the machine has 24 GiB).
 MAX_STATE_BYTES = 8 * 1024**3
@@ -52,7 +52,7 @@ class StudyConfig:
     """4- or 8-connected moves."""
     observation: str = "local"
     """Observation encoding: `local`, `onehot` or `grid`."""
-    methods: tuple[str, ...] = METHODS
+    methods: tuple[str, ...] = DEFAULT_METHODS
     """Learners and planners to run."""
     world: WorldConfig = field(default_factory=WorldConfig)
     """Reward and episode settings."""

@@ -106,6 +106,14 @@ class DQNConfig:
         v.finite("q_init", self.q_init)
 
 
+@dataclass(frozen=True)
+class SafeDQNConfig(DQNConfig):
+    """DQNConfig with the sensing mask on: the "DQN+mask" method."""
+
+    safe: bool = True
+    """Mask moves the robot senses as blocked (on for this method)."""
+
+
 class Buffer(NamedTuple):
     """Uniform replay memory of one experiment (a ring buffer)."""
 

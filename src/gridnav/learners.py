@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-LEARNERS = ("dqn", "ppo", "qlearning", "random")
-PLANNERS = ("astar", "fewest_turns")
+LEARNERS = ("dqn", "ppo", "qlearning", "random", "dqn_safe", "ppo_safe")
+PLANNERS = ("astar", "fewest_turns", "sensing")
 METHODS = LEARNERS + PLANNERS
+# The paper's study: its two learners, the two references and the classic planners. The masked
+# learners ("DQN+mask", "PPO+mask") double the training bill, so they are asked for by name.
+DEFAULT_METHODS = ("dqn", "ppo", "qlearning", "random", "astar", "fewest_turns", "sensing")
 
 
 def learner_classes(name: str):
@@ -21,6 +24,14 @@ def learner_classes(name: str):
         from gridnav.qlearning import QLearning, QLearningConfig
 
         return QLearning, QLearningConfig
+    if name == "dqn_safe":
+        from gridnav.dqn import DQN, SafeDQNConfig
+
+        return DQN, SafeDQNConfig
+    if name == "ppo_safe":
+        from gridnav.ppo import PPO, SafePPOConfig
+
+        return PPO, SafePPOConfig
     if name == "random":
         from gridnav.random_policy import RandomConfig, RandomPolicy
 

@@ -33,6 +33,7 @@ def _a(noun: str) -> str:
     """``noun`` with its indefinite article."""
     return ("an " if noun[:1].lower() in "aeiou" else "a ") + noun
 
+
 MAX_MAP_FILE_BYTES = 4 * 1024 * 1024
 """The largest map file (ASCII text, ROS YAML or PGM image) gridnav reads: 4 MiB. A 256x256 map,
 the largest gridnav allows, needs at most about 400 KiB in any of these formats."""

@@ -73,7 +73,7 @@ def distance_field(obstacles: jax.Array, goal: jax.Array, connectivity: int = 4)
 # cut a blocked corner). A start or goal on an obstacle is unreachable.
 # ---------------------------------------------------------------------------------------------
 
-PLANNERS = ("astar", "fewest_turns", "potential_field")
+PLANNERS = ("astar", "fewest_turns", "potential_field", "sensing")
 
 # Why a potential-field run stopped (``PotentialFieldResult.reason``).
 REACHED_GOAL = "reached_goal"
@@ -330,6 +330,9 @@ def plan(name: str, grid_map, **kwargs) -> list | None:
         return fewest_turns_path(*args, **kwargs)
     if name == "potential_field":
         result = potential_field_path(*args, **kwargs)
+        return result.path if result.reached_goal else None
+    if name == "sensing":
+        result = sensing_replanner(*args, **kwargs)
         return result.path if result.reached_goal else None
     raise ValueError(f"name: got {name!r}, allowed one of {', '.join(PLANNERS)}")
 

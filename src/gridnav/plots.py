@@ -41,6 +41,9 @@ METHOD_COLORS = {
     "random": OKABE_ITO["grey"],
     "astar": OKABE_ITO["black"],
     "fewest_turns": OKABE_ITO["reddish_purple"],
+    "dqn_safe": OKABE_ITO["orange"],
+    "ppo_safe": OKABE_ITO["sky_blue"],
+    "sensing": "#5A5A5A",
 }
 _SPARE_COLORS = (OKABE_ITO["orange"], OKABE_ITO["sky_blue"], OKABE_ITO["yellow"])
 OBSTACLE_COLOR = "#4D4D4D"

@@ -87,6 +87,14 @@ class PPOConfig:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
 
 
+@dataclass(frozen=True)
+class SafePPOConfig(PPOConfig):
+    """PPOConfig with the sensing mask on: the "PPO+mask" method."""
+
+    safe: bool = True
+    """Mask moves the robot senses as blocked (on for this method)."""
+
+
 class PPOState(NamedTuple):
     """Training state of one experiment."""
 

@@ -20,14 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
+from gridnav.learners import LEARNERS, PLANNERS  # the house order of tables and figures
+
 # ---------------------------------------------------------------------------------------------
 # Methods and metrics
 # ---------------------------------------------------------------------------------------------
 
-LEARNERS = ("dqn", "ppo", "qlearning", "random")
-"""The learners, in the order tables and figures show them."""
-PLANNERS = ("astar", "fewest_turns")
-"""The classic planners (one deterministic row each, experiment 0)."""
 METHOD_LABELS = {
     "dqn": "DQN",
     "ppo": "PPO",
@@ -35,6 +33,9 @@ METHOD_LABELS = {
     "random": "Random",
     "astar": "A*",
     "fewest_turns": "Fewest turns",
+    "dqn_safe": "DQN+mask",
+    "ppo_safe": "PPO+mask",
+    "sensing": "Sensing A*",
 }
 
 

@@ -212,7 +212,7 @@ def run_study(
     from gridnav.env import GridNavEnv
     from gridnav.learners import learner_classes
     from gridnav.mapfiles import format_ascii
-    from gridnav.planners import plan
+    from gridnav.planners import plan, sensing_replanner
 
     out = Path(out)
     state = check_output(out, config)
@@ -300,9 +300,15 @@ def run_study(
         leaves, _ = jax.tree_util.tree_flatten_with_path(result.policy)
         policies[name] = {jax.tree_util.keystr(k): np.asarray(x) for k, x in leaves}
     for name in config.planners:
-        path = plan(name, grid_map)
-        path = path if path is not None else [grid_map.start]
-        evaluation += evaluation_rows(name, [path], grid_map, [0], [0], [-1])
+        hits = 0
+        if name == "sensing":  # it walks the true map, so it can report its own collisions
+            walked = sensing_replanner(
+                grid_map.obstacles, grid_map.start, grid_map.goal, grid_map.connectivity
+            )
+            path, hits = walked.path, walked.collisions
+        else:
+            path = plan(name, grid_map) or [grid_map.start]
+        evaluation += evaluation_rows(name, [path], grid_map, [hits], [0], [-1])
         paths[name] = [[list(c) for c in path]]
 
     # A failure below leaves the work folder and its checkpoints for a resume.
