@@ -21,7 +21,14 @@ _HERE = Path(__file__).resolve().parent
 if str(_HERE) not in sys.path:
     sys.path.insert(0, str(_HERE))
 
-from vs_sb3 import load_average, machine_line, md_table, update_section, versions_line  # noqa: E402
+from vs_sb3 import (  # noqa: E402
+    load_average,
+    machine_line,
+    md_table,
+    update_section,
+    versions_line,
+    world_line,
+)
 
 ALGOS = ("dqn", "ppo")
 
@@ -113,7 +120,7 @@ def plot(exp_rows: list[dict], map_rows: list[dict], path) -> Path:
                         f"M = {r['episodes']}",
                         (r["experiments"], r["run_s"]),
                         textcoords="offset points",
-                        xytext=(-40, 6),
+                        xytext=(-45, 8 if algo == "dqn" else -14),
                         fontsize=8,
                     )
         rows = [r for r in map_rows if r["algo"] == algo]
@@ -198,6 +205,8 @@ def build_report(rows: list[dict], args, png: Path, elapsed: float) -> str:
         f"upper-right; time limit 2 x cells), {args.map_experiments} experiments x "
         f"{args.map_episodes} episodes (fewer than the protocol's 500: on the larger maps the "
         "early episodes run to the time limit).",
+        f"- Learners: `DQNConfig()` and `PPOConfig()`; world `{world_line()}` (time limit "
+        "scales with the map).",
         "- All N experiments of a row advance together in one compiled program; run s excludes "
         "compilation, env steps / s counts the steps of all N experiments.",
         f"- Plot: [`{png.name}`]({png.as_posix()}); the dashed line is the smallest run's time "

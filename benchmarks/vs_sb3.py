@@ -111,6 +111,19 @@ def machine_line() -> str:
     )
 
 
+def world_line() -> str:
+    """The default ``WorldConfig`` with the paper map's time limit, as one line."""
+    from dataclasses import fields
+
+    from gridnav.env import WorldConfig
+    from gridnav.maps import paper_map
+
+    w, m = WorldConfig(), paper_map()
+    limit = w.max_steps or 2 * m.width * m.height
+    items = [f"{f.name}={getattr(w, f.name)}" for f in fields(w) if f.name != "max_steps"]
+    return "WorldConfig(" + ", ".join(items) + f"), time limit {limit} steps"
+
+
 def git_commit() -> str:
     """Which gridnav source ran: the repository's HEAD (with a note if src/ has local changes),
     or, for a copy elsewhere, the commit named in its ``COMMIT`` file (or the copy's path)."""
@@ -183,11 +196,14 @@ def wilson_interval(successes: int, n: int) -> tuple[float, float, float]:
     return p, max(0.0, centre - half), min(1.0, centre + half)
 
 
-def fmt_mean_ci(values, digits: int = 1) -> str:
-    """``mean [lo, hi]``; a single value has no interval and says so."""
+def fmt_mean_ci(values, digits: int = 1, floor: float | None = 0.0) -> str:
+    """``mean [lo, hi]``; a single value has no interval and says so. The interval is clipped at
+    ``floor`` (counts and lengths cannot be negative; a t-interval on 3 values can be)."""
     a = np.asarray(values, dtype=np.float64)
     a = a[~np.isnan(a)]
     mean, lo, hi = t_interval(a)
+    if floor is not None and not math.isnan(lo):
+        lo = max(lo, floor)
     if math.isnan(mean):
         return "-"
     if a.size == 1:
@@ -622,11 +638,11 @@ def build_report(res: dict, args) -> str:
         "shared with other work, so wall times carry noise; all rows saw the same conditions.",
         f"- Versions: {versions_line(('stable-baselines3', 'torch'))}.",
         f"- Protocol: {m} episodes per experiment on `GridNavGymEnv(map='paper')` (SB3) and on the "
-        "same world through gridnav's JAX core (gridnav); default `WorldConfig` (shaping 0.2 for "
-        "gamma 0.95, time limit 200 steps).",
+        f"same world through gridnav's JAX core (gridnav); default world `{world_line()}`.",
         f"- SB3: experiments one after another in one process, seeds 0..{k - 1}, `device='cpu'`, "
         f"`torch.set_num_threads({args.torch_threads})`, one env (SB3 wraps it in `DummyVecEnv` "
-        f"and `Monitor`), `total_timesteps = episodes x 200` (an upper bound) and "
+        f"and `Monitor`), `total_timesteps = {m} x 200` (an upper bound: SB3's exploration "
+        "fraction and its progress-based schedules are relative to it) and "
         f"`StopTrainingOnMaxEpisodes({m})`"
         + (
             f"; capped at {args.max_steps} env steps per experiment (a capped run has fewer than "
@@ -641,8 +657,8 @@ def build_report(res: dict, args) -> str:
         "for seconds per experiment.",
         "- Greedy: after training, one deterministic rollout from reset for at most 200 steps; "
         f"path length in moves over the runs that arrive (the optimum is {optimal}).",
-        "- Intervals: 95 %; Student-t for means (collisions, path length), Wilson score for "
-        f"success rates. With K = {k} the SB3 intervals are wide.",
+        "- Intervals: 95 %; Student-t for means (collisions, path length; clipped at 0), Wilson "
+        f"score for success rates. With K = {k} the SB3 intervals are wide.",
         "",
         "### Speed and quality",
         "",
