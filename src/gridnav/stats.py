@@ -293,30 +293,8 @@ RUN_FILES = (
     "paths.json",
     "manifest.json",
 )
-EPISODE_COLUMNS = (
-    "algorithm",
-    "experiment",
-    "episode",
-    "return",
-    "length",
-    "collisions",
-    "success",
-)
-EVALUATION_COLUMNS = (
-    "algorithm",
-    "experiment",
-    "success",
-    "path_length",
-    "optimal_length",
-    "length_ratio",
-    "spl",
-    "turns",
-    "reversals",
-    "heading_change",
-    "collisions",
-    "train_collisions",
-    "first_success_episode",
-)
+# The run-folder schema is the writer's: one definition, in gridnav.storage.
+from gridnav.storage import EPISODE_COLUMNS, EVALUATION_COLUMNS  # noqa: E402
 
 
 def _one_line(err: BaseException) -> str:

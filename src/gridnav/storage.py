@@ -20,6 +20,23 @@ EPISODE_COLUMNS = (
     "collisions",
     "success",
 )
+"""Columns of ``episodes.parquet``: one row per algorithm x experiment x episode."""
+EVALUATION_COLUMNS = (
+    "algorithm",
+    "experiment",
+    "success",
+    "path_length",
+    "optimal_length",
+    "length_ratio",
+    "spl",
+    "turns",
+    "reversals",
+    "heading_change",
+    "collisions",
+    "train_collisions",
+    "first_success_episode",
+)
+"""Columns of ``evaluation.parquet``: one row per method x experiment."""
 
 
 def _fsync_dir(folder: Path) -> None:
