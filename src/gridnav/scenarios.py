@@ -1,0 +1,492 @@
+"""Two protocols beyond one fixed map (issue 7, parts 3 and 4).
+
+``dynamic``: DQN trains on map A for ``k`` episodes, then on a second solvable map B of the same
+size for the remaining ``M - k``. The protocol runs in two phases of the same batched learner
+states: phase 2 gets a fresh episode log of ``M - k`` slots and a robot reset to B's start, and
+keeps the networks, the optimiser and (unless ``reset_buffer``) the replay buffer. Both variants
+continue from the *same* phase-1 states, so they are compared pairwise, experiment by
+experiment.
+
+``generalise``: DQN trains on K procedurally generated maps -- a new map drawn at every episode
+reset by :class:`MultiMapEnv` -- and its greedy policy is evaluated on the training maps and on
+held-out maps from a disjoint seed range.
+
+JAX is imported inside functions only.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from gridnav.maps import GridMap, generate_map
+
+MAP_SIZE = 10
+"""Width and height of every scenario map."""
+TRAIN_SEED_BASE = 1000
+"""Training maps of the generalisation scenario come from seeds [1000, 1000 + K)."""
+HELDOUT_SEED_BASE = 900_000
+"""Held-out maps come from seeds [900000, 900000 + HELDOUT_COUNT)."""
+HELDOUT_COUNT = 200
+"""Number of held-out maps."""
+SCENARIOS = ("dynamic", "generalise")
+DYNAMIC_MAP_SEEDS = (11, 12)
+"""Seeds of maps A and B of the dynamic scenario (10x10, start (0, 0), goal (9, 9))."""
+LOG_FIELDS = ("returns", "collisions", "lengths", "success")
+RECOVERY_WINDOW = 50
+"""Episodes after the change over which collisions are summed."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Seeds
+# ---------------------------------------------------------------------------------------------
+
+
+def training_seeds(count: int) -> range:
+    """Seeds of the ``count`` training maps: ``[TRAIN_SEED_BASE, TRAIN_SEED_BASE + count)``."""
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise ValueError(f"count: got {count!r}, allowed an integer >= 1")
+    seeds = range(TRAIN_SEED_BASE, TRAIN_SEED_BASE + count)
+    check_disjoint(seeds, heldout_seeds())
+    return seeds
+
+
+def heldout_seeds(count: int = HELDOUT_COUNT) -> range:
+    """Seeds of the held-out maps: ``[HELDOUT_SEED_BASE, HELDOUT_SEED_BASE + count)``."""
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise ValueError(f"count: got {count!r}, allowed an integer >= 1")
+    return range(HELDOUT_SEED_BASE, HELDOUT_SEED_BASE + count)
+
+
+def check_disjoint(train, heldout) -> None:
+    """Raise ``ValueError`` if any seed is both a training and a held-out seed."""
+    common = sorted(set(train) & set(heldout))
+    if common:
+        raise ValueError(
+            f"seeds: training and held-out seeds overlap at {common[:5]} "
+            f"({len(common)} in all); allowed only disjoint ranges"
+        )
+
+
+def scenario_maps(seeds, size: int = MAP_SIZE) -> list[GridMap]:
+    """One solvable ``size`` x ``size`` map per seed (start (0, 0), goal in the far corner)."""
+    return [generate_map(int(s), size, size) for s in seeds]
+
+
+# ---------------------------------------------------------------------------------------------
+# A map per episode
+# ---------------------------------------------------------------------------------------------
+
+
+def stack_params(params_list):
+    """Stack single-map ``EnvParams`` into one with a leading map axis."""
+    import jax
+    import jax.numpy as jnp
+
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *params_list)
+
+
+def select_map(params, index):
+    """The single-map ``EnvParams`` at ``index`` of a stacked params pytree."""
+    import jax
+
+    return jax.tree.map(lambda a: a[index], params)
+
+
+class MultiMapState(NamedTuple):
+    """The inner env's state and the map the current episode runs on."""
+
+    inner: object  # EnvState
+    map_index: object  # i32[]
+
+
+@dataclass(frozen=True)
+class MultiMapEnv:
+    """A :class:`~gridnav.env.GridNavEnv` whose every ``reset`` draws a map from a stack.
+
+    ``params`` is an ``EnvParams`` with a leading map axis (:func:`stack_params`); the map of an
+    episode is drawn uniformly from the reset's key and kept in the state, so ``step`` runs on
+    it. The learners use it unchanged. All maps must have the inner env's size.
+    """
+
+    inner: object
+    """The single-map env (its size, moves and observation encoding)."""
+
+    width = property(lambda self: self.inner.width)
+    height = property(lambda self: self.inner.height)
+    connectivity = property(lambda self: self.inner.connectivity)
+    observation = property(lambda self: self.inner.observation)
+    num_actions = property(lambda self: self.inner.num_actions)
+    observation_shape = property(lambda self: self.inner.observation_shape)
+    observation_size = property(lambda self: self.inner.observation_size)
+
+    def reset(self, key, params):
+        """Draw a map index from ``key`` and start an episode on that map."""
+        import jax
+
+        count = params.obstacles.shape[0]
+        index = jax.random.randint(key, (), 0, count)
+        obs, state = self.inner.reset(key, select_map(params, index))
+        return obs, MultiMapState(state, index)
+
+    def step(self, key, state: MultiMapState, action, params):
+        """One move on the episode's map (``GridNavEnv.step``'s return values)."""
+        obs, inner, reward, term, trunc, info = self.inner.step(
+            key, state.inner, action, select_map(params, state.map_index)
+        )
+        return obs, MultiMapState(inner, state.map_index), reward, term, trunc, info
+
+    def observe(self, state: MultiMapState, params):
+        """The inner env's observation of the episode's map."""
+        return self.inner.observe(state.inner, select_map(params, state.map_index))
+
+
+# ---------------------------------------------------------------------------------------------
+# Phases of training
+# ---------------------------------------------------------------------------------------------
+
+
+def init_states(learner, env_params, experiments: int, episodes: int, seed: int):
+    """Batched fresh states, experiment i from ``fold_in(key(seed), i)`` as in the runner."""
+    import jax
+
+    from gridnav.runner import experiment_keys
+
+    keys = experiment_keys(seed, experiments)
+    init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, None)), static_argnums=2)
+    return init(keys, env_params, episodes)
+
+
+@functools.lru_cache(maxsize=16)
+def _advance(learner, chunk: int):
+    """The runner's compiled chunk, one per learner, so phases of the same shape compile once."""
+    from gridnav.runner import make_chunk
+
+    return make_chunk(learner, chunk)
+
+
+def run_phase(learner, state, env_params, chunk_steps: int = 2000, progress=None):
+    """Advance every experiment until its episode log is full; returns the final state.
+
+    ``state`` is consumed (its buffers may be donated): pass a copy to keep it.
+    """
+    from gridnav.episodes import active
+
+    advance = _advance(learner, max(1, chunk_steps // learner.steps_per_iteration))
+    total = int(np.prod(state.log.count.shape)) * state.log.num_episodes
+    while np.asarray(active(state.log)).any():
+        _, state = advance(state, env_params)
+        if progress is not None:
+            log = state.log
+            progress(int(np.asarray(log.count).sum()), total, int(np.asarray(log.collisions).sum()))
+    return state
+
+
+def next_phase(learner, state, env_params, episodes: int, reset_buffer: bool = False):
+    """A copy of batched ``state`` ready for a new phase of ``episodes`` episodes on ``env_params``.
+
+    The episode log is fresh, every robot starts an episode on the new map, and the networks,
+    the optimiser and the step counter are kept; so is the replay buffer unless ``reset_buffer``
+    (then every slot is zeroed and ``size = ptr = 0``).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from gridnav.episodes import empty_log
+
+    state = jax.tree.map(jnp.copy, state)
+    n = state.log.count.shape[0]
+    log = jax.vmap(lambda _: empty_log(episodes))(jnp.arange(n))
+    keys = jax.vmap(lambda k: jax.random.fold_in(k, 0x5EED))(state.key)
+    obs, env_state = jax.vmap(learner.env.reset, in_axes=(0, None))(keys, env_params)
+    state = state._replace(log=log, env_state=env_state, obs=obs.reshape(n, -1))
+    if getattr(state, "obstacles", None) is not None:  # what a safe learner's sensors read
+        state = state._replace(
+            obstacles=jnp.broadcast_to(env_params.obstacles, state.obstacles.shape)
+        )
+    if reset_buffer:
+        if not hasattr(state, "buffer"):
+            raise ValueError(f"reset_buffer: got True for {learner.name}, which has no buffer")
+        state = state._replace(buffer=jax.tree.map(jnp.zeros_like, state.buffer))
+    return state
+
+
+def greedy_on_maps(learner, state, maps, env, max_steps: int | None = None) -> dict:
+    """Greedy rollouts of every experiment on every map: success, moves and SPL, f[N, K].
+
+    ``learner`` must act on ``env`` (a single-map ``GridNavEnv``); only its policy is used.
+    """
+    import jax
+
+    from gridnav.runner import greedy_rollout
+
+    params = stack_params([env.make_params(m) for m in maps])
+    steps = int(max_steps or 2 * env.width * env.height)
+    key = jax.random.key(0)
+
+    def one(s, p):
+        return greedy_rollout(learner, s, p, key, steps)
+
+    per_map = jax.vmap(one, in_axes=(None, 0))
+    pos, _, reached = jax.jit(jax.vmap(per_map, in_axes=(0, None)))(state, params)
+    pos, reached = np.asarray(pos), np.asarray(reached)
+    success = reached.any(axis=-1)
+    # Moves up to and including the step that reached the goal (stationary steps not counted).
+    first = np.where(success, reached.argmax(axis=-1), steps - 1)
+    moved = np.any(np.diff(pos, axis=-2) != 0, axis=-1)
+    upto = np.arange(steps) <= first[..., None]
+    moves = (moved & upto).sum(axis=-1)
+    optimal = np.array([m.optimal_length for m in maps], np.float64)
+    spl = np.where(success, optimal / np.maximum(moves, optimal), 0.0)
+    return {"success": success, "moves": moves, "spl": spl}
+
+
+def _ci(x) -> dict:
+    from gridnav.stats import describe
+
+    d = describe(np.asarray(x, np.float64))
+    return {"mean": d.mean, "lo": d.mean_lo, "hi": d.mean_hi, "n": d.n}
+
+
+def _dqn(env, config=None):
+    from gridnav.dqn import DQN
+
+    return DQN(env, config)
+
+
+# ---------------------------------------------------------------------------------------------
+# Dynamic: map A, then map B
+# ---------------------------------------------------------------------------------------------
+
+
+def dynamic(
+    experiments: int = 20,
+    episodes: int = 200,
+    change_at: int | None = None,
+    seed: int = 0,
+    maps: tuple[GridMap, GridMap] | None = None,
+    config=None,
+    world=None,
+    progress=None,
+) -> dict:
+    """DQN on map A for ``change_at`` episodes, then on map B; keep-buffer and reset-buffer.
+
+    Returns ``{"maps", "change_at", "phase1", "keep", "reset"}``: ``phase1`` the phase-1 episode
+    records (``LOG_FIELDS``, f[N, k]); each variant its ``phase2`` records (f[N, M - k]),
+    ``collisions`` i32[N, M] (phase 1 then phase 2), ``greedy_b`` (the final greedy policy on B)
+    and ``buffer_size_at_start`` (the largest replay size when phase 2 began).
+    """
+    from gridnav.env import GridNavEnv
+
+    change_at = episodes // 2 if change_at is None else change_at
+    if isinstance(change_at, bool) or not isinstance(change_at, int) or not change_at >= 1:
+        raise ValueError(f"change_at: got {change_at!r}, allowed an integer in [1, episodes - 1]")
+    if change_at >= episodes:
+        raise ValueError(f"change_at: got {change_at}, allowed an integer in [1, {episodes - 1}]")
+    map_a, map_b = maps or tuple(scenario_maps(DYNAMIC_MAP_SEEDS))
+    if map_a.obstacles.shape != map_b.obstacles.shape:
+        raise ValueError("maps: got maps of different sizes, allowed two maps of the same size")
+    env = GridNavEnv.for_map(map_a)
+    learner = _dqn(env, config)
+    params_a, params_b = env.make_params(map_a, world), env.make_params(map_b, world)
+    state = init_states(learner, params_a, experiments, change_at, seed)
+    state = run_phase(learner, state, params_a, progress=progress)
+    phase1 = {k: np.asarray(getattr(state.log, k)) for k in LOG_FIELDS}
+    out = {"maps": (map_a, map_b), "change_at": change_at, "phase1": phase1}
+    for name, reset in (("keep", False), ("reset", True)):
+        s2 = next_phase(learner, state, params_b, episodes - change_at, reset_buffer=reset)
+        size_at_change = int(np.asarray(s2.buffer.size).max())
+        s2 = run_phase(learner, s2, params_b, progress=progress)
+        log2 = {k: np.asarray(getattr(s2.log, k)) for k in LOG_FIELDS}
+        out[name] = {
+            "phase2": log2,
+            "collisions": np.concatenate([phase1["collisions"], log2["collisions"]], axis=1),
+            "greedy_b": greedy_on_maps(learner, s2, [map_b], env),
+            "buffer_size_at_start": size_at_change,
+        }
+    return out
+
+
+def recovery_episodes(lengths, success, optimal: int) -> np.ndarray:
+    """f[N]: 1-based phase-2 episode at which a training episode first reached the goal in
+    ``optimal`` moves (a proxy for "the greedy path is optimal again"); NaN if never."""
+    hit = np.asarray(success) & (np.asarray(lengths) == optimal)
+    first = hit.argmax(axis=1).astype(np.float64) + 1
+    return np.where(hit.any(axis=1), first, np.nan)
+
+
+def dynamic_summary(result: dict, window: int = RECOVERY_WINDOW) -> dict:
+    """Headline numbers of :func:`dynamic`, mean over experiments with 95 % bootstrap CIs."""
+    k = result["change_at"]
+    optimal_b = result["maps"][1].optimal_length
+    out = {
+        "change_at": k,
+        "optimal_length_a": result["maps"][0].optimal_length,
+        "optimal_length_b": optimal_b,
+        "recovery_proxy": "first phase-2 training episode reaching the goal in the optimal "
+        "number of steps on B (epsilon-greedy, so a conservative proxy for the greedy path)",
+    }
+    paired = {}
+    for name in ("keep", "reset"):
+        r = result[name]
+        c2 = r["phase2"]["collisions"]
+        w = min(window, c2.shape[1])
+        rec = recovery_episodes(r["phase2"]["lengths"], r["phase2"]["success"], optimal_b)
+        paired[name] = c2[:, :w].sum(axis=1)
+        out[name] = {
+            "collisions_last_episode_before": _ci(result["phase1"]["collisions"][:, -1]),
+            "collisions_first_episode_after": _ci(c2[:, 0]),
+            f"collisions_first_{w}_after": _ci(c2[:, :w].sum(axis=1)),
+            "recovery_episodes": _ci(rec),
+            "recovered_fraction": float(np.mean(~np.isnan(rec))),
+            "greedy_success_on_b": float(r["greedy_b"]["success"].mean()),
+            "greedy_spl_on_b": _ci(r["greedy_b"]["spl"][:, 0]),
+            "buffer_size_at_change": r["buffer_size_at_start"],
+        }
+    out["reset_minus_keep_collisions_after"] = _ci(paired["reset"] - paired["keep"])
+    return out
+
+
+def plot_dynamic(result: dict, path, before: int = 50, after: int = 100) -> Path:
+    """Collisions per episode around the change (mean over experiments, 95 % band), as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from gridnav.stats import normal_band
+
+    k = result["change_at"]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, label in (("keep", "keep buffer"), ("reset", "reset buffer")):
+        c = result[name]["collisions"].astype(np.float64)
+        lo, hi = max(0, k - before), min(c.shape[1], k + after)
+        x = np.arange(lo, hi) + 1
+        mean, band_lo, band_hi = normal_band(c[:, lo:hi])
+        ax.plot(x, mean, label=label)
+        ax.fill_between(x, band_lo, band_hi, alpha=0.25)
+    ax.axvline(k + 0.5, color="k", ls="--", lw=1, label=f"map change after episode {k}")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("collisions per episode")
+    ax.set_title(f"DQN, map A -> map B (mean over {c.shape[0]} experiments, 95 % band)")
+    ax.legend()
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# Generalisation: many training maps, held-out maps
+# ---------------------------------------------------------------------------------------------
+
+
+def generalise(
+    train_maps: int,
+    experiments: int = 20,
+    episodes: int = 200,
+    seed: int = 0,
+    heldout: int = HELDOUT_COUNT,
+    eval_train_maps: int = 200,
+    config=None,
+    progress=None,
+) -> dict:
+    """DQN trained on ``train_maps`` maps (a new one drawn at every reset), evaluated greedily.
+
+    Returns per-experiment success and SPL (f[N]) on (up to ``eval_train_maps`` of) the training
+    maps and on ``heldout`` held-out maps.
+    """
+    from gridnav.env import GridNavEnv
+
+    train_seeds, held_seeds = training_seeds(train_maps), heldout_seeds(heldout)
+    check_disjoint(train_seeds, held_seeds)
+    train = scenario_maps(train_seeds)
+    held = scenario_maps(held_seeds)
+    env = GridNavEnv(MAP_SIZE, MAP_SIZE)
+    learner = _dqn(MultiMapEnv(env), config)
+    params = stack_params([env.make_params(m) for m in train])
+    state = init_states(learner, params, experiments, episodes, seed)
+    state = run_phase(learner, state, params, progress=progress)
+    evaluator = _dqn(env, config)
+    on_train = greedy_on_maps(evaluator, state, train[:eval_train_maps], env)
+    on_held = greedy_on_maps(evaluator, state, held, env)
+    return {
+        "train_maps": train_maps,
+        "train_success": on_train["success"].mean(axis=1),
+        "train_spl": on_train["spl"].mean(axis=1),
+        "heldout_success": on_held["success"].mean(axis=1),
+        "heldout_spl": on_held["spl"].mean(axis=1),
+        "train_episode_success": np.asarray(state.log.success).mean(axis=1),
+    }
+
+
+def generalise_summary(result: dict) -> dict:
+    """Headline numbers of :func:`generalise` with 95 % bootstrap CIs over experiments."""
+    r = result
+    return {
+        "train_maps": r["train_maps"],
+        "train_success": _ci(r["train_success"]),
+        "train_spl": _ci(r["train_spl"]),
+        "heldout_success": _ci(r["heldout_success"]),
+        "heldout_spl": _ci(r["heldout_spl"]),
+        "success_gap": _ci(r["train_success"] - r["heldout_success"]),
+        "spl_gap": _ci(r["train_spl"] - r["heldout_spl"]),
+        "train_episode_success": _ci(r["train_episode_success"]),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Entry point
+# ---------------------------------------------------------------------------------------------
+
+
+def run_scenario(
+    name: str,
+    out_dir,
+    experiments: int = 20,
+    episodes: int = 200,
+    seed: int = 0,
+    progress: bool = False,
+    change_at: int | None = None,
+    train_maps=(10, 100, 1000),
+) -> dict:
+    """Run scenario ``name`` ("dynamic" or "generalise"), write ``<name>.json`` (and for dynamic
+    ``dynamic_collisions.png``) into ``out_dir``; return the headline numbers with CIs."""
+    from gridnav.validation import choice
+
+    choice("scenario", name, SCENARIOS)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    report = None
+    if progress:
+
+        def report(done, total, collisions):
+            print(f"\r{name}: {done}/{total} episodes, {collisions} collisions", end="", flush=True)
+
+    meta = {"scenario": name, "experiments": experiments, "episodes": episodes, "seed": seed}
+    if name == "dynamic":
+        result = dynamic(experiments, episodes, change_at, seed, progress=report)
+        headline = {**meta, **dynamic_summary(result)}
+        plot_dynamic(result, out / "dynamic_collisions.png")
+        headline["figure"] = "dynamic_collisions.png"
+    else:
+        rows = [
+            generalise_summary(generalise(k, experiments, episodes, seed, progress=report))
+            for k in train_maps
+        ]
+        headline = {
+            **meta,
+            "train_seed_range": [TRAIN_SEED_BASE, TRAIN_SEED_BASE + max(train_maps)],
+            "heldout_seed_range": [HELDOUT_SEED_BASE, HELDOUT_SEED_BASE + HELDOUT_COUNT],
+            "by_train_maps": rows,
+        }
+    if progress:
+        print()
+    (out / f"{name}.json").write_text(json.dumps(headline, indent=2, default=float) + "\n")
+    return headline

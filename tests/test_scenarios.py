@@ -1,0 +1,211 @@
+"""Scenarios: a map change at a scheduled episode, and training on many maps (gridnav.scenarios)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gridnav import scenarios as sc
+from gridnav.maps import GridMap
+
+# ------------------------------------------------------------------------------------ seeds
+
+
+def test_training_and_heldout_seeds_never_overlap():
+    held = set(sc.heldout_seeds())
+    assert len(held) == sc.HELDOUT_COUNT
+    for k in (10, 100, 1000):
+        train = set(sc.training_seeds(k))
+        assert len(train) == k
+        assert not train & held
+    assert min(sc.training_seeds(10)) == sc.TRAIN_SEED_BASE
+    assert min(held) == sc.HELDOUT_SEED_BASE
+
+
+def test_overlapping_seed_ranges_are_refused():
+    with pytest.raises(ValueError, match="overlap"):
+        sc.check_disjoint(range(5, 10), range(9, 12))
+    with pytest.raises(ValueError, match="overlap"):
+        sc.training_seeds(sc.HELDOUT_SEED_BASE - sc.TRAIN_SEED_BASE + 1)
+    sc.check_disjoint(range(5, 9), range(9, 12))
+
+
+def test_scenario_maps_are_solvable_and_distinct():
+    maps = sc.scenario_maps(sc.training_seeds(5))
+    assert all(m.obstacles.shape == (sc.MAP_SIZE, sc.MAP_SIZE) for m in maps)
+    assert all(m.start == (0, 0) and m.goal == (9, 9) for m in maps)
+    assert len({m.obstacles.tobytes() for m in maps}) == 5
+
+
+# ------------------------------------------------------------------------------ the wrapper
+
+
+def _env_and_params(maps):
+    from gridnav.env import GridNavEnv
+
+    env = GridNavEnv(maps[0].width, maps[0].height)
+    return env, sc.stack_params([env.make_params(m) for m in maps])
+
+
+def test_multimap_reset_picks_different_maps_and_observes_the_chosen_one():
+    import jax
+
+    maps = sc.scenario_maps(sc.training_seeds(4))
+    env, params = _env_and_params(maps)
+    wrapped = sc.MultiMapEnv(env)
+    keys = jax.random.split(jax.random.key(3), 64)
+    obs, state = jax.jit(jax.vmap(wrapped.reset, in_axes=(0, None)))(keys, params)
+    index = np.asarray(state.map_index)
+    assert set(index.tolist()) == {0, 1, 2, 3}
+    singles = [env.make_params(m) for m in maps]
+    expected = jax.jit(lambda p: env.reset(keys[0], p)[0])
+    for i in range(8):
+        np.testing.assert_array_equal(np.asarray(obs[i]), np.asarray(expected(singles[index[i]])))
+    assert wrapped.observation_size == env.observation_size
+    assert wrapped.num_actions == env.num_actions
+
+
+def test_multimap_with_one_map_is_step_identical_to_the_plain_env():
+    import jax
+    import jax.numpy as jnp
+
+    from gridnav.env import auto_reset
+
+    maps = sc.scenario_maps(sc.training_seeds(1))
+    env, stacked = _env_and_params(maps)
+    single = env.make_params(maps[0])
+    wrapped = sc.MultiMapEnv(env)
+    actions = jax.random.randint(jax.random.key(0), (300,), 0, env.num_actions)
+    keys = jax.random.split(jax.random.key(1), 300)
+
+    def rollout(e, params):
+        obs, state = e.reset(keys[0], params)
+
+        def body(carry, xs):
+            obs, state = carry
+            k, a = xs
+            nobs, nstate, r, term, trunc, info = e.step(k, state, a, params)
+            done = term | trunc
+            nobs, nstate = auto_reset(e, k, params, nobs, nstate, done)
+            return (nobs, nstate), (nobs, r, term, trunc, info["collided"], info["position"])
+
+        return jax.lax.scan(body, (obs, state), (keys, actions))[1]
+
+    a = jax.jit(lambda: rollout(env, single))()
+    b = jax.jit(lambda: rollout(wrapped, stacked))()
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert bool(jnp.any(a[4]))  # the random walk did collide, so the comparison means something
+
+
+# ------------------------------------------------------------------------------ the change
+
+# A: an empty 4x4 (shortest path 6). B: column x=1 blocked below the top row, goal (2, 0):
+# the only way round is up, over and down again (shortest path 8).
+_EMPTY = np.zeros((4, 4), bool)
+_WALL = _EMPTY.copy()
+_WALL[0:3, 1] = True
+MAP_A = GridMap(_EMPTY, (0, 0), (3, 3), 4, "a")
+MAP_B = GridMap(_WALL, (0, 0), (2, 0), 4, "b")
+
+
+def _start_distance(returns, lengths, collisions):
+    """d(start) recovered from a successful episode's return (gamma = 1 shaping telescopes).
+
+    return = -step_cost * L - penalty * C + goal_reward + shaping * d(start).
+    """
+    return (returns + 0.01 * lengths + 0.5 * collisions - 1.0) / 0.2
+
+
+@pytest.fixture(scope="module")
+def tiny_dynamic():
+    from gridnav.dqn import DQNConfig
+    from gridnav.env import WorldConfig
+
+    config = DQNConfig(
+        hidden=(8,), buffer_size=256, batch_size=8, learning_starts=16, eps_decay_steps=200
+    )
+    return sc.dynamic(
+        experiments=3,
+        episodes=10,
+        change_at=4,
+        seed=1,
+        maps=(MAP_A, MAP_B),
+        config=config,
+        world=WorldConfig(max_steps=64),
+    )
+
+
+@pytest.mark.slow
+def test_the_change_happens_exactly_at_the_scheduled_episode(tiny_dynamic):
+    r = tiny_dynamic
+    assert MAP_A.optimal_length == 6 and MAP_B.optimal_length == 8
+    p1 = r["phase1"]
+    assert p1["lengths"].shape == (3, 4) and (p1["lengths"] > 0).all()
+    for name in ("keep", "reset"):
+        p2 = r[name]["phase2"]
+        assert p2["lengths"].shape == (3, 6) and (p2["lengths"] > 0).all()
+        assert r[name]["collisions"].shape == (3, 10)
+        np.testing.assert_array_equal(r[name]["collisions"][:, :4], p1["collisions"])
+        # Every successful phase-2 episode started 8 moves from its goal: it ran on B.
+        ok = p2["success"]
+        assert ok.any()
+        d = _start_distance(p2["returns"], p2["lengths"], p2["collisions"])[ok]
+        np.testing.assert_allclose(d, MAP_B.optimal_length, atol=1e-3)
+        assert (p2["lengths"][ok] >= MAP_B.optimal_length).all()
+    ok1 = p1["success"]
+    assert ok1.any()
+    d1 = _start_distance(p1["returns"], p1["lengths"], p1["collisions"])[ok1]
+    np.testing.assert_allclose(d1, MAP_A.optimal_length, atol=1e-3)
+
+
+@pytest.mark.slow
+def test_reset_buffer_empties_it_and_keep_buffer_keeps_it(tiny_dynamic):
+    assert tiny_dynamic["reset"]["buffer_size_at_start"] == 0
+    assert tiny_dynamic["keep"]["buffer_size_at_start"] > 0
+
+
+def test_next_phase_resets_log_and_buffer_but_keeps_the_networks():
+    import jax
+
+    from gridnav.dqn import DQN, DQNConfig
+    from gridnav.env import GridNavEnv
+
+    env = GridNavEnv(4, 4)
+    learner = DQN(env, DQNConfig(hidden=(4,), buffer_size=16, batch_size=4))
+    pa, pb = env.make_params(MAP_A), env.make_params(MAP_B)
+    state = sc.init_states(learner, pa, 2, 3, 0)
+    filled = state.buffer._replace(
+        obs=state.buffer.obs + 1.0, size=state.buffer.size + 5, ptr=state.buffer.ptr + 5
+    )
+    state = state._replace(buffer=filled, log=state.log._replace(count=state.log.count + 3))
+    for reset in (False, True):
+        new = sc.next_phase(learner, state, pb, 7, reset_buffer=reset)
+        assert new.log.returns.shape == (2, 7)
+        assert (np.asarray(new.log.count) == 0).all()
+        for x, y in zip(jax.tree.leaves(new.params), jax.tree.leaves(state.params), strict=True):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        if reset:
+            assert (np.asarray(new.buffer.size) == 0).all()
+            assert (np.asarray(new.buffer.ptr) == 0).all()
+            assert not np.asarray(new.buffer.obs).any()
+        else:
+            assert (np.asarray(new.buffer.size) == 5).all()
+            assert np.asarray(new.buffer.obs).all()
+        # The robot stands at B's start and sees B's obstacles.
+        expected, _ = env.reset(jax.random.key(0), pb)
+        np.testing.assert_array_equal(np.asarray(new.obs[0]), np.asarray(expected))
+    # the original state is untouched
+    assert (np.asarray(state.buffer.size) == 5).all()
+
+
+def test_recovery_episodes_finds_the_first_optimal_success():
+    lengths = np.array([[9, 8, 8], [8, 9, 9], [9, 9, 9]])
+    success = np.array([[True, False, True], [True, True, True], [True, True, True]])
+    rec = sc.recovery_episodes(lengths, success, 8)
+    assert rec[0] == 3 and rec[1] == 1 and np.isnan(rec[2])
+
+
+def test_run_scenario_refuses_unknown_names(tmp_path):
+    with pytest.raises(ValueError, match="scenario"):
+        sc.run_scenario("nope", tmp_path)
