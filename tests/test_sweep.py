@@ -127,7 +127,7 @@ def test_ray_sweep_gives_the_same_table(local_sweep, tmp_path):
     ray = pytest.importorskip("ray")
     path, out, _, _ = local_sweep
     copy = write_sweep(tmp_path / "ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         t0 = time.perf_counter()
         result = run_sweep(
@@ -157,6 +157,7 @@ def test_unreachable_ray_address_fails_fast(tmp_path):
     assert time.perf_counter() - t0 < 10
     with pytest.raises(ValueError, match="address: got 'nohost', allowed auto or HOST:PORT"):
         run_sweep(path, tmp_path / "out", executor="ray", address="nohost", log=quiet)
+    assert not (tmp_path / "out").exists()  # refused before the sweep folder is made
 
 
 def test_a_failed_cell_is_recorded_and_the_others_run(tmp_path):

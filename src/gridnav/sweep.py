@@ -432,6 +432,21 @@ def run_sweep(
             "without yes=True (--yes)"
         )
     out = Path(out_dir).resolve()
+    ray, started = _ray_init(address) if executor == "ray" else (None, False)
+    try:
+        records, skipped = _run_cells(sweep, out, ray, progress, log)
+    finally:
+        if started:
+            ray.shutdown()
+    merge_sweep(out, sweep)
+    report_sweep(out, sweep.metric)
+    failed = sum(r["status"] == "failed" for r in records.values())
+    done = sum(r["status"] == "done" for r in records.values())
+    return SweepResult(out, done, failed, skipped, _since(t0))
+
+
+def _run_cells(sweep: Sweep, out: Path, ray, progress: bool, log) -> tuple[dict, int]:
+    """Run the unfinished cells (on Ray when ``ray`` is given); the records and the skipped."""
     old = _check_sweep_folder(out, sweep)
     records, todo = {}, []
     for c in sweep.cells:
@@ -450,15 +465,11 @@ def run_sweep(
         if rec["status"] == "failed":
             log(f"cell {c.cell_id} {c.overrides} failed: {rec['error']}")
 
-    if todo and executor == "local":
+    if todo and ray is None:
         _run_local(todo, out, finished, progress)
     elif todo:
-        _run_ray(todo, out, finished, address, progress)
-    merge_sweep(out, sweep)
-    report_sweep(out, sweep.metric)
-    failed = sum(r["status"] == "failed" for r in records.values())
-    done = sum(r["status"] == "done" for r in records.values())
-    return SweepResult(out, done, failed, skipped, _since(t0))
+        _run_ray(ray, todo, out, finished, progress)
+    return records, skipped
 
 
 def _bar(total: int, enabled: bool):
@@ -513,7 +524,7 @@ def _ray_init(address: str | None):
     if ray.is_initialized():
         return ray, False
     if address is None:
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
         return ray, True
     if address != "auto":
         check_ray_address(address)
@@ -527,38 +538,26 @@ def _ray_init(address: str | None):
     return ray, True
 
 
-_REMOTE = None
-
-
-def _run_ray(todo, out: Path, finished, address, progress: bool) -> None:
-    global _REMOTE
-    ray, started = _ray_init(address)
+def _run_ray(ray, todo, out: Path, finished, progress: bool) -> None:
+    task = ray.remote(num_cpus=1, max_retries=0)(run_cell)
+    pending = {task.remote(c.config.to_dict(), str(_cells_dir(out) / c.cell_id)): c for c in todo}
+    bar = _bar(len(todo), progress)
     try:
-        if _REMOTE is None:
-            _REMOTE = ray.remote(num_cpus=1, max_retries=0)(run_cell)
-        pending = {
-            _REMOTE.remote(c.config.to_dict(), str(_cells_dir(out) / c.cell_id)): c for c in todo
-        }
-        bar = _bar(len(todo), progress)
-        try:
-            while pending:
-                ready, _ = ray.wait(list(pending), num_returns=1)
-                for ref in ready:
-                    c = pending.pop(ref)
-                    try:
-                        rec = ray.get(ref)
-                    except Exception as e:  # noqa: BLE001 - the worker died; record it
-                        rec = {"status": "failed", "error": f"{type(e).__name__}: {e}"}
-                        rec["wall_s"] = None
-                    finished(c, rec)
-                    if bar is not None:
-                        bar.update(1)
-        finally:
-            if bar is not None:
-                bar.close()
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                c = pending.pop(ref)
+                try:
+                    rec = ray.get(ref)
+                except Exception as e:  # noqa: BLE001 - the worker died; record it
+                    rec = {"status": "failed", "error": f"{type(e).__name__}: {e}"}
+                    rec["wall_s"] = None
+                finished(c, rec)
+                if bar is not None:
+                    bar.update(1)
     finally:
-        if started:
-            ray.shutdown()
+        if bar is not None:
+            bar.close()
 
 
 # --- status, merge and report ----------------------------------------------------------------
