@@ -1,4 +1,4 @@
-"""The command line: ``gridnav reproduce | train | report | eval | map``.
+"""The command line: ``gridnav reproduce | train | report | eval | scenario | sweep | map``.
 
 Every error is one line on stderr and exit status 2 (``--debug`` shows the traceback).
 Config fields are exposed as options generated from the dataclasses, with their docstrings as
@@ -222,6 +222,61 @@ def _cmd_eval(args):
     print(f"evaluation: {out / 'evaluation.parquet'}")
 
 
+SCENARIO_METHODS = {
+    "safe": ("dqn", "ppo", "dqn_safe", "ppo_safe", "astar"),
+    "unknown": ("dqn", "ppo", "astar", "sensing"),
+}
+
+
+def _cmd_scenario(args):
+    from gridnav.validation import choice
+
+    name = choice("scenario", args.scenario, ("safe", "unknown", "dynamic", "generalise"))
+    if name in SCENARIO_METHODS:  # a study with the methods the question needs, and its report
+        from gridnav.report import build_report, format_summary_table
+
+        config = _study_config(args, SCENARIO_METHODS[name])
+        out = _out_dir(args, f"scenario-{name}")
+        _run(config, out, args)
+        html = build_report(out)
+        print(format_summary_table(out))
+        print(f"report: {html}")
+        return
+    import json
+
+    from gridnav.scenarios import run_scenario
+
+    out = _out_dir(args, f"scenario-{name}")
+    headline = run_scenario(
+        name,
+        out,
+        experiments=args.experiments or 20,
+        episodes=args.episodes or 200,
+        seed=args.seed or 0,
+        progress=not args.no_progress,
+    )
+    print(json.dumps(headline, indent=2, default=float))
+    print(f"results: {out}")
+
+
+def _cmd_sweep(args):
+    from gridnav import sweep
+
+    if args.status:
+        print(sweep.sweep_status(args.out))
+        return
+    result = sweep.run_sweep(
+        args.sweep_file,
+        args.out,
+        executor=args.executor,
+        address=args.address,
+        yes=args.yes,
+        progress=not args.no_progress,
+        log=_info,
+    )
+    print(result)
+
+
 def _cmd_map(args):
     from gridnav.mapfiles import format_ascii, load_map
 
@@ -293,6 +348,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
     p.set_defaults(func=_cmd_eval)
 
+    p = sub.add_parser("scenario", help="beyond the paper: safe | unknown | dynamic | generalise")
+    p.add_argument("scenario", help="safe, unknown, dynamic or generalise")
+    _add_study_options(p, "")
+    p.set_defaults(func=_cmd_scenario)
+
+    p = sub.add_parser("sweep", help="many configurations x many experiments (local or Ray)")
+    p.add_argument("sweep_file", nargs="?", help="a sweep TOML (see examples/sweep.toml)")
+    p.add_argument("--out", required=True, help="the sweep folder")
+    p.add_argument("--executor", default="local", help="local (default) or ray")
+    p.add_argument("--address", default=None, help="Ray cluster: auto or HOST:PORT")
+    p.add_argument("--yes", action="store_true", help="allow more than the cell limit")
+    p.add_argument("--status", action="store_true", help="show done / running / failed cells")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=_cmd_sweep)
+
     p = sub.add_parser("map", help="print a map and its shortest-path length")
     p.add_argument("spec", nargs="?", default="paper")
     p.add_argument("--connectivity", type=int, default=4)
@@ -317,7 +387,7 @@ def main(argv=None) -> int:
             from gridnav.validation import choice
 
             choice("algo", args.algo, LEARNERS)
-        if args.command in ("train", "reproduce"):
+        if args.command in ("train", "reproduce", "scenario", "sweep"):
             _enable_compilation_cache()
         args.func(args)
     except (ValueError, OSError) as e:
