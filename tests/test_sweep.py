@@ -277,3 +277,39 @@ def test_base_from_a_config_file(tmp_path):
     assert [c.config.connectivity for c in sweep.cells] == [4, 8]
     assert sweep.cells[0].config.map == str((tmp_path / "tiny.txt").resolve())
     assert sweep.cells[0].config.methods == ("astar",)
+
+
+def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path, monkeypatch):
+    from gridnav import study
+
+    path = write_sweep(tmp_path, axes='"world.shaping" = [0.0, 0.2]\n', methods='["astar"]')
+    real = study.run_study
+    calls = []
+
+    def interrupted_second(config, out, **kw):
+        calls.append(out)
+        if len(calls) == 2:
+            raise study.Interrupted("interrupted")
+        return real(config, out, **kw)
+
+    monkeypatch.setattr(study, "run_study", interrupted_second)
+    with pytest.raises(study.Interrupted):
+        run_sweep(path, tmp_path / "out", progress=False, log=quiet)
+    cells = json.loads((tmp_path / "out" / "cells.json").read_text())["cells"]
+    assert [c["status"] for c in cells] == ["done", "pending"]
+    monkeypatch.setattr(study, "run_study", real)
+    result = run_sweep(path, tmp_path / "out", progress=False, log=quiet)
+    assert (result.done, result.skipped, result.failed) == (2, 1, 0)
+
+
+def test_a_sweep_folder_of_another_base_is_refused(tmp_path):
+    path = write_sweep(tmp_path, axes='"world.shaping" = [0.0]\n', methods='["astar"]')
+    run_sweep(path, tmp_path / "out", progress=False, log=quiet)
+    axes = '"world.shaping" = [0.0]\n'
+    other = write_sweep(tmp_path / "b", axes=axes, methods='["fewest_turns"]')
+    with pytest.raises(ValueError, match=r"out: .* holds a sweep of a different base config"):
+        run_sweep(other, tmp_path / "out", progress=False, log=quiet)
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "x").write_text("x")
+    with pytest.raises(ValueError, match=r"out: .* is not empty and holds no sweep"):
+        run_sweep(path, tmp_path / "junk", progress=False, log=quiet)

@@ -21,7 +21,9 @@ interval) against each swept field, per method.
 
 With ``executor="ray"`` every cell is a Ray task that writes its run folder itself, so the sweep
 folder must be on a filesystem that every Ray node sees at the same path (a shared or network
-filesystem; on a single machine any folder works).
+filesystem; on a single machine any folder works). Ray 2.5x and later enable token
+authentication: a driver joining a cluster started with ``ray start --head`` needs the cluster's
+token (or ``RAY_AUTH_MODE=disabled`` set for both), else joining fails after about 20 seconds.
 """
 
 from __future__ import annotations
@@ -334,12 +336,14 @@ def run_cell(config_dict: dict, out: str) -> dict:
     Never raises on a failing study (the error is returned), so one bad cell does not stop the
     sweep; this is also the body of the Ray task.
     """
-    from gridnav.study import run_study
+    from gridnav.study import Interrupted, run_study
 
     t0 = time.perf_counter()
     try:
         config = StudyConfig.from_dict(config_dict)
         run_study(config, Path(out), progress=False, log=lambda *a, **k: None)
+    except Interrupted:  # Ctrl-C stops the sweep (the cell's checkpoints are kept)
+        raise
     except Exception as e:  # noqa: BLE001 - reported in cells.json, the sweep goes on
         return {"status": "failed", "error": f"{type(e).__name__}: {e}", "wall_s": _since(t0)}
     return {"status": "done", "error": None, "wall_s": _since(t0)}
@@ -729,6 +733,7 @@ def _plot_field(path: Path, field: str, metric: str, rows: list[dict]) -> Path:
         ax.set_xticks(range(len(order)), [str(v) for v in order])
     ax.set_xlabel(field)
     ax.set_ylabel(f"{metric} (mean, 95% CI)")
+    ax.set_title(f"{metric} against {field}", fontsize="medium")
     ax.legend(fontsize="small")
     fig.tight_layout()
     try:
