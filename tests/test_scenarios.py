@@ -61,6 +61,17 @@ def test_multimap_reset_picks_different_maps_and_observes_the_chosen_one():
     expected = jax.jit(lambda p: env.reset(keys[0], p)[0])
     for i in range(8):
         np.testing.assert_array_equal(np.asarray(obs[i]), np.asarray(expected(singles[index[i]])))
+    # A step runs on the episode's map (rewards follow each map's own distance field).
+    step_w = jax.jit(lambda s, p: wrapped.step(keys[0], s, 1, p)[:4])
+    step_1 = jax.jit(lambda s, p: env.step(keys[0], s, 1, p)[:4])
+    for i in range(8):
+        one = jax.tree.map(lambda a, i=i: a[i], state)
+        obs_w, state_w, *rest_w = step_w(one, params)
+        assert int(state_w.map_index) == index[i]
+        got = (obs_w, state_w.inner, *rest_w)
+        want = step_1(one.inner, singles[index[i]])
+        for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     assert wrapped.observation_size == env.observation_size
     assert wrapped.num_actions == env.num_actions
 
@@ -96,6 +107,24 @@ def test_multimap_with_one_map_is_step_identical_to_the_plain_env():
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     assert bool(jnp.any(a[4]))  # the random walk did collide, so the comparison means something
+
+
+def test_stacked_params_equal_stacking_one_map_at_a_time():
+    import jax
+
+    from gridnav.env import GridNavEnv, WorldConfig
+
+    maps = sc.scenario_maps(sc.training_seeds(3))
+    env, world = GridNavEnv(10, 10), WorldConfig(step_cost=0.02, max_steps=77)
+    slow = sc.stack_params([env.make_params(m, world) for m in maps])
+    fast = sc.stacked_params(env, maps, world)
+    for field in slow._fields:
+        a, b = getattr(slow, field), getattr(fast, field)
+        assert a.shape == b.shape and a.dtype == b.dtype, field
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=field)
+    assert len(jax.tree.leaves(fast)) == len(jax.tree.leaves(slow))
+    with pytest.raises(ValueError, match="maps"):
+        sc.stacked_params(env, [*maps, sc.scenario_maps([1], size=5)[0]])
 
 
 # ------------------------------------------------------------------------------ the change

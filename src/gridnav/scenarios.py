@@ -91,6 +91,35 @@ def stack_params(params_list):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *params_list)
 
 
+def stacked_params(env, maps, world=None):
+    """``stack_params([env.make_params(m, world) for m in maps])``, with one vmapped distance
+    field for all maps instead of one eager call per map (seconds for 1000 maps, not minutes)."""
+    import jax
+    import jax.numpy as jnp
+
+    from gridnav.planners import distance_field
+
+    first = env.make_params(maps[0], world)
+    for m in maps:
+        if (m.width, m.height, m.connectivity) != (env.width, env.height, env.connectivity):
+            raise ValueError(
+                f"maps: got a {m.width}x{m.height} map with connectivity {m.connectivity}, "
+                f"allowed only {env.width}x{env.height} maps with connectivity {env.connectivity}"
+            )
+    obstacles = jnp.asarray(np.stack([m.obstacles for m in maps]))
+    goals = jnp.asarray(np.array([m.goal for m in maps], np.int32))
+    starts = jnp.asarray(np.array([m.start for m in maps], np.int32))
+    dist = jax.jit(jax.vmap(lambda o, g: distance_field(o, g, env.connectivity)))(obstacles, goals)
+    dist = jnp.where(dist < 0, float(env.width * env.height), dist).astype(jnp.float32)
+    n = len(maps)
+    rest = {
+        k: jnp.broadcast_to(v, (n, *v.shape))
+        for k, v in first._asdict().items()
+        if k not in ("obstacles", "start", "goal", "distance")
+    }
+    return type(first)(obstacles=obstacles, start=starts, goal=goals, distance=dist, **rest)
+
+
 def select_map(params, index):
     """The single-map ``EnvParams`` at ``index`` of a stacked params pytree."""
     import jax
@@ -225,7 +254,7 @@ def greedy_on_maps(learner, state, maps, env, max_steps: int | None = None) -> d
 
     from gridnav.runner import greedy_rollout
 
-    params = stack_params([env.make_params(m) for m in maps])
+    params = stacked_params(env, maps)
     steps = int(max_steps or 2 * env.width * env.height)
     key = jax.random.key(0)
 
@@ -353,7 +382,10 @@ def dynamic_summary(result: dict, window: int = RECOVERY_WINDOW) -> dict:
 
 
 def plot_dynamic(result: dict, path, before: int = 50, after: int = 100) -> Path:
-    """Collisions per episode around the change (mean over experiments, 95 % band), as PNG."""
+    """Collisions per episode around the change (mean over experiments, 95 % band), as PNG.
+
+    The band is the normal approximation (mean +/- 1.96 SEM), cut at 0.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -369,7 +401,7 @@ def plot_dynamic(result: dict, path, before: int = 50, after: int = 100) -> Path
         x = np.arange(lo, hi) + 1
         mean, band_lo, band_hi = normal_band(c[:, lo:hi])
         ax.plot(x, mean, label=label)
-        ax.fill_between(x, band_lo, band_hi, alpha=0.25)
+        ax.fill_between(x, np.maximum(band_lo, 0.0), band_hi, alpha=0.25)  # counts are >= 0
     ax.axvline(k + 0.5, color="k", ls="--", lw=1, label=f"map change after episode {k}")
     ax.set_xlabel("episode")
     ax.set_ylabel("collisions per episode")
@@ -410,7 +442,7 @@ def generalise(
     held = scenario_maps(held_seeds)
     env = GridNavEnv(MAP_SIZE, MAP_SIZE)
     learner = _dqn(MultiMapEnv(env), config)
-    params = stack_params([env.make_params(m) for m in train])
+    params = stacked_params(env, train)
     state = init_states(learner, params, experiments, episodes, seed)
     state = run_phase(learner, state, params, progress=progress)
     evaluator = _dqn(env, config)
