@@ -262,19 +262,27 @@ def _cmd_scenario(args):
 def _cmd_sweep(args):
     from gridnav import sweep
 
+    if args.sweep_file is None and not args.status:
+        raise ValueError("sweep_file: missing; allowed a sweep TOML (see examples/sweep.toml)")
+    out = args.out or str(Path("runs") / f"sweep-{Path(args.sweep_file or 'sweep').stem}")
     if args.status:
-        print(sweep.sweep_status(args.out))
-        return
+        status = sweep.sweep_status(out)
+        print(", ".join(f"{k} {v}" for k, v in status.items()))
+        return 0
     result = sweep.run_sweep(
         args.sweep_file,
-        args.out,
+        out,
         executor=args.executor,
         address=args.address,
         yes=args.yes,
         progress=not args.no_progress,
         log=_info,
     )
-    print(result)
+    print(
+        f"{result.done} cells done, {result.failed} failed, {result.skipped} skipped "
+        f"in {result.wall_s:.1f} s: {out}"
+    )
+    return 1 if result.failed else 0
 
 
 def _cmd_map(args):
@@ -355,7 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="many configurations x many experiments (local or Ray)")
     p.add_argument("sweep_file", nargs="?", help="a sweep TOML (see examples/sweep.toml)")
-    p.add_argument("--out", required=True, help="the sweep folder")
+    p.add_argument("--out", default=None, help="the sweep folder (default runs/sweep-<name>)")
     p.add_argument("--executor", default="local", help="local (default) or ray")
     p.add_argument("--address", default=None, help="Ray cluster: auto or HOST:PORT")
     p.add_argument("--yes", action="store_true", help="allow more than the cell limit")
@@ -389,7 +397,7 @@ def main(argv=None) -> int:
             choice("algo", args.algo, LEARNERS)
         if args.command in ("train", "reproduce", "scenario", "sweep"):
             _enable_compilation_cache()
-        args.func(args)
+        code = args.func(args)
     except (ValueError, OSError) as e:
         if args.debug:
             raise
@@ -406,7 +414,7 @@ def main(argv=None) -> int:
             raise
         print(f"gridnav: {e}", file=sys.stderr)
         return 130
-    return 0
+    return code or 0
 
 
 if __name__ == "__main__":
