@@ -47,6 +47,7 @@ def _env_and_params(maps):
     return env, sc.stack_params([env.make_params(m) for m in maps])
 
 
+@pytest.mark.slow
 def test_multimap_reset_picks_different_maps_and_observes_the_chosen_one():
     import jax
 
@@ -194,6 +195,7 @@ def test_reset_buffer_empties_it_and_keep_buffer_keeps_it(tiny_dynamic):
     assert tiny_dynamic["keep"]["buffer_size_at_start"] > 0
 
 
+@pytest.mark.slow
 def test_next_phase_resets_log_and_buffer_but_keeps_the_networks():
     import jax
 
@@ -238,3 +240,19 @@ def test_recovery_episodes_finds_the_first_optimal_success():
 def test_run_scenario_refuses_unknown_names(tmp_path):
     with pytest.raises(ValueError, match="scenario"):
         sc.run_scenario("nope", tmp_path)
+
+
+@pytest.mark.slow
+def test_run_scenario_dynamic_writes_json_and_figure(tmp_path):
+    import json
+
+    head = sc.run_scenario("dynamic", tmp_path, experiments=2, episodes=6, seed=0, change_at=3)
+    saved = json.loads((tmp_path / "dynamic.json").read_text())
+    assert saved["change_at"] == head["change_at"] == 3
+    assert saved["window"] == 3  # min(50, episodes after the change)
+    assert (tmp_path / "dynamic_collisions.png").stat().st_size > 1000
+    for name in ("keep", "reset"):
+        row = saved[name]["collisions_in_window_after"]
+        assert row["n"] == 2 and row["lo"] <= row["mean"] <= row["hi"]
+    assert saved["reset"]["buffer_size_at_change"] == 0
+    assert saved["keep"]["buffer_size_at_change"] > 0

@@ -370,13 +370,14 @@ def dynamic_summary(result: dict, window: int = RECOVERY_WINDOW) -> dict:
         out[name] = {
             "collisions_last_episode_before": _ci(result["phase1"]["collisions"][:, -1]),
             "collisions_first_episode_after": _ci(c2[:, 0]),
-            f"collisions_first_{w}_after": _ci(c2[:, :w].sum(axis=1)),
+            "collisions_in_window_after": _ci(c2[:, :w].sum(axis=1)),
             "recovery_episodes": _ci(rec),
             "recovered_fraction": float(np.mean(~np.isnan(rec))),
             "greedy_success_on_b": float(r["greedy_b"]["success"].mean()),
             "greedy_spl_on_b": _ci(r["greedy_b"]["spl"][:, 0]),
             "buffer_size_at_change": r["buffer_size_at_start"],
         }
+    out["window"] = w
     out["reset_minus_keep_collisions_after"] = _ci(paired["reset"] - paired["keep"])
     return out
 
