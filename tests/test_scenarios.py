@@ -256,3 +256,6 @@ def test_run_scenario_dynamic_writes_json_and_figure(tmp_path):
         assert row["n"] == 2 and row["lo"] <= row["mean"] <= row["hi"]
     assert saved["reset"]["buffer_size_at_change"] == 0
     assert saved["keep"]["buffer_size_at_change"] > 0
+    diff = saved["reset_minus_keep_collisions_after"]["mean"]
+    keep, reset = (saved[n]["collisions_in_window_after"]["mean"] for n in ("keep", "reset"))
+    assert diff == pytest.approx(reset - keep)

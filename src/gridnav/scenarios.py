@@ -366,7 +366,7 @@ def dynamic_summary(result: dict, window: int = RECOVERY_WINDOW) -> dict:
         c2 = r["phase2"]["collisions"]
         w = min(window, c2.shape[1])
         rec = recovery_episodes(r["phase2"]["lengths"], r["phase2"]["success"], optimal_b)
-        paired[name] = c2[:, :w].sum(axis=1)
+        paired[name] = (c2[:, :w].sum(axis=1), rec)
         out[name] = {
             "collisions_last_episode_before": _ci(result["phase1"]["collisions"][:, -1]),
             "collisions_first_episode_after": _ci(c2[:, 0]),
@@ -378,7 +378,9 @@ def dynamic_summary(result: dict, window: int = RECOVERY_WINDOW) -> dict:
             "buffer_size_at_change": r["buffer_size_at_start"],
         }
     out["window"] = w
-    out["reset_minus_keep_collisions_after"] = _ci(paired["reset"] - paired["keep"])
+    # Both variants continue the same phase-1 experiments: paired differences.
+    out["reset_minus_keep_collisions_after"] = _ci(paired["reset"][0] - paired["keep"][0])
+    out["reset_minus_keep_recovery_episodes"] = _ci(paired["reset"][1] - paired["keep"][1])
     return out
 
 
