@@ -635,7 +635,8 @@ def build_report(res: dict, args) -> str:
         + "`.",
         "",
         f"- Machine: {machine_line()} ({res['load_start']} at the start). The machine is "
-        "shared with other work, so wall times carry noise; all rows saw the same conditions.",
+        "shared with other work, so wall times carry noise (a load above 2 means other jobs "
+        "shared the 2 cores during the run).",
         f"- Versions: {versions_line(('stable-baselines3', 'torch'))}.",
         f"- Protocol: {m} episodes per experiment on `GridNavGymEnv(map='paper')` (SB3) and on the "
         f"same world through gridnav's JAX core (gridnav); default world `{world_line()}`.",
