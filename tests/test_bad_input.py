@@ -39,8 +39,8 @@ CASES = [
     (
         "unknown algo",
         lambda T: ["train", "--algo", "dpn", "--out", str(T / "o")],
-        "gridnav: error: algo: got 'dpn', allowed one of dqn, ppo, qlearning, random (did"
-        " you mean 'dqn'?)",
+        "gridnav: error: algo: got 'dpn', allowed one of dqn, ppo, qlearning, random, dqn_safe,"
+        " ppo_safe (did you mean 'dqn'?)",
     ),
     (
         "experiments 0",
