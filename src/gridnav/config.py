@@ -118,16 +118,29 @@ class StudyConfig:
         if "protocol" in data:
             data["protocol"] = v.from_dict(ProtocolConfig, data["protocol"], "protocol")
         if "algos" in data:
+            if not isinstance(data["algos"], dict):
+                raise ValueError(
+                    f"algos: got {data['algos']!r}, allowed a table of learner -> settings"
+                )
             algos = {}
-            for name, cfg in dict(data["algos"]).items():
+            for name, cfg in data["algos"].items():
                 v.choice("algos", name, LEARNERS)
+                if not isinstance(cfg, dict):
+                    raise ValueError(f"algos.{name}: got {cfg!r}, allowed a table of settings")
                 cfg = dict(cfg)
-                if "hidden" in cfg:
+                if isinstance(cfg.get("hidden"), list):  # TOML and JSON have no tuples
                     cfg["hidden"] = tuple(cfg["hidden"])
                 algos[name] = v.from_dict(learner_classes(name)[1], cfg, name)
             data["algos"] = algos
         if "methods" in data:
-            data["methods"] = tuple(data["methods"])
+            methods = data["methods"]
+            if not isinstance(methods, list | tuple) or not all(
+                isinstance(m, str) for m in methods
+            ):
+                raise ValueError(
+                    f"methods: got {methods!r}, allowed a list of " + ", ".join(METHODS)
+                )
+            data["methods"] = tuple(methods)
         return cls(**data)
 
     def fingerprint(self) -> str:

@@ -75,12 +75,7 @@ class DQNConfig:
     evaluation move collides (see ``gridnav.masks``)."""
 
     def __post_init__(self):
-        if not isinstance(self.hidden, tuple) or not self.hidden:
-            object.__setattr__(self, "hidden", tuple(self.hidden) if self.hidden else ())
-        if not self.hidden:
-            raise ValueError("hidden: got (), allowed one or more layer widths >= 1")
-        for width in self.hidden:
-            v.positive_int("hidden", width, 4096)
+        object.__setattr__(self, "hidden", v.layer_widths("hidden", self.hidden))
         v.finite("lr", self.lr, 0, 1, low_open=True)
         v.finite("gamma", self.gamma, 0, 1, low_open=True)
         v.positive_int("buffer_size", self.buffer_size, 10_000_000)

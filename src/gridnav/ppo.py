@@ -62,11 +62,7 @@ class PPOConfig:
     ``gridnav.masks``)."""
 
     def __post_init__(self):
-        object.__setattr__(self, "hidden", tuple(self.hidden))
-        if not self.hidden:
-            raise ValueError("hidden: got (), allowed one or more layer widths >= 1")
-        for width in self.hidden:
-            v.positive_int("hidden", width, 4096)
+        object.__setattr__(self, "hidden", v.layer_widths("hidden", self.hidden))
         v.finite("lr", self.lr, 0, 1, low_open=True)
         v.finite("gamma", self.gamma, 0, 1, low_open=True)
         v.finite("gae_lambda", self.gae_lambda, 0, 1)

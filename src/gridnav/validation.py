@@ -17,6 +17,13 @@ def positive_int(name: str, value, maximum: int | None = None) -> int:
     return value
 
 
+def layer_widths(name: str, value) -> tuple[int, ...]:
+    """``value`` as a non-empty tuple of layer widths in [1, 4096]."""
+    if isinstance(value, str) or not isinstance(value, tuple | list) or not value:
+        raise ValueError(f"{name}: got {value!r}, allowed one or more layer widths in [1, 4096]")
+    return tuple(positive_int(name, w, 4096) for w in value)
+
+
 def nonnegative_int(name: str, value) -> int:
     """``value`` as an int >= 0."""
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
