@@ -228,3 +228,29 @@ def test_formatting_helpers():
     row = {"metric": "train_collisions", "n": 3, "mean": 242.4, "mean_lo": 239.0, "mean_hi": 245.6}
     assert report.fmt_ci(row) == "242 [239, 246]"
     assert report.figure_number("fig2b_visitation") == "2b"
+
+
+def test_scenario_report_lists_every_interval_and_embeds_its_figure(tmp_path):
+    import html.parser
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from gridnav.report import write_scenario_report
+
+    plt.figure().savefig(tmp_path / "f.png")
+    headline = {
+        "scenario": "generalise",
+        "experiments": 3,
+        "keep": {"collisions": {"mean": 2.0, "lo": 1.0, "hi": 3.0, "n": 3}},
+        "by_train_maps": [{"train_maps": 10, "gap": {"mean": 0.4, "lo": 0.3, "hi": 0.5, "n": 3}}],
+        "figure": "f.png",
+    }
+    page = write_scenario_report(tmp_path, headline).read_text()
+    md = (tmp_path / "report.md").read_text()
+    assert "| keep / collisions | 2 [1, 3] (n = 3) |" in md
+    assert "| by_train_maps (K = 10) / gap | 0.4 [0.3, 0.5] (n = 3) |" in md
+    assert "data:image/png;base64," in page and "http" not in page
+    html.parser.HTMLParser().feed(page)

@@ -255,8 +255,11 @@ def _cmd_scenario(args):
         seed=args.seed or 0,
         progress=not args.no_progress,
     )
+    from gridnav.report import write_scenario_report
+
+    html = write_scenario_report(out, headline)
     print(json.dumps(headline, indent=2, default=float))
-    print(f"results: {out}")
+    print(f"report: {html}")
 
 
 def _cmd_sweep(args):
