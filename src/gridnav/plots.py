@@ -86,6 +86,11 @@ FIGURES = (
 """The figure names, in report order; each is written as NAME.png and NAME.svg."""
 
 
+def _count(x: float) -> str:
+    """A mean count for a legend: 187.5, 749.9, 16,054 (no exponent for big counts)."""
+    return f"{x:,.0f}" if abs(x) >= 1000 else f"{x:.4g}"
+
+
 def method_color(method: str) -> str:
     """The fixed colour of a method (unknown methods get a spare palette colour, stably)."""
     if method in METHOD_COLORS:
@@ -409,7 +414,7 @@ def fig3_collisions(run: Run, out_dir: Path, summary=None) -> list[Path]:
             ms=2.2,
             lw=1.1,
             color=method_color(method),
-            label=f"{method_label(method)} (mean {np.mean(v):.4g})",
+            label=f"{method_label(method)} (mean {_count(np.mean(v))})",
         )
     if _log_helps(curves):
         ax.set_yscale("log")
