@@ -259,3 +259,33 @@ def test_run_scenario_dynamic_writes_json_and_figure(tmp_path):
     diff = saved["reset_minus_keep_collisions_after"]["mean"]
     keep, reset = (saved[n]["collisions_in_window_after"]["mean"] for n in ("keep", "reset"))
     assert diff == pytest.approx(reset - keep)
+
+
+def test_greedy_recovery_is_the_first_checked_count_with_an_optimal_greedy_path():
+    from gridnav.scenarios import greedy_recovery_episodes
+
+    optimal_after = {
+        1: np.array([False, False, True]),
+        4: np.array([False, True, True]),
+        10: np.array([False, True, False]),
+    }
+    got = greedy_recovery_episodes(optimal_after)
+    assert np.isnan(got[0]) and got[1] == 4 and got[2] == 1
+
+
+@pytest.mark.slow
+def test_a_run_of_e_episodes_is_the_prefix_of_the_full_phase():
+    from gridnav.dqn import DQN, DQNConfig
+    from gridnav.env import GridNavEnv, WorldConfig
+
+    env = GridNavEnv.for_map(MAP_A)
+    learner = DQN(env, DQNConfig(hidden=(8,), buffer_size=256, batch_size=8, learning_starts=16))
+    params_a = env.make_params(MAP_A, WorldConfig(max_steps=64))
+    params_b = env.make_params(MAP_B, WorldConfig(max_steps=64))
+    state = sc.run_phase(learner, sc.init_states(learner, params_a, 3, 4, 2), params_a)
+    full = sc.run_phase(learner, sc.next_phase(learner, state, params_b, 6), params_b)
+    part = sc.run_phase(learner, sc.next_phase(learner, state, params_b, 2), params_b)
+    for field in ("lengths", "collisions", "returns"):
+        np.testing.assert_array_equal(
+            np.asarray(getattr(part.log, field)), np.asarray(getattr(full.log, field))[:, :2]
+        )

@@ -47,6 +47,10 @@ RECOVERY_WINDOW = 50
 # ---------------------------------------------------------------------------------------------
 
 
+# Phase-2 episode counts after which the greedy policy is checked on the new map.
+GREEDY_CHECKS = (1, 2, 4, 8, 16, 32, 64)
+
+
 def training_seeds(count: int) -> range:
     """Seeds of the ``count`` training maps: ``[TRAIN_SEED_BASE, TRAIN_SEED_BASE + count)``."""
     if isinstance(count, bool) or not isinstance(count, int) or count < 1:
@@ -327,18 +331,42 @@ def dynamic(
     state = run_phase(learner, state, params_a, progress=progress)
     phase1 = {k: np.asarray(getattr(state.log, k)) for k in LOG_FIELDS}
     out = {"maps": (map_a, map_b), "change_at": change_at, "phase1": phase1}
+    remaining = episodes - change_at
+    checks = tuple(e for e in GREEDY_CHECKS if e < remaining)
     for name, reset in (("keep", False), ("reset", True)):
-        s2 = next_phase(learner, state, params_b, episodes - change_at, reset_buffer=reset)
+        s2 = next_phase(learner, state, params_b, remaining, reset_buffer=reset)
         size_at_change = int(np.asarray(s2.buffer.size).max())
         s2 = run_phase(learner, s2, params_b, progress=progress)
         log2 = {k: np.asarray(getattr(s2.log, k)) for k in LOG_FIELDS}
+        # The greedy policy after e phase-2 episodes, for e in `checks`: a run of e episodes
+        # from the same state and keys is exactly the first e episodes of the full phase
+        # (each experiment freezes at its own e-th episode end).
+        optimal_after = {}
+        for e in checks:
+            se = run_phase(
+                learner, next_phase(learner, state, params_b, e, reset_buffer=reset), params_b
+            )
+            g = greedy_on_maps(learner, se, [map_b], env)
+            optimal_after[e] = g["success"][:, 0] & (g["spl"][:, 0] >= 1.0)
+        final = greedy_on_maps(learner, s2, [map_b], env)
+        optimal_after[remaining] = final["success"][:, 0] & (final["spl"][:, 0] >= 1.0)
         out[name] = {
             "phase2": log2,
             "collisions": np.concatenate([phase1["collisions"], log2["collisions"]], axis=1),
-            "greedy_b": greedy_on_maps(learner, s2, [map_b], env),
+            "greedy_b": final,
+            "greedy_optimal_after": optimal_after,
             "buffer_size_at_start": size_at_change,
         }
     return out
+
+
+def greedy_recovery_episodes(optimal_after: dict) -> np.ndarray:
+    """f[N]: the first checked phase-2 episode count after which the greedy path on the new map
+    is optimal (checks at ``GREEDY_CHECKS`` and at the end); NaN if it never was."""
+    counts = sorted(optimal_after)
+    hits = np.stack([optimal_after[e] for e in counts], axis=1)
+    first = np.asarray(counts, np.float64)[hits.argmax(axis=1)]
+    return np.where(hits.any(axis=1), first, np.nan)
 
 
 def recovery_episodes(lengths, success, optimal: int) -> np.ndarray:
@@ -359,6 +387,9 @@ def dynamic_summary(result: dict, window: int = RECOVERY_WINDOW) -> dict:
         "optimal_length_b": optimal_b,
         "recovery_proxy": "first phase-2 training episode reaching the goal in the optimal "
         "number of steps on B (epsilon-greedy, so a conservative proxy for the greedy path)",
+        "greedy_recovery": "first phase-2 episode count in "
+        + str(list(GREEDY_CHECKS))
+        + " (and the last) after which the greedy path on B is optimal",
     }
     paired = {}
     for name in ("keep", "reset"):
@@ -373,6 +404,10 @@ def dynamic_summary(result: dict, window: int = RECOVERY_WINDOW) -> dict:
             "collisions_in_window_after": _ci(c2[:, :w].sum(axis=1)),
             "recovery_episodes": _ci(rec),
             "recovered_fraction": float(np.mean(~np.isnan(rec))),
+            "greedy_recovery_episodes": _ci(greedy_recovery_episodes(r["greedy_optimal_after"])),
+            "greedy_recovered_fraction": float(
+                np.mean(~np.isnan(greedy_recovery_episodes(r["greedy_optimal_after"])))
+            ),
             "greedy_success_on_b": float(r["greedy_b"]["success"].mean()),
             "greedy_spl_on_b": _ci(r["greedy_b"]["spl"][:, 0]),
             "buffer_size_at_change": r["buffer_size_at_start"],
