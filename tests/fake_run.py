@@ -20,6 +20,7 @@ import pyarrow.parquet as pq
 from gridnav.mapfiles import format_ascii, parse_ascii
 from gridnav.maps import neighbours, paper_map
 from gridnav.metrics import path_metrics
+from gridnav.storage import EPISODE_COLUMNS, EVALUATION_COLUMNS
 
 SMALL_MAP = """\
 ....G
@@ -107,28 +108,8 @@ def write_fake_run(
     detour = [shortest[0], nxt, shortest[0], *shortest[1:]]  # one step out and back
     failure = [shortest[0], nxt] * 10
 
-    ep_rows = {
-        k: []
-        for k in ("algorithm", "experiment", "episode", "return", "length", "collisions", "success")
-    }
-    ev_rows = {
-        k: []
-        for k in (
-            "algorithm",
-            "experiment",
-            "success",
-            "path_length",
-            "optimal_length",
-            "length_ratio",
-            "spl",
-            "turns",
-            "reversals",
-            "heading_change",
-            "collisions",
-            "train_collisions",
-            "first_success_episode",
-        )
-    }
+    ep_rows = {k: [] for k in EPISODE_COLUMNS}
+    ev_rows = {k: [] for k in EVALUATION_COLUMNS}
     paths = {}
 
     def add_eval(algo, exp, path, train_collisions, first_success):
