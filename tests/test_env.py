@@ -345,8 +345,8 @@ def test_four_connected_ignores_diagonal_action_ids():
 
 
 # ---------------------------------------------------------------------------- shaping
-def test_distance_field_by_hand():
-    env, params = make(LAYOUT_A)
+def test_bfs_potential_by_hand():
+    env, params = make(LAYOUT_A, potential="bfs")
     # moves to the goal (3, 2); obstacles get W*H = 12
     expected = np.array(
         [
@@ -356,21 +356,74 @@ def test_distance_field_by_hand():
         ],
         dtype=np.float32,
     )
-    np.testing.assert_array_equal(np.asarray(params.distance), expected)
+    np.testing.assert_array_equal(np.asarray(params.shaping_distance), expected)
+
+
+def test_manhattan_potential_by_hand():
+    env, params = make(LAYOUT_A)  # the default potential
+    # |x - 3| + |y - 2| for every cell, obstacles included: the map is never read
+    expected = np.array([[5, 4, 3, 2], [4, 3, 2, 1], [3, 2, 1, 0]], dtype=np.float32)
+    np.testing.assert_array_equal(np.asarray(params.shaping_distance), expected)
+
+
+def test_manhattan_potential_is_chebyshev_when_8_connected():
+    env, params = make(LAYOUT_A, connectivity=8)
+    # max(|x - 3|, |y - 2|): one diagonal move covers one step on both axes
+    expected = np.array([[3, 2, 2, 2], [3, 2, 1, 1], [3, 2, 1, 0]], dtype=np.float32)
+    np.testing.assert_array_equal(np.asarray(params.shaping_distance), expected)
+
+
+def test_no_potential_is_zero_and_adds_no_shaping():
+    env, params = make(LAYOUT_A, potential="none", shaping=1.0)
+    assert not np.asarray(params.shaping_distance).any()
+    records = rollout(env, params, [L, R, R, R, U, U])
+    assert [r["reward"] for r in records] == pytest.approx([BUMP] + [STEP] * 4 + [GOAL])
+
+
+@pytest.mark.parametrize("connectivity", [4, 8])
+@pytest.mark.parametrize("seed", range(5))
+def test_map_free_potential_ignores_the_obstacles(seed, connectivity):
+    a = generate_map(seed, 9, 7, connectivity=connectivity)
+    b = generate_map(seed + 100, 9, 7, connectivity=connectivity)
+    assert (a.obstacles != b.obstacles).any() and a.goal == b.goal
+    env = GridNavEnv.for_map(a)
+    table_a = np.asarray(env.make_params(a).shaping_distance)
+    table_b = np.asarray(env.make_params(b).shaping_distance)
+    np.testing.assert_array_equal(table_a, table_b)
+    # while the oracle's table follows the obstacles
+    bfs = WorldConfig(potential="bfs")
+    oracle_a = np.asarray(env.make_params(a, bfs).shaping_distance)
+    oracle_b = np.asarray(env.make_params(b, bfs).shaping_distance)
+    assert (oracle_a != oracle_b).any()
+
+
+def test_unknown_potential_lists_the_allowed_ones():
+    with pytest.raises(ValueError, match="potential: got 'octile'.*manhattan, bfs, none"):
+        WorldConfig(potential="octile")
+
+
+def test_shaping_gamma_follows_the_learner_unless_fixed():
+    grid_map = parse_ascii(LAYOUT_A)
+    env = GridNavEnv.for_map(grid_map)
+    assert float(env.make_params(grid_map, WorldConfig(), discount=0.9).gamma) == pytest.approx(0.9)
+    assert float(env.make_params(grid_map, WorldConfig()).gamma) == pytest.approx(0.95)
+    fixed = WorldConfig(gamma=1.0)
+    assert float(env.make_params(grid_map, fixed, discount=0.9).gamma) == 1.0
 
 
 def test_unreachable_free_cell_gets_cell_count():
     grid_map = parse_ascii(".#G\n##.\nS..\n")
     env = GridNavEnv.for_map(grid_map)
-    params = env.make_params(grid_map)
+    params = env.make_params(grid_map, WorldConfig(potential="bfs"))
     # (0, 2) is free and enclosed by (1, 2), (0, 1) and (1, 1)
     assert not grid_map.obstacles[2, 0]
-    assert float(params.distance[2, 0]) == 9.0
+    assert float(params.shaping_distance[2, 0]) == 9.0
 
 
-def test_potential_based_shaping_by_hand():
+@pytest.mark.parametrize("name", ["bfs", "manhattan"])  # equal along this path
+def test_potential_based_shaping_by_hand(name):
     shaping, gamma = 0.5, 0.9
-    env, params = make(LAYOUT_A, shaping=shaping, gamma=gamma)
+    env, params = make(LAYOUT_A, shaping=shaping, gamma=gamma, potential=name)
 
     def f(d_old, d_new, terminal=False):
         phi_new = 0.0 if terminal else potential(d_new)
@@ -405,11 +458,14 @@ def test_shaping_sum_telescopes_with_gamma_one():
     assert sum(r["reward"] for r in records) == pytest.approx(1.0 - potential(5), abs=1e-5)
 
 
-def test_shaping_on_terminal_collision_uses_zero_potential():
+def test_terminal_collision_keeps_the_potential_of_its_cell():
+    # phi = 0 would pay 1.0 * 5 for crashing at the start; the robot stays, so phi(s') = phi(s)
     env, params = make(LAYOUT_A, shaping=1.0, gamma=0.5, collision_terminal=True)
     records = rollout(env, params, [L])
     assert records[0]["terminated"] is True
-    assert records[0]["reward"] == pytest.approx(BUMP + (0.0 - potential(5)), abs=1e-5)
+    assert records[0]["reward"] == pytest.approx(BUMP + (0.5 * potential(5) - potential(5)))
+    env, params = make(LAYOUT_A, shaping=1.0, gamma=1.0, collision_terminal=True)
+    assert rollout(env, params, [L])[0]["reward"] == pytest.approx(BUMP)
 
 
 @pytest.mark.parametrize("connectivity", [4, 8])
@@ -417,7 +473,7 @@ def test_shaping_on_terminal_collision_uses_zero_potential():
 def test_distance_field_matches_breadth_first_search(seed, connectivity):
     grid_map = generate_map(seed, 7, 6, density=(0.2, 0.3), connectivity=connectivity)
     env = GridNavEnv.for_map(grid_map)
-    dist = np.asarray(env.make_params(grid_map).distance)
+    dist = np.asarray(env.make_params(grid_map, WorldConfig(potential="bfs")).shaping_distance)
     for y in range(grid_map.height):
         for x in range(grid_map.width):
             if grid_map.obstacles[y, x]:

@@ -247,6 +247,7 @@ def _cmd_scenario(args):
     from gridnav.scenarios import run_scenario
 
     out = _out_dir(args, f"scenario-{name}")
+    config = _study_config(args, ["dqn"])  # the world and DQN settings the options give
     headline = run_scenario(
         name,
         out,
@@ -254,6 +255,8 @@ def _cmd_scenario(args):
         episodes=args.episodes or 200,
         seed=args.seed or 0,
         progress=not args.no_progress,
+        world=config.world,
+        config=config.algos["dqn"],
     )
     from gridnav.report import write_scenario_report
 

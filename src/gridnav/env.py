@@ -25,6 +25,13 @@ from gridnav.actions import MOVES, NEIGHBOURS, num_actions
 from gridnav.maps import MAX_SIZE, MIN_SIZE, GridMap
 
 OBSERVATION_MODES = ("local", "onehot", "grid")
+POTENTIALS = ("manhattan", "bfs", "none")
+"""Shaping potentials. ``manhattan`` and ``none`` use only the robot's and the goal's positions;
+``bfs`` is an oracle: it is computed from the whole obstacle map."""
+ORACLE_POTENTIALS = ("bfs",)
+DEFAULT_DISCOUNT = 0.95
+"""The shaping's gamma when neither the world nor a learner gives one (gridnav's learners' gamma;
+the Gymnasium and gymnax adapters use it)."""
 
 
 class EnvParams(NamedTuple):
@@ -33,7 +40,7 @@ class EnvParams(NamedTuple):
     obstacles: jax.Array  # bool[H, W], indexed [y, x]
     start: jax.Array  # i32[2], (x, y)
     goal: jax.Array  # i32[2], (x, y)
-    distance: jax.Array  # f32[H, W], moves to the goal (BFS); H*W where unreachable
+    shaping_distance: jax.Array  # f32[H, W], h(cell) of the potential phi = -h (see potential_table)
     goal_reward: jax.Array  # f32[]
     step_cost: jax.Array  # f32[], paid on every step
     collision_penalty: jax.Array  # f32[], paid on top of step_cost when a move is blocked
@@ -60,28 +67,68 @@ class WorldConfig:
     """Cost paid on every step."""
     collision_penalty: float = 0.5
     """Extra cost of a blocked move (into an obstacle or off the grid)."""
+    potential: str = "manhattan"
+    """Shaping potential phi = -h(cell): `manhattan` (h = moves to the goal on an empty grid:
+    |dx| + |dy| when 4-connected, max(|dx|, |dy|) when 8-connected; map-free, it uses only the
+    robot's and the goal's positions), `bfs` (ORACLE: h = shortest-path moves to the goal, which
+    uses the whole map) or `none` (no shaping: the paper's sparse reward)."""
     shaping: float = 0.2
-    """Weight w of potential-based shaping F = w * (gamma * phi(s') - phi(s)), phi = -(moves to
-    the goal), phi(terminal) = 0; 0 turns it off (Ng et al. 1999; see the README's ablation)."""
-    gamma: float = 1.0
-    """The shaping's gamma. With 1 (default) a move towards the goal earns +w, away -w and a
-    blocked move 0. With gamma < 1 a blocked move far from the goal earns w (1 - gamma) d(s) > 0,
-    a reward for colliding that we measured to triple collisions; the shortest path is optimal
-    either way, and with gamma equal to the learner's the shaping is exactly policy-invariant."""
+    """Weight w of potential-based shaping F = w * (gamma * phi(s') - phi(s)), with phi(goal) = 0
+    once reached; 0 turns it off (Ng et al. 1999; see the README's ablation)."""
+    gamma: float | None = None
+    """The shaping's gamma; None (default) uses each learner's own discount, which makes the
+    shaping exactly policy-invariant (Ng et al. 1999): the optimal policy is the unshaped one.
+    A fixed value that differs from the learner's is not: with 1, a Manhattan potential makes
+    detours optimal on a maze. Every study checks its world exactly (gridnav.exact) first."""
     collision_terminal: bool = False
     """If true a collision ends the episode (terminated)."""
     max_steps: int | None = None
     """Time limit in steps; None means 2 * width * height."""
 
+    def shaping_gamma(self, discount: float | None = None) -> float:
+        """The shaping's gamma for a learner of discount ``discount``."""
+        if self.gamma is not None:
+            return float(self.gamma)
+        return float(DEFAULT_DISCOUNT if discount is None else discount)
+
+    @property
+    def oracle(self) -> bool:
+        """True if the reward uses information a robot does not have (the whole map)."""
+        return self.potential in ORACLE_POTENTIALS and self.shaping > 0
+
+    @property
+    def shaped(self) -> bool:
+        """True if the reward has a shaping term."""
+        return self.potential != "none" and self.shaping > 0
+
     def __post_init__(self):
-        for name in ("goal_reward", "step_cost", "collision_penalty", "shaping", "gamma"):
+        names = ("goal_reward", "step_cost", "collision_penalty", "shaping")
+        for name in (*names, "gamma") if self.gamma is not None else names:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ValueError(f"{name}: got {value!r}, allowed a finite number")
             if not math.isfinite(value):
                 raise ValueError(f"{name}: got {value!r}, allowed a finite number")
-        if not 0 < self.gamma <= 1:
-            raise ValueError(f"gamma: got {self.gamma!r}, allowed a number in (0, 1]")
+        # Signs that would make wandering, colliding or avoiding the goal pay on every map.
+        for name, why in (
+            ("goal_reward", "a negative goal reward makes avoiding the goal optimal"),
+            ("step_cost", "a negative step cost pays the robot to wander"),
+            ("collision_penalty", "a negative penalty pays the robot to collide"),
+            ("shaping", "a negative weight rewards moving away from the goal"),
+        ):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed >= 0 ({why})")
+        if self.goal_reward == 0 and self.step_cost == 0:
+            raise ValueError(
+                "goal_reward: got 0 with step_cost 0, allowed a positive goal reward or step "
+                "cost (otherwise reaching the goal earns nothing)"
+            )
+        if not isinstance(self.potential, str) or self.potential not in POTENTIALS:
+            from gridnav import validation as v
+
+            v.choice("potential", self.potential, POTENTIALS)
+        if self.gamma is not None and not 0 < self.gamma <= 1:
+            raise ValueError(f"gamma: got {self.gamma!r}, allowed a number in (0, 1] or none")
         if not isinstance(self.collision_terminal, bool):
             raise ValueError(
                 f"collision_terminal: got {self.collision_terminal!r}, allowed true or false"
@@ -151,33 +198,35 @@ class GridNavEnv:
         return int(np.prod(self.observation_shape))
 
     # ------------------------------------------------------------------ params
-    def make_params(self, grid_map: GridMap, world: WorldConfig | None = None) -> EnvParams:
-        """Pure-data params for ``grid_map`` with the reward settings of ``world``."""
+    def make_params(
+        self, grid_map: GridMap, world: WorldConfig | None = None, discount: float | None = None
+    ) -> EnvParams:
+        """Pure-data params for ``grid_map`` with the reward settings of ``world``.
+
+        ``discount`` is the learner's gamma: the shaping uses it when ``world.gamma`` is None
+        (and ``DEFAULT_DISCOUNT`` when both are None).
+        """
         world = world or WorldConfig()
+        gamma = world.shaping_gamma(discount)
         if (grid_map.width, grid_map.height) != (self.width, self.height):
             raise ValueError(
                 f"map: got a {grid_map.width}x{grid_map.height} map, allowed the env's "
                 f"{self.width}x{self.height}"
             )
-        from gridnav.planners import distance_field
-
         obstacles = jnp.asarray(grid_map.obstacles)
         goal = jnp.asarray(grid_map.goal, dtype=jnp.int32)
-        dist = distance_field(obstacles, goal, self.connectivity)
-        unreachable = float(self.width * self.height)
-        dist = jnp.where(dist < 0, unreachable, dist).astype(jnp.float32)
         max_steps = world.max_steps or 2 * self.width * self.height
         f32 = jnp.float32
         return EnvParams(
             obstacles=obstacles,
             start=jnp.asarray(grid_map.start, dtype=jnp.int32),
             goal=goal,
-            distance=dist,
+            shaping_distance=potential_table(world.potential, obstacles, goal, self.connectivity),
             goal_reward=jnp.asarray(world.goal_reward, f32),
             step_cost=jnp.asarray(world.step_cost, f32),
             collision_penalty=jnp.asarray(world.collision_penalty, f32),
             shaping=jnp.asarray(world.shaping, f32),
-            gamma=jnp.asarray(world.gamma, f32),
+            gamma=jnp.asarray(gamma, f32),
             collision_terminal=jnp.asarray(world.collision_terminal),
             max_steps=jnp.asarray(max_steps, jnp.int32),
         )
@@ -206,10 +255,13 @@ class GridNavEnv:
         terminated = reached | (blocked & params.collision_terminal)
         truncated = (t >= params.max_steps) & ~terminated
 
-        phi_old = -params.distance[state.pos[1], state.pos[0]]
-        phi_new = -params.distance[pos[1], pos[0]]
-        # phi(terminal) = 0 keeps the shaping potential-based (policy-invariant).
-        phi_new = jnp.where(terminated, 0.0, phi_new)
+        phi_old = -params.shaping_distance[state.pos[1], state.pos[0]]
+        phi_new = -params.shaping_distance[pos[1], pos[0]]
+        # phi = 0 at the goal keeps the shaping potential-based. A terminal collision keeps the
+        # potential of the cell the robot stays in: giving it phi = 0 too would pay w * h(s) for
+        # crashing far from the goal, which beats the whole path when gamma < 1 (found by the
+        # exact check in gridnav.exact).
+        phi_new = jnp.where(reached, 0.0, phi_new)
         reward = (
             -params.step_cost
             - blocked * params.collision_penalty
@@ -256,6 +308,28 @@ class GridNavEnv:
         goal = jnp.zeros((self.height, self.width), jnp.float32)
         goal = goal.at[params.goal[1], params.goal[0]].set(1.0)
         return jnp.stack([params.obstacles.astype(jnp.float32), here, goal])
+
+
+def potential_table(potential: str, obstacles, goal, connectivity: int) -> jax.Array:
+    """f32[H, W]: the distance h of the shaping potential phi = -h for every cell.
+
+    ``manhattan`` depends on the goal's position only (never on ``obstacles``); ``bfs`` is the
+    oracle (shortest-path moves on the whole map, H*W where unreachable); ``none`` is zero.
+    """
+    height, width = obstacles.shape
+    if potential == "none":
+        return jnp.zeros((height, width), jnp.float32)
+    if potential == "manhattan":
+        ys, xs = jnp.mgrid[0:height, 0:width]
+        dx, dy = jnp.abs(xs - goal[0]), jnp.abs(ys - goal[1])
+        h = dx + dy if connectivity == 4 else jnp.maximum(dx, dy)
+        return h.astype(jnp.float32)
+    if potential == "bfs":
+        from gridnav.planners import distance_field
+
+        dist = distance_field(obstacles, goal, connectivity)
+        return jnp.where(dist < 0, float(height * width), dist).astype(jnp.float32)
+    raise ValueError(f"potential: got {potential!r}, allowed one of " + ", ".join(POTENTIALS))
 
 
 def auto_reset(env: GridNavEnv, key, params, obs, state, done):

@@ -95,15 +95,17 @@ def stack_params(params_list):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *params_list)
 
 
-def stacked_params(env, maps, world=None):
-    """``stack_params([env.make_params(m, world) for m in maps])``, with one vmapped distance
-    field for all maps instead of one eager call per map (seconds for 1000 maps, not minutes)."""
+def stacked_params(env, maps, world=None, discount=None):
+    """``stack_params([env.make_params(m, world) for m in maps])``, with one vmapped potential
+    table for all maps instead of one eager call per map (seconds for 1000 maps, not minutes).
+    Each map's shaping uses ``world.potential``, so a map-free world stays map-free."""
     import jax
     import jax.numpy as jnp
 
-    from gridnav.planners import distance_field
+    from gridnav.env import WorldConfig, potential_table
 
-    first = env.make_params(maps[0], world)
+    world = world or WorldConfig()
+    first = env.make_params(maps[0], world, discount=discount)
     for m in maps:
         if (m.width, m.height, m.connectivity) != (env.width, env.height, env.connectivity):
             raise ValueError(
@@ -113,15 +115,19 @@ def stacked_params(env, maps, world=None):
     obstacles = jnp.asarray(np.stack([m.obstacles for m in maps]))
     goals = jnp.asarray(np.array([m.goal for m in maps], np.int32))
     starts = jnp.asarray(np.array([m.start for m in maps], np.int32))
-    dist = jax.jit(jax.vmap(lambda o, g: distance_field(o, g, env.connectivity)))(obstacles, goals)
-    dist = jnp.where(dist < 0, float(env.width * env.height), dist).astype(jnp.float32)
+
+    def table(o, g):
+        return potential_table(world.potential, o, g, env.connectivity)
+
+    dist = jax.jit(jax.vmap(table))(obstacles, goals)
     n = len(maps)
+    per_map = ("obstacles", "start", "goal", "shaping_distance")
     rest = {
-        k: jnp.broadcast_to(v, (n, *v.shape))
-        for k, v in first._asdict().items()
-        if k not in ("obstacles", "start", "goal", "distance")
+        k: jnp.broadcast_to(v, (n, *v.shape)) for k, v in first._asdict().items() if k not in per_map
     }
-    return type(first)(obstacles=obstacles, start=starts, goal=goals, distance=dist, **rest)
+    return type(first)(
+        obstacles=obstacles, start=starts, goal=goals, shaping_distance=dist, **rest
+    )
 
 
 def select_map(params, index):
@@ -326,7 +332,9 @@ def dynamic(
         raise ValueError("maps: got maps of different sizes, allowed two maps of the same size")
     env = GridNavEnv.for_map(map_a)
     learner = _dqn(env, config)
-    params_a, params_b = env.make_params(map_a, world), env.make_params(map_b, world)
+    gamma = learner.config.gamma  # the shaping is potential-based for the learner's discount
+    params_a = env.make_params(map_a, world, discount=gamma)
+    params_b = env.make_params(map_b, world, discount=gamma)
     state = init_states(learner, params_a, experiments, change_at, seed)
     state = run_phase(learner, state, params_a, progress=progress)
     phase1 = {k: np.asarray(getattr(state.log, k)) for k in LOG_FIELDS}
@@ -465,6 +473,7 @@ def generalise(
     heldout: int = HELDOUT_COUNT,
     eval_train_maps: int = 200,
     config=None,
+    world=None,
     progress=None,
 ) -> dict:
     """DQN trained on ``train_maps`` maps (a new one drawn at every reset), evaluated greedily.
@@ -480,7 +489,7 @@ def generalise(
     held = scenario_maps(held_seeds)
     env = GridNavEnv(MAP_SIZE, MAP_SIZE)
     learner = _dqn(MultiMapEnv(env), config)
-    params = stacked_params(env, train)
+    params = stacked_params(env, train, world, discount=learner.config.gamma)
     state = init_states(learner, params, experiments, episodes, seed)
     state = run_phase(learner, state, params, progress=progress)
     evaluator = _dqn(env, config)
@@ -525,9 +534,15 @@ def run_scenario(
     progress: bool = False,
     change_at: int | None = None,
     train_maps=(10, 100, 1000),
+    world=None,
+    config=None,
 ) -> dict:
     """Run scenario ``name`` ("dynamic" or "generalise"), write ``<name>.json`` (and for dynamic
-    ``dynamic_collisions.png``) into ``out_dir``; return the headline numbers with CIs."""
+    ``dynamic_collisions.png``) into ``out_dir``; return the headline numbers with CIs.
+
+    ``world`` (a ``WorldConfig``, default the default world) sets the reward of every map,
+    its potential included; ``config`` is DQN's ``DQNConfig``."""
+    from gridnav.env import WorldConfig
     from gridnav.validation import choice
 
     choice("scenario", name, SCENARIOS)
@@ -539,15 +554,31 @@ def run_scenario(
         def report(done, total, collisions):
             print(f"\r{name}: {done}/{total} episodes, {collisions} collisions", end="", flush=True)
 
-    meta = {"scenario": name, "experiments": experiments, "episodes": episodes, "seed": seed}
+    import dataclasses
+
+    world = world or WorldConfig()
+    meta = {
+        "scenario": name,
+        "experiments": experiments,
+        "episodes": episodes,
+        "seed": seed,
+        "world": dataclasses.asdict(world),
+        "oracle": world.oracle,
+    }
     if name == "dynamic":
-        result = dynamic(experiments, episodes, change_at, seed, progress=report)
+        result = dynamic(
+            experiments, episodes, change_at, seed, config=config, world=world, progress=report
+        )
         headline = {**meta, **dynamic_summary(result)}
         plot_dynamic(result, out / "dynamic_collisions.png")
         headline["figure"] = "dynamic_collisions.png"
     else:
         rows = [
-            generalise_summary(generalise(k, experiments, episodes, seed, progress=report))
+            generalise_summary(
+                generalise(
+                    k, experiments, episodes, seed, config=config, world=world, progress=report
+                )
+            )
             for k in train_maps
         ]
         headline = {

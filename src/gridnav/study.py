@@ -49,6 +49,18 @@ def resolve_map(config: StudyConfig):
         raise ValueError(msg) from None
 
 
+def discount_of(algo_config) -> float | None:
+    """A learner config's discount gamma (None for a learner without one, e.g. random)."""
+    gamma = getattr(algo_config, "gamma", None)
+    return None if gamma is None else float(gamma)
+
+
+def learner_discounts(config: StudyConfig) -> dict:
+    """``{learner: gamma}`` of the study's learners that have a discount."""
+    gammas = {name: discount_of(config.algos[name]) for name in config.learners}
+    return {name: g for name, g in gammas.items() if g is not None}
+
+
 def estimate_state_bytes(config: StudyConfig, obs_size: int) -> int:
     """Rough bytes of the batched training state of the largest learner."""
     n, m = config.protocol.experiments, config.protocol.episodes
@@ -229,7 +241,10 @@ def run_study(
             f"{config.protocol.episodes} episodes need about {need / 1024**3:.1f} GiB of "
             f"training state; allowed at most {MAX_STATE_BYTES / 1024**3:.0f} GiB"
         )
-    env_params = env.make_params(grid_map, config.world)
+    # Every learner's world is checked exactly before anything trains (gridnav.exact).
+    from gridnav.exact import require_safe_world
+
+    require_safe_world(grid_map, config.world, learner_discounts(config))
     n, m, seed = (config.protocol.experiments, config.protocol.episodes, config.protocol.seed)
     work = work_dir(out)
     if _prepare_work(work, config):
@@ -243,6 +258,8 @@ def run_study(
         position, name = position_name
         cls, _ = learner_classes(name)
         learner = cls(env, config.algos[name])
+        # The shaping's gamma follows the learner's discount unless the world fixes it.
+        env_params = env.make_params(grid_map, config.world, discount=discount_of(learner.config))
         bar = _progress_bar(name, n * m, progress, position)
         try:
             return runner.train(
