@@ -205,6 +205,7 @@ def test_make_kwargs_configure_everything():
         goal_reward=2.0,
         step_cost=0.5,
         collision_penalty=0.25,
+        potential="manhattan",
         shaping=0.1,
         gamma=0.9,
         collision_terminal=True,
@@ -214,7 +215,16 @@ def test_make_kwargs_configure_everything():
     assert env.grid_map == custom
     assert env.action_space == spaces.Discrete(8)
     assert env.observation_space.shape == (3, 5, 6)
-    assert env.world == WorldConfig(2.0, 0.5, 0.25, 0.1, 0.9, True, 11)
+    assert env.world == WorldConfig(
+        goal_reward=2.0,
+        step_cost=0.5,
+        collision_penalty=0.25,
+        potential="manhattan",
+        shaping=0.1,
+        gamma=0.9,
+        collision_terminal=True,
+        max_steps=11,
+    )
     assert int(env.params.max_steps) == 11
     assert env.render_mode == "ansi"
 

@@ -21,6 +21,17 @@ MAX_EXPERIMENTS = 100_000
 MAX_EPISODES = 1_000_000
 
 
+def oracles_of(world: WorldConfig, observation: str) -> tuple[str, ...]:
+    """The oracle information of a world and an observation encoding, in words (empty when the
+    learners get only what a robot could know)."""
+    out = []
+    if world.oracle:
+        out.append(f"the reward's {world.potential.upper()} potential uses the whole map")
+    if observation == "grid":
+        out.append("the grid observation shows the whole obstacle map")
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class ProtocolConfig:
     """The paper's protocol: N independent experiments of M episodes each."""
@@ -51,7 +62,8 @@ class StudyConfig:
     connectivity: int = 4
     """4- or 8-connected moves."""
     observation: str = "local"
-    """Observation encoding: `local`, `onehot` or `grid`."""
+    """Observation encoding: `local` (position, goal offset, 8 neighbour sensors), `onehot`
+    (the cell index) or `grid` (ORACLE: an image of the whole obstacle map)."""
     methods: tuple[str, ...] = DEFAULT_METHODS
     """Learners and planners to run."""
     world: WorldConfig = field(default_factory=WorldConfig)
@@ -85,6 +97,12 @@ class StudyConfig:
                 raise ValueError(f"algos.{name}: got {cfg!r}, allowed a {cls.__name__}")
             algos[name] = cfg
         object.__setattr__(self, "algos", algos)
+
+    @property
+    def oracles(self) -> tuple[str, ...]:
+        """What the learners are given beyond the information rule (their own position, the
+        goal's position, their own sensors): empty for an honest study."""
+        return oracles_of(self.world, self.observation)
 
     @property
     def learners(self) -> tuple[str, ...]:

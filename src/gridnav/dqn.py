@@ -23,6 +23,7 @@ import jax.numpy as jnp
 from gridnav import validation as v
 from gridnav.env import GridNavEnv, auto_reset
 from gridnav.episodes import EpisodeLog, active, empty_log, freeze, record_step
+from gridnav.exploration import count_and_bonus, empty_counts
 from gridnav.masks import allowed_actions, allowed_at, masked_argmax, random_allowed
 from gridnav.networks import count_macs, mlp_apply, mlp_init
 
@@ -73,6 +74,10 @@ class DQNConfig:
     """Mask moves the robot senses as blocked: act (greedy and exploring) only among the moves its
     8 neighbour sensors allow and bootstrap from the best allowed move in s', so no training or
     evaluation move collides (see ``gridnav.masks``)."""
+    count_bonus: float = 0.0
+    """Map-free exploration aid: add b / sqrt(n) to the learned reward of a step into a cell the
+    robot has now entered n times in this experiment (its own odometry; gridnav.exploration);
+    0 = off. Stored rewards include it; episode records do not."""
 
     def __post_init__(self):
         object.__setattr__(self, "hidden", v.layer_widths("hidden", self.hidden))
@@ -99,6 +104,7 @@ class DQNConfig:
         v.finite("lr_final_fraction", self.lr_final_fraction, 0, 1, low_open=True)
         v.positive_int("lr_decay_steps", self.lr_decay_steps)
         v.finite("q_init", self.q_init)
+        v.finite("count_bonus", self.count_bonus, 0, 10)
 
 
 @dataclass(frozen=True)
@@ -135,6 +141,7 @@ class DQNState(NamedTuple):
     key: jax.Array
     step: jax.Array  # i32[], env steps so far
     obstacles: jax.Array | None = None  # bool[H, W] the sensors read (only when safe)
+    visits: jax.Array | None = None  # i32[H, W] entries per cell (only with a count bonus)
 
 
 class DQN:
@@ -220,6 +227,7 @@ class DQN:
             key=key,
             step=jnp.zeros((), jnp.int32),
             obstacles=env_params.obstacles if c.safe else None,
+            visits=empty_counts(self.env.height, self.env.width) if c.count_bonus > 0 else None,
         )
 
     def epsilon(self, step):
@@ -308,6 +316,10 @@ class DQN:
                 k_env, s.env_state, action, env_params
             )
             next_obs = next_obs.reshape(-1)
+            learned, visits = reward, s.visits
+            if c.count_bonus > 0:
+                visits, bonus = count_and_bonus(visits, info["position"], c.count_bonus)
+                learned = reward + bonus
             b = s.buffer
             next_allowed = None
             if c.safe:  # the moves allowed in the true next state, before any reset
@@ -317,7 +329,7 @@ class DQN:
             buffer = Buffer(
                 obs=b.obs.at[b.ptr].set(s.obs),
                 action=b.action.at[b.ptr].set(action),
-                reward=b.reward.at[b.ptr].set(reward),
+                reward=b.reward.at[b.ptr].set(learned),
                 next_obs=b.next_obs.at[b.ptr].set(next_obs),
                 terminated=b.terminated.at[b.ptr].set(term),
                 ptr=(b.ptr + 1) % c.buffer_size,
@@ -328,7 +340,12 @@ class DQN:
             log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
             obs, env_state = auto_reset(self.env, k_env, env_params, next_obs, env_state, done)
             return s._replace(
-                buffer=buffer, env_state=env_state, obs=obs.reshape(-1), log=log, step=s.step + 1
+                buffer=buffer,
+                env_state=env_state,
+                obs=obs.reshape(-1),
+                log=log,
+                step=s.step + 1,
+                visits=visits,
             ), None
 
         new, _ = jax.lax.scan(env_step, state, (uniforms, randoms, env_keys))

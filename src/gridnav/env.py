@@ -40,7 +40,9 @@ class EnvParams(NamedTuple):
     obstacles: jax.Array  # bool[H, W], indexed [y, x]
     start: jax.Array  # i32[2], (x, y)
     goal: jax.Array  # i32[2], (x, y)
-    shaping_distance: jax.Array  # f32[H, W], h(cell) of the potential phi = -h (see potential_table)
+    shaping_distance: (
+        jax.Array
+    )  # f32[H, W], h(cell) of the potential phi = -h (see potential_table)
     goal_reward: jax.Array  # f32[]
     step_cost: jax.Array  # f32[], paid on every step
     collision_penalty: jax.Array  # f32[], paid on top of step_cost when a move is blocked
@@ -100,6 +102,48 @@ class WorldConfig:
     def shaped(self) -> bool:
         """True if the reward has a shaping term."""
         return self.potential != "none" and self.shaping > 0
+
+    def describe(self, connectivity: int = 4) -> dict:
+        """The reward in words: ``formula``, ``potential``, ``information`` and ``values``, the
+        text the report and the README state at the top (one definition, never retyped)."""
+        h = "|dx| + |dy|" if connectivity == 4 else "max(|dx|, |dy|)"
+        potentials = {
+            "manhattan": f"phi(s) = -h(s), h = {h} to the goal (moves on an empty grid)",
+            "bfs": "phi(s) = -h(s), h = shortest-path moves to the goal on the true map",
+            "none": "none (the paper's sparse reward)",
+        }
+        information = (
+            "ORACLE: the BFS potential is computed from the whole obstacle map, which the robot "
+            "does not know"
+            if self.oracle
+            else "map-free: the robot's own position, the goal's position and what its own "
+            "sensors report"
+        )
+        gamma = "each learner's own discount" if self.gamma is None else f"{self.gamma:g}"
+        end = (
+            "a collision ends the episode"
+            if self.collision_terminal
+            else "a collision does not end the episode"
+        )
+        formula = (
+            "r = goal_reward * [goal reached] - step_cost - collision_penalty * [move blocked]"
+        )
+        if self.shaped:
+            formula += " + w * (gamma_s * phi(s') - phi(s)), phi = 0 once the goal is reached"
+        values = (
+            f"goal_reward {self.goal_reward:g}, step_cost {self.step_cost:g}, "
+            f"collision_penalty {self.collision_penalty:g}"
+        )
+        if self.shaped:
+            values += f", w {self.shaping:g}, gamma_s {gamma}"
+        limit = "2 x cells" if self.max_steps is None else str(self.max_steps)
+        values += f"; {end}; time limit {limit} steps (truncation, bootstrapped)"
+        return {
+            "formula": formula,
+            "potential": potentials[self.potential] if self.shaped else potentials["none"],
+            "information": information,
+            "values": values,
+        }
 
     def __post_init__(self):
         names = ("goal_reward", "step_cost", "collision_penalty", "shaping")

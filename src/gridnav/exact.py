@@ -77,7 +77,9 @@ def _step_all(env):
         return nxt.pos, reward, terminated, info["collided"]
 
     per_action = jax.vmap(one, in_axes=(None, 0, None))
-    return jax.jit(lambda params: jax.vmap(per_action, in_axes=(0, None, None))(cells, actions, params))
+    return jax.jit(
+        lambda params: jax.vmap(per_action, in_axes=(0, None, None))(cells, actions, params)
+    )
 
 
 def tables(grid_map: GridMap, world=None, discount: float | None = None) -> Tables:
@@ -89,7 +91,9 @@ def tables(grid_map: GridMap, world=None, discount: float | None = None) -> Tabl
     params = env.make_params(grid_map, world, discount=discount)
     pos, reward, terminal, collided = (np.asarray(a) for a in _step_all(env)(params))
     next_cell = pos[..., 1].astype(np.int64) * grid_map.width + pos[..., 0]
-    return Tables(next_cell, reward.astype(np.float64), terminal.astype(bool), collided.astype(bool))
+    return Tables(
+        next_cell, reward.astype(np.float64), terminal.astype(bool), collided.astype(bool)
+    )
 
 
 def value_iteration(t: Tables, gamma: float) -> tuple[np.ndarray, np.ndarray, bool]:

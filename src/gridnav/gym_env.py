@@ -97,8 +97,9 @@ class GridNavGymEnv(gym.Env):
         map: a ``GridMap`` or a map spec string (default ``"paper"``; see :func:`resolve_map`).
         observation: ``"local"``, ``"onehot"`` or ``"grid"`` (see ``GridNavEnv``).
         connectivity: 4 or 8 moves; None keeps the map's.
-        goal_reward, step_cost, collision_penalty, shaping, gamma, collision_terminal,
-        max_steps: the :class:`~gridnav.env.WorldConfig` fields; None keeps its default.
+        goal_reward, step_cost, collision_penalty, potential, shaping, gamma,
+        collision_terminal, max_steps: the :class:`~gridnav.env.WorldConfig` fields; None keeps
+        its default (``potential="bfs"`` is the oracle; ``gamma=None`` shapes for gamma 0.95).
         world: a whole ``WorldConfig``; the single fields above override it.
         render_mode: None, ``"rgb_array"`` or ``"ansi"``.
         cell_pixels: side of one cell in the ``rgb_array`` picture.
@@ -115,6 +116,7 @@ class GridNavGymEnv(gym.Env):
         goal_reward: float | None = None,
         step_cost: float | None = None,
         collision_penalty: float | None = None,
+        potential: str | None = None,
         shaping: float | None = None,
         gamma: float | None = None,
         collision_terminal: bool | None = None,
@@ -140,6 +142,7 @@ class GridNavGymEnv(gym.Env):
             "goal_reward": goal_reward,
             "step_cost": step_cost,
             "collision_penalty": collision_penalty,
+            "potential": potential,
             "shaping": shaping,
             "gamma": gamma,
             "collision_terminal": collision_terminal,

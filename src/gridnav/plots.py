@@ -109,8 +109,20 @@ def _figure(width: float, height: float):
     return Figure(figsize=(width, height), layout="constrained")
 
 
-def _save(fig, out_dir: Path, name: str) -> list[Path]:
+def _save(fig, out_dir: Path, name: str, run: Run | None = None) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
+    if run is not None and run.learners:  # every learner figure says what its reward knew
+        oracle = run.reward_note.startswith("ORACLE")
+        fig.text(
+            0.995,
+            0.002,
+            run.reward_note,
+            ha="right",
+            va="bottom",
+            fontsize=7,
+            color="#b00020" if oracle else "#555555",
+            fontweight="bold" if oracle else "normal",
+        )
     png, svg = out_dir / f"{name}.png", out_dir / f"{name}.svg"
     fig.savefig(png, dpi=DPI, metadata={"Software": None})
     fig.set_layout_engine("none")  # keep the layout just computed: the SVG reuses it
@@ -276,7 +288,7 @@ def fig1_environment(run: Run, out_dir: Path, summary=None) -> list[Path]:
         ),
     ]
     fig.legend(handles=handles, loc="outside lower center", ncols=3)
-    return _save(fig, out_dir, "fig1_environment")
+    return _save(fig, out_dir, "fig1_environment", run)
 
 
 def fig2_paths(run: Run, out_dir: Path, summary=None) -> list[Path]:
@@ -321,7 +333,7 @@ def fig2_paths(run: Run, out_dir: Path, summary=None) -> list[Path]:
     fig.supxlabel("x (cell)", fontsize=9)
     fig.supylabel("y (cell)", fontsize=9)
     fig.suptitle("Most common final greedy path of each method", fontsize=10.5)
-    return _save(fig, out_dir, "fig2_paths")
+    return _save(fig, out_dir, "fig2_paths", run)
 
 
 def visitation(paths, width: int, height: int) -> np.ndarray:
@@ -391,7 +403,7 @@ def fig2b_visitation(run: Run, out_dir: Path, summary=None) -> list[Path]:
     fig.supxlabel("x (cell)", fontsize=9)
     fig.supylabel("y (cell)", fontsize=9)
     fig.suptitle("Where the final greedy paths of all experiments go", fontsize=10.5)
-    return _save(fig, out_dir, "fig2b_visitation")
+    return _save(fig, out_dir, "fig2b_visitation", run)
 
 
 def fig3_collisions(run: Run, out_dir: Path, summary=None) -> list[Path]:
@@ -424,7 +436,7 @@ def fig3_collisions(run: Run, out_dir: Path, summary=None) -> list[Path]:
     n = max((c.size for c in curves), default=1)
     ax.set_xlim(0.5, n + 0.5)
     ax.figure.legend(loc="outside right upper")
-    return _save(fig, out_dir, "fig3_collisions")
+    return _save(fig, out_dir, "fig3_collisions", run)
 
 
 def _learning_curve(run: Run, column: str, ax, *, log: bool) -> None:
@@ -453,7 +465,7 @@ def fig3b_learning_curve(run: Run, out_dir: Path, summary=None) -> list[Path]:
     _learning_curve(run, "collisions", ax, log=True)
     ax.set_ylabel("collisions per episode")
     ax.set_title("Collisions per training episode: mean over experiments, 95% band")
-    return _save(fig, out_dir, "fig3b_learning_curve")
+    return _save(fig, out_dir, "fig3b_learning_curve", run)
 
 
 def _strip_legend(ax, reference=None) -> None:
@@ -509,7 +521,7 @@ def fig4_smoothness(run: Run, out_dir: Path, summary=None) -> list[Path]:
     axes[0].set_title("Turns on successful greedy paths")
     axes[1].set_title("Total absolute heading change on successful paths (a reversal counts π)")
     fig.suptitle("Path smoothness per method (fewer is smoother)", fontsize=10.5)
-    return _save(fig, out_dir, "fig4_smoothness")
+    return _save(fig, out_dir, "fig4_smoothness", run)
 
 
 def fig5_success_length(run: Run, out_dir: Path, summary=None) -> list[Path]:
@@ -548,7 +560,7 @@ def fig5_success_length(run: Run, out_dir: Path, summary=None) -> list[Path]:
     ax_l.set_ylabel("length / shortest (ratio)")
     ax_l.set_title("Length of successful greedy paths relative to the shortest path")
     fig.suptitle("Success and path length per method", fontsize=10.5)
-    return _save(fig, out_dir, "fig5_success_length")
+    return _save(fig, out_dir, "fig5_success_length", run)
 
 
 def fig6_returns(run: Run, out_dir: Path, summary=None) -> list[Path]:
@@ -558,7 +570,7 @@ def fig6_returns(run: Run, out_dir: Path, summary=None) -> list[Path]:
     _learning_curve(run, "return", ax, log=False)
     ax.set_ylabel("return per episode (sum of rewards)")
     ax.set_title("Return per training episode: mean over experiments, 95% band")
-    return _save(fig, out_dir, "fig6_returns")
+    return _save(fig, out_dir, "fig6_returns", run)
 
 
 _DRAWERS = {

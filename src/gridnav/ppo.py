@@ -24,6 +24,7 @@ import jax.numpy as jnp
 from gridnav import validation as v
 from gridnav.env import GridNavEnv, auto_reset
 from gridnav.episodes import EpisodeLog, active, empty_log, freeze, record_step
+from gridnav.exploration import count_and_bonus, empty_counts
 from gridnav.masks import allowed_actions, allowed_at, mask_logits
 from gridnav.networks import count_macs, mlp_apply, mlp_init
 
@@ -60,6 +61,10 @@ class PPOConfig:
     """Mask moves the robot senses as blocked: the policy gives probability 0 to every move its
     8 neighbour sensors report as blocked, so no training or evaluation move collides (see
     ``gridnav.masks``)."""
+    count_bonus: float = 0.0
+    """Map-free exploration aid: add b / sqrt(n) to the learned reward of a step into a cell the
+    robot has now entered n times in this experiment (its own odometry; gridnav.exploration);
+    0 = off. Episode records report the world's reward alone."""
 
     def __post_init__(self):
         object.__setattr__(self, "hidden", v.layer_widths("hidden", self.hidden))
@@ -78,6 +83,7 @@ class PPOConfig:
         v.finite("vf_coef", self.vf_coef, 0)
         v.finite("ent_coef", self.ent_coef, 0)
         v.finite("max_grad_norm", self.max_grad_norm, 0)
+        v.finite("count_bonus", self.count_bonus, 0, 10)
         for name in ("normalize_advantages", "safe"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
@@ -101,6 +107,7 @@ class PPOState(NamedTuple):
     log: EpisodeLog
     key: jax.Array
     obstacles: jax.Array | None = None  # bool[H, W] the sensors read (only when safe)
+    visits: jax.Array | None = None  # i32[H, W] entries per cell (only with a count bonus)
 
 
 class Rollout(NamedTuple):
@@ -194,6 +201,9 @@ class PPO:
             log=empty_log(num_episodes),
             key=key,
             obstacles=env_params.obstacles if self.config.safe else None,
+            visits=empty_counts(self.env.height, self.env.width)
+            if self.config.count_bonus > 0
+            else None,
         )
 
     def greedy_action(self, state: PPOState, obs, env_state, key):
@@ -249,10 +259,15 @@ class PPO:
             )
             next_obs = next_obs.reshape(-1)
             done = term | trunc
-            step = (s.obs, action, logp, reward, next_obs, term, done, allowed)
+            learned, visits = reward, s.visits
+            if c.count_bonus > 0:
+                visits, bonus = count_and_bonus(visits, info["position"], c.count_bonus)
+                learned = reward + bonus
+            step = (s.obs, action, logp, learned, next_obs, term, done, allowed)
             log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
             obs, env_state = auto_reset(self.env, k_reset, env_params, next_obs, env_state, done)
-            return s._replace(env_state=env_state, obs=obs.reshape(-1), log=log, key=key), step
+            new = s._replace(env_state=env_state, obs=obs.reshape(-1), log=log, key=key)
+            return new._replace(visits=visits), step
 
         new, (obs, action, logp, reward, next_obs, term, done, allowed) = jax.lax.scan(
             env_step, state, None, length=c.n_steps

@@ -369,6 +369,36 @@ def _seeds_text(seeds) -> str:
     return f"{seeds[0]}, {seeds[1]}, {seeds[2]}, ..., {seeds[-1]} ({len(seeds)} seeds)"
 
 
+def _reward_blocks(run: Run) -> list[tuple]:
+    """The reward in full (formula, potential, information used, values), stated first: what a
+    learner was told shapes every number below."""
+    from gridnav.config import oracles_of
+
+    world = run.world
+    text = world.describe(run.grid_map.connectivity)
+    rows = [[k, text[k]] for k in ("formula", "potential", "information", "values")]
+    aids = [
+        f"{method_label(name)}: count bonus {algo['count_bonus']:g} / sqrt(visits of the cell), "
+        "from the robot's own odometry (map-free)"
+        for name, algo in (run.config.get("algos") or {}).items()
+        if name in run.learners and isinstance(algo, dict) and algo.get("count_bonus")
+    ]
+    if aids:
+        rows.append(["exploration aid", "; ".join(aids)])
+    blocks = [("h2", "The reward"), ("table", ["", "the learners' reward"], rows)]
+    oracles = oracles_of(world, str(run.config.get("observation", "local")))
+    if oracles:
+        blocks.append(
+            (
+                "p",
+                "ORACLE: " + "; ".join(oracles) + ". A robot does not have this information, so "
+                "the learners' numbers below measure learning with that help, not navigation of "
+                "an unknown map.",
+            )
+        )
+    return blocks
+
+
 def _document(run: Run, summary, comparisons, stamp: str) -> list[tuple]:
     from gridnav.plots import FIGURES
 
@@ -391,6 +421,7 @@ def _document(run: Run, summary, comparisons, stamp: str) -> list[tuple]:
             f"({planners or 'none'}) as references. Every interval is a {CONFIDENCE:.0%} "
             f"percentile bootstrap over experiments ({DEFAULT_RESAMPLES} resamples, seed 0).",
         ),
+        *_reward_blocks(run),
         ("h2", "What was run"),
     ]
     info = [

@@ -123,11 +123,11 @@ def stacked_params(env, maps, world=None, discount=None):
     n = len(maps)
     per_map = ("obstacles", "start", "goal", "shaping_distance")
     rest = {
-        k: jnp.broadcast_to(v, (n, *v.shape)) for k, v in first._asdict().items() if k not in per_map
+        k: jnp.broadcast_to(v, (n, *v.shape))
+        for k, v in first._asdict().items()
+        if k not in per_map
     }
-    return type(first)(
-        obstacles=obstacles, start=starts, goal=goals, shaping_distance=dist, **rest
-    )
+    return type(first)(obstacles=obstacles, start=starts, goal=goals, shaping_distance=dist, **rest)
 
 
 def select_map(params, index):

@@ -321,6 +321,28 @@ class Run:
     """Versions, seeds and timings (``manifest.json``)."""
 
     @property
+    def world(self):
+        """The run's ``WorldConfig`` (the reward it trained under)."""
+        from gridnav.env import WorldConfig
+        from gridnav.validation import from_dict
+
+        return from_dict(WorldConfig, dict(self.config.get("world") or {}), "world")
+
+    @property
+    def reward_note(self) -> str:
+        """A short label for figures: the reward's potential, or ORACLE and what the learners
+        were given beyond a robot's own information."""
+        from gridnav.config import oracles_of
+
+        world = self.world
+        oracles = oracles_of(world, str(self.config.get("observation", "local")))
+        if oracles:
+            return "ORACLE: " + "; ".join(oracles)
+        if not world.shaped:
+            return "reward: sparse (no shaping); map-free learners"
+        return f"reward: {world.potential} potential; map-free learners"
+
+    @property
     def learners(self) -> list[str]:
         """Methods with training episodes, in house order."""
         return order_methods(set(self.episodes["algorithm"].tolist()))

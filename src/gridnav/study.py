@@ -245,6 +245,8 @@ def run_study(
     from gridnav.exact import require_safe_world
 
     require_safe_world(grid_map, config.world, learner_discounts(config))
+    for oracle in config.oracles:
+        log(f"note: ORACLE information for the learners: {oracle}")
     n, m, seed = (config.protocol.experiments, config.protocol.episodes, config.protocol.seed)
     work = work_dir(out)
     if _prepare_work(work, config):

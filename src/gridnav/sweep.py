@@ -242,25 +242,13 @@ def parse_sweep(data: dict, here: Path | None = None) -> Sweep:
             raise ValueError(f"{name}: got {table!r}, allowed a table of dotted field names")
     if not axes and not sample:
         raise ValueError("axes: got none, allowed one or more dotted fields with lists of values")
-    grid = []
-    for name, values in axes.items():
-        _check_field("axes", name, fields)
-        if not isinstance(values, list):
-            raise ValueError(f"axes.{name}: got {values!r}, allowed a list of values")
-        if not values:
-            raise ValueError(f"axes.{name}: got an empty list, allowed one or more values")
-        if name == "map":
-            values = [_resolve_map(val, here) for val in values]
-        keys = [json.dumps(val, sort_keys=True) for val in values]
-        if len(set(keys)) != len(keys):
-            raise ValueError(f"axes.{name}: got {values!r}, allowed each value at most once")
-        grid.append((name, values))
+    grid = [_axis(name, values, fields, here) for name, values in axes.items()]
     sampled_names, points = [], [()]
     if sample:
         columns, sizes = [], set()
         for name, spec in sample.items():
             _check_field("sample", name, fields)
-            if name in axes:
+            if any(name in names for names, _ in grid):
                 raise ValueError(f"sample.{name}: also an axis; allowed in one of axes or sample")
             vals = _sample_values(name, spec, fields[name])
             sampled_names.append(name)
@@ -277,11 +265,11 @@ def parse_sweep(data: dict, here: Path | None = None) -> Sweep:
         raise ValueError(
             f"cells: the sweep has {n_cells} cells, allowed at most {MAX_CELLS * 1000}"
         )
-    names = tuple(n for n, _ in grid) + tuple(sampled_names)
+    names = tuple(n for group, _ in grid for n in group) + tuple(sampled_names)
     cells, seen = [], set()
     base_dict = base_config.to_dict()
     for combo in itertools.product(*(v for _, v in grid), points):
-        values = list(combo[:-1]) + list(combo[-1])
+        values = [v for group in combo[:-1] for v in group] + list(combo[-1])
         overrides = dict(zip(names, values, strict=True))
         d = copy.deepcopy(base_dict)
         for name, value in overrides.items():
@@ -290,7 +278,7 @@ def parse_sweep(data: dict, here: Path | None = None) -> Sweep:
             config = StudyConfig.from_dict(d)
         except (ValueError, TypeError) as e:
             name = _culprit(overrides, base_dict)
-            where = "axes" if name in axes else "sample"
+            where = "axes" if name not in sampled_names else "sample"
             raise ValueError(
                 f"{where}.{name}: value {overrides.get(name)!r} is refused ({e})"
             ) from None
@@ -300,6 +288,37 @@ def parse_sweep(data: dict, here: Path | None = None) -> Sweep:
         seen.add(cid)
         cells.append(Cell(cid, overrides, config))
     return Sweep(base_dict, names, tuple(cells), metric)
+
+
+def _axis(name: str, values, fields: dict, here: Path) -> tuple[tuple[str, ...], list[tuple]]:
+    """One axis of the grid: its field names and its values, each a tuple with one value per
+    field. A key ``"a+b"`` ties fields: its values are lists ``[a_value, b_value]`` that change
+    together (e.g. one exploration bonus per learner), not a product."""
+    group = tuple(name.split("+"))
+    for field in group:
+        _check_field("axes", field, fields)
+    if not isinstance(values, list):
+        raise ValueError(f"axes.{name}: got {values!r}, allowed a list of values")
+    if not values:
+        raise ValueError(f"axes.{name}: got an empty list, allowed one or more values")
+    raw = values
+    if len(group) > 1:
+        for val in values:
+            if not isinstance(val, list) or len(val) != len(group):
+                raise ValueError(
+                    f"axes.{name}: got {val!r}, allowed a list of {len(group)} values "
+                    f"(one per tied field)"
+                )
+        values = [tuple(val) for val in values]
+    else:
+        values = [(val,) for val in values]
+    if "map" in group:
+        i = group.index("map")
+        values = [(*v[:i], _resolve_map(v[i], here), *v[i + 1 :]) for v in values]
+    keys = [json.dumps(val, sort_keys=True) for val in values]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"axes.{name}: got {raw!r}, allowed each value at most once")
+    return group, values
 
 
 def _culprit(overrides: dict, base_dict: dict) -> str:
@@ -673,6 +692,74 @@ def summarize(table, fields, metric: str = DEFAULT_METRIC) -> list[dict]:
     return out
 
 
+CELL_COLUMNS = (
+    "algorithm",
+    "n",
+    "greedy_optimal",
+    "success",
+    "train_collisions",
+    "train_collisions_lo",
+    "train_collisions_hi",
+    "length_ratio",
+)
+"""Columns of ``sweep_cells.csv`` after the swept fields: per cell and method, the experiments,
+how many greedy paths were optimal (success at length ratio 1), the success rate, the mean
+training collisions with its 95 % bootstrap interval, and the mean length ratio of successful
+paths."""
+
+
+def cell_rows(table, fields) -> list[dict]:
+    """One row per cell and method (cells in table order): the swept values and CELL_COLUMNS."""
+    import numpy as np
+
+    from gridnav.stats import describe
+
+    col = {name: table.column(name).to_pylist() for name in table.column_names}
+    keys = list(dict.fromkeys(zip(col["cell_id"], col["algorithm"], strict=True)))
+    out = []
+    for cell, algo in keys:
+        sel = [
+            i
+            for i, (c, a) in enumerate(zip(col["cell_id"], col["algorithm"], strict=True))
+            if c == cell and a == algo
+        ]
+        success = np.array([bool(col["success"][i]) for i in sel])
+        ratio = np.array([float(col["length_ratio"][i]) for i in sel])
+        optimal = success & np.isclose(ratio, 1.0, rtol=0, atol=1e-9)
+        collisions = describe(np.array([float(col["train_collisions"][i]) for i in sel]))
+        row = {f: col[f][sel[0]] for f in fields}
+        row.update(
+            algorithm=algo,
+            n=len(sel),
+            greedy_optimal=int(optimal.sum()),
+            success=float(success.mean()),
+            train_collisions=collisions.mean,
+            train_collisions_lo=collisions.mean_lo,
+            train_collisions_hi=collisions.mean_hi,
+            length_ratio=float(ratio[success].mean()) if success.any() else float("nan"),
+        )
+        out.append(row)
+    return out
+
+
+def cells_csv(rows: list[dict], fields) -> str:
+    """``rows`` of :func:`cell_rows` as CSV text (floats with 6 significant digits)."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow([*fields, *CELL_COLUMNS])
+    for r in rows:
+        writer.writerow(
+            [
+                r[k] if not isinstance(r[k], float) else f"{r[k]:.6g}"
+                for k in (*fields, *CELL_COLUMNS)
+            ]
+        )
+    return buf.getvalue()
+
+
 def report_sweep(out_dir, metric: str | None = None) -> list[Path]:
     """``sweep_summary.csv`` and one ``sweep_<field>.png`` per swept field; the files written."""
     import csv
@@ -691,6 +778,8 @@ def report_sweep(out_dir, metric: str | None = None) -> list[Path]:
     writer.writeheader()
     writer.writerows(rows)
     written = [storage.write_text(out / "sweep_summary.csv", buf.getvalue())]
+    cells = cell_rows(table, index["fields"]) if table.num_rows else []
+    written.append(storage.write_text(out / "sweep_cells.csv", cells_csv(cells, index["fields"])))
     for f in index["fields"]:
         sel = [r for r in rows if r["field"] == f]
         if sel:

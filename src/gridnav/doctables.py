@@ -1,0 +1,168 @@
+"""Tables of measured numbers in the docs, rendered from the saved output of a command.
+
+No number is typed into the README: each measured table there sits between two markers::
+
+    <!-- table: results/ablation/sweep_cells.csv -->
+    | ... the table ... |
+    <!-- end table -->
+
+and is exactly :func:`render` of the named file, a copy of what a command wrote (the README
+names the command beside the table). ``python -m gridnav.doctables README.md`` checks every
+table and ``--write`` rewrites them from their files; the test suite runs the check.
+
+Two kinds of file are understood: a sweep's ``sweep_cells.csv`` (one row per cell and method)
+and a run's ``summary.csv`` (one row per method and metric).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+import sys
+from pathlib import Path
+
+MARKER = re.compile(r"<!-- table: (?P<source>\S+) -->\n(?P<table>.*?)<!-- end table -->", re.S)
+
+
+def _num(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
+
+
+def _count(x: float) -> str:
+    """A count with a thin space every three digits: 16 054."""
+    return f"{round(x):,}".replace(",", "\u202f")
+
+
+def _label(method: str) -> str:
+    from gridnav.stats import method_label
+
+    return method_label(method)
+
+
+def _field_label(field: str) -> str:
+    return field.rsplit(".", 1)[-1].replace("_", " ")
+
+
+def _markdown(headers: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(headers) + " |", "| " + " | ".join("---" for _ in headers) + " |"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def render_cells(path: Path) -> str:
+    """A sweep's ``sweep_cells.csv``: one line per cell and method."""
+    from gridnav.sweep import CELL_COLUMNS
+
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    fields = [k for k in (rows[0] if rows else {}) if k not in CELL_COLUMNS]
+    headers = [
+        *(_field_label(f) for f in fields),
+        "learner",
+        "greedy optimal",
+        "train collisions / experiment [95% CI]",
+    ]
+    out = []
+    for r in rows:
+        ci = (
+            f"{_count(_num(r['train_collisions']))} "
+            f"[{_count(_num(r['train_collisions_lo']))}, {_count(_num(r['train_collisions_hi']))}]"
+        )
+        out.append(
+            [
+                *(r[f] for f in fields),
+                _label(r["algorithm"]),
+                f"{r['greedy_optimal']}/{r['n']}",
+                ci,
+            ]
+        )
+    return _markdown(headers, out)
+
+
+SUMMARY_COLUMNS = (
+    ("train_collisions", "train collisions / experiment", "count"),
+    ("success", "greedy success", "percent"),
+    ("length_ratio", "length ratio", 3),
+    ("turns", "turns", 2),
+    ("heading_change", "heading change (rad)", 1),
+)
+
+
+def _stat(row: dict | None, kind) -> str:
+    if row is None or math.isnan(_num(row["mean"])):
+        return "–"
+    mean, lo, hi = _num(row["mean"]), _num(row["mean_lo"]), _num(row["mean_hi"])
+    if kind == "count":
+        text = [_count(v) for v in (mean, lo, hi)]
+    elif kind == "percent":
+        text = [f"{100 * v:.0f} %" for v in (mean, lo, hi)]
+    else:
+        text = [f"{v:.{kind}f}" for v in (mean, lo, hi)]
+    if lo == hi:
+        return text[0]
+    return f"{text[0]} [{text[1].rstrip(' %')}, {text[2]}]"
+
+
+def render_summary(path: Path) -> str:
+    """A run's ``summary.csv``: one line per method, the headline metrics with their CIs."""
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    by = {(r["method"], r["metric"]): r for r in rows}
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    headers = ["method", *(label for _, label, _ in SUMMARY_COLUMNS)]
+    out = [
+        [_label(m), *(_stat(by.get((m, metric)), kind) for metric, _, kind in SUMMARY_COLUMNS)]
+        for m in methods
+    ]
+    return _markdown(headers, out)
+
+
+def render(source, root: Path | None = None) -> str:
+    """The Markdown table of a saved output file (path relative to ``root``)."""
+    path = (root or Path.cwd()) / source
+    if not path.is_file():
+        raise ValueError(f"table: {source} does not exist")
+    if path.name == "sweep_cells.csv":
+        return render_cells(path)
+    if path.name == "summary.csv":
+        return render_summary(path)
+    raise ValueError(f"table: {source}: allowed a sweep_cells.csv or a run's summary.csv")
+
+
+def tables(text: str) -> list[tuple[str, str]]:
+    """``(source, table)`` of every marked table in a document's text."""
+    return [(m["source"], m["table"]) for m in MARKER.finditer(text)]
+
+
+def sync(doc, write: bool = False) -> list[str]:
+    """The sources whose table in ``doc`` differs from its file (rewritten when ``write``)."""
+    doc = Path(doc)
+    text = doc.read_text(encoding="utf-8")
+    stale = [src for src, table in tables(text) if render(src, doc.parent) != table]
+    if write and stale:
+
+        def fill(m):
+            table = render(m["source"], doc.parent)
+            return f"<!-- table: {m['source']} -->\n{table}<!-- end table -->"
+
+        doc.write_text(MARKER.sub(fill, text), encoding="utf-8")
+    return stale
+
+
+def main(argv=None) -> int:
+    """``python -m gridnav.doctables DOC [--write]``: exit 1 if a table is stale."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    write = "--write" in args
+    docs = [a for a in args if a != "--write"] or ["README.md"]
+    stale = [f"{d}: {s}" for d in docs for s in sync(d, write)]
+    for line in stale:
+        print(("rewrote " if write else "stale: ") + line)
+    return 0 if write or not stale else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,187 @@
+"""The exact check of a world (``gridnav.exact``): value iteration over the tabular MDP.
+
+The property: for every world the config allows, with the shaping's gamma left to follow the
+learner (the default), on seeded maps, the optimal moves are exactly the shortest-path moves --
+and an independent greedy rollout of the solved Q through the real env reaches the goal in the
+optimal number of moves without a collision. Worlds outside that class (a fixed shaping gamma,
+a terminal collision) may be refused, and when they are, the reason names a cell whose best move
+really is a collision or a detour.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from gridnav.config import ProtocolConfig, StudyConfig
+from gridnav.env import POTENTIALS, EnvState, GridNavEnv, WorldConfig
+from gridnav.exact import Tables, check_world, judge, tables, value_iteration
+from gridnav.mapfiles import load_map, parse_ascii
+from gridnav.maps import generate_map
+from gridnav.planners import distance_field
+
+SIZES = ((6, 6), (8, 5), (10, 10))  # few shapes: one compile of the env's step each
+
+
+def _greedy_walk(grid_map, world, gamma, start=None):
+    """Follow argmax Q of the solved MDP through the real (jitted) env: (moves, collisions)."""
+    t = tables(grid_map, world, gamma)
+    q, _, _ = value_iteration(t, gamma)
+    env = GridNavEnv.for_map(grid_map)
+    params = env.make_params(grid_map, world, discount=gamma)
+    step = jax.jit(env.step)
+    pos = jnp.asarray(start or grid_map.start, jnp.int32)
+    state = EnvState(pos=pos, t=jnp.zeros((), jnp.int32))
+    collisions = 0
+    for moves in range(1, 4 * grid_map.width * grid_map.height):
+        cell = int(state.pos[1]) * grid_map.width + int(state.pos[0])
+        _, state, _, terminated, _, info = step(
+            jax.random.key(0), state, jnp.int32(np.argmax(q[cell])), params
+        )
+        collisions += int(info["collided"])
+        if bool(terminated):
+            return moves, collisions, bool(info["reached_goal"])
+    return None, collisions, False
+
+
+maps = st.builds(
+    lambda seed, size, conn: generate_map(seed, *size, density=(0.1, 0.3), connectivity=conn),
+    st.integers(0, 10_000),
+    st.sampled_from(SIZES),
+    st.sampled_from((4, 8)),
+)
+
+
+def _allowed(settings):
+    try:
+        WorldConfig(**settings)
+    except ValueError:
+        return False
+    return True
+
+
+# Every setting the config allows, with the shaping's gamma left to follow the learner.
+worlds = (
+    st.fixed_dictionaries(
+        {
+            "goal_reward": st.sampled_from((0.0, 0.1, 1.0, 10.0)),
+            "step_cost": st.sampled_from((0.0, 0.001, 0.01, 0.1)),
+            "collision_penalty": st.sampled_from((0.0, 0.1, 0.5, 2.0)),
+            "shaping": st.sampled_from((0.0, 0.05, 0.2, 1.0, 5.0)),
+            "potential": st.sampled_from(POTENTIALS),
+            "max_steps": st.sampled_from((None, 60, 1000)),
+        }
+    )
+    .filter(_allowed)
+    .map(lambda settings: WorldConfig(**settings))
+)
+gammas = st.sampled_from((0.8, 0.9, 0.95, 0.99))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(grid_map=maps, world=worlds, gamma=gammas)
+def test_every_allowed_world_makes_the_shortest_path_optimal(grid_map, world, gamma):
+    result = check_world(grid_map, world, gamma)
+    if (world.max_steps or 2 * grid_map.width * grid_map.height) < grid_map.optimal_length:
+        assert not result.ok and "max_steps" in result.problem
+        return
+    assert result.ok, result.problem
+    assert result.margin > 0
+    moves, collisions, reached = _greedy_walk(grid_map, world, gamma)
+    assert reached and moves == grid_map.optimal_length and collisions == 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    grid_map=maps,
+    world=st.builds(
+        WorldConfig,
+        shaping=st.sampled_from((0.2, 1.0, 5.0)),
+        potential=st.sampled_from(("manhattan", "bfs")),
+        gamma=st.sampled_from((0.5, 0.9, 1.0)),
+        collision_terminal=st.booleans(),
+        step_cost=st.sampled_from((0.01, 0.1, 0.3)),
+    ),
+    gamma=gammas,
+)
+def test_a_refusal_names_a_cell_whose_best_move_is_wrong(grid_map, world, gamma):
+    result = check_world(grid_map, world, gamma)
+    if result.ok:
+        moves, collisions, reached = _greedy_walk(grid_map, world, gamma)
+        assert reached and moves == grid_map.optimal_length and collisions == 0
+        return
+    # "at cell (x, y) the move NAME (...)": walking the optimum from there goes wrong at once
+    x, y = (int(v) for v in result.problem.split("(")[1].split(")")[0].split(","))
+    t = tables(grid_map, world, gamma)
+    q, _, _ = value_iteration(t, gamma)
+    cell = y * grid_map.width + x
+    dist = np.asarray(distance_field(grid_map.obstacles, grid_map.goal, grid_map.connectivity))
+    best = int(np.argmax(q[cell]))
+    nxt = t.next_cell[cell, best]
+    wrong = t.collided[cell, best] or dist.reshape(-1)[nxt] != dist[y, x] - 1
+    tie = "ties with" in result.problem
+    assert wrong or tie, result.problem
+
+
+def test_the_old_terminal_collision_reward_is_caught():
+    # Before the fix a terminal collision got phi(s') = 0: w * h(s) paid for crashing, +3.09 at
+    # the start of the paper map against about 2.7 for the whole path at gamma 0.95.
+    grid_map = load_map("paper")
+    world = WorldConfig(potential="bfs", gamma=1.0, collision_terminal=True)
+    t = tables(grid_map, world, 0.95)
+    env = GridNavEnv.for_map(grid_map)
+    h = np.asarray(env.make_params(grid_map, world).shaping_distance).reshape(-1)
+    crash = t.terminal & t.collided
+    old = Tables(
+        t.next_cell,
+        t.reward + np.where(crash, world.shaping * h[:, None], 0.0),
+        t.terminal,
+        t.collided,
+    )
+    result = judge(grid_map, old, 0.95)
+    assert not result.ok and "a collision" in result.problem
+    start = grid_map.start[1] * grid_map.width + grid_map.start[0]
+    q, _, _ = value_iteration(old, 0.95)
+    assert q[start][crash[start]].max() == pytest.approx(-0.51 + 0.2 * 18)
+    # and today's world passes
+    assert check_world(grid_map, world, 0.95).ok
+
+
+def test_a_fixed_shaping_gamma_of_one_makes_detours_optimal_on_the_maze():
+    maze = load_map("maze")
+    fixed = check_world(maze, WorldConfig(gamma=1.0), 0.95)
+    assert not fixed.ok and "off every shortest path" in fixed.problem
+    assert check_world(maze, WorldConfig(), 0.95).ok  # gamma_s = the learner's: exact
+
+
+def test_a_study_refuses_a_world_whose_optimum_detours(tmp_path):
+    from gridnav.study import run_study
+
+    config = StudyConfig(
+        map="maze",
+        methods=("qlearning",),
+        world=WorldConfig(gamma=1.0),
+        protocol=ProtocolConfig(experiments=2, episodes=2),
+    )
+    with pytest.raises(ValueError, match=r"world: refused for qlearning \(gamma 0.95\)"):
+        run_study(config, tmp_path / "run", progress=False, log=lambda *_: None)
+    assert not (tmp_path / "run").exists()
+
+
+def test_values_by_hand_on_a_corridor():
+    # S . G in a row, no shaping: V(next to goal) = 0.99, V(start) = -0.01 + 0.95 * 0.99
+    grid_map = parse_ascii("###\nS.G\n")
+    result = check_world(grid_map, WorldConfig(shaping=0.0), 0.95)
+    assert result.ok
+    assert result.values[0, 1] == pytest.approx(0.99)
+    assert result.values[0, 0] == pytest.approx(-0.01 + 0.95 * 0.99)
+
+
+def test_a_time_limit_shorter_than_the_path_is_refused():
+    grid_map = load_map("paper")
+    result = check_world(grid_map, WorldConfig(max_steps=10), 0.95)
+    assert not result.ok and "max_steps 10 is shorter than the shortest path (18" in result.problem
