@@ -61,6 +61,10 @@ class PPOConfig:
     """Mask moves the robot senses as blocked: the policy gives probability 0 to every move its
     8 neighbour sensors report as blocked, so no training or evaluation move collides (see
     ``gridnav.masks``)."""
+    lr_final_fraction: float = 1.0
+    """Step size at the last episode as a fraction of ``lr``: the Adam step is scaled linearly
+    from 1 to this fraction as the experiment's episodes finish (1 keeps it constant; PPO's
+    usual annealing, by episodes since the protocol fixes episodes, not steps)."""
     count_bonus: float = 0.0
     """Map-free exploration aid: add b / sqrt(n) to the learned reward of a step into a cell the
     robot has now entered n times in this experiment (its own odometry; gridnav.exploration);
@@ -84,6 +88,7 @@ class PPOConfig:
         v.finite("ent_coef", self.ent_coef, 0)
         v.finite("max_grad_norm", self.max_grad_norm, 0)
         v.finite("count_bonus", self.count_bonus, 0, 10)
+        v.finite("lr_final_fraction", self.lr_final_fraction, 0, 1)
         for name in ("normalize_advantages", "safe"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
@@ -300,6 +305,8 @@ class PPO:
 
         # UPDATE NETWORK
         size = c.n_steps // c.minibatches
+        progress = new.log.count / new.log.num_episodes
+        step_scale = 1.0 - (1.0 - c.lr_final_fraction) * progress
 
         def epoch(carry, key):
             params, opt_state = carry
@@ -310,6 +317,8 @@ class PPO:
                 batch = jax.tree.map(lambda x: x[idx], rollout)
                 grads = jax.grad(self.loss)(params, batch, advantages[idx], returns[idx])
                 updates, opt_state = self.optimizer.update(grads, opt_state, params)
+                if c.lr_final_fraction != 1.0:  # annealed step size (Adam: scales the step)
+                    updates = jax.tree.map(lambda u: u * step_scale, updates)
                 return (optax.apply_updates(params, updates), opt_state), None
 
             carry, _ = jax.lax.scan(minibatch, (params, opt_state), perm)
