@@ -110,6 +110,50 @@ def test_multimap_with_one_map_is_step_identical_to_the_plain_env():
     assert bool(jnp.any(a[4]))  # the random walk did collide, so the comparison means something
 
 
+@pytest.mark.parametrize("potential", ["manhattan", "bfs", "none"])
+def test_stacked_maps_are_shaped_with_the_runs_potential(potential):
+    from gridnav.env import GridNavEnv, WorldConfig, potential_table
+
+    maps = sc.scenario_maps(sc.training_seeds(3))
+    env = GridNavEnv(10, 10)
+    params = sc.stacked_params(env, maps, WorldConfig(potential=potential), discount=0.9)
+    for i, m in enumerate(maps):
+        expected = potential_table(potential, m.obstacles, np.asarray(m.goal), 4)
+        np.testing.assert_array_equal(params.shaping_distance[i], expected)
+    np.testing.assert_allclose(params.gamma, 0.9)  # the learner's discount
+    tables = np.asarray(params.shaping_distance)
+    if potential == "manhattan":  # map-free: the same table for every map (same goal)
+        assert (tables == tables[0]).all()
+    if potential == "bfs":  # the oracle follows each map
+        assert (tables != tables[0]).any()
+
+
+def test_dynamic_gives_phase_two_the_runs_map_free_potential(monkeypatch):
+    from gridnav.env import GridNavEnv
+
+    seen = []
+    make = GridNavEnv.make_params
+
+    def spy(self, grid_map, world=None, discount=None):
+        params = make(self, grid_map, world, discount)
+        seen.append((grid_map.name, world.potential, np.asarray(params.shaping_distance)))
+        return params
+
+    monkeypatch.setattr(GridNavEnv, "make_params", spy)
+    monkeypatch.setattr(sc, "run_phase", lambda learner, state, params, **_: state)
+    monkeypatch.setattr(
+        sc,
+        "greedy_on_maps",
+        lambda *a, **k: {"success": np.zeros((2, 1), bool), "spl": np.zeros((2, 1))},
+    )
+    sc.dynamic(experiments=2, episodes=4, change_at=2, maps=(MAP_A, MAP_B))
+    by_map = {name: table for name, potential, table in seen if potential == "manhattan"}
+    assert set(by_map) == {"a", "b"}
+    # B's table is |x - 2| + |y - 0|: the goal's position, not B's wall
+    ys, xs = np.mgrid[0:4, 0:4]
+    np.testing.assert_array_equal(by_map["b"], np.abs(xs - 2) + ys)
+
+
 def test_stacked_params_equal_stacking_one_map_at_a_time():
     import jax
 
@@ -140,9 +184,10 @@ MAP_B = GridMap(_WALL, (0, 0), (2, 0), 4, "b")
 
 
 def _start_distance(returns, lengths, collisions):
-    """d(start) recovered from a successful episode's return (gamma = 1 shaping telescopes).
+    """h(start) recovered from a successful episode's return (gamma = 1 shaping telescopes).
 
-    return = -step_cost * L - penalty * C + goal_reward + shaping * d(start).
+    return = -step_cost * L - penalty * C + goal_reward + shaping * h(start), h the Manhattan
+    distance to the goal: 6 on A, 2 on B (whose goal is (2, 0)).
     """
     return (returns + 0.01 * lengths + 0.5 * collisions - 1.0) / 0.2
 
@@ -162,7 +207,7 @@ def tiny_dynamic():
         seed=1,
         maps=(MAP_A, MAP_B),
         config=config,
-        world=WorldConfig(max_steps=64),
+        world=WorldConfig(max_steps=64, gamma=1.0),  # gamma 1: the shaping telescopes
     )
 
 
@@ -177,16 +222,16 @@ def test_the_change_happens_exactly_at_the_scheduled_episode(tiny_dynamic):
         assert p2["lengths"].shape == (3, 6) and (p2["lengths"] > 0).all()
         assert r[name]["collisions"].shape == (3, 10)
         np.testing.assert_array_equal(r[name]["collisions"][:, :4], p1["collisions"])
-        # Every successful phase-2 episode started 8 moves from its goal: it ran on B.
+        # Every successful phase-2 episode started 2 Manhattan steps from its goal: it ran on B.
         ok = p2["success"]
         assert ok.any()
         d = _start_distance(p2["returns"], p2["lengths"], p2["collisions"])[ok]
-        np.testing.assert_allclose(d, MAP_B.optimal_length, atol=1e-3)
+        np.testing.assert_allclose(d, 2, atol=1e-3)
         assert (p2["lengths"][ok] >= MAP_B.optimal_length).all()
     ok1 = p1["success"]
     assert ok1.any()
     d1 = _start_distance(p1["returns"], p1["lengths"], p1["collisions"])[ok1]
-    np.testing.assert_allclose(d1, MAP_A.optimal_length, atol=1e-3)
+    np.testing.assert_allclose(d1, 6, atol=1e-3)
 
 
 @pytest.mark.slow

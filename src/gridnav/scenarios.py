@@ -330,6 +330,9 @@ def dynamic(
     map_a, map_b = maps or tuple(scenario_maps(DYNAMIC_MAP_SEEDS))
     if map_a.obstacles.shape != map_b.obstacles.shape:
         raise ValueError("maps: got maps of different sizes, allowed two maps of the same size")
+    from gridnav.env import WorldConfig
+
+    world = world or WorldConfig()  # the run's world, its (map-free by default) potential too
     env = GridNavEnv.for_map(map_a)
     learner = _dqn(env, config)
     gamma = learner.config.gamma  # the shaping is potential-based for the learner's discount
