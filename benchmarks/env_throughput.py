@@ -1,7 +1,8 @@
 """Env steps per second of the pure JAX world, batched.
 
 Random actions are drawn inside the compiled loop (``jax.random`` inside ``lax.scan``), the envs
-are ``vmap``-ed and restarted with ``gridnav.env.auto_reset``; compile time is measured apart and
+are ``vmap``-ed and restarted with ``gridnav.world.env.auto_reset``; compile
+time is measured apart and
 the table gives the median of a few timed repeats. Defaults: the paper map and every
 ``WorldConfig``/``GridNavEnv`` default.
 
@@ -18,8 +19,8 @@ import time
 import jax
 import jax.numpy as jnp
 
-from gridnav.env import OBSERVATION_MODES, GridNavEnv, WorldConfig, auto_reset
-from gridnav.maps import paper_map
+from gridnav.world.env import OBSERVATION_MODES, GridNavEnv, WorldConfig, auto_reset
+from gridnav.world.maps import paper_map
 
 SAMPLERS = ("bits", "randint")
 

@@ -5,7 +5,7 @@
 
 Two sweeps for DQN and PPO with their default configs and the default ``WorldConfig``:
 experiments (the paper map, 1..1000 experiments) and map size (maps from
-``gridnav.maps.generate_map(seed, size, size)``). It draws ``benchmarks/scaling.png`` (log
+``gridnav.world.maps.generate_map(seed, size, size)``). It draws ``benchmarks/scaling.png`` (log
 scales), prints a table and writes it, with the env-throughput table of
 ``benchmarks/env_throughput.py``, into sections of ``--out`` (other sections are kept).
 """
@@ -35,9 +35,9 @@ ALGOS = ("dqn", "ppo")
 
 def time_run(algo: str, grid_map, experiments: int, episodes: int, seed: int = 0) -> dict:
     """Compile and run seconds of one batched gridnav run, with its step counts and success."""
-    from gridnav import runner
-    from gridnav.env import GridNavEnv, WorldConfig
-    from gridnav.learners import learner_classes
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments import runner
+    from gridnav.world.env import GridNavEnv, WorldConfig
 
     env = GridNavEnv.for_map(grid_map)
     params = env.make_params(grid_map, WorldConfig())
@@ -63,7 +63,7 @@ def time_run(algo: str, grid_map, experiments: int, episodes: int, seed: int = 0
 
 
 def sweep_experiments(counts, episodes: int, big_episodes: int, big_from: int, log) -> list[dict]:
-    from gridnav.maps import paper_map
+    from gridnav.world.maps import paper_map
 
     rows = []
     for algo in ALGOS:
@@ -77,7 +77,7 @@ def sweep_experiments(counts, episodes: int, big_episodes: int, big_from: int, l
 
 
 def sweep_maps(sizes, experiments: int, episodes: int, map_seed: int, log) -> list[dict]:
-    from gridnav.maps import generate_map
+    from gridnav.world.maps import generate_map
 
     rows = []
     for algo in ALGOS:

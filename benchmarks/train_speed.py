@@ -37,10 +37,10 @@ def main():
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
-    from gridnav import runner
-    from gridnav.env import GridNavEnv, WorldConfig
-    from gridnav.learners import learner_classes
-    from gridnav.maps import paper_map
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments import runner
+    from gridnav.world.env import GridNavEnv, WorldConfig
+    from gridnav.world.maps import paper_map
 
     grid_map = paper_map()
     env = GridNavEnv.for_map(grid_map)

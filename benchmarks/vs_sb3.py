@@ -115,8 +115,8 @@ def world_line() -> str:
     """The default ``WorldConfig`` with the paper map's time limit, as one line."""
     from dataclasses import fields
 
-    from gridnav.env import WorldConfig
-    from gridnav.maps import paper_map
+    from gridnav.world.env import WorldConfig
+    from gridnav.world.maps import paper_map
 
     w, m = WorldConfig(), paper_map()
     limit = w.max_steps or 2 * m.width * m.height
@@ -286,7 +286,7 @@ def sb3_settings(algo: str, variant: str, total_steps: int) -> tuple[dict, list[
     ``[gridnav field, gridnav value, SB3 parameter, SB3 default, used]``."""
     import torch
 
-    from gridnav.learners import learner_classes
+    from gridnav.agents.registry import learner_classes
 
     _, config_cls = learner_classes(algo)
     c = config_cls()
@@ -441,7 +441,7 @@ def run_sb3(algo: str, variant: str, seed: int, episodes: int, max_steps: int | 
     from stable_baselines3 import DQN, PPO
     from stable_baselines3.common.callbacks import CallbackList, StopTrainingOnMaxEpisodes
 
-    from gridnav.gym_env import GridNavGymEnv
+    from gridnav.world.gym_env import GridNavGymEnv
 
     env = GridNavGymEnv(map="paper")
     # total_timesteps is the hard bound (every episode ends by the time limit), so the episode
@@ -494,10 +494,10 @@ def sb3_batch(algo, variant, k, episodes, max_steps, log) -> Batch:
 
 def gridnav_batch(algo: str, experiments: int, episodes: int, seed: int = 0) -> Batch:
     """gridnav's batched run of ``experiments`` (experiment i has key fold_in(key(seed), i))."""
-    from gridnav import runner
-    from gridnav.env import GridNavEnv, WorldConfig
-    from gridnav.learners import learner_classes
-    from gridnav.maps import paper_map
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments import runner
+    from gridnav.world.env import GridNavEnv, WorldConfig
+    from gridnav.world.maps import paper_map
 
     grid_map = paper_map()
     env = GridNavEnv.for_map(grid_map)
@@ -567,8 +567,8 @@ def jax_batched_matmul_gflops(batch: int, m: int, k: int, n: int, repeats: int =
 
 def matmul_rates(experiments: int, repeats: int) -> dict[str, float]:
     """GFLOP/s at 1024^2 and at the learners' per-update shapes batched over experiments."""
-    from gridnav.dqn import DQNConfig
-    from gridnav.ppo import PPOConfig
+    from gridnav.agents.dqn import DQNConfig
+    from gridnav.agents.ppo import PPOConfig
 
     dqn, ppo = DQNConfig(), PPOConfig()
     b, h = dqn.batch_size, dqn.hidden[-1]
@@ -624,7 +624,7 @@ def quality_row(batch: Batch, label: str) -> list:
 
 def build_report(res: dict, args) -> str:
     k, n, m = args.k, args.experiments, args.episodes
-    from gridnav.maps import paper_map
+    from gridnav.world.maps import paper_map
 
     optimal = paper_map().optimal_length
     out = [
@@ -835,7 +835,7 @@ def build_report(res: dict, args) -> str:
 
 def adapter_step_us(steps: int = 500) -> float:
     """Microseconds per ``GridNavGymEnv.step`` with random actions (auto-reset by hand)."""
-    from gridnav.gym_env import GridNavGymEnv
+    from gridnav.world.gym_env import GridNavGymEnv
 
     env = GridNavGymEnv(map="paper")
     env.reset(seed=0)

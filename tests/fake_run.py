@@ -17,10 +17,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from gridnav.mapfiles import format_ascii, parse_ascii
-from gridnav.maps import neighbours, paper_map
-from gridnav.metrics import path_metrics
-from gridnav.storage import EPISODE_COLUMNS, EVALUATION_COLUMNS
+from gridnav.analysis.metrics import path_metrics
+from gridnav.runfolder import EPISODE_COLUMNS, EVALUATION_COLUMNS
+from gridnav.world.mapfiles import format_ascii, parse_ascii
+from gridnav.world.maps import neighbours, paper_map
 
 SMALL_MAP = """\
 ....G

@@ -79,9 +79,9 @@ def test_translated_settings_reach_the_sb3_models():
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import DQN, PPO
 
-    from gridnav.dqn import DQNConfig
-    from gridnav.gym_env import GridNavGymEnv
-    from gridnav.ppo import PPOConfig
+    from gridnav.agents.dqn import DQNConfig
+    from gridnav.agents.ppo import PPOConfig
+    from gridnav.world.gym_env import GridNavGymEnv
 
     vs = load("vs_sb3")
     total = 500 * 200

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from gridnav.cli import main
-from gridnav.mapfiles import format_ascii
-from gridnav.maps import paper_map
+from gridnav.world.mapfiles import format_ascii
+from gridnav.world.maps import paper_map
 
 TINY = """\
 ....G

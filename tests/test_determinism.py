@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gridnav import runner
-from gridnav.env import GridNavEnv
-from gridnav.maps import paper_map
+from gridnav.experiments import runner
+from gridnav.world.env import GridNavEnv
+from gridnav.world.maps import paper_map
 
 
 @pytest.mark.parametrize("name", ["dqn", "ppo"])
 def test_experiment_in_a_batch_equals_it_alone(name):
-    from gridnav.learners import learner_classes
+    from gridnav.agents.registry import learner_classes
 
     grid_map = paper_map()
     env = GridNavEnv.for_map(grid_map)

@@ -1,4 +1,4 @@
-"""Exact step-by-step tests of the pure JAX world ``gridnav.env``.
+"""Exact step-by-step tests of the pure JAX world ``gridnav.world.env``.
 
 Layouts are small ASCII maps (top text line = highest y). Rewards are pinned by ``make`` to
 step_cost=0.01, collision_penalty=0.1, goal_reward=1.0 and no shaping unless a test says
@@ -15,10 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gridnav.actions import Action
-from gridnav.env import EnvParams, EnvState, GridNavEnv, WorldConfig, auto_reset
-from gridnav.mapfiles import parse_ascii
-from gridnav.maps import generate_map, shortest_length
+from gridnav.world.actions import Action
+from gridnav.world.env import EnvParams, EnvState, GridNavEnv, WorldConfig, auto_reset
+from gridnav.world.mapfiles import parse_ascii
+from gridnav.world.maps import generate_map, shortest_length
 
 U, R, D, L = Action.UP, Action.RIGHT, Action.DOWN, Action.LEFT
 UR, DR, DL, UL = Action.UP_RIGHT, Action.DOWN_RIGHT, Action.DOWN_LEFT, Action.UP_LEFT

@@ -1,4 +1,4 @@
-"""The exact check of a world (``gridnav.exact``): value iteration over the tabular MDP.
+"""The exact check of a world (``gridnav.world.exact``): value iteration over the tabular MDP.
 
 The property: for every world the config allows, with the shaping's gamma left to follow the
 learner (the default), on seeded maps, the optimal moves are exactly the shortest-path moves --
@@ -17,12 +17,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gridnav.config import ProtocolConfig, StudyConfig
-from gridnav.env import POTENTIALS, EnvState, GridNavEnv, WorldConfig
-from gridnav.exact import Tables, check_world, judge, tables, value_iteration
-from gridnav.mapfiles import load_map, parse_ascii
-from gridnav.maps import generate_map
-from gridnav.planners import distance_field
+from gridnav.experiments.config import ProtocolConfig, StudyConfig
+from gridnav.world.env import POTENTIALS, EnvState, GridNavEnv, WorldConfig
+from gridnav.world.exact import Tables, check_world, judge, tables, value_iteration
+from gridnav.world.mapfiles import load_map, parse_ascii
+from gridnav.world.maps import generate_map
+from gridnav.world.planners import distance_field
 
 SIZES = ((6, 6), (8, 5), (10, 10))  # few shapes: one compile of the env's step each
 
@@ -159,7 +159,7 @@ def test_a_fixed_shaping_gamma_of_one_makes_detours_optimal_on_the_maze():
 
 
 def test_a_study_refuses_a_world_whose_optimum_detours(tmp_path):
-    from gridnav.study import run_study
+    from gridnav.experiments.study import run_study
 
     config = StudyConfig(
         map="maze",

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from gridnav import storage
+from gridnav import runfolder
 from gridnav.cli import main
-from gridnav.study import work_dir
+from gridnav.experiments.study import work_dir
 
 LAYOUT = "...G\n.#..\n....\nS...\n"
 
@@ -52,7 +52,7 @@ def test_disk_full_or_read_only_gives_one_line_and_keeps_the_last_checkpoint(
     tmp_path, monkeypatch, code, text
 ):
     out = tmp_path / "run"
-    real = storage.atomic_write
+    real = runfolder.atomic_write
     calls = {"n": 0}
 
     def failing(path, write):
@@ -61,7 +61,7 @@ def test_disk_full_or_read_only_gives_one_line_and_keeps_the_last_checkpoint(
             raise OSError(code, text, str(path))
         return real(path, write)
 
-    monkeypatch.setattr(storage, "atomic_write", failing)
+    monkeypatch.setattr(runfolder, "atomic_write", failing)
     status, lines = _train(tmp_path, out)
     assert status == 2
     assert len(lines) == 1 and lines[0].startswith("gridnav: error: [Errno") and text in lines[0]
@@ -71,7 +71,7 @@ def test_disk_full_or_read_only_gives_one_line_and_keeps_the_last_checkpoint(
     np.load(checkpoint, allow_pickle=False).close()  # the previous checkpoint is intact
     assert not list(work_dir(out).glob("**/.*.tmp"))  # and no temporary file is left
 
-    monkeypatch.setattr(storage, "atomic_write", real)
+    monkeypatch.setattr(runfolder, "atomic_write", real)
     assert _train(tmp_path, out)[0] == 0  # the disk is back: the run resumes and finishes
     reference = tmp_path / "reference"
     assert _train(tmp_path, reference)[0] == 0
@@ -128,7 +128,7 @@ _nested = st.dictionaries(
 @example({"algos": {"ppo": {"hidden": "ab"}}})
 @example({"methods": None})
 def test_the_config_validator_only_ever_raises_value_error(data):
-    from gridnav.config import StudyConfig
+    from gridnav.experiments.config import StudyConfig
 
     try:
         config = StudyConfig.from_dict(data)
@@ -150,8 +150,8 @@ def test_the_robot_never_enters_an_obstacle_and_counts_every_blocked_move(
 ):
     import jax
 
-    from gridnav.env import GridNavEnv, WorldConfig
-    from gridnav.maps import generate_map, neighbours
+    from gridnav.world.env import GridNavEnv, WorldConfig
+    from gridnav.world.maps import generate_map, neighbours
 
     grid_map = generate_map(seed, size, size, density=(0.0, 0.3), connectivity=connectivity)
     env = GridNavEnv.for_map(grid_map)
@@ -161,7 +161,7 @@ def test_the_robot_never_enters_an_obstacle_and_counts_every_blocked_move(
     pos, blocked, flagged = grid_map.start, 0, 0
     for a in actions:
         a = a % connectivity
-        dx, dy = (int(v) for v in __import__("gridnav.actions").actions.MOVES[a])
+        dx, dy = (int(v) for v in __import__("gridnav.world.actions").world.actions.MOVES[a])
         target = (pos[0] + dx, pos[1] + dy)
         legal = target in set(neighbours(grid_map.obstacles, *pos, connectivity))
         _, state, _, terminated, _, info = step(state, a, params)

@@ -18,11 +18,11 @@ from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
 import gridnav
-from gridnav import gym_env
-from gridnav.env import GridNavEnv, WorldConfig, auto_reset
-from gridnav.gym_env import GridNavGymEnv
-from gridnav.mapfiles import format_ascii, parse_ascii
-from gridnav.maps import generate_map, paper_map
+from gridnav.world import gym_env
+from gridnav.world.env import GridNavEnv, WorldConfig, auto_reset
+from gridnav.world.gym_env import GridNavGymEnv
+from gridnav.world.mapfiles import format_ascii, parse_ascii
+from gridnav.world.maps import generate_map, paper_map
 
 KEY = jax.random.key(0)
 IDS = tuple(gridnav.GYM_IDS)
@@ -187,7 +187,7 @@ def test_stable_baselines3_check_env_grid_only_warns_about_images():
 def test_both_ids_are_registered_and_make_works():
     for env_id in IDS:
         assert env_id in gym.registry
-        assert gym.registry[env_id].entry_point == "gridnav.gym_env:GridNavGymEnv"
+        assert gym.registry[env_id].entry_point == "gridnav.world.gym_env:GridNavGymEnv"
         env = gym.make(env_id)
         obs, _ = env.reset(seed=0)
         assert obs.shape == (12,)

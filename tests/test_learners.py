@@ -14,14 +14,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gridnav.dqn import DQN, DQNConfig
-from gridnav.env import GridNavEnv, WorldConfig
-from gridnav.episodes import empty_log, record_step
-from gridnav.maps import GridMap
-from gridnav.ppo import PPO, PPOConfig, gae
-from gridnav.qlearning import QLearning, QLearningConfig
-from gridnav.random_policy import RandomPolicy
-from gridnav.runner import experiment_keys, train
+from gridnav.agents.dqn import DQN, DQNConfig
+from gridnav.agents.episodes import empty_log, record_step
+from gridnav.agents.ppo import PPO, PPOConfig, gae
+from gridnav.agents.qlearning import QLearning, QLearningConfig
+from gridnav.agents.random_policy import RandomPolicy
+from gridnav.experiments.runner import experiment_keys, train
+from gridnav.world.env import GridNavEnv, WorldConfig
+from gridnav.world.maps import GridMap
 
 OPEN_MAP = GridMap(np.zeros((5, 5), bool), (0, 0), (4, 4))
 ENV = GridNavEnv.for_map(OPEN_MAP)

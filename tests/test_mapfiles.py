@@ -1,4 +1,4 @@
-"""Tests for gridnav.mapfiles: ASCII maps, ROS map_server maps (YAML + PGM), load_map."""
+"""Tests for gridnav.world.mapfiles: ASCII maps, ROS map_server maps (YAML + PGM), load_map."""
 
 import os
 
@@ -7,8 +7,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gridnav import mapfiles
-from gridnav.mapfiles import (
+from gridnav.world import mapfiles
+from gridnav.world.mapfiles import (
     MAX_MAP_FILE_BYTES,
     bundled_maps,
     format_ascii,
@@ -19,7 +19,7 @@ from gridnav.mapfiles import (
     read_ros_map,
     write_ascii,
 )
-from gridnav.maps import GridMap, generate_map, paper_map
+from gridnav.world.maps import GridMap, generate_map, paper_map
 
 SMALL = """\
 ...G

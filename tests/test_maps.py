@@ -1,4 +1,4 @@
-"""Tests for gridnav.maps: the seeded generator, the paper's map, GridMap validation, search."""
+"""gridnav.world.maps: the seeded generator, the paper's map, GridMap validation, search."""
 
 from collections import deque
 
@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gridnav.maps import (
+from gridnav.world.maps import (
     MAX_SIZE,
     PAPER_SEED,
     GridMap,

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from gridnav.metrics import (
+from gridnav.analysis.metrics import (
     METRIC_KEYS,
     heading_change,
     heading_change_per_move,
@@ -148,6 +148,6 @@ def test_path_metrics_keys_and_values():
 
 
 def test_importing_metrics_does_not_load_jax():
-    code = "import sys, gridnav.metrics; print('jax' in sys.modules)"
+    code = "import sys, gridnav.analysis.metrics; print('jax' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from gridnav.maps import GridMap, generate_map, neighbours, paper_map, shortest_length
-from gridnav.metrics import heading_change, path_length, turns
-from gridnav.planners import (
+from gridnav.analysis.metrics import heading_change, path_length, turns
+from gridnav.world.maps import GridMap, generate_map, neighbours, paper_map, shortest_length
+from gridnav.world.planners import (
     LOCAL_MINIMUM,
     OSCILLATION,
     PF_REASONS,
@@ -223,7 +223,7 @@ S.....#...G
 
 
 def _cup_map(connectivity=4):
-    from gridnav.mapfiles import parse_ascii
+    from gridnav.world.mapfiles import parse_ascii
 
     return parse_ascii(CUP, connectivity)
 

@@ -10,7 +10,7 @@ from html.parser import HTMLParser
 import pytest
 from fake_run import write_fake_run
 
-from gridnav import plots, report, stats
+from gridnav.analysis import plots, report, stats
 
 T1 = datetime(2024, 1, 2, 3, 4, 5, tzinfo=UTC)
 T2 = datetime(2025, 6, 7, 8, 9, 10, tzinfo=UTC)
@@ -238,7 +238,7 @@ def test_scenario_report_lists_every_interval_and_embeds_its_figure(tmp_path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from gridnav.report import write_scenario_report
+    from gridnav.analysis.report import write_scenario_report
 
     plt.figure().savefig(tmp_path / "f.png")
     headline = {

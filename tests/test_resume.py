@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from gridnav.study import work_dir
+from gridnav.experiments.study import work_dir
 
 RESULTS = ("episodes.parquet", "evaluation.parquet", "paths.json")
 
@@ -125,8 +125,8 @@ def test_ctrl_c_saves_a_checkpoint_and_says_how_to_resume(tmp_path, reference):
 
 
 def test_a_different_config_refuses_to_resume_and_names_the_field(tmp_path):
-    from gridnav.config import ProtocolConfig, StudyConfig
-    from gridnav.study import _prepare_work
+    from gridnav.experiments.config import ProtocolConfig, StudyConfig
+    from gridnav.experiments.study import _prepare_work
 
     work = work_dir(tmp_path / "run")
     a = StudyConfig(methods=("random",), protocol=ProtocolConfig(2, 3, 0))
@@ -142,11 +142,11 @@ def test_a_different_config_refuses_to_resume_and_names_the_field(tmp_path):
 def test_a_corrupt_or_foreign_checkpoint_is_refused_naming_the_file(tmp_path):
     import numpy as np
 
-    from gridnav import runner
-    from gridnav.checkpoint import save_state
-    from gridnav.env import GridNavEnv
-    from gridnav.maps import GridMap
-    from gridnav.random_policy import RandomPolicy
+    from gridnav.agents.random_policy import RandomPolicy
+    from gridnav.experiments import runner
+    from gridnav.experiments.checkpoint import save_state
+    from gridnav.world.env import GridNavEnv
+    from gridnav.world.maps import GridMap
 
     grid_map = GridMap(np.zeros((4, 4), bool), (0, 0), (3, 3))
     env = GridNavEnv.for_map(grid_map)
@@ -196,7 +196,7 @@ def test_eval_reloads_saved_policies_and_refuses_mismatched_files(tmp_path):
     # A policy file from another map size: the table does not fit, and the error says so.
     np.savez(out / "policies" / "qlearning.npz", **{"['table']": np.zeros((3, 9, 4), np.float32)})
     with pytest.raises(ValueError, match=r"qlearning\.npz array \['table'\] has shape \(3, 9, 4\)"):
-        from gridnav.evaluate import evaluate_run
+        from gridnav.experiments.evaluate import evaluate_run
 
         evaluate_run(out)
     (out / "policies" / "qlearning.npz").write_bytes(b"not a zip")

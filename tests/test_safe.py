@@ -1,4 +1,4 @@
-"""Tests of the sensing action masks (gridnav.masks) and of safe DQN and PPO.
+"""Tests of the sensing action masks (gridnav.world.masks) and of safe DQN and PPO.
 
 The mask must agree exactly with the env: a move it allows never collides and every move that
 does not collide is allowed (a property test against ``env.step``'s ``info["collided"]``). Safe
@@ -17,11 +17,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gridnav.actions import Action
-from gridnav.dqn import DQN, DQNConfig
-from gridnav.env import EnvState, GridNavEnv
-from gridnav.maps import GridMap, paper_map
-from gridnav.masks import (
+from gridnav.agents.dqn import DQN, DQNConfig
+from gridnav.agents.ppo import PPO, PPOConfig, Rollout
+from gridnav.experiments.runner import train
+from gridnav.world.actions import Action
+from gridnav.world.env import EnvState, GridNavEnv
+from gridnav.world.maps import GridMap, paper_map
+from gridnav.world.masks import (
     MASKED_LOGIT,
     allowed_actions,
     allowed_from_occupancy,
@@ -29,8 +31,6 @@ from gridnav.masks import (
     masked_argmax,
     random_allowed,
 )
-from gridnav.ppo import PPO, PPOConfig, Rollout
-from gridnav.runner import train
 
 SHAPES = ((2, 3), (5, 5), (7, 4))  # (width, height): few shapes, so few compilations
 

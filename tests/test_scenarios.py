@@ -1,12 +1,12 @@
-"""Scenarios: a map change at a scheduled episode, and training on many maps (gridnav.scenarios)."""
+"""Scenarios (gridnav.experiments.scenarios): a map change at a scheduled episode, many maps."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from gridnav import scenarios as sc
-from gridnav.maps import GridMap
+from gridnav.experiments import scenarios as sc
+from gridnav.world.maps import GridMap
 
 # ------------------------------------------------------------------------------------ seeds
 
@@ -41,7 +41,7 @@ def test_scenario_maps_are_solvable_and_distinct():
 
 
 def _env_and_params(maps):
-    from gridnav.env import GridNavEnv
+    from gridnav.world.env import GridNavEnv
 
     env = GridNavEnv(maps[0].width, maps[0].height)
     return env, sc.stack_params([env.make_params(m) for m in maps])
@@ -81,7 +81,7 @@ def test_multimap_with_one_map_is_step_identical_to_the_plain_env():
     import jax
     import jax.numpy as jnp
 
-    from gridnav.env import auto_reset
+    from gridnav.world.env import auto_reset
 
     maps = sc.scenario_maps(sc.training_seeds(1))
     env, stacked = _env_and_params(maps)
@@ -112,7 +112,7 @@ def test_multimap_with_one_map_is_step_identical_to_the_plain_env():
 
 @pytest.mark.parametrize("potential", ["manhattan", "bfs", "none"])
 def test_stacked_maps_are_shaped_with_the_runs_potential(potential):
-    from gridnav.env import GridNavEnv, WorldConfig, potential_table
+    from gridnav.world.env import GridNavEnv, WorldConfig, potential_table
 
     maps = sc.scenario_maps(sc.training_seeds(3))
     env = GridNavEnv(10, 10)
@@ -129,7 +129,7 @@ def test_stacked_maps_are_shaped_with_the_runs_potential(potential):
 
 
 def test_dynamic_gives_phase_two_the_runs_map_free_potential(monkeypatch):
-    from gridnav.env import GridNavEnv
+    from gridnav.world.env import GridNavEnv
 
     seen = []
     make = GridNavEnv.make_params
@@ -157,7 +157,7 @@ def test_dynamic_gives_phase_two_the_runs_map_free_potential(monkeypatch):
 def test_stacked_params_equal_stacking_one_map_at_a_time():
     import jax
 
-    from gridnav.env import GridNavEnv, WorldConfig
+    from gridnav.world.env import GridNavEnv, WorldConfig
 
     maps = sc.scenario_maps(sc.training_seeds(3))
     env, world = GridNavEnv(10, 10), WorldConfig(step_cost=0.02, max_steps=77)
@@ -194,8 +194,8 @@ def _start_distance(returns, lengths, collisions):
 
 @pytest.fixture(scope="module")
 def tiny_dynamic():
-    from gridnav.dqn import DQNConfig
-    from gridnav.env import WorldConfig
+    from gridnav.agents.dqn import DQNConfig
+    from gridnav.world.env import WorldConfig
 
     config = DQNConfig(
         hidden=(8,), buffer_size=256, batch_size=8, learning_starts=16, eps_decay_steps=200
@@ -244,8 +244,8 @@ def test_reset_buffer_empties_it_and_keep_buffer_keeps_it(tiny_dynamic):
 def test_next_phase_resets_log_and_buffer_but_keeps_the_networks():
     import jax
 
-    from gridnav.dqn import DQN, DQNConfig
-    from gridnav.env import GridNavEnv
+    from gridnav.agents.dqn import DQN, DQNConfig
+    from gridnav.world.env import GridNavEnv
 
     env = GridNavEnv(4, 4)
     learner = DQN(env, DQNConfig(hidden=(4,), buffer_size=16, batch_size=4))
@@ -307,7 +307,7 @@ def test_run_scenario_dynamic_writes_json_and_figure(tmp_path):
 
 
 def test_greedy_recovery_is_the_first_checked_count_with_an_optimal_greedy_path():
-    from gridnav.scenarios import greedy_recovery_episodes
+    from gridnav.experiments.scenarios import greedy_recovery_episodes
 
     optimal_after = {
         1: np.array([False, False, True]),
@@ -320,8 +320,8 @@ def test_greedy_recovery_is_the_first_checked_count_with_an_optimal_greedy_path(
 
 @pytest.mark.slow
 def test_a_run_of_e_episodes_is_the_prefix_of_the_full_phase():
-    from gridnav.dqn import DQN, DQNConfig
-    from gridnav.env import GridNavEnv, WorldConfig
+    from gridnav.agents.dqn import DQN, DQNConfig
+    from gridnav.world.env import GridNavEnv, WorldConfig
 
     env = GridNavEnv.for_map(MAP_A)
     learner = DQN(env, DQNConfig(hidden=(8,), buffer_size=256, batch_size=8, learning_starts=16))

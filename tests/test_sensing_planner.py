@@ -7,9 +7,9 @@ import itertools
 import numpy as np
 import pytest
 
-from gridnav import planners
-from gridnav.maps import generate_map, neighbours, paper_map
-from gridnav.planners import SensingResult, astar, sensing_replanner
+from gridnav.world import planners
+from gridnav.world.maps import generate_map, neighbours, paper_map
+from gridnav.world.planners import SensingResult, astar, sensing_replanner
 
 
 def _legal_path(obstacles, path, connectivity) -> bool:

@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 from fake_run import write_fake_run
 
-from gridnav import stats
+from gridnav.analysis import stats
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Tests of ``gridnav.study.run_study`` (the run folder) and of ``StudyConfig``.
+"""Tests of ``gridnav.experiments.study.run_study`` (the run folder) and of ``StudyConfig``.
 
 Every study runs on a 5x5 ASCII map written into the test's temporary folder, with 2 experiments
 of 5 episodes; runs are shared through module fixtures (each learner compiles afresh).
@@ -13,13 +13,13 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from gridnav import storage
-from gridnav.config import ProtocolConfig, StudyConfig
-from gridnav.dqn import DQNConfig
-from gridnav.env import WorldConfig
-from gridnav.mapfiles import parse_ascii
-from gridnav.ppo import PPOConfig
-from gridnav.study import RESULT_FILES, run_study
+from gridnav import runfolder
+from gridnav.agents.dqn import DQNConfig
+from gridnav.agents.ppo import PPOConfig
+from gridnav.experiments.config import ProtocolConfig, StudyConfig
+from gridnav.experiments.study import RESULT_FILES, run_study
+from gridnav.world.env import WorldConfig
+from gridnav.world.mapfiles import parse_ascii
 
 TINY = """\
 ....G
@@ -91,7 +91,7 @@ def test_config_json_and_map_txt(study):
 def test_episodes_parquet_has_n_times_m_rows_per_learner(study):
     _, out, _ = study
     table = pq.read_table(out / "episodes.parquet").to_pydict()
-    assert tuple(table) == storage.EPISODE_COLUMNS
+    assert tuple(table) == runfolder.EPISODE_COLUMNS
     assert len(table["algorithm"]) == 2 * N * M
     for name in ("dqn", "random"):
         rows = [i for i, a in enumerate(table["algorithm"]) if a == name]
@@ -161,7 +161,7 @@ def test_rerun_of_same_config_recomputes_nothing(study, monkeypatch):
     def no_training(*args, **kwargs):
         raise AssertionError("a finished run was trained again")
 
-    monkeypatch.setattr("gridnav.runner.train", no_training)
+    monkeypatch.setattr("gridnav.experiments.runner.train", no_training)
     lines = []
     assert run_study(config, out, progress=False, log=lines.append) == out
     assert len(lines) == 1 and "nothing to recompute" in lines[0]
@@ -205,7 +205,7 @@ def test_foreign_non_empty_folder_is_refused(tmp_path, monkeypatch):
     out = tmp_path / "mine"
     out.mkdir()
     (out / "notes.txt").write_text("my notes")
-    monkeypatch.setattr("gridnav.runner.train", lambda *a, **k: pytest.fail("trained"))
+    monkeypatch.setattr("gridnav.experiments.runner.train", lambda *a, **k: pytest.fail("trained"))
     with pytest.raises(ValueError, match=r"^out: .*not empty"):
         run_study(config, out, progress=False, log=lambda _: None)
     assert [p.name for p in out.iterdir()] == ["notes.txt"]

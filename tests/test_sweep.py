@@ -1,4 +1,4 @@
-"""Tests of ``gridnav.sweep``: a 2x2 sweep of tiny studies on the local executor and on Ray.
+"""``gridnav.experiments.sweep``: a 2x2 sweep of tiny studies on the local executor and on Ray.
 
 Every cell runs ``random`` and ``astar`` on a 4x4 ASCII map with 2 experiments of 3 episodes.
 The local sweep is shared through a module fixture; the Ray sweep must merge to the same table.
@@ -14,7 +14,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from gridnav.sweep import (
+from gridnav.experiments.sweep import (
     MAX_CELLS,
     cell_id,
     load_sweep,
@@ -178,7 +178,7 @@ def test_status_counts_a_partial_cell_as_running(local_sweep, tmp_path):
     sweep = load_sweep(path)
     out = tmp_path / "out"
     (out / "cells").mkdir(parents=True)
-    from gridnav.sweep import _write_index
+    from gridnav.experiments.sweep import _write_index
 
     _write_index(out, sweep, {})
     (out / "cells" / f".{sweep.cells[0].cell_id}.partial").mkdir()
@@ -280,7 +280,7 @@ def test_base_from_a_config_file(tmp_path):
 
 
 def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path, monkeypatch):
-    from gridnav import study
+    from gridnav.experiments import study
 
     path = write_sweep(tmp_path, axes='"world.shaping" = [0.0, 0.2]\n', methods='["astar"]')
     real = study.run_study

@@ -12,7 +12,7 @@ import sys
 
 __version__ = "0.1.0"
 
-GYM_ENTRY_POINT = "gridnav.gym_env:GridNavGymEnv"
+GYM_ENTRY_POINT = "gridnav.world.gym_env:GridNavGymEnv"
 # id -> gymnasium.make keyword defaults (every GridNavGymEnv argument can be overridden there)
 GYM_IDS = {
     "gridnav/GridNav-v0": {},

@@ -15,7 +15,7 @@ import sys
 import textwrap
 from pathlib import Path
 
-from gridnav.learners import DEFAULT_METHODS, LEARNERS, METHODS
+from gridnav.agents.registry import DEFAULT_METHODS, LEARNERS, METHODS
 
 
 def _field_docs(cls) -> dict:
@@ -84,8 +84,8 @@ def _overrides(args, prefix: str, cls) -> dict:
 
 
 def _add_study_options(p, algos_default: str):
-    from gridnav.env import WorldConfig
-    from gridnav.learners import learner_classes
+    from gridnav.agents.registry import learner_classes
+    from gridnav.world.env import WorldConfig
 
     p.add_argument(
         "--config",
@@ -131,9 +131,9 @@ def _add_study_options(p, algos_default: str):
 
 def _study_config(args, methods):
     """The study's config: ``--config FILE`` as the base, explicit options on top."""
-    from gridnav.config import StudyConfig, read_config_file
-    from gridnav.env import WorldConfig
-    from gridnav.learners import learner_classes
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments.config import StudyConfig, read_config_file
+    from gridnav.world.env import WorldConfig
 
     data = read_config_file(args.config) if args.config else {}
     for key in ("map", "connectivity", "observation"):
@@ -165,7 +165,7 @@ def _out_dir(args, default_name: str) -> Path:
 
 
 def _run(config, out, args):
-    from gridnav.study import run_study
+    from gridnav.experiments.study import run_study
     from gridnav.validation import finite, positive_int
 
     finite("checkpoint_every", args.checkpoint_every, 0)
@@ -181,7 +181,7 @@ def _run(config, out, args):
 
 
 def _cmd_reproduce(args):
-    from gridnav.report import build_report, format_summary_table
+    from gridnav.analysis.report import build_report, format_summary_table
 
     methods = (
         None if args.algos is None else [m.strip() for m in args.algos.split(",") if m.strip()]
@@ -203,7 +203,7 @@ def _cmd_train(args):
 
 
 def _cmd_report(args):
-    from gridnav.report import build_report, format_summary_table
+    from gridnav.analysis.report import build_report, format_summary_table
 
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
@@ -214,7 +214,7 @@ def _cmd_report(args):
 
 
 def _cmd_eval(args):
-    from gridnav.evaluate import evaluate_run, summary_lines
+    from gridnav.experiments.evaluate import evaluate_run, summary_lines
 
     out = evaluate_run(args.run_dir, map_spec=args.map, episodes=args.episodes, seed=args.seed)
     for line in summary_lines(out):
@@ -233,7 +233,7 @@ def _cmd_scenario(args):
 
     name = choice("scenario", args.scenario, ("safe", "unknown", "dynamic", "generalise"))
     if name in SCENARIO_METHODS:  # a study with the methods the question needs, and its report
-        from gridnav.report import build_report, format_summary_table
+        from gridnav.analysis.report import build_report, format_summary_table
 
         config = _study_config(args, SCENARIO_METHODS[name])
         out = _out_dir(args, f"scenario-{name}")
@@ -244,7 +244,7 @@ def _cmd_scenario(args):
         return
     import json
 
-    from gridnav.scenarios import run_scenario
+    from gridnav.experiments.scenarios import run_scenario
 
     out = _out_dir(args, f"scenario-{name}")
     config = _study_config(args, ["dqn"])  # the world and DQN settings the options give
@@ -258,7 +258,7 @@ def _cmd_scenario(args):
         world=config.world,
         config=config.algos["dqn"],
     )
-    from gridnav.report import write_scenario_report
+    from gridnav.analysis.report import write_scenario_report
 
     html = write_scenario_report(out, headline)
     print(json.dumps(headline, indent=2, default=float))
@@ -266,7 +266,7 @@ def _cmd_scenario(args):
 
 
 def _cmd_sweep(args):
-    from gridnav import sweep
+    from gridnav.experiments import sweep
 
     if args.sweep_file is None and not args.status:
         raise ValueError("sweep_file: missing; allowed a sweep TOML (see examples/sweep.toml)")
@@ -292,7 +292,7 @@ def _cmd_sweep(args):
 
 
 def _cmd_map(args):
-    from gridnav.mapfiles import format_ascii, load_map
+    from gridnav.world.mapfiles import format_ascii, load_map
 
     grid_map = load_map(args.spec, connectivity=args.connectivity)
     print(format_ascii(grid_map), end="")
@@ -410,7 +410,7 @@ def main(argv=None) -> int:
         print("gridnav: interrupted; no results were written", file=sys.stderr)
         return 130
     except Exception as e:
-        from gridnav.study import Interrupted
+        from gridnav.experiments.study import Interrupted
 
         if not isinstance(e, Interrupted):
             raise

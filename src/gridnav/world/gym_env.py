@@ -1,7 +1,8 @@
-"""Gymnasium adapter: :class:`GridNavGymEnv` drives the pure JAX world of :mod:`gridnav.env`.
+"""Gymnasium adapter: :class:`GridNavGymEnv` drives the pure JAX world of :mod:`gridnav.world.env`.
 
 The dynamics are the core's own ``reset``/``step``, compiled once per env shape (the static
-:class:`~gridnav.env.GridNavEnv` is a jit static argument, so every instance with the same shape,
+:class:`~gridnav.world.env.GridNavEnv` is a jit static argument, so every instance with the same
+shape,
 moves and observation encoding shares one compilation; new maps or rewards are new params, not
 new compilations). The adapter only converts: NumPy ``float32`` observations, a Python ``float``
 reward, ``bool`` flags and an ``info`` dict with ``collided``, ``reached_goal`` and ``position``.
@@ -22,8 +23,8 @@ import jax
 import numpy as np
 from gymnasium import spaces
 
-from gridnav.env import OBSERVATION_MODES, GridNavEnv, WorldConfig
-from gridnav.maps import GridMap, paper_map
+from gridnav.world.env import OBSERVATION_MODES, GridNavEnv, WorldConfig
+from gridnav.world.maps import GridMap, paper_map
 
 RENDER_MODES = ("rgb_array", "ansi")
 CELL_PIXELS = 16
@@ -55,7 +56,7 @@ def resolve_map(map_spec, connectivity: int | None = None) -> GridMap:
     """The :class:`GridMap` named by ``map_spec`` with ``connectivity`` moves.
 
     ``map_spec`` is a ``GridMap`` or a spec string (``"paper"``, or anything
-    ``gridnav.mapfiles.load_map`` understands). ``connectivity`` None keeps the map's own
+    ``gridnav.world.mapfiles.load_map`` understands). ``connectivity`` None keeps the map's own
     (4 for specs); a ``GridMap`` of another connectivity is rebuilt (and re-checked for a path).
     """
     if connectivity is not None and (isinstance(connectivity, bool) or connectivity not in (4, 8)):
@@ -68,7 +69,7 @@ def resolve_map(map_spec, connectivity: int | None = None) -> GridMap:
             )
         return grid_map
     if isinstance(map_spec, str | os.PathLike):
-        from gridnav import mapfiles
+        from gridnav.world import mapfiles
 
         load_map = getattr(mapfiles, "load_map", None)
         if load_map is not None:
@@ -98,7 +99,8 @@ class GridNavGymEnv(gym.Env):
         observation: ``"local"``, ``"onehot"`` or ``"grid"`` (see ``GridNavEnv``).
         connectivity: 4 or 8 moves; None keeps the map's.
         goal_reward, step_cost, collision_penalty, potential, shaping, gamma,
-        collision_terminal, max_steps: the :class:`~gridnav.env.WorldConfig` fields; None keeps
+        collision_terminal, max_steps: the :class:`~gridnav.world.env.WorldConfig` fields; None
+        keeps
         its default (``potential="bfs"`` is the oracle; ``gamma=None`` shapes for gamma 0.95).
         world: a whole ``WorldConfig``; the single fields above override it.
         render_mode: None, ``"rgb_array"`` or ``"ansi"``.

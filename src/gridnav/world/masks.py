@@ -3,7 +3,7 @@
 A robot senses the occupancy of its 8 neighbour cells (walls count as occupied), exactly the
 occupancy bits of the `local` observation. A move is allowed when its target cell is free and, for
 a diagonal, both orthogonal neighbours it passes are free too (no corner cutting), the same rule
-as :meth:`gridnav.env.GridNavEnv.step`. So an allowed move never collides and every move that
+as :meth:`gridnav.world.env.GridNavEnv.step`. So an allowed move never collides and every move that
 does not collide is allowed.
 
 :func:`allowed_actions` computes the mask from the robot's position and the map, so it works for
@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gridnav.actions import MOVES, NEIGHBOURS
+from gridnav.world.actions import MOVES, NEIGHBOURS
 
 # A logit this low gets probability exactly 0 under softmax in float32, yet stays finite, so
 # p * log p is 0 rather than NaN in an entropy.

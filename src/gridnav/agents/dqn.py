@@ -8,7 +8,8 @@ A time-out is not terminal: the target bootstraps through truncation. ``theta'``
 ``theta`` every ``target_update`` env steps. Double DQN and a dueling head are options.
 
 With ``safe`` the robot never tries a move its own sensing reports as blocked
-(:mod:`gridnav.masks`): greedy and exploratory actions are drawn from the allowed moves only, and
+(:mod:`gridnav.world.masks`): greedy and exploratory actions are drawn from the allowed moves only,
+and
 the target's ``max_a'`` runs over the moves allowed in ``s'`` (a mask stored per transition).
 """
 
@@ -21,11 +22,11 @@ import jax
 import jax.numpy as jnp
 
 from gridnav import validation as v
-from gridnav.env import GridNavEnv, auto_reset
-from gridnav.episodes import EpisodeLog, active, empty_log, freeze, record_step
-from gridnav.exploration import count_and_bonus, empty_counts
-from gridnav.masks import allowed_actions, allowed_at, masked_argmax, random_allowed
-from gridnav.networks import count_macs, mlp_apply, mlp_init
+from gridnav.agents.episodes import EpisodeLog, active, empty_log, freeze, record_step
+from gridnav.agents.exploration import count_and_bonus, empty_counts
+from gridnav.agents.networks import count_macs, mlp_apply, mlp_init
+from gridnav.world.env import GridNavEnv, auto_reset
+from gridnav.world.masks import allowed_actions, allowed_at, masked_argmax, random_allowed
 
 
 @dataclass(frozen=True)
@@ -73,10 +74,10 @@ class DQNConfig:
     safe: bool = False
     """Mask moves the robot senses as blocked: act (greedy and exploring) only among the moves its
     8 neighbour sensors allow and bootstrap from the best allowed move in s', so no training or
-    evaluation move collides (see ``gridnav.masks``)."""
+    evaluation move collides (see ``gridnav.world.masks``)."""
     count_bonus: float = 0.0
     """Map-free exploration aid: add b / sqrt(n) to the learned reward of a step into a cell the
-    robot has now entered n times in this experiment (its own odometry; gridnav.exploration);
+    robot has now entered n times in this experiment (its own odometry; gridnav.agents.exploration);
     0 = off. Stored rewards include it; episode records do not."""
 
     def __post_init__(self):
@@ -247,6 +248,10 @@ class DQN:
     def policy_params(self, state: DQNState):
         """What a saved policy needs: the online network."""
         return state.params
+
+    def with_policy(self, state: DQNState, policy) -> DQNState:
+        """``state`` acting with a saved ``policy`` (the inverse of :meth:`policy_params`)."""
+        return state._replace(params=policy)
 
     # ------------------------------------------------------------------ loss
     def td_target(

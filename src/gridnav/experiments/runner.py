@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gridnav.episodes import active
+from gridnav.agents.episodes import active
 
 
 class Interrupted(Exception):
@@ -134,7 +134,7 @@ def train(
     iterations = 0
     meta = {"learner": learner.name, "chunk": chunk}
     if checkpoint is not None and Path(checkpoint).exists():
-        from gridnav.checkpoint import load_state
+        from gridnav.experiments.checkpoint import load_state
 
         state, iterations = load_state(checkpoint, state, meta)
     last_save = time.perf_counter()
@@ -148,7 +148,7 @@ def train(
         stopping = stop is not None and stop.is_set()
         due = time.perf_counter() - last_save >= checkpoint_every_s
         if checkpoint is not None and (due or stopping):
-            from gridnav.checkpoint import save_state
+            from gridnav.experiments.checkpoint import save_state
 
             save_state(checkpoint, state, iterations, meta)
             last_save = time.perf_counter()

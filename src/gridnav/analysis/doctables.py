@@ -7,7 +7,7 @@ No number is typed into the README: each measured table there sits between two m
     <!-- end table -->
 
 and is exactly :func:`render` of the named file, a copy of what a command wrote (the README
-names the command beside the table). ``python -m gridnav.doctables README.md`` checks every
+names the command beside the table). ``python -m gridnav.analysis.doctables README.md`` checks every
 table and ``--write`` rewrites them from their files; the test suite runs the check.
 
 Two kinds of file are understood: a sweep's ``sweep_cells.csv`` (one row per cell and method)
@@ -38,13 +38,18 @@ def _count(x: float) -> str:
 
 
 def _label(method: str) -> str:
-    from gridnav.stats import method_label
+    from gridnav.analysis.stats import method_label
 
     return method_label(method)
 
 
 def _field_label(field: str) -> str:
-    return field.rsplit(".", 1)[-1].replace("_", " ")
+    """``world.potential`` -> "potential", ``algos.dqn.count_bonus`` -> "DQN count bonus"."""
+    parts = field.split(".")
+    name = parts[-1].replace("_", " ")
+    if parts[0] == "algos" and len(parts) == 3:
+        return f"{_label(parts[1])} {name}"
+    return name
 
 
 def _markdown(headers: list[str], rows: list[list[str]]) -> str:
@@ -55,7 +60,7 @@ def _markdown(headers: list[str], rows: list[list[str]]) -> str:
 
 def render_cells(path: Path) -> str:
     """A sweep's ``sweep_cells.csv``: one line per cell and method."""
-    from gridnav.sweep import CELL_COLUMNS
+    from gridnav.runfolder import CELL_COLUMNS
 
     with open(path, newline="", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
@@ -154,7 +159,7 @@ def sync(doc, write: bool = False) -> list[str]:
 
 
 def main(argv=None) -> int:
-    """``python -m gridnav.doctables DOC [--write]``: exit 1 if a table is stale."""
+    """``python -m gridnav.analysis.doctables DOC [--write]``: exit 1 if a table is stale."""
     args = list(sys.argv[1:] if argv is None else argv)
     write = "--write" in args
     docs = [a for a in args if a != "--write"] or ["README.md"]

@@ -12,24 +12,13 @@ import json
 from dataclasses import dataclass, field
 
 from gridnav import validation as v
-from gridnav.env import OBSERVATION_MODES, WorldConfig
-from gridnav.learners import DEFAULT_METHODS, LEARNERS, METHODS, learner_classes
+from gridnav.agents.registry import DEFAULT_METHODS, LEARNERS, METHODS, learner_classes
+from gridnav.world.env import OBSERVATION_MODES, WorldConfig, oracles_of
 
 # Above this estimated training-state size a run is refused (the machine has 24 GiB).
 MAX_STATE_BYTES = 8 * 1024**3
 MAX_EXPERIMENTS = 100_000
 MAX_EPISODES = 1_000_000
-
-
-def oracles_of(world: WorldConfig, observation: str) -> tuple[str, ...]:
-    """The oracle information of a world and an observation encoding, in words (empty when the
-    learners get only what a robot could know)."""
-    out = []
-    if world.oracle:
-        out.append(f"the reward's {world.potential.upper()} potential uses the whole map")
-    if observation == "grid":
-        out.append("the grid observation shows the whole obstacle map")
-    return tuple(out)
 
 
 @dataclass(frozen=True)

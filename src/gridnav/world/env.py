@@ -21,8 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gridnav.actions import MOVES, NEIGHBOURS, num_actions
-from gridnav.maps import MAX_SIZE, MIN_SIZE, GridMap
+from gridnav.world.actions import MOVES, NEIGHBOURS, num_actions
+from gridnav.world.maps import MAX_SIZE, MIN_SIZE, GridMap
 
 OBSERVATION_MODES = ("local", "onehot", "grid")
 POTENTIALS = ("manhattan", "bfs", "none")
@@ -81,7 +81,7 @@ class WorldConfig:
     """The shaping's gamma; None (default) uses each learner's own discount, which makes the
     shaping exactly policy-invariant (Ng et al. 1999): the optimal policy is the unshaped one.
     A fixed value that differs from the learner's is not: with 1, a Manhattan potential makes
-    detours optimal on a maze. Every study checks its world exactly (gridnav.exact) first."""
+    detours optimal on a maze. Every study checks its world exactly (gridnav.world.exact) first."""
     collision_terminal: bool = False
     """If true a collision ends the episode (terminated)."""
     max_steps: int | None = None
@@ -304,7 +304,7 @@ class GridNavEnv:
         # phi = 0 at the goal keeps the shaping potential-based. A terminal collision keeps the
         # potential of the cell the robot stays in: giving it phi = 0 too would pay w * h(s) for
         # crashing far from the goal, which beats the whole path when gamma < 1 (found by the
-        # exact check in gridnav.exact).
+        # exact check in gridnav.world.exact).
         phi_new = jnp.where(reached, 0.0, phi_new)
         reward = (
             -params.step_cost
@@ -354,6 +354,17 @@ class GridNavEnv:
         return jnp.stack([params.obstacles.astype(jnp.float32), here, goal])
 
 
+def oracles_of(world: WorldConfig, observation: str) -> tuple[str, ...]:
+    """The oracle information of a world and an observation encoding, in words (empty when the
+    learners get only what a robot could know)."""
+    out = []
+    if world.oracle:
+        out.append(f"the reward's {world.potential.upper()} potential uses the whole map")
+    if observation == "grid":
+        out.append("the grid observation shows the whole obstacle map")
+    return tuple(out)
+
+
 def potential_table(potential: str, obstacles, goal, connectivity: int) -> jax.Array:
     """f32[H, W]: the distance h of the shaping potential phi = -h for every cell.
 
@@ -369,7 +380,7 @@ def potential_table(potential: str, obstacles, goal, connectivity: int) -> jax.A
         h = dx + dy if connectivity == 4 else jnp.maximum(dx, dy)
         return h.astype(jnp.float32)
     if potential == "bfs":
-        from gridnav.planners import distance_field
+        from gridnav.world.planners import distance_field
 
         dist = distance_field(obstacles, goal, connectivity)
         return jnp.where(dist < 0, float(height * width), dist).astype(jnp.float32)

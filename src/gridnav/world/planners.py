@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gridnav.actions import MOVES
-from gridnav.maps import _check_cell, neighbours
+from gridnav.world.actions import MOVES
+from gridnav.world.maps import _check_cell, neighbours
 
 
 def distance_field(obstacles: jax.Array, goal: jax.Array, connectivity: int = 4) -> jax.Array:
@@ -69,7 +69,8 @@ def distance_field(obstacles: jax.Array, goal: jax.Array, connectivity: int = 4)
 # ---------------------------------------------------------------------------------------------
 # Host-side planners (NumPy + the standard library). Each takes ``obstacles`` bool[H, W] indexed
 # [y, x], ``start`` and ``goal`` cells (x, y) and ``connectivity`` 4 or 8; every move costs 1
-# (diagonals included) and legal moves are those of ``gridnav.maps.neighbours`` (diagonals never
+# (diagonals included) and legal moves are those of ``gridnav.world.maps.neighbours`` (diagonals
+# never
 # cut a blocked corner). A start or goal on an obstacle is unreachable.
 # ---------------------------------------------------------------------------------------------
 
@@ -319,7 +320,7 @@ def potential_field_path(
 def plan(name: str, grid_map, **kwargs) -> list | None:
     """The path planner ``name`` (one of ``PLANNERS``) finds on ``grid_map``, or None.
 
-    ``grid_map`` is a ``gridnav.maps.GridMap``; its start, goal and connectivity are used and
+    ``grid_map`` is a ``gridnav.world.maps.GridMap``; its start, goal and connectivity are used and
     ``kwargs`` go to the planner. ``"potential_field"`` gives its path only if it reached the goal,
     else None; call ``potential_field_path`` for the cells walked and the reason it stopped.
     """

@@ -13,27 +13,27 @@ DEFAULT_METHODS = ("dqn", "ppo", "qlearning", "random", "astar", "fewest_turns",
 def learner_classes(name: str):
     """``(LearnerClass, ConfigClass)`` of a learner name (imports JAX)."""
     if name == "dqn":
-        from gridnav.dqn import DQN, DQNConfig
+        from gridnav.agents.dqn import DQN, DQNConfig
 
         return DQN, DQNConfig
     if name == "ppo":
-        from gridnav.ppo import PPO, PPOConfig
+        from gridnav.agents.ppo import PPO, PPOConfig
 
         return PPO, PPOConfig
     if name == "qlearning":
-        from gridnav.qlearning import QLearning, QLearningConfig
+        from gridnav.agents.qlearning import QLearning, QLearningConfig
 
         return QLearning, QLearningConfig
     if name == "dqn_safe":
-        from gridnav.dqn import DQN, SafeDQNConfig
+        from gridnav.agents.dqn import DQN, SafeDQNConfig
 
         return DQN, SafeDQNConfig
     if name == "ppo_safe":
-        from gridnav.ppo import PPO, SafePPOConfig
+        from gridnav.agents.ppo import PPO, SafePPOConfig
 
         return PPO, SafePPOConfig
     if name == "random":
-        from gridnav.random_policy import RandomConfig, RandomPolicy
+        from gridnav.agents.random_policy import RandomConfig, RandomPolicy
 
         return RandomPolicy, RandomConfig
     from gridnav.validation import choice

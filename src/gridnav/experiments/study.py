@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gridnav import __version__, storage
-from gridnav.config import MAX_STATE_BYTES, StudyConfig
+from gridnav import __version__, runfolder
+from gridnav.experiments.config import MAX_STATE_BYTES, StudyConfig
 
 WORKERS = 2  # learners trained at once (the machines here have 2 cores)
 RESULT_FILES = (
@@ -38,7 +38,7 @@ RESULT_FILES = (
 
 def resolve_map(config: StudyConfig):
     """The study's GridMap."""
-    from gridnav.mapfiles import load_map
+    from gridnav.world.mapfiles import load_map
 
     try:
         return load_map(config.map, connectivity=config.connectivity)
@@ -141,8 +141,9 @@ def _packages() -> dict:
 
 
 def evaluation_rows(name, paths, grid_map, eval_collisions, train, first_success):
-    """One dict per experiment with the path metrics of :func:`gridnav.metrics.path_metrics`."""
-    from gridnav.metrics import path_metrics
+    """One dict per experiment with the path metrics of
+    :func:`gridnav.analysis.metrics.path_metrics`."""
+    from gridnav.analysis.metrics import path_metrics
 
     rows = []
     for i, path in enumerate(paths):
@@ -195,7 +196,7 @@ def _prepare_work(work: Path, config: StudyConfig) -> bool:
         return True
     work.mkdir(parents=True)
     (work / "checkpoints").mkdir()
-    storage.write_json(cfg_file, config.to_dict())
+    runfolder.write_json(cfg_file, config.to_dict())
     return False
 
 
@@ -220,11 +221,11 @@ def run_study(
     """
     import jax
 
-    from gridnav import runner
-    from gridnav.env import GridNavEnv
-    from gridnav.learners import learner_classes
-    from gridnav.mapfiles import format_ascii
-    from gridnav.planners import plan, sensing_replanner
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments import runner
+    from gridnav.world.env import GridNavEnv
+    from gridnav.world.mapfiles import format_ascii
+    from gridnav.world.planners import plan, sensing_replanner
 
     out = Path(out)
     state = check_output(out, config)
@@ -241,8 +242,8 @@ def run_study(
             f"{config.protocol.episodes} episodes need about {need / 1024**3:.1f} GiB of "
             f"training state; allowed at most {MAX_STATE_BYTES / 1024**3:.0f} GiB"
         )
-    # Every learner's world is checked exactly before anything trains (gridnav.exact).
-    from gridnav.exact import require_safe_world
+    # Every learner's world is checked exactly before anything trains (gridnav.world.exact).
+    from gridnav.world.exact import require_safe_world
 
     require_safe_world(grid_map, config.world, learner_discounts(config))
     for oracle in config.oracles:
@@ -253,7 +254,7 @@ def run_study(
         log(f"resuming the unfinished run in {work}")
     stop = threading.Event()
 
-    episodes = {c: [] for c in storage.EPISODE_COLUMNS}
+    episodes = {c: [] for c in runfolder.EPISODE_COLUMNS}
     evaluation, paths, timings, policies = [], {}, {}, {}
 
     def train_one(position_name):
@@ -331,21 +332,21 @@ def run_study(
         paths[name] = [[list(c) for c in path]]
 
     # A failure below leaves the work folder and its checkpoints for a resume.
-    storage.write_json(work / "config.json", config.to_dict())
-    storage.write_text(work / "map.txt", format_ascii(grid_map))
+    runfolder.write_json(work / "config.json", config.to_dict())
+    runfolder.write_text(work / "map.txt", format_ascii(grid_map))
     if config.learners:
-        for c in storage.EPISODE_COLUMNS[1:]:
+        for c in runfolder.EPISODE_COLUMNS[1:]:
             episodes[c] = np.concatenate(episodes[c])
-        storage.write_parquet(work / "episodes.parquet", episodes)
+        runfolder.write_parquet(work / "episodes.parquet", episodes)
     else:
-        storage.write_parquet(work / "episodes.parquet", _empty_episodes())
-    storage.write_parquet(
+        runfolder.write_parquet(work / "episodes.parquet", _empty_episodes())
+    runfolder.write_parquet(
         work / "evaluation.parquet", {k: [r[k] for r in evaluation] for k in evaluation[0]}
     )
-    storage.write_json(work / "paths.json", paths)
+    runfolder.write_json(work / "paths.json", paths)
     (work / "policies").mkdir()
     for name, arrays in policies.items():
-        storage.write_npz(work / "policies" / f"{name}.npz", arrays)
+        runfolder.write_npz(work / "policies" / f"{name}.npz", arrays)
     manifest = {
         "gridnav_version": __version__,
         "git_revision": _git_revision(),
@@ -369,7 +370,7 @@ def run_study(
         "timings": timings,
         "wall_s": round(time.perf_counter() - t_start, 3),
     }
-    storage.write_json(work / "manifest.json", manifest)
+    runfolder.write_json(work / "manifest.json", manifest)
     shutil.rmtree(work / "checkpoints", ignore_errors=True)
     _move_into_place(work, out)
     return out

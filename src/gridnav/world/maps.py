@@ -1,7 +1,7 @@
 """Grid maps: the obstacle layout, start and goal, generated from a seed or built from data.
 
 A map is host-side data (NumPy); the JAX world takes it through ``EnvParams``. Obstacles are
-``bool[H, W]`` indexed ``[y, x]`` (see :mod:`gridnav.actions`).
+``bool[H, W]`` indexed ``[y, x]`` (see :mod:`gridnav.world.actions`).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from functools import cached_property
 
 import numpy as np
 
-from gridnav.actions import MOVES
+from gridnav.world.actions import MOVES
 
 MIN_SIZE = 2
 MAX_SIZE = 256

@@ -12,7 +12,8 @@ A sweep file (TOML) holds::
 
 The cells are the grid product of the axes times the sample points. Every cell's ``StudyConfig``
 is built (and so validated) before anything runs. Each cell is a full run folder
-``<out>/cells/<cell_id>/`` written by :func:`gridnav.study.run_study` (``cell_id`` is a short
+``<out>/cells/<cell_id>/`` written by :func:`gridnav.experiments.study.run_study` (``cell_id`` is a
+short
 hash of the cell's overrides); ``<out>/cells.json`` indexes them with their status (done, failed
 or pending) and error. A finished cell is skipped when the sweep runs again, a failed one does not
 stop the others. ``sweep.parquet`` merges every cell's evaluation with one column per swept
@@ -38,8 +39,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from gridnav import storage
-from gridnav.config import StudyConfig, read_config_file
+from gridnav import runfolder
+from gridnav.experiments.config import StudyConfig, read_config_file
 
 MAX_CELLS = 64
 """Sweeps with more cells are refused unless ``yes=True``."""
@@ -341,7 +342,7 @@ def _cells_dir(out: Path) -> Path:
 
 
 def _is_finished(run: Path, config: StudyConfig) -> bool:
-    from gridnav.study import check_output
+    from gridnav.experiments.study import check_output
 
     try:
         return run.is_dir() and check_output(run, config) == "finished"
@@ -355,7 +356,7 @@ def run_cell(config_dict: dict, out: str) -> dict:
     Never raises on a failing study (the error is returned), so one bad cell does not stop the
     sweep; this is also the body of the Ray task.
     """
-    from gridnav.study import Interrupted, run_study
+    from gridnav.experiments.study import Interrupted, run_study
 
     t0 = time.perf_counter()
     try:
@@ -394,7 +395,7 @@ def _write_index(out: Path, sweep: Sweep, records: dict) -> None:
         "metric": sweep.metric,
         "cells": cells,
     }
-    storage.write_json(out / "cells.json", index)
+    runfolder.write_json(out / "cells.json", index)
 
 
 def _check_sweep_folder(out: Path, sweep: Sweep) -> dict:
@@ -590,9 +591,9 @@ def sweep_status(out_dir) -> dict:
     """Counts of the cells of the sweep in ``out_dir``: total, done, running, failed, pending.
 
     A cell is done when its run folder is finished, running when its ``.partial`` work folder
-    exists (see :func:`gridnav.study.work_dir`) and it is not recorded as failed.
+    exists (see :func:`gridnav.experiments.study.work_dir`) and it is not recorded as failed.
     """
-    from gridnav.study import work_dir
+    from gridnav.experiments.study import work_dir
 
     out = Path(out_dir)
     index = out / "cells.json"
@@ -655,7 +656,7 @@ def merge_sweep(out_dir, sweep: Sweep | None = None):
     def write(f):
         pq.write_table(table, f, compression="zstd")
 
-    storage.atomic_write(out / "sweep.parquet", write)
+    runfolder.atomic_write(out / "sweep.parquet", write)
     return table
 
 
@@ -663,7 +664,7 @@ def summarize(table, fields, metric: str = DEFAULT_METRIC) -> list[dict]:
     """Per swept field, value and method: the metric's n, mean and 95 % interval."""
     import numpy as np
 
-    from gridnav.stats import describe
+    from gridnav.analysis.stats import describe
 
     if metric not in table.column_names:
         raise ValueError(f"metric: got {metric!r}, allowed one of {', '.join(METRICS)}")
@@ -692,27 +693,11 @@ def summarize(table, fields, metric: str = DEFAULT_METRIC) -> list[dict]:
     return out
 
 
-CELL_COLUMNS = (
-    "algorithm",
-    "n",
-    "greedy_optimal",
-    "success",
-    "train_collisions",
-    "train_collisions_lo",
-    "train_collisions_hi",
-    "length_ratio",
-)
-"""Columns of ``sweep_cells.csv`` after the swept fields: per cell and method, the experiments,
-how many greedy paths were optimal (success at length ratio 1), the success rate, the mean
-training collisions with its 95 % bootstrap interval, and the mean length ratio of successful
-paths."""
-
-
 def cell_rows(table, fields) -> list[dict]:
-    """One row per cell and method (cells in table order): the swept values and CELL_COLUMNS."""
+    """One row per cell and method (in table order): the swept values and CELL_COLUMNS."""
     import numpy as np
 
-    from gridnav.stats import describe
+    from gridnav.analysis.stats import describe
 
     col = {name: table.column(name).to_pylist() for name in table.column_names}
     keys = list(dict.fromkeys(zip(col["cell_id"], col["algorithm"], strict=True)))
@@ -749,12 +734,12 @@ def cells_csv(rows: list[dict], fields) -> str:
 
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow([*fields, *CELL_COLUMNS])
+    writer.writerow([*fields, *runfolder.CELL_COLUMNS])
     for r in rows:
         writer.writerow(
             [
                 r[k] if not isinstance(r[k], float) else f"{r[k]:.6g}"
-                for k in (*fields, *CELL_COLUMNS)
+                for k in (*fields, *runfolder.CELL_COLUMNS)
             ]
         )
     return buf.getvalue()
@@ -777,9 +762,9 @@ def report_sweep(out_dir, metric: str | None = None) -> list[Path]:
     writer = csv.DictWriter(buf, fieldnames=names, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    written = [storage.write_text(out / "sweep_summary.csv", buf.getvalue())]
+    written = [runfolder.write_text(out / "sweep_summary.csv", buf.getvalue())]
     cells = cell_rows(table, index["fields"]) if table.num_rows else []
-    written.append(storage.write_text(out / "sweep_cells.csv", cells_csv(cells, index["fields"])))
+    written.append(runfolder.write_text(out / "sweep_cells.csv", cells_csv(cells, index["fields"])))
     for f in index["fields"]:
         sel = [r for r in rows if r["field"] == f]
         if sel:
@@ -826,7 +811,7 @@ def _plot_field(path: Path, field: str, metric: str, rows: list[dict]) -> Path:
     ax.legend(fontsize="small")
     fig.tight_layout()
     try:
-        storage.atomic_write(path, lambda f: fig.savefig(f, format="png"))
+        runfolder.atomic_write(path, lambda f: fig.savefig(f, format="png"))
     finally:
         plt.close(fig)
     return path

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gridnav.learners import LEARNERS, PLANNERS  # the house order of tables and figures
+from gridnav.agents.registry import LEARNERS, PLANNERS  # the house order of tables and figures
 
 # ---------------------------------------------------------------------------------------------
 # Methods and metrics
@@ -293,8 +293,8 @@ RUN_FILES = (
     "paths.json",
     "manifest.json",
 )
-# The run-folder schema is the writer's: one definition, in gridnav.storage.
-from gridnav.storage import EPISODE_COLUMNS, EVALUATION_COLUMNS  # noqa: E402
+# The run-folder schema is the writer's: one definition, in gridnav.runfolder.
+from gridnav.runfolder import EPISODE_COLUMNS, EVALUATION_COLUMNS  # noqa: E402
 
 
 def _one_line(err: BaseException) -> str:
@@ -310,7 +310,7 @@ class Run:
     config: dict
     """The resolved config (``config.json``)."""
     grid_map: object
-    """The map (``map.txt``) as a ``gridnav.maps.GridMap``."""
+    """The map (``map.txt``) as a ``gridnav.world.maps.GridMap``."""
     episodes: dict
     """Column name -> array over the rows of ``episodes.parquet``."""
     evaluation: dict
@@ -323,8 +323,8 @@ class Run:
     @property
     def world(self):
         """The run's ``WorldConfig`` (the reward it trained under)."""
-        from gridnav.env import WorldConfig
         from gridnav.validation import from_dict
+        from gridnav.world.env import WorldConfig
 
         return from_dict(WorldConfig, dict(self.config.get("world") or {}), "world")
 
@@ -332,7 +332,7 @@ class Run:
     def reward_note(self) -> str:
         """A short label for figures: the reward's potential, or ORACLE and what the learners
         were given beyond a robot's own information."""
-        from gridnav.config import oracles_of
+        from gridnav.world.env import oracles_of
 
         world = self.world
         oracles = oracles_of(world, str(self.config.get("observation", "local")))
@@ -406,7 +406,7 @@ def _read_table(path: Path, columns) -> dict:
 
 def load_run(run_dir) -> Run:
     """Read and check a run folder; any problem is a one-line ``ValueError`` naming the file."""
-    from gridnav.mapfiles import parse_ascii
+    from gridnav.world.mapfiles import parse_ascii
 
     if isinstance(run_dir, Run):
         return run_dir

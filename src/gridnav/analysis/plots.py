@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gridnav.stats import (
+from gridnav.analysis.stats import (
     Run,
     load_run,
     method_label,

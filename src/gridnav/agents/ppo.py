@@ -8,7 +8,7 @@ advantages normalised per minibatch and the global gradient norm clipped. Bootst
 value of the true next state (kept from before the auto-reset).
 
 With ``safe`` the policy is restricted to the moves the robot's own sensing allows
-(:mod:`gridnav.masks`): disallowed logits are set to a large negative number, so they get
+(:mod:`gridnav.world.masks`): disallowed logits are set to a large negative number, so they get
 probability 0 in the rollout, in the update's ratio and in the entropy (the mask is stored per
 rollout step), and the greedy action is the most probable allowed move.
 """
@@ -22,11 +22,11 @@ import jax
 import jax.numpy as jnp
 
 from gridnav import validation as v
-from gridnav.env import GridNavEnv, auto_reset
-from gridnav.episodes import EpisodeLog, active, empty_log, freeze, record_step
-from gridnav.exploration import count_and_bonus, empty_counts
-from gridnav.masks import allowed_actions, allowed_at, mask_logits
-from gridnav.networks import count_macs, mlp_apply, mlp_init
+from gridnav.agents.episodes import EpisodeLog, active, empty_log, freeze, record_step
+from gridnav.agents.exploration import count_and_bonus, empty_counts
+from gridnav.agents.networks import count_macs, mlp_apply, mlp_init
+from gridnav.world.env import GridNavEnv, auto_reset
+from gridnav.world.masks import allowed_actions, allowed_at, mask_logits
 
 
 @dataclass(frozen=True)
@@ -60,14 +60,14 @@ class PPOConfig:
     safe: bool = False
     """Mask moves the robot senses as blocked: the policy gives probability 0 to every move its
     8 neighbour sensors report as blocked, so no training or evaluation move collides (see
-    ``gridnav.masks``)."""
+    ``gridnav.world.masks``)."""
     lr_final_fraction: float = 1.0
     """Step size at the last episode as a fraction of ``lr``: the Adam step is scaled linearly
     from 1 to this fraction as the experiment's episodes finish (1 keeps it constant; PPO's
     usual annealing, by episodes since the protocol fixes episodes, not steps)."""
     count_bonus: float = 0.0
     """Map-free exploration aid: add b / sqrt(n) to the learned reward of a step into a cell the
-    robot has now entered n times in this experiment (its own odometry; gridnav.exploration);
+    robot has now entered n times in this experiment (its own odometry; gridnav.agents.exploration);
     0 = off. Episode records report the world's reward alone."""
 
     def __post_init__(self):
@@ -222,6 +222,10 @@ class PPO:
     def policy_params(self, state: PPOState):
         """What a saved policy needs: actor and critic."""
         return state.params
+
+    def with_policy(self, state: PPOState, policy) -> PPOState:
+        """``state`` acting with a saved ``policy`` (the inverse of :meth:`policy_params`)."""
+        return state._replace(params=policy)
 
     # ------------------------------------------------------------------ loss
     def loss(self, params, batch: Rollout, advantages, returns):

@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 
 from gridnav import validation as v
-from gridnav.env import GridNavEnv, auto_reset
-from gridnav.episodes import EpisodeLog, active, empty_log, record_step
+from gridnav.agents.episodes import EpisodeLog, active, empty_log, record_step
+from gridnav.world.env import GridNavEnv, auto_reset
 
 
 @dataclass(frozen=True)
@@ -96,6 +96,10 @@ class QLearning:
     def policy_params(self, state: QLearningState):
         """What a saved policy needs: the table."""
         return {"table": state.table}
+
+    def with_policy(self, state: QLearningState, policy) -> QLearningState:
+        """``state`` acting with a saved ``policy`` (the inverse of :meth:`policy_params`)."""
+        return state._replace(table=policy["table"])
 
     def iterate(self, state: QLearningState, env_params) -> QLearningState:
         """``steps_per_iteration`` epsilon-greedy steps, each with its table update."""

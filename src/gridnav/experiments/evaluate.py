@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gridnav import storage
-from gridnav.config import StudyConfig
+from gridnav import runfolder
+from gridnav.experiments.config import StudyConfig
 
 
 def load_policy(path: Path, like) -> object:
@@ -50,24 +50,16 @@ def load_policy(path: Path, like) -> object:
     return jax.tree.unflatten(jax.tree.structure(like), out)
 
 
-def _with_policy(state, policy):
-    if hasattr(state, "params"):
-        return state._replace(params=policy)
-    if hasattr(state, "table"):
-        return state._replace(table=policy["table"])
-    return state  # the random policy has nothing to load
-
-
 def evaluate_run(run_dir, map_spec: str | None = None, episodes: int = 1, seed: int = 0) -> Path:
     """Greedy evaluation of every saved policy of ``run_dir``; returns the output folder."""
     import jax
 
-    from gridnav import runner
-    from gridnav.env import GridNavEnv
-    from gridnav.learners import learner_classes
-    from gridnav.mapfiles import load_map
-    from gridnav.study import evaluation_rows
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments import runner
+    from gridnav.experiments.study import evaluation_rows
     from gridnav.validation import positive_int
+    from gridnav.world.env import GridNavEnv
+    from gridnav.world.mapfiles import load_map
 
     run_dir = Path(run_dir)
     positive_int("episodes", episodes, 10_000)
@@ -92,7 +84,7 @@ def evaluate_run(run_dir, map_spec: str | None = None, episodes: int = 1, seed: 
         learner = cls(env, config.algos[name])
         like = jax.vmap(learner.init, in_axes=(0, None, None))(keys, env_params, 1)
         policy = load_policy(run_dir / "policies" / f"{name}.npz", learner.policy_params(like))
-        state = _with_policy(like, policy)
+        state = learner.with_policy(like, policy)
         max_steps = int(env_params.max_steps)
         rollout = jax.jit(
             jax.vmap(
@@ -117,11 +109,11 @@ def evaluate_run(run_dir, map_spec: str | None = None, episodes: int = 1, seed: 
     try:
         for row in rows:
             del row["train_collisions"], row["first_success_episode"]
-        storage.write_parquet(
+        runfolder.write_parquet(
             tmp / "evaluation.parquet", {k: [r[k] for r in rows] for k in rows[0]}
         )
-        storage.write_json(tmp / "paths.json", paths)
-        storage.write_text(tmp / "map.txt", _ascii(grid_map))
+        runfolder.write_json(tmp / "paths.json", paths)
+        runfolder.write_text(tmp / "map.txt", _ascii(grid_map))
         if target.exists():
             shutil.rmtree(target)
         tmp.replace(target)
@@ -131,7 +123,7 @@ def evaluate_run(run_dir, map_spec: str | None = None, episodes: int = 1, seed: 
 
 
 def _ascii(grid_map) -> str:
-    from gridnav.mapfiles import format_ascii
+    from gridnav.world.mapfiles import format_ascii
 
     return format_ascii(grid_map)
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from gridnav import storage
+from gridnav import runfolder
 
 FORMAT = 1
 
@@ -30,7 +30,7 @@ def save_state(path: Path, state, iterations: int, meta: dict | None = None) -> 
         arrays[f"__meta_{k}__"] = np.array(v)
     for i, leaf in enumerate(jax.tree.leaves(state)):
         arrays[f"leaf_{i:04d}"] = np.asarray(jax.random.key_data(leaf) if _is_key(leaf) else leaf)
-    return storage.write_npz(path, arrays)
+    return runfolder.write_npz(path, arrays)
 
 
 def load_state(path: Path, like, meta: dict | None = None):

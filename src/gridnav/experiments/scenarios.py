@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from gridnav.maps import GridMap, generate_map
+from gridnav.world.maps import GridMap, generate_map
 
 MAP_SIZE = 10
 """Width and height of every scenario map."""
@@ -102,7 +102,7 @@ def stacked_params(env, maps, world=None, discount=None):
     import jax
     import jax.numpy as jnp
 
-    from gridnav.env import WorldConfig, potential_table
+    from gridnav.world.env import WorldConfig, potential_table
 
     world = world or WorldConfig()
     first = env.make_params(maps[0], world, discount=discount)
@@ -146,7 +146,7 @@ class MultiMapState(NamedTuple):
 
 @dataclass(frozen=True)
 class MultiMapEnv:
-    """A :class:`~gridnav.env.GridNavEnv` whose every ``reset`` draws a map from a stack.
+    """A :class:`~gridnav.world.env.GridNavEnv` whose every ``reset`` draws a map from a stack.
 
     ``params`` is an ``EnvParams`` with a leading map axis (:func:`stack_params`); the map of an
     episode is drawn uniformly from the reset's key and kept in the state, so ``step`` runs on
@@ -194,7 +194,7 @@ def init_states(learner, env_params, experiments: int, episodes: int, seed: int)
     """Batched fresh states, experiment i from ``fold_in(key(seed), i)`` as in the runner."""
     import jax
 
-    from gridnav.runner import experiment_keys
+    from gridnav.experiments.runner import experiment_keys
 
     keys = experiment_keys(seed, experiments)
     init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, None)), static_argnums=2)
@@ -204,7 +204,7 @@ def init_states(learner, env_params, experiments: int, episodes: int, seed: int)
 @functools.lru_cache(maxsize=16)
 def _advance(learner, chunk: int):
     """The runner's compiled chunk, one per learner, so phases of the same shape compile once."""
-    from gridnav.runner import make_chunk
+    from gridnav.experiments.runner import make_chunk
 
     return make_chunk(learner, chunk)
 
@@ -214,7 +214,7 @@ def run_phase(learner, state, env_params, chunk_steps: int = 2000, progress=None
 
     ``state`` is consumed (its buffers may be donated): pass a copy to keep it.
     """
-    from gridnav.episodes import active
+    from gridnav.agents.episodes import active
 
     advance = _advance(learner, max(1, chunk_steps // learner.steps_per_iteration))
     total = int(np.prod(state.log.count.shape)) * state.log.num_episodes
@@ -236,7 +236,7 @@ def next_phase(learner, state, env_params, episodes: int, reset_buffer: bool = F
     import jax
     import jax.numpy as jnp
 
-    from gridnav.episodes import empty_log
+    from gridnav.agents.episodes import empty_log
 
     state = jax.tree.map(jnp.copy, state)
     n = state.log.count.shape[0]
@@ -262,7 +262,7 @@ def greedy_on_maps(learner, state, maps, env, max_steps: int | None = None) -> d
     """
     import jax
 
-    from gridnav.runner import greedy_rollout
+    from gridnav.experiments.runner import greedy_rollout
 
     params = stacked_params(env, maps)
     steps = int(max_steps or 2 * env.width * env.height)
@@ -286,14 +286,14 @@ def greedy_on_maps(learner, state, maps, env, max_steps: int | None = None) -> d
 
 
 def _ci(x) -> dict:
-    from gridnav.stats import describe
+    from gridnav.analysis.stats import describe
 
     d = describe(np.asarray(x, np.float64))
     return {"mean": d.mean, "lo": d.mean_lo, "hi": d.mean_hi, "n": d.n}
 
 
 def _dqn(env, config=None):
-    from gridnav.dqn import DQN
+    from gridnav.agents.dqn import DQN
 
     return DQN(env, config)
 
@@ -320,7 +320,7 @@ def dynamic(
     ``collisions`` i32[N, M] (phase 1 then phase 2), ``greedy_b`` (the final greedy policy on B)
     and ``buffer_size_at_start`` (the largest replay size when phase 2 began).
     """
-    from gridnav.env import GridNavEnv
+    from gridnav.world.env import GridNavEnv
 
     change_at = episodes // 2 if change_at is None else change_at
     if isinstance(change_at, bool) or not isinstance(change_at, int) or not change_at >= 1:
@@ -330,7 +330,7 @@ def dynamic(
     map_a, map_b = maps or tuple(scenario_maps(DYNAMIC_MAP_SEEDS))
     if map_a.obstacles.shape != map_b.obstacles.shape:
         raise ValueError("maps: got maps of different sizes, allowed two maps of the same size")
-    from gridnav.env import WorldConfig
+    from gridnav.world.env import WorldConfig
 
     world = world or WorldConfig()  # the run's world, its (map-free by default) potential too
     env = GridNavEnv.for_map(map_a)
@@ -440,7 +440,7 @@ def plot_dynamic(result: dict, path, before: int = 50, after: int = 100) -> Path
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from gridnav.stats import normal_band
+    from gridnav.analysis.stats import normal_band
 
     k = result["change_at"]
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -484,7 +484,7 @@ def generalise(
     Returns per-experiment success and SPL (f[N]) on (up to ``eval_train_maps`` of) the training
     maps and on ``heldout`` held-out maps.
     """
-    from gridnav.env import GridNavEnv
+    from gridnav.world.env import GridNavEnv
 
     train_seeds, held_seeds = training_seeds(train_maps), heldout_seeds(heldout)
     check_disjoint(train_seeds, held_seeds)
@@ -545,8 +545,8 @@ def run_scenario(
 
     ``world`` (a ``WorldConfig``, default the default world) sets the reward of every map,
     its potential included; ``config`` is DQN's ``DQNConfig``."""
-    from gridnav.env import WorldConfig
     from gridnav.validation import choice
+    from gridnav.world.env import WorldConfig
 
     choice("scenario", name, SCENARIOS)
     out = Path(out_dir)

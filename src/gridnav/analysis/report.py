@@ -6,7 +6,7 @@ external URL, no script). Everything is first written into a temporary folder in
 folder and moved into place at the end, so a failure leaves no partial report. Building twice
 from the same folder gives the same bytes except the one line that says when it was generated.
 
-Run it from a shell with ``python -m gridnav.report RUN_DIR``.
+Run it from a shell with ``python -m gridnav.analysis.report RUN_DIR``.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from gridnav import __version__
-from gridnav.stats import (
+from gridnav.analysis.stats import (
     COMPARISON_COLUMNS,
     CONFIDENCE,
     DEFAULT_RESAMPLES,
@@ -236,7 +236,7 @@ def _episodes(run: Run) -> int:
 
 
 def _path_stats(run: Run, method: str):
-    from gridnav.plots import most_common_path
+    from gridnav.analysis.plots import most_common_path
 
     path, count = most_common_path(run.paths[method])
     reached = tuple(path[-1]) == tuple(run.grid_map.goal)
@@ -372,7 +372,7 @@ def _seeds_text(seeds) -> str:
 def _reward_blocks(run: Run) -> list[tuple]:
     """The reward in full (formula, potential, information used, values), stated first: what a
     learner was told shapes every number below."""
-    from gridnav.config import oracles_of
+    from gridnav.world.env import oracles_of
 
     world = run.world
     text = world.describe(run.grid_map.connectivity)
@@ -400,7 +400,7 @@ def _reward_blocks(run: Run) -> list[tuple]:
 
 
 def _document(run: Run, summary, comparisons, stamp: str) -> list[tuple]:
-    from gridnav.plots import FIGURES
+    from gridnav.analysis.plots import FIGURES
 
     facts = _Facts(run, summary, comparisons)
     caps = captions(run, facts)
@@ -724,7 +724,7 @@ def build_report(run_dir, *, now: datetime | None = None) -> Path:
     file, and leaves the folder as it was. ``now`` fixes the timestamp line (the only line that
     differs between two builds of the same folder).
     """
-    from gridnav.plots import render_all
+    from gridnav.analysis.plots import render_all
 
     run = load_run(run_dir)
     stamp_time = (now or datetime.now(UTC)).isoformat(timespec="seconds")
@@ -797,10 +797,10 @@ def format_summary_table(source, metrics=HEADLINE_METRICS) -> str:
 
 
 def main(argv=None) -> int:
-    """``python -m gridnav.report RUN_DIR``: build the report and print the summary table."""
+    """``python -m gridnav.analysis.report RUN_DIR``: build the report, print the summary."""
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 1 or argv[0] in ("-h", "--help"):
-        print("usage: python -m gridnav.report RUN_DIR", file=sys.stderr)
+        print("usage: python -m gridnav.analysis.report RUN_DIR", file=sys.stderr)
         return 2
     try:
         path = build_report(argv[0])
@@ -855,7 +855,7 @@ def write_scenario_report(out_dir, headline: dict) -> Path:
     import base64
     import html as _html
 
-    from gridnav import storage
+    from gridnav import runfolder
 
     out = Path(out_dir)
     name = headline.get("scenario", "scenario")
@@ -872,7 +872,7 @@ def write_scenario_report(out_dir, headline: dict) -> Path:
     md += [f"| {k} | {v} |" for k, v in rows]
     if figure:
         md += ["", f"![{name}]({figure})"]
-    storage.write_text(out / "report.md", "\n".join(md) + "\n")
+    runfolder.write_text(out / "report.md", "\n".join(md) + "\n")
     body = "".join(
         f"<tr><td>{_html.escape(k)}</td><td>{_html.escape(v)}</td></tr>" for k, v in rows
     )
@@ -889,4 +889,4 @@ def write_scenario_report(out_dir, headline: dict) -> Path:
         "<p>Mean [95 % bootstrap CI over experiments] unless a single value is shown.</p>"
         f"<table>{body}</table>{img}</body></html>\n"
     )
-    return storage.write_text(out / "report.html", page)
+    return runfolder.write_text(out / "report.html", page)

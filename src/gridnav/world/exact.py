@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gridnav.maps import GridMap
+from gridnav.world.maps import GridMap
 
 TOLERANCE = 1e-9
 """A shortest-path move must beat every other move by more than this (in return units)."""
@@ -64,7 +64,7 @@ def _step_all(env):
     import jax
     import jax.numpy as jnp
 
-    from gridnav.env import EnvState
+    from gridnav.world.env import EnvState
 
     ys, xs = np.mgrid[0 : env.height, 0 : env.width]
     cells = jnp.asarray(np.stack([xs.ravel(), ys.ravel()], axis=1), jnp.int32)
@@ -85,7 +85,7 @@ def _step_all(env):
 def tables(grid_map: GridMap, world=None, discount: float | None = None) -> Tables:
     """The tabular MDP of ``grid_map`` under ``world`` (a ``WorldConfig``; default world), with
     the shaping's gamma resolved against the learner's ``discount`` as a study does."""
-    from gridnav.env import GridNavEnv
+    from gridnav.world.env import GridNavEnv
 
     env = GridNavEnv.for_map(grid_map)
     params = env.make_params(grid_map, world, discount=discount)
@@ -118,7 +118,7 @@ def check_world(grid_map: GridMap, world=None, gamma: float = 0.95) -> WorldChec
     (never a collision, never a detour), and that the time limit leaves room for the path.
 
     The shaping uses ``world.gamma``, or ``gamma`` itself when that is None (as in a study)."""
-    from gridnav.env import WorldConfig
+    from gridnav.world.env import WorldConfig
 
     world = world or WorldConfig()
     max_steps = world.max_steps or 2 * grid_map.width * grid_map.height
@@ -135,8 +135,8 @@ def check_world(grid_map: GridMap, world=None, gamma: float = 0.95) -> WorldChec
 
 def judge(grid_map: GridMap, t: Tables, gamma: float) -> WorldCheck:
     """The verdict on the MDP ``t`` of ``grid_map`` at discount ``gamma`` (see check_world)."""
-    from gridnav.actions import Action
-    from gridnav.planners import distance_field
+    from gridnav.world.actions import Action
+    from gridnav.world.planners import distance_field
 
     h, w = grid_map.height, grid_map.width
     dist = np.asarray(distance_field(grid_map.obstacles, grid_map.goal, grid_map.connectivity))
@@ -176,6 +176,6 @@ def require_safe_world(grid_map: GridMap, world, gammas: dict) -> None:
         if not result.ok:
             raise ValueError(
                 f"world: refused for {name} (gamma {gamma}) on this map: {result.problem}; "
-                "the exact check (gridnav.exact) requires that only shortest-path moves are "
+                "the exact check (gridnav.world.exact) requires that only shortest-path moves are "
                 "optimal: lower the shaping or its gamma mismatch, or raise the collision penalty"
             )

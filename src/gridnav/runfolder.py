@@ -38,6 +38,21 @@ EVALUATION_COLUMNS = (
 )
 """Columns of ``evaluation.parquet``: one row per method x experiment."""
 
+CELL_COLUMNS = (
+    "algorithm",
+    "n",
+    "greedy_optimal",
+    "success",
+    "train_collisions",
+    "train_collisions_lo",
+    "train_collisions_hi",
+    "length_ratio",
+)
+"""Columns of ``sweep_cells.csv`` after the swept fields: per cell and method, the experiments,
+how many greedy paths were optimal (success at length ratio 1), the success rate, the mean
+training collisions with its 95 % bootstrap interval, and the mean length ratio of successful
+paths."""
+
 
 def _fsync_dir(folder: Path) -> None:
     fd = os.open(folder, os.O_RDONLY)

@@ -1,5 +1,5 @@
 """Map files: the ASCII format (read and write), ROS ``map_server`` maps (YAML + PGM), and
-:func:`load_map`, which turns a command-line map spec into a :class:`~gridnav.maps.GridMap`.
+:func:`load_map`, which turns a command-line map spec into a :class:`~gridnav.world.maps.GridMap`.
 
 ASCII: one text line per row, ``#`` obstacle, ``.`` free, ``S`` start, ``G`` goal; the top text
 line is the highest y (as the map is drawn), so line ``i`` of ``H`` holds ``y = H - 1 - i``.
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gridnav.maps import MAX_SIZE, MIN_SIZE, GridMap, generate_map, paper_map
+from gridnav.world.maps import MAX_SIZE, MIN_SIZE, GridMap, generate_map, paper_map
 
 ASCII_CHARS = "#.SG"
 
@@ -450,8 +450,8 @@ _SPEC_FORMS = "'paper', 'random:SEED', 'random:SEED:WxH', a bundled map name, a 
 
 
 def bundled_maps() -> tuple[str, ...]:
-    """Names of the example maps shipped in ``gridnav/maps_data`` (ASCII), for :func:`load_map`."""
-    folder = resources.files("gridnav") / "maps_data"
+    """Names of the example maps in ``gridnav/world/maps_data`` (ASCII), for :func:`load_map`."""
+    folder = resources.files("gridnav.world") / "maps_data"
     if not folder.is_dir():
         return ()
     return tuple(sorted(p.name[:-4] for p in folder.iterdir() if p.name.endswith(".txt")))
@@ -460,8 +460,9 @@ def bundled_maps() -> tuple[str, ...]:
 def load_map(spec, connectivity: int = 4) -> GridMap:
     """The map a spec names (the ``--map`` of the CLI):
 
-    - ``"paper"``: :func:`~gridnav.maps.paper_map`;
-    - ``"random:SEED"`` / ``"random:SEED:WxH"``: :func:`~gridnav.maps.generate_map` of that seed,
+    - ``"paper"``: :func:`~gridnav.world.maps.paper_map`;
+    - ``"random:SEED"`` / ``"random:SEED:WxH"``: :func:`~gridnav.world.maps.generate_map` of that
+      seed,
       10x10 or W wide and H high;
     - a bundled example's name (:func:`bundled_maps`);
     - a path to an ASCII ``.txt`` file (:func:`read_ascii`) or a ROS ``.yaml``
@@ -497,7 +498,7 @@ def load_map(spec, connectivity: int = 4) -> GridMap:
             raise ValueError(f"map {spec!r}: {err}") from None
     names = bundled_maps()
     if spec in names:
-        text = (resources.files("gridnav") / "maps_data" / f"{spec}.txt").read_text("utf-8")
+        text = (resources.files("gridnav.world") / "maps_data" / f"{spec}.txt").read_text("utf-8")
         return parse_ascii(text, connectivity, name=spec)
     path = Path(spec)
     suffix = path.suffix.lower()

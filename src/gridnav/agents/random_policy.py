@@ -7,8 +7,8 @@ from typing import NamedTuple
 
 import jax
 
-from gridnav.env import GridNavEnv, auto_reset
-from gridnav.episodes import EpisodeLog, empty_log, record_step
+from gridnav.agents.episodes import EpisodeLog, empty_log, record_step
+from gridnav.world.env import GridNavEnv, auto_reset
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,11 @@ class RandomPolicy:
     def policy_params(self, state):
         """Nothing to save."""
         return {}
+
+    def with_policy(self, state, policy):
+        """The random policy has nothing to load: ``state`` unchanged."""
+        del policy
+        return state
 
     def iterate(self, state: RandomState, env_params) -> RandomState:
         """``steps_per_iteration`` uniformly random steps."""
