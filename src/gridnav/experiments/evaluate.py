@@ -85,18 +85,11 @@ def evaluate_run(run_dir, map_spec: str | None = None, episodes: int = 1, seed: 
         like = jax.vmap(learner.init, in_axes=(0, None, None))(keys, env_params, 1)
         policy = load_policy(run_dir / "policies" / f"{name}.npz", learner.policy_params(like))
         state = learner.with_policy(like, policy)
-        max_steps = int(env_params.max_steps)
-        rollout = jax.jit(
-            jax.vmap(
-                lambda s, k, lr=learner, t=max_steps: runner.greedy_rollout(lr, s, env_params, k, t)
-            )
-        )
         paths[name] = []
         for e in range(episodes):
             ekeys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys, seed * 100_003 + e)
-            pos, collided, reached = (np.asarray(a) for a in rollout(state, ekeys))
-            ps = [runner.trim_path(pos[i], reached[i]) for i in range(n)]
-            hits = [int(collided[i, : len(ps[i]) - 1].sum()) for i in range(n)]
+            greedy = runner.evaluate_greedy(learner, state, env_params, ekeys)
+            ps, hits = greedy.paths, greedy.collisions.tolist()
             for row in evaluation_rows(name, ps, grid_map, hits, [0] * n, [-1] * n):
                 row["episode"] = e
                 rows.append(row)

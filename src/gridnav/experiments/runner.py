@@ -9,6 +9,7 @@ After training it rolls out each greedy policy once.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +49,7 @@ class TrainResult:
     run_s: float = 0.0
     iterations: int = 0
     flops_per_experiment: float = 0.0
+    state: object = None  # the final batched learner state (device arrays)
     extra: dict = field(default_factory=dict)
 
 
@@ -96,20 +98,36 @@ def greedy_rollout(learner, state, env_params, key, max_steps: int):
     return pos, collided, reached
 
 
-def train(
+def init_states(learner, env_params, experiments: int, episodes: int, seed: int = 0):
+    """Batched fresh states of ``experiments`` experiments; experiment i from
+    ``fold_in(key(seed), i)``, so it is the same whatever the batch size."""
+    init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, None)), static_argnums=2)
+    return init(experiment_keys(seed, experiments), env_params, episodes)
+
+
+@dataclass
+class Advanced:
+    """What :func:`advance` did: the final batched state and the work it took."""
+
+    state: object
+    iterations: int
+    compile_s: float
+    run_s: float
+
+
+def advance(
     learner,
+    state,
     env_params,
-    experiments: int,
-    episodes: int,
-    seed: int = 0,
     chunk_steps: int = 2000,
     progress=None,
     max_iterations: int | None = None,
     checkpoint=None,
     checkpoint_every_s: float = 15.0,
     stop=None,
-):
-    """Run ``experiments`` independent experiments of ``episodes`` episodes each.
+) -> Advanced:
+    """Advance every experiment of the batched ``state`` until its episode log is full: the one
+    chunk loop of gridnav (studies and scenarios alike).
 
     ``progress(done_episodes, total_episodes, collisions_so_far)`` is called after every chunk.
     ``max_iterations`` bounds the loop (a safety net: every learner here always ends episodes
@@ -119,15 +137,12 @@ def train(
     (at most every ``checkpoint_every_s`` seconds; 0 = every chunk) and a run finding one
     resumes from it. Results do not depend on where a run was interrupted: every chunk is the
     same deterministic program. ``stop`` (a ``threading.Event``) ends the run at the next chunk
-    boundary with a checkpoint saved, raising :class:`Interrupted`.
+    boundary with a checkpoint saved, raising :class:`Interrupted`. ``state`` is consumed (its
+    buffers are donated): pass a copy to keep it.
     """
-    keys = experiment_keys(seed, experiments)
     chunk = max(1, chunk_steps // learner.steps_per_iteration)
     t0 = time.perf_counter()
-    init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, None)), static_argnums=2)
-    state = init(keys, env_params, episodes)
-    advance = make_chunk(learner, chunk)
-    compiled = advance.lower(state, env_params).compile()
+    compiled = make_chunk(learner, chunk).lower(state, env_params).compile()
     compile_s = time.perf_counter() - t0
 
     t1 = time.perf_counter()
@@ -138,12 +153,12 @@ def train(
 
         state, iterations = load_state(checkpoint, state, meta)
     last_save = time.perf_counter()
-    total = experiments * episodes
+    total = int(np.prod(state.log.count.shape)) * state.log.num_episodes
     while np.asarray(active(state.log)).any():
         ran, state = compiled(state, env_params)
         iterations += int(ran)
-        log = state.log
         if progress is not None:
+            log = state.log
             progress(int(np.asarray(log.count).sum()), total, int(np.asarray(log.collisions).sum()))
         stopping = stop is not None and stop.is_set()
         due = time.perf_counter() - last_save >= checkpoint_every_s
@@ -160,17 +175,97 @@ def train(
                 f"{iterations} iterations"
             )
     jax.block_until_ready(state)
-    run_s = time.perf_counter() - t1
+    return Advanced(state, iterations, compile_s, time.perf_counter() - t1)
 
-    max_steps = int(env_params.max_steps)
-    eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, 1_000_003))(keys)
-    rollout = jax.jit(jax.vmap(lambda s, k: greedy_rollout(learner, s, env_params, k, max_steps)))
-    pos, collided, reached = (np.asarray(a) for a in rollout(state, eval_keys))
-    paths = [trim_path(pos[i], reached[i]) for i in range(experiments)]
-    eval_collisions = np.array(
-        [collided[i, : len(paths[i]) - 1].sum() for i in range(experiments)], np.int32
+
+@dataclass
+class Greedy:
+    """Greedy rollouts of a batch of experiments (host NumPy, axis 0 = experiment)."""
+
+    positions: np.ndarray  # i32[N, T+1, 2], the start first; the goal repeats once reached
+    collided: np.ndarray  # bool[N, T], blocked moves before the goal
+    reached: np.ndarray  # bool[N, T], the goal reached at or before step t
+
+    @property
+    def success(self) -> np.ndarray:
+        """bool[N]: the greedy policy reached the goal within the time limit."""
+        return self.reached.any(axis=1)
+
+    @property
+    def paths(self) -> list:
+        """N lists of (x, y): the cells up to and including the goal (or all of them)."""
+        return [trim_path(p, r) for p, r in zip(self.positions, self.reached, strict=True)]
+
+    @property
+    def collisions(self) -> np.ndarray:
+        """i32[N]: blocked moves on each greedy path."""
+        moves = [len(p) - 1 for p in self.paths]
+        return np.array([c[:m].sum() for c, m in zip(self.collided, moves, strict=True)], np.int32)
+
+
+@functools.lru_cache(maxsize=64)
+def _rollouts(learner, max_steps: int):
+    def one(state, env_params, key):
+        return greedy_rollout(learner, state, env_params, key, max_steps)
+
+    return jax.jit(jax.vmap(one, in_axes=(0, None, 0)))
+
+
+def evaluate_greedy(learner, state, env_params, keys, max_steps: int | None = None) -> Greedy:
+    """The one greedy evaluation: every experiment of the batched ``state`` rolls out its greedy
+    policy once on ``env_params`` (key ``keys[i]`` for experiment i; the time limit
+    ``max_steps``, default the env's). Compiled once per learner and limit."""
+    steps = int(env_params.max_steps) if max_steps is None else int(max_steps)
+    pos, collided, reached = (
+        np.asarray(a) for a in _rollouts(learner, steps)(state, env_params, keys)
     )
-    log = jax.tree.map(np.asarray, state.log)
+    return Greedy(pos, collided, reached)
+
+
+def evaluation_keys(seed: int, experiments: int):
+    """key[N] of the final greedy evaluation, distinct from the training keys."""
+    keys = experiment_keys(seed, experiments)
+    return jax.vmap(lambda k: jax.random.fold_in(k, 1_000_003))(keys)
+
+
+def train(
+    learner,
+    env_params,
+    experiments: int,
+    episodes: int,
+    seed: int = 0,
+    chunk_steps: int = 2000,
+    progress=None,
+    max_iterations: int | None = None,
+    checkpoint=None,
+    checkpoint_every_s: float = 15.0,
+    stop=None,
+    state=None,
+) -> TrainResult:
+    """Train ``experiments`` independent experiments of ``episodes`` episodes each, then
+    evaluate each greedy policy once (:func:`evaluate_greedy`).
+
+    ``state`` (optional) is the initial batched state, e.g. the final state of an earlier
+    phase on another map; by default fresh states from :func:`init_states`. The final state is
+    returned in ``TrainResult.state``. The other arguments are :func:`advance`'s.
+    """
+    t0 = time.perf_counter()
+    if state is None:
+        state = init_states(learner, env_params, experiments, episodes, seed)
+    init_s = time.perf_counter() - t0
+    done = advance(
+        learner,
+        state,
+        env_params,
+        chunk_steps=chunk_steps,
+        progress=progress,
+        max_iterations=max_iterations,
+        checkpoint=checkpoint,
+        checkpoint_every_s=checkpoint_every_s,
+        stop=stop,
+    )
+    greedy = evaluate_greedy(learner, done.state, env_params, evaluation_keys(seed, experiments))
+    log = jax.tree.map(np.asarray, done.state.log)
     return TrainResult(
         algorithm=learner.name,
         returns=log.returns,
@@ -178,14 +273,15 @@ def train(
         collisions=log.collisions,
         success=log.success,
         env_steps=log.steps,
-        paths=paths,
-        eval_collisions=eval_collisions,
-        eval_success=reached.any(axis=1),
-        policy=jax.tree.map(np.asarray, learner.policy_params(state)),
-        compile_s=compile_s,
-        run_s=run_s,
-        iterations=iterations,
-        flops_per_experiment=float(learner.flops_per_iteration()) * iterations,
+        paths=greedy.paths,
+        eval_collisions=greedy.collisions,
+        eval_success=greedy.success,
+        policy=jax.tree.map(np.asarray, learner.policy_params(done.state)),
+        compile_s=init_s + done.compile_s,
+        run_s=done.run_s,
+        iterations=done.iterations,
+        flops_per_experiment=float(learner.flops_per_iteration()) * done.iterations,
+        state=done.state,
     )
 
 

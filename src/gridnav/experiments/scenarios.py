@@ -16,7 +16,6 @@ JAX is imported inside functions only.
 
 from __future__ import annotations
 
-import functools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -191,39 +190,21 @@ class MultiMapEnv:
 
 
 def init_states(learner, env_params, experiments: int, episodes: int, seed: int):
-    """Batched fresh states, experiment i from ``fold_in(key(seed), i)`` as in the runner."""
-    import jax
+    """Batched fresh states, experiment i from ``fold_in(key(seed), i)`` (the runner's)."""
+    from gridnav.experiments.runner import init_states as fresh
 
-    from gridnav.experiments.runner import experiment_keys
-
-    keys = experiment_keys(seed, experiments)
-    init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, None)), static_argnums=2)
-    return init(keys, env_params, episodes)
+    return fresh(learner, env_params, experiments, episodes, seed)
 
 
-@functools.lru_cache(maxsize=16)
-def _advance(learner, chunk: int):
-    """The runner's compiled chunk, one per learner, so phases of the same shape compile once."""
-    from gridnav.experiments.runner import make_chunk
-
-    return make_chunk(learner, chunk)
-
-
-def run_phase(learner, state, env_params, chunk_steps: int = 2000, progress=None):
-    """Advance every experiment until its episode log is full; returns the final state.
+def run_phase(learner, state, env_params, chunk_steps: int = 2000, progress=None, **advance):
+    """Advance every experiment until its episode log is full (the runner's one chunk loop,
+    checkpoints included through ``advance``'s keywords); returns the final state.
 
     ``state`` is consumed (its buffers may be donated): pass a copy to keep it.
     """
-    from gridnav.agents.episodes import active
+    from gridnav.experiments.runner import advance as run
 
-    advance = _advance(learner, max(1, chunk_steps // learner.steps_per_iteration))
-    total = int(np.prod(state.log.count.shape)) * state.log.num_episodes
-    while np.asarray(active(state.log)).any():
-        _, state = advance(state, env_params)
-        if progress is not None:
-            log = state.log
-            progress(int(np.asarray(log.count).sum()), total, int(np.asarray(log.collisions).sum()))
-    return state
+    return run(learner, state, env_params, chunk_steps, progress, **advance).state
 
 
 def next_phase(learner, state, env_params, episodes: int, reset_buffer: bool = False):
@@ -258,28 +239,26 @@ def next_phase(learner, state, env_params, episodes: int, reset_buffer: bool = F
 def greedy_on_maps(learner, state, maps, env, max_steps: int | None = None) -> dict:
     """Greedy rollouts of every experiment on every map: success, moves and SPL, f[N, K].
 
-    ``learner`` must act on ``env`` (a single-map ``GridNavEnv``); only its policy is used.
+    ``learner`` must act on ``env`` (a single-map ``GridNavEnv``); only its policy is used, by
+    the runner's one greedy evaluation (compiled once for all maps).
     """
     import jax
 
-    from gridnav.experiments.runner import greedy_rollout
+    from gridnav.experiments.runner import evaluate_greedy
 
-    params = stacked_params(env, maps)
     steps = int(max_steps or 2 * env.width * env.height)
-    key = jax.random.key(0)
-
-    def one(s, p):
-        return greedy_rollout(learner, s, p, key, steps)
-
-    per_map = jax.vmap(one, in_axes=(None, 0))
-    pos, _, reached = jax.jit(jax.vmap(per_map, in_axes=(0, None)))(state, params)
-    pos, reached = np.asarray(pos), np.asarray(reached)
-    success = reached.any(axis=-1)
-    # Moves up to and including the step that reached the goal (stationary steps not counted).
-    first = np.where(success, reached.argmax(axis=-1), steps - 1)
-    moved = np.any(np.diff(pos, axis=-2) != 0, axis=-1)
-    upto = np.arange(steps) <= first[..., None]
-    moves = (moved & upto).sum(axis=-1)
+    n = int(np.prod(state.log.count.shape))
+    keys = jax.random.split(jax.random.key(0), n)
+    success, moves = [], []
+    for m in maps:
+        g = evaluate_greedy(learner, state, env.make_params(m), keys, steps)
+        # Moves up to and including the step that reached the goal (blocked steps not counted).
+        first = np.where(g.success, g.reached.argmax(axis=-1), steps - 1)
+        moved = np.any(np.diff(g.positions, axis=-2) != 0, axis=-1)
+        success.append(g.success)
+        moves.append((moved & (np.arange(steps) <= first[:, None])).sum(axis=-1))
+    success = np.stack(success, axis=1)
+    moves = np.stack(moves, axis=1)
     optimal = np.array([m.optimal_length for m in maps], np.float64)
     spl = np.where(success, optimal / np.maximum(moves, optimal), 0.0)
     return {"success": success, "moves": moves, "spl": spl}
