@@ -18,7 +18,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from gridnav.analysis.metrics import path_metrics
-from gridnav.runfolder import EPISODE_COLUMNS, EVALUATION_COLUMNS
+from gridnav.runfolder import (
+    EPISODE_COLUMNS,
+    EPISODE_SCHEMA,
+    EVALUATION_COLUMNS,
+    EVALUATION_SCHEMA,
+    arrow_schema,
+)
 from gridnav.world.mapfiles import format_ascii, parse_ascii
 from gridnav.world.maps import neighbours, paper_map
 
@@ -130,7 +136,7 @@ def write_fake_run(
         row.update(
             algorithm=algo,
             experiment=exp,
-            collisions=0 if shape["success"] else int(rng.integers(0, 5)),
+            eval_collisions=0 if shape["success"] else int(rng.integers(0, 5)),
             train_collisions=train_collisions,
             first_success_episode=first_success,
         )
@@ -167,34 +173,8 @@ def write_fake_run(
         paths[algo] = [[list(c) for c in path]]
         add_eval(algo, 0, path, 0, -1)
 
-    ep_schema = pa.schema(
-        [
-            ("algorithm", pa.string()),
-            ("experiment", pa.int32()),
-            ("episode", pa.int32()),
-            ("return", pa.float32()),
-            ("length", pa.int32()),
-            ("collisions", pa.int32()),
-            ("success", pa.bool_()),
-        ]
-    )
-    ev_schema = pa.schema(
-        [
-            ("algorithm", pa.string()),
-            ("experiment", pa.int32()),
-            ("success", pa.bool_()),
-            ("path_length", pa.int32()),
-            ("optimal_length", pa.int32()),
-            ("length_ratio", pa.float64()),
-            ("spl", pa.float64()),
-            ("turns", pa.int32()),
-            ("reversals", pa.int32()),
-            ("heading_change", pa.float64()),
-            ("collisions", pa.int32()),
-            ("train_collisions", pa.int64()),
-            ("first_success_episode", pa.int32()),
-        ]
-    )
+    ep_schema = arrow_schema(EPISODE_SCHEMA)  # the writer's schema, not a copy
+    ev_schema = arrow_schema(EVALUATION_SCHEMA)
     ep_rows = {k: [v.item() if hasattr(v, "item") else v for v in vs] for k, vs in ep_rows.items()}
     pq.write_table(pa.table(ep_rows, schema=ep_schema), run_dir / "episodes.parquet")
     pq.write_table(pa.table(ev_rows, schema=ev_schema), run_dir / "evaluation.parquet")

@@ -9,34 +9,128 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
-EPISODE_COLUMNS = (
-    "algorithm",
-    "experiment",
-    "episode",
-    "return",
-    "length",
-    "collisions",
-    "success",
+# The one schema of a run folder. Every table is (name, Arrow type); the writer (study), the
+# reader (analysis.stats), the sweep's merge and the tests' fake run all derive from these.
+RUN_FILES = (
+    "config.json",
+    "map.txt",
+    "episodes.parquet",
+    "evaluation.parquet",
+    "paths.json",
+    "manifest.json",
 )
-"""Columns of ``episodes.parquet``: one row per algorithm x experiment x episode."""
-EVALUATION_COLUMNS = (
-    "algorithm",
-    "experiment",
-    "success",
-    "path_length",
-    "optimal_length",
-    "length_ratio",
-    "spl",
-    "turns",
-    "reversals",
-    "heading_change",
-    "collisions",
-    "train_collisions",
-    "first_success_episode",
+"""The files every finished run folder holds (plus ``policies/<learner>.npz``)."""
+
+EPISODE_SCHEMA = (
+    ("algorithm", "string"),
+    ("experiment", "int32"),
+    ("episode", "int32"),
+    ("return", "float32"),
+    ("length", "int32"),
+    ("collisions", "int32"),
+    ("success", "bool"),
 )
-"""Columns of ``evaluation.parquet``: one row per method x experiment."""
+"""``episodes.parquet``: one row per algorithm x experiment x training episode; ``collisions``
+are that episode's blocked moves."""
+EVALUATION_SCHEMA = (
+    ("algorithm", "string"),
+    ("experiment", "int32"),
+    ("success", "bool"),
+    ("path_length", "int32"),
+    ("optimal_length", "int32"),
+    ("length_ratio", "float64"),
+    ("spl", "float64"),
+    ("turns", "int32"),
+    ("reversals", "int32"),
+    ("heading_change", "float64"),
+    ("eval_collisions", "int32"),
+    ("train_collisions", "int64"),
+    ("first_success_episode", "int32"),
+)
+"""``evaluation.parquet``: one row per method x experiment: the final greedy path's metrics,
+its blocked moves (``eval_collisions``) and the experiment's training collisions."""
+EPISODE_COLUMNS = tuple(name for name, _ in EPISODE_SCHEMA)
+EVALUATION_COLUMNS = tuple(name for name, _ in EVALUATION_SCHEMA)
+
+
+def arrow_schema(spec):
+    """The ``pyarrow.Schema`` of a ``(name, type)`` spec such as ``EVALUATION_SCHEMA``."""
+    import pyarrow as pa
+
+    types = {"string": pa.string(), "bool": pa.bool_()}
+    return pa.schema([(name, types.get(t) or getattr(pa, t)()) for name, t in spec])
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One summary metric: what it measures, how it is named and which direction is better."""
+
+    name: str
+    """Key in ``summary.csv`` (its ``metric`` column) and, for path metrics, the column of
+    ``evaluation.parquet`` it summarises."""
+    label: str
+    """Axis or table label, with units."""
+    short: str
+    """Column name in the compact tables."""
+    phrase: str
+    """What the best method did, for the generated reading ("collided least in training")."""
+    unit: str
+    """What follows the numbers in a sentence."""
+    better: str
+    """"lower" or "higher": the direction in which a method is better."""
+    training: bool
+    """True if it describes training (learners only); False for the final greedy path."""
+    success_only: bool
+    """True if only experiments whose greedy path reached the goal count."""
+    doc: str
+    """One line saying exactly what one value (one experiment) is."""
+
+
+# name, label, short, phrase, unit, better, training, success_only, doc
+# fmt: off
+_METRIC_TABLE = (
+    ("train_collisions", "training collisions per experiment", "train collisions",
+     "collided least in training", "collisions per experiment", "lower", True, False,
+     "collisions summed over the experiment's training episodes"),
+    ("mean_return", "mean return per episode", "mean return",
+     "earned the highest mean return", "per episode", "higher", True, False,
+     "return averaged over the experiment's training episodes"),
+    ("first_success_episode", "first successful episode (0-based)", "first success ep.",
+     "first reached the goal earliest", "(first successful episode)", "lower", True, False,
+     "first training episode that reached the goal; experiments that never did are left out"),
+    ("success", "greedy success rate", "success",
+     "succeeded most often", "of greedy paths reached the goal", "higher", False, False,
+     "1 if the final greedy path reached the goal, else 0"),
+    ("spl", "SPL", "SPL", "scored the highest SPL", "SPL", "higher", False, False,
+     "success x optimal length / max(path length, optimal length); 0 on failure"),
+    ("length_ratio", "path length / optimal length", "length ratio",
+     "took the shortest successful paths", "× the shortest length", "lower", False, True,
+     "greedy path length over the shortest path length (successful paths)"),
+    ("path_length", "path length (moves)", "path length",
+     "took the shortest successful paths", "moves", "lower", False, True,
+     "moves on the greedy path (successful paths)"),
+    ("turns", "turns per path", "turns",
+     "made the fewest turns", "turns per successful path", "lower", False, True,
+     "heading changes on the greedy path (successful paths)"),
+    ("reversals", "reversals per path", "reversals",
+     "reversed least", "reversals per successful path", "lower", False, True,
+     "180-degree heading changes on the greedy path (successful paths)"),
+    ("heading_change", "total heading change (rad)", "heading change (rad)",
+     "turned least", "rad of heading change per successful path", "lower", False, True,
+     "sum of absolute heading changes, a reversal counting pi (successful paths)"),
+    ("eval_collisions", "collisions on the greedy path", "greedy collisions",
+     "collided least on its greedy path", "collisions", "lower", False, False,
+     "blocked moves during the final greedy evaluation"),
+)
+# fmt: on
+METRICS = tuple(Metric(*row) for row in _METRIC_TABLE)
+"""The metric registry: every metric of ``summary.csv``, in table order."""
+METRIC_BY_NAME = {m.name: m for m in METRICS}
+EVALUATION_METRICS = tuple(m.name for m in METRICS if m.name in EVALUATION_COLUMNS)
+"""The metrics that are columns of ``evaluation.parquet`` (what a sweep can summarise)."""
 
 CELL_COLUMNS = (
     "algorithm",
@@ -90,12 +184,21 @@ def write_text(path: Path, text: str) -> Path:
     return atomic_write(path, lambda f: f.write(text.encode()))
 
 
-def write_parquet(path: Path, columns: dict) -> Path:
-    """A parquet table from ``{name: array}``, without timestamps (byte-stable)."""
+def write_parquet(path: Path, columns: dict, spec=None) -> Path:
+    """A parquet table from ``{name: array}``, without timestamps (byte-stable); with a schema
+    ``spec`` (e.g. ``EVALUATION_SCHEMA``) the columns are exactly those, in that order and type."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.table(columns)
+    if spec is None:
+        table = pa.table(columns)
+    else:
+        names = [name for name, _ in spec]
+        if set(columns) != set(names):
+            raise ValueError(
+                f"{Path(path).name}: got columns {sorted(columns)}, allowed exactly {names}"
+            )
+        table = pa.table({n: columns[n] for n in names}, schema=arrow_schema(spec))
 
     def write(f):
         pq.write_table(table, f, compression="zstd")

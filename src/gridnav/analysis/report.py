@@ -31,6 +31,7 @@ from gridnav.analysis.stats import (
     CONFIDENCE,
     DEFAULT_RESAMPLES,
     METRIC_BY_NAME,
+    METRICS,
     SUMMARY_COLUMNS,
     Run,
     compare_learners,
@@ -52,35 +53,10 @@ HEADLINE_METRICS = (
 )
 """The metrics of the compact tables (terminal and the report's first table)."""
 
-SHORT_LABELS = {
-    "train_collisions": "train collisions",
-    "mean_return": "mean return",
-    "first_success_episode": "first success ep.",
-    "success": "success",
-    "spl": "SPL",
-    "length_ratio": "length ratio",
-    "path_length": "path length",
-    "turns": "turns",
-    "reversals": "reversals",
-    "heading_change": "heading change (rad)",
-    "eval_collisions": "greedy collisions",
-}
-"""Column names of the compact tables."""
-
-# metric -> (verb phrase for the best method, unit after the numbers)
-_PHRASES = {
-    "train_collisions": ("collided least in training", "collisions per experiment"),
-    "mean_return": ("earned the highest mean return", "per episode"),
-    "first_success_episode": ("first reached the goal earliest", "(first successful episode)"),
-    "success": ("succeeded most often", "of greedy paths reached the goal"),
-    "spl": ("scored the highest SPL", "SPL"),
-    "length_ratio": ("took the shortest successful paths", "× the shortest length"),
-    "path_length": ("took the shortest successful paths", "moves"),
-    "turns": ("made the fewest turns", "turns per successful path"),
-    "reversals": ("reversed least", "reversals per successful path"),
-    "heading_change": ("turned least", "rad of heading change per successful path"),
-    "eval_collisions": ("collided least on its greedy path", "collisions"),
-}
+SHORT_LABELS = {m.name: m.short for m in METRICS}
+"""Column names of the compact tables (from the metric registry, ``gridnav.runfolder``)."""
+_PHRASES = {m.name: (m.phrase, m.unit) for m in METRICS}
+"""metric -> (verb phrase for the best method, unit after the numbers)."""
 
 # ---------------------------------------------------------------------------------------------
 # Number formatting

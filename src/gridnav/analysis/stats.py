@@ -50,54 +50,8 @@ def order_methods(methods) -> list[str]:
     return known + sorted(m for m in set(methods) if m not in known)
 
 
-@dataclass(frozen=True)
-class Metric:
-    """What one summary metric measures and which direction is better."""
-
-    name: str
-    """Column name in ``summary.csv`` (``metric``)."""
-    label: str
-    """Axis or table label, with units."""
-    better: str
-    """"lower" or "higher": the direction in which the method is better."""
-    training: bool
-    """True if it describes training (learners only); False for the final greedy path."""
-    success_only: bool
-    """True if only experiments whose greedy path reached the goal count."""
-    doc: str
-    """One line saying exactly what one value (one experiment) is."""
-
-
-# name, label (with units), better, training, success_only, doc
-# fmt: off
-_METRIC_TABLE = (
-    ("train_collisions", "training collisions per experiment", "lower", True, False,
-     "collisions summed over the experiment's training episodes"),
-    ("mean_return", "mean return per episode", "higher", True, False,
-     "return averaged over the experiment's training episodes"),
-    ("first_success_episode", "first successful episode (0-based)", "lower", True, False,
-     "first training episode that reached the goal; experiments that never did are left out"),
-    ("success", "greedy success rate", "higher", False, False,
-     "1 if the final greedy path reached the goal, else 0"),
-    ("spl", "SPL", "higher", False, False,
-     "success x optimal length / max(path length, optimal length); 0 on failure"),
-    ("length_ratio", "path length / optimal length", "lower", False, True,
-     "greedy path length over the shortest path length (successful paths)"),
-    ("path_length", "path length (moves)", "lower", False, True,
-     "moves on the greedy path (successful paths)"),
-    ("turns", "turns per path", "lower", False, True,
-     "heading changes on the greedy path (successful paths)"),
-    ("reversals", "reversals per path", "lower", False, True,
-     "180-degree heading changes on the greedy path (successful paths)"),
-    ("heading_change", "total heading change (rad)", "lower", False, True,
-     "sum of absolute heading changes, a reversal counting pi (successful paths)"),
-    ("eval_collisions", "collisions on the greedy path", "lower", False, False,
-     "collisions during the final greedy evaluation"),
-)
-# fmt: on
-METRICS = tuple(Metric(*row) for row in _METRIC_TABLE)
-"""The metrics of ``summary.csv``, in table order."""
-METRIC_BY_NAME = {m.name: m for m in METRICS}
+# The metric registry is the run folder's: one definition, in gridnav.runfolder.
+from gridnav.runfolder import METRIC_BY_NAME, METRICS, Metric  # noqa: E402, F401
 
 SUMMARY_COLUMNS = (
     "method",
@@ -285,16 +239,8 @@ def normal_band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 # Reading a run folder
 # ---------------------------------------------------------------------------------------------
 
-RUN_FILES = (
-    "config.json",
-    "map.txt",
-    "episodes.parquet",
-    "evaluation.parquet",
-    "paths.json",
-    "manifest.json",
-)
 # The run-folder schema is the writer's: one definition, in gridnav.runfolder.
-from gridnav.runfolder import EPISODE_COLUMNS, EVALUATION_COLUMNS  # noqa: E402
+from gridnav.runfolder import EPISODE_COLUMNS, EVALUATION_COLUMNS, RUN_FILES  # noqa: E402, F401
 
 
 def _one_line(err: BaseException) -> str:
@@ -470,8 +416,7 @@ def metric_values(run: Run, method: str, metric: str) -> np.ndarray:
         return np.zeros(0)
     if metric == "mean_return":
         return np.nanmean(run.episode_matrix(method, "return"), axis=1)
-    column = {"eval_collisions": "collisions"}.get(metric, metric)
-    values = run.eval_column(method, column).astype(np.float64)
+    values = run.eval_column(method, metric).astype(np.float64)
     if metric == "first_success_episode":
         values = values[values >= 0]
     if m.success_only:

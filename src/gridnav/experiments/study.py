@@ -26,14 +26,7 @@ from gridnav import __version__, runfolder
 from gridnav.experiments.config import MAX_STATE_BYTES, StudyConfig
 
 WORKERS = 2  # learners trained at once (the machines here have 2 cores)
-RESULT_FILES = (
-    "config.json",
-    "map.txt",
-    "episodes.parquet",
-    "evaluation.parquet",
-    "paths.json",
-    "manifest.json",
-)
+RESULT_FILES = runfolder.RUN_FILES
 
 
 def resolve_map(config: StudyConfig):
@@ -160,7 +153,7 @@ def evaluation_rows(name, paths, grid_map, eval_collisions, train, first_success
                 "turns": int(pm["turns"]),
                 "reversals": int(pm["reversals"]),
                 "heading_change": float(pm["heading_change"]),
-                "collisions": int(eval_collisions[i]),
+                "eval_collisions": int(eval_collisions[i]),
                 "train_collisions": int(train[i]),
                 "first_success_episode": int(first_success[i]),
             }
@@ -337,11 +330,14 @@ def run_study(
     if config.learners:
         for c in runfolder.EPISODE_COLUMNS[1:]:
             episodes[c] = np.concatenate(episodes[c])
-        runfolder.write_parquet(work / "episodes.parquet", episodes)
+        runfolder.write_parquet(work / "episodes.parquet", episodes, runfolder.EPISODE_SCHEMA)
     else:
-        runfolder.write_parquet(work / "episodes.parquet", _empty_episodes())
+        empty = {c: [] for c in runfolder.EPISODE_COLUMNS}
+        runfolder.write_parquet(work / "episodes.parquet", empty, runfolder.EPISODE_SCHEMA)
     runfolder.write_parquet(
-        work / "evaluation.parquet", {k: [r[k] for r in evaluation] for k in evaluation[0]}
+        work / "evaluation.parquet",
+        {k: [r[k] for r in evaluation] for k in runfolder.EVALUATION_COLUMNS},
+        runfolder.EVALUATION_SCHEMA,
     )
     runfolder.write_json(work / "paths.json", paths)
     (work / "policies").mkdir()
@@ -374,18 +370,6 @@ def run_study(
     shutil.rmtree(work / "checkpoints", ignore_errors=True)
     _move_into_place(work, out)
     return out
-
-
-def _empty_episodes():
-    return {
-        "algorithm": np.array([], str),
-        "experiment": np.array([], np.int32),
-        "episode": np.array([], np.int32),
-        "return": np.array([], np.float32),
-        "length": np.array([], np.int32),
-        "collisions": np.array([], np.int32),
-        "success": np.array([], bool),
-    }
 
 
 def _move_into_place(staging: Path, out: Path) -> None:

@@ -47,18 +47,8 @@ MAX_CELLS = 64
 SWEEP_KEYS = ("base", "axes", "sample", "metric")
 SAMPLE_KEYS = ("low", "high", "n", "log", "seed")
 DEFAULT_METRIC = "train_collisions"
-METRICS = (
-    "success",
-    "path_length",
-    "length_ratio",
-    "spl",
-    "turns",
-    "reversals",
-    "heading_change",
-    "collisions",
-    "train_collisions",
-    "first_success_episode",
-)
+METRICS = runfolder.EVALUATION_METRICS
+"""The metrics a sweep summarises: the metric columns of every cell's ``evaluation.parquet``."""
 CONNECT_TIMEOUT_S = 3.0
 
 
