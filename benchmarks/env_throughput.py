@@ -96,7 +96,7 @@ def measure(
     }
 
 
-def main(argv=None) -> list[dict]:
+def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--envs",
@@ -126,7 +126,12 @@ def main(argv=None) -> list[dict]:
         parser.error("--envs and --steps: allowed integers >= 1")
     if args.repeats < 1:
         parser.error(f"--repeats: got {args.repeats}, allowed an integer >= 1")
+    return args
 
+
+def main(argv=None) -> list[dict]:
+    """Time every ``--envs`` batch size, print a table and return its rows."""
+    args = parse_args(argv)
     grid_map = paper_map(args.connectivity)
     env = GridNavEnv.for_map(grid_map, args.observation)
     params = env.make_params(grid_map, WorldConfig(shaping=args.shaping))

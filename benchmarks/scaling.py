@@ -21,28 +21,14 @@ _HERE = Path(__file__).resolve().parent
 if str(_HERE) not in sys.path:
     sys.path.insert(0, str(_HERE))
 
-from vs_sb3 import (  # noqa: E402
-    load_average,
-    machine_line,
-    md_table,
-    update_section,
-    versions_line,
-    world_line,
-)
+import common  # noqa: E402  (the sibling module the benchmarks share)
 
 ALGOS = ("dqn", "ppo")
 
 
 def time_run(algo: str, grid_map, experiments: int, episodes: int, seed: int = 0) -> dict:
     """Compile and run seconds of one batched gridnav run, with its step counts and success."""
-    from gridnav.agents.registry import learner_classes
-    from gridnav.experiments import runner
-    from gridnav.world.env import GridNavEnv, WorldConfig
-
-    env = GridNavEnv.for_map(grid_map)
-    params = env.make_params(grid_map, WorldConfig())
-    cls, cfg = learner_classes(algo)
-    r = runner.train(cls(env, cfg()), params, experiments, episodes, seed)
+    r = common.train_gridnav(algo, grid_map, experiments, episodes, seed)
     steps = int(r.env_steps.sum())
     return {
         "algo": algo,
@@ -90,46 +76,44 @@ def sweep_maps(sizes, experiments: int, episodes: int, map_seed: int, log) -> li
     return rows
 
 
-def plot(exp_rows: list[dict], map_rows: list[dict], path) -> Path:
-    """Two log-log panels: seconds against experiments, seconds against map cells."""
-    import matplotlib
+COLOURS = {"dqn": "tab:blue", "ppo": "tab:orange"}
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
-    colours = {"dqn": "tab:blue", "ppo": "tab:orange"}
-    for algo in ALGOS:
-        rows = [r for r in exp_rows if r["algo"] == algo]
-        if rows:
-            n = [r["experiments"] for r in rows]
-            ax1.plot(n, [r["run_s"] for r in rows], "o-", color=colours[algo],
-                     label=f"{algo.upper()} run")  # fmt: skip
-            ax1.plot(n, [r["total_s"] for r in rows], "s:", color=colours[algo],
-                     label=f"{algo.upper()} compile + run")  # fmt: skip
-            # The smallest run's time per env step times each row's steps: the cost of running
-            # the experiments one after another.
-            one = rows[0]
-            per_step = one["run_s"] / one["env_steps"]
-            ax1.plot(n, [per_step * r["env_steps"] for r in rows], "--", color=colours[algo],
-                     alpha=0.4, label=f"{algo.upper()} one by one (N = {one['experiments']} "
-                     "time per step)")  # fmt: skip
-            for r in rows:
-                if r["episodes"] != rows[0]["episodes"]:
-                    ax1.annotate(
-                        f"M = {r['episodes']}",
-                        (r["experiments"], r["run_s"]),
-                        textcoords="offset points",
-                        xytext=(-45, 8 if algo == "dqn" else -14),
-                        fontsize=8,
-                    )
-        rows = [r for r in map_rows if r["algo"] == algo]
-        if rows:
-            ax2.plot([r["cells"] for r in rows], [r["run_s"] for r in rows], "o-",
-                     color=colours[algo], label=f"{algo.upper()} run")  # fmt: skip
-            for r in rows:
-                ax2.annotate(r["map"], (r["cells"], r["run_s"]), textcoords="offset points",
-                             xytext=(4, -10), fontsize=8)  # fmt: skip
+def _plot_experiments(ax, rows: list[dict], algo: str) -> None:
+    """One learner's experiments sweep: run and compile + run seconds, and the one-by-one line."""
+    colour = COLOURS[algo]
+    n = [r["experiments"] for r in rows]
+    ax.plot(n, [r["run_s"] for r in rows], "o-", color=colour, label=f"{algo.upper()} run")
+    ax.plot(n, [r["total_s"] for r in rows], "s:", color=colour,
+            label=f"{algo.upper()} compile + run")  # fmt: skip
+    # The smallest run's time per env step times each row's steps: the cost of running
+    # the experiments one after another.
+    one = rows[0]
+    per_step = one["run_s"] / one["env_steps"]
+    ax.plot(n, [per_step * r["env_steps"] for r in rows], "--", color=colour,
+            alpha=0.4, label=f"{algo.upper()} one by one (N = {one['experiments']} "
+            "time per step)")  # fmt: skip
+    for r in rows:
+        if r["episodes"] != rows[0]["episodes"]:
+            ax.annotate(
+                f"M = {r['episodes']}",
+                (r["experiments"], r["run_s"]),
+                textcoords="offset points",
+                xytext=(-45, 8 if algo == "dqn" else -14),
+                fontsize=8,
+            )
+
+
+def _plot_maps(ax, rows: list[dict], algo: str) -> None:
+    """One learner's map sweep: run seconds against cells, each point named by its map."""
+    ax.plot([r["cells"] for r in rows], [r["run_s"] for r in rows], "o-",
+            color=COLOURS[algo], label=f"{algo.upper()} run")  # fmt: skip
+    for r in rows:
+        ax.annotate(r["map"], (r["cells"], r["run_s"]), textcoords="offset points",
+                    xytext=(4, -10), fontsize=8)  # fmt: skip
+
+
+def _label_axes(ax1, ax2, exp_rows: list[dict], map_rows: list[dict]) -> None:
     for ax in (ax1, ax2):
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -144,6 +128,24 @@ def plot(exp_rows: list[dict], map_rows: list[dict], path) -> Path:
         ax2.set_title(f"map size ({r0['experiments']} experiments x {r0['episodes']} episodes)")
     ax2.set_xlabel("map cells (width x height)")
     ax2.set_ylabel("run time (s), compile excluded")
+
+
+def plot(exp_rows: list[dict], map_rows: list[dict], path) -> Path:
+    """Two log-log panels: seconds against experiments, seconds against map cells."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    for algo in ALGOS:
+        rows = [r for r in exp_rows if r["algo"] == algo]
+        if rows:
+            _plot_experiments(ax1, rows, algo)
+        rows = [r for r in map_rows if r["algo"] == algo]
+        if rows:
+            _plot_maps(ax2, rows, algo)
+    _label_axes(ax1, ax2, exp_rows, map_rows)
     path = Path(path)
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -167,29 +169,26 @@ def _row(r: dict) -> list:
     ]
 
 
-def build_report(rows: list[dict], args, png: Path, elapsed: float) -> str:
-    headers = [
-        "sweep",
-        "learner",
-        "map",
-        "N",
-        "episodes",
-        "compile s",
-        "run s",
-        "s / experiment (incl. compile)",
-        "env steps (all N)",
-        "env steps / s",
-        "greedy success",
-        "optimal moves",
-    ]
+TABLE_HEADERS = [
+    "sweep",
+    "learner",
+    "map",
+    "N",
+    "episodes",
+    "compile s",
+    "run s",
+    "s / experiment (incl. compile)",
+    "env steps (all N)",
+    "env steps / s",
+    "greedy success",
+    "optimal moves",
+]
+
+
+def experiments_note(args) -> str:
+    """The bullet on the experiments sweep (and its shorter runs from --big-from on)."""
     big = [n for n in args.experiments if n >= args.big_from]
-    notes = [
-        "## Scaling: experiments and map size",
-        "",
-        f"Generated by `python benchmarks/scaling.py` in {elapsed:.0f} s. "
-        f"Machine: {machine_line()} ({args.load_start} at the start; the machine is shared). "
-        f"Versions: {versions_line(('matplotlib',))}.",
-        "",
+    return (
         f"- Experiments sweep: the paper map, N = {', '.join(map(str, args.experiments))}, "
         f"{args.episodes} episodes"
         + (
@@ -199,13 +198,27 @@ def build_report(rows: list[dict], args, png: Path, elapsed: float) -> str:
             if big and args.big_episodes != args.episodes
             else ""
         )
-        + ".",
+        + "."
+    )
+
+
+def build_report(rows: list[dict], args, png: Path, elapsed: float) -> str:
+    """The Markdown section of ``--out``: how the sweeps ran, their table and the plot."""
+    machine = common.machine_line()
+    notes = [
+        "## Scaling: experiments and map size",
+        "",
+        f"Generated by `python benchmarks/scaling.py` in {elapsed:.0f} s. "
+        f"Machine: {machine} ({args.load_start} at the start; the machine is shared). "
+        f"Versions: {common.versions_line(('matplotlib',))}.",
+        "",
+        experiments_note(args),
         f"- Map sweep: `generate_map({args.map_seed}, s, s)` for s = "
         f"{', '.join(map(str, args.sizes))} (default density, start lower-left, goal "
         f"upper-right; time limit 2 x cells), {args.map_experiments} experiments x "
         f"{args.map_episodes} episodes (fewer than the protocol's 500: on the larger maps the "
         "early episodes run to the time limit).",
-        f"- Learners: `DQNConfig()` and `PPOConfig()`; world `{world_line()}` (time limit "
+        f"- Learners: `DQNConfig()` and `PPOConfig()`; world `{common.world_line()}` (time limit "
         "scales with the map).",
         "- All N experiments of a row advance together in one compiled program; run s excludes "
         "compilation, env steps / s counts the steps of all N experiments.",
@@ -213,7 +226,7 @@ def build_report(rows: list[dict], args, png: Path, elapsed: float) -> str:
         "per env step times each run's env steps, the cost of running the experiments one after "
         "another at that rate.",
         "",
-        md_table(headers, [_row(r) for r in rows]),
+        common.md_table(TABLE_HEADERS, [_row(r) for r in rows]),
         "",
         f"![scaling]({png.as_posix()})",
     ]
@@ -248,7 +261,7 @@ def throughput_section(argv: list[str]) -> str:
             "the paper map with every default, random actions drawn inside the compiled loop, "
             "median of 5 timed repeats.",
             "",
-            md_table(headers, table),
+            common.md_table(headers, table),
         ]
     )
 
@@ -267,9 +280,8 @@ def parse_args(argv=None):
     parser.add_argument("--png", default=str(_HERE / "scaling.png"))
     parser.add_argument("--no-throughput", action="store_true", help="skip env_throughput.py")
     args = parser.parse_args(argv)
-    for name in ("episodes", "big_from", "big_episodes", "map_experiments", "map_episodes"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')}: got {getattr(args, name)}, allowed >= 1")
+    positive = ("episodes", "big_from", "big_episodes", "map_experiments", "map_episodes")
+    common.require_positive(parser, args, positive)
     if any(n < 1 for n in args.experiments) or any(s < 2 for s in args.sizes):
         parser.error("--experiments: allowed integers >= 1; --sizes: integers >= 2")
     return args
@@ -277,7 +289,7 @@ def parse_args(argv=None):
 
 def main(argv=None) -> list[dict]:
     args = parse_args(argv)
-    args.load_start = load_average()
+    args.load_start = common.load_average()
     t0 = time.perf_counter()
 
     def log(r):
@@ -301,11 +313,11 @@ def main(argv=None) -> list[dict]:
     elapsed = time.perf_counter() - t0
     report = build_report(exp_rows + map_rows, args, png_ref, elapsed)
     print(report)
-    update_section(out, "scaling", report)
+    common.update_section(out, "scaling", report)
     if not args.no_throughput:
         section = throughput_section([])
         print(section)
-        update_section(out, "env_throughput", section)
+        common.update_section(out, "env_throughput", section)
     print(f"wrote {out} and {png} in {time.perf_counter() - t0:.0f} s")
     return exp_rows + map_rows
 

@@ -10,23 +10,14 @@ and the iterations actually run, and the achieved rate against float32 matmul me
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
+import sys
+from pathlib import Path
 
-import numpy as np
+_HERE = Path(__file__).resolve().parent
+if str(_HERE) not in sys.path:
+    sys.path.insert(0, str(_HERE))
 
-
-def matmul_gflops(n: int, repeats: int = 5) -> float:
-    """Median float32 GFLOP/s of an n x n matmul with NumPy."""
-    a = np.random.default_rng(0).standard_normal((n, n)).astype(np.float32)
-    b = a.T.copy()
-    a @ b
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        a @ b
-        times.append(time.perf_counter() - t)
-    return 2 * n**3 / statistics.median(times) / 1e9
+from common import matmul_gflops, train_gridnav  # noqa: E402  (the benchmarks' shared module)
 
 
 def main():
@@ -37,14 +28,9 @@ def main():
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
-    from gridnav.agents.registry import learner_classes
-    from gridnav.experiments import runner
-    from gridnav.world.env import GridNavEnv, WorldConfig
     from gridnav.world.maps import paper_map
 
     grid_map = paper_map()
-    env = GridNavEnv.for_map(grid_map)
-    params = env.make_params(grid_map, WorldConfig())
     peak = matmul_gflops(1024)
     print(f"float32 matmul, NumPy 1024x1024: {peak:.1f} GFLOP/s")
     print(f"protocol: {args.experiments} experiments x {args.episodes} episodes, paper map\n")
@@ -56,8 +42,7 @@ def main():
     print("-" * len(header))
     total = 0.0
     for name in args.algos.split(","):
-        cls, cfg = learner_classes(name)
-        r = runner.train(cls(env, cfg()), params, args.experiments, args.episodes, args.seed)
+        r = train_gridnav(name, grid_map, args.experiments, args.episodes, args.seed)
         flops = r.flops_per_experiment * args.experiments
         rate = flops / r.run_s / 1e9 if r.run_s else 0.0
         bound = flops / (peak * 1e9)

@@ -14,11 +14,7 @@ quality numbers with 95 % intervals, the translation table and the FLOP limit of
 from __future__ import annotations
 
 import argparse
-import datetime
 import math
-import os
-import platform
-import statistics
 import sys
 import time
 from dataclasses import dataclass
@@ -30,191 +26,26 @@ _HERE = Path(__file__).resolve().parent
 if str(_HERE) not in sys.path:
     sys.path.insert(0, str(_HERE))
 
-from train_speed import matmul_gflops  # noqa: E402  (the sibling benchmark)
+from common import (  # noqa: E402  (the sibling module the benchmarks share)
+    batched_matmul_gflops,
+    fmt_mean_ci,
+    fmt_rate_ci,
+    jax_batched_matmul_gflops,
+    load_average,
+    machine_line,
+    matmul_gflops,
+    md_table,
+    require_positive,
+    train_gridnav,
+    update_section,
+    versions_line,
+    world_line,
+)
 
 ALGOS = ("dqn", "ppo")
 VARIANTS = ("default", "gridnav")
 VARIANT_LABELS = {"default": "SB3 defaults", "gridnav": "gridnav's defaults in SB3"}
 EVAL_SEED_OFFSET = 1_000_003
-
-
-# ---------------------------------------------------------------------------------------------
-# Markdown plumbing (shared with scaling.py)
-# ---------------------------------------------------------------------------------------------
-
-
-def md_table(headers: list[str], rows: list[list]) -> str:
-    """A GitHub Markdown table; numeric columns right-aligned."""
-    cells = [[str(c) for c in row] for row in rows]
-    numeric = [
-        all(_looks_numeric(r[i]) for r in cells) if cells else False for i in range(len(headers))
-    ]
-    lines = ["| " + " | ".join(headers) + " |"]
-    lines.append("| " + " | ".join("---:" if n else "---" for n in numeric) + " |")
-    lines += ["| " + " | ".join(r) + " |" for r in cells]
-    return "\n".join(lines)
-
-
-def _looks_numeric(text: str) -> bool:
-    head = text.split(" ")[0].replace(",", "").lstrip("x").rstrip("x%")
-    try:
-        float(head)
-    except ValueError:
-        return text in ("-", "n/a")
-    return True
-
-
-def update_section(path, name: str, body: str, title: str = "# gridnav benchmarks") -> Path:
-    """Replace (or append) the block between ``<!-- begin NAME -->`` and ``<!-- end NAME -->``.
-
-    Other blocks of the file are kept, so each benchmark script owns its own section and the
-    scripts can be rerun in any order. The file is written atomically.
-    """
-    path = Path(path)
-    begin, end = f"<!-- begin {name} -->", f"<!-- end {name} -->"
-    block = f"{begin}\n{body.strip()}\n{end}"
-    text = path.read_text() if path.exists() else f"{title}\n\n"
-    if begin in text and end in text:
-        head, rest = text.split(begin, 1)
-        _, tail = rest.split(end, 1)
-        text = head + block + tail
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
-
-
-def load_average() -> str:
-    """The 1-, 5- and 15-minute load averages, or '-' where the OS has none."""
-    if not hasattr(os, "getloadavg"):
-        return "-"
-    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
-
-
-def machine_line() -> str:
-    """CPU model, core count, load average, OS and the date (UTC)."""
-    model = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = load_average()
-    date = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
-    return (
-        f"{model}, {os.cpu_count()} cores, load average {load} at the end of the run; "
-        f"{platform.system()} {platform.release()}; {date}"
-    )
-
-
-def world_line() -> str:
-    """The default ``WorldConfig`` with the paper map's time limit, as one line."""
-    from dataclasses import fields
-
-    from gridnav.world.env import WorldConfig
-    from gridnav.world.maps import paper_map
-
-    w, m = WorldConfig(), paper_map()
-    limit = w.max_steps or 2 * m.width * m.height
-    items = [f"{f.name}={getattr(w, f.name)}" for f in fields(w) if f.name != "max_steps"]
-    return "WorldConfig(" + ", ".join(items) + f"), time limit {limit} steps"
-
-
-def git_commit() -> str:
-    """Which gridnav source ran: the repository's HEAD (with a note if src/ has local changes),
-    or, for a copy elsewhere, the commit named in its ``COMMIT`` file (or the copy's path)."""
-    import subprocess
-
-    import gridnav
-
-    src = Path(gridnav.__file__).resolve().parents[1]
-    root = _HERE.parent
-    if src != (root / "src").resolve():
-        stamp = src / "COMMIT"
-        return stamp.read_text().strip()[:12] if stamp.exists() else f"copy at {src}"
-
-    def git(*cmd):
-        return subprocess.run(["git", *cmd], cwd=root, capture_output=True, text=True).stdout
-
-    try:
-        head = git("rev-parse", "--short", "HEAD").strip()
-        dirty = git("status", "--porcelain", "--", "src").strip()
-    except OSError:
-        return ""
-    return f"{head} + local changes in src" if head and dirty else head
-
-
-def versions_line(extra: tuple[str, ...] = ()) -> str:
-    """Python and the versions of the packages a benchmark used."""
-    from importlib import metadata
-
-    names = ("gridnav", "jax", "jaxlib", "optax", "numpy", "gymnasium", *extra)
-    parts = [f"Python {platform.python_version()}"]
-    commit = git_commit()
-    if commit:
-        parts.insert(0, f"gridnav commit {commit}")
-    for name in names:
-        try:
-            parts.append(f"{name} {metadata.version(name)}")
-        except metadata.PackageNotFoundError:
-            parts.append(f"{name} (not installed)")
-    return ", ".join(parts)
-
-
-# ---------------------------------------------------------------------------------------------
-# Intervals
-# ---------------------------------------------------------------------------------------------
-
-
-def t_interval(values) -> tuple[float, float, float]:
-    """Mean and its 95 % Student-t interval; a single value gives a zero-width interval."""
-    from scipy.stats import t
-
-    a = np.asarray(values, dtype=np.float64)
-    a = a[~np.isnan(a)]
-    if a.size == 0:
-        return math.nan, math.nan, math.nan
-    mean = float(a.mean())
-    if a.size == 1 or np.all(a == a[0]):
-        return mean, mean, mean
-    half = float(t.ppf(0.975, a.size - 1) * a.std(ddof=1) / math.sqrt(a.size))
-    return mean, mean - half, mean + half
-
-
-def wilson_interval(successes: int, n: int) -> tuple[float, float, float]:
-    """Success rate and its 95 % Wilson score interval (sound for 0 % and 100 % too)."""
-    if n == 0:
-        return math.nan, math.nan, math.nan
-    z = 1.959963984540054
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return p, max(0.0, centre - half), min(1.0, centre + half)
-
-
-def fmt_mean_ci(values, digits: int = 1, floor: float | None = 0.0) -> str:
-    """``mean [lo, hi]``; a single value has no interval and says so. The interval is clipped at
-    ``floor`` (counts and lengths cannot be negative; a t-interval on 3 values can be)."""
-    a = np.asarray(values, dtype=np.float64)
-    a = a[~np.isnan(a)]
-    mean, lo, hi = t_interval(a)
-    if floor is not None and not math.isnan(lo):
-        lo = max(lo, floor)
-    if math.isnan(mean):
-        return "-"
-    if a.size == 1:
-        return f"{mean:.{digits}f} (n = 1)"
-    return f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
-
-
-def fmt_rate_ci(flags) -> str:
-    flags = np.asarray(flags, dtype=bool)
-    p, lo, hi = wilson_interval(int(flags.sum()), flags.size)
-    return f"{100 * p:.0f}% [{100 * lo:.0f}, {100 * hi:.0f}]"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -264,136 +95,203 @@ class Batch:
 
 
 # ---------------------------------------------------------------------------------------------
-# Stable-Baselines3
+# Stable-Baselines3: gridnav's defaults translated
 # ---------------------------------------------------------------------------------------------
 
 
-def linear_lr_with_floor(lr: float, final_fraction: float, decay_steps: int, total_steps: int):
-    """SB3 schedule (of progress_remaining) for gridnav's DQN lr: linear to lr * final_fraction
-    over ``decay_steps`` env steps, constant after; exact because SB3 counts progress in env steps
-    of ``total_steps``."""
+def linear_lr_with_floor(
+    lr: float,
+    final_fraction: float,
+    decay_steps: int,
+    total_steps: int,
+    train_freq: int = 1,
+    learning_starts: int = 0,
+):
+    """SB3 schedule (of progress_remaining) for gridnav's DQN lr, exact per gradient step.
+
+    gridnav's optimizer steps ``optax.linear_schedule(lr, lr * final_fraction,
+    max(1, decay_steps // train_freq))`` once per gradient step it takes, the first at count 0.
+    SB3 takes a gradient step after every ``train_freq`` env steps once more than
+    ``learning_starts`` have passed, and evaluates this schedule at that env step (progress is
+    counted in env steps of ``total_steps``); so its g-th gradient step (from 0) stands at env
+    step ``first + g * train_freq`` and gets gridnav's rate for gradient step g."""
+    first = (learning_starts // train_freq + 1) * train_freq
+    span = max(1, decay_steps // train_freq)
 
     def schedule(progress_remaining: float) -> float:
         step = (1.0 - progress_remaining) * total_steps
-        frac = min(step / decay_steps, 1.0)
+        frac = min(max((step - first) / train_freq / span, 0.0), 1.0)
         return lr * (1.0 - (1.0 - final_fraction) * frac)
 
     return schedule
 
 
-def sb3_settings(algo: str, variant: str, total_steps: int) -> tuple[dict, list[list[str]]]:
-    """Keyword arguments for the SB3 class and the translation table rows
-    ``[gridnav field, gridnav value, SB3 parameter, SB3 default, used]``."""
-    import torch
+def dqn_lr_schedule(c, total_steps: int):
+    """The SB3 learning-rate schedule that stands for ``DQNConfig`` ``c``'s decay."""
+    return linear_lr_with_floor(
+        c.lr, c.lr_final_fraction, c.lr_decay_steps, total_steps, c.train_freq, c.learning_starts
+    )
 
-    from gridnav.agents.registry import learner_classes
 
-    _, config_cls = learner_classes(algo)
-    c = config_cls()
-    rows: list[list[str]] = []
-
-    def put(field, value, param, default, used):
+def _rows(c, specs) -> list[list[str]]:
+    """Translation table rows ``[gridnav field, gridnav value, SB3 parameter, SB3 default, used]``
+    from specs: ``(field, param, default)`` for a field of ``c`` that SB3 takes as it is,
+    ``(field, param, default, used)`` where the run uses something else, or a whole row."""
+    rows = []
+    for spec in specs:
+        if isinstance(spec, list):
+            field, value, param, default, used = spec
+        else:
+            field, param, default, *other = spec
+            value = getattr(c, field)
+            used = other[0] if other else value
         rows.append([field, str(value), param, str(default), str(used)])
+    return rows
 
-    if algo == "dqn":
-        eps_fraction = c.eps_decay_steps / total_steps
-        put("lr", c.lr, "learning_rate", 1e-4, c.lr)
-        put(
+
+def dqn_rows(c, total_steps: int) -> list[list[str]]:
+    """The translation table of ``DQNConfig`` ``c``."""
+    eps_fraction = c.eps_decay_steps / total_steps
+    decay = f"linear to {c.lr * c.lr_final_fraction:g} over {c.lr_decay_steps} steps"
+    eps = (
+        f"{c.eps_start}, {c.eps_end}, {eps_fraction:.4f} (= {c.eps_decay_steps} / "
+        f"{total_steps} total_timesteps)"
+    )
+    specs = [
+        ("lr", "learning_rate", 1e-4),
+        [
             "lr_final_fraction, lr_decay_steps",
             f"{c.lr_final_fraction}, {c.lr_decay_steps}",
             "learning_rate (schedule)",
             "constant",
-            f"linear to {c.lr * c.lr_final_fraction:g} over {c.lr_decay_steps} steps",
-        )
-        put("gamma", c.gamma, "gamma", 0.99, c.gamma)
-        put("buffer_size", c.buffer_size, "buffer_size", 1_000_000, c.buffer_size)
-        put("batch_size", c.batch_size, "batch_size", 32, c.batch_size)
-        put("train_freq", c.train_freq, "train_freq (gradient_steps=1)", 4, c.train_freq)
-        put("learning_starts", c.learning_starts, "learning_starts", 100, c.learning_starts)
-        put("target_update", c.target_update, "target_update_interval (tau=1)", 10_000,
-            c.target_update)  # fmt: skip
-        put(
+            decay,
+        ],
+        ("gamma", "gamma", 0.99),
+        ("buffer_size", "buffer_size", 1_000_000),
+        ("batch_size", "batch_size", 32),
+        ("train_freq", "train_freq (gradient_steps=1)", 4),
+        ("learning_starts", "learning_starts", 100),
+        ("target_update", "target_update_interval (tau=1)", 10_000),
+        [
             "eps_start, eps_end, eps_decay_steps",
             f"{c.eps_start}, {c.eps_end}, {c.eps_decay_steps}",
             "exploration_initial_eps, _final_eps, _fraction",
             "1.0, 0.05, 0.1",
-            f"{c.eps_start}, {c.eps_end}, {eps_fraction:.4f} (= {c.eps_decay_steps} / "
-            f"{total_steps} total_timesteps)",
-        )
-        put("max_grad_norm", c.max_grad_norm, "max_grad_norm", 10, c.max_grad_norm)
-        put("hidden", c.hidden, "policy_kwargs net_arch (ReLU)", "[64, 64] ReLU", list(c.hidden))
-        put("q_init", c.q_init, "-", "0 (torch init)", "not translated (no SB3 setting)")
-        put("loss", c.loss, "-", "Huber (smooth L1)", "not translated (SB3 fixes Huber)")
-        put("weight init", "He normal", "-", "torch default", "not translated")
-        kwargs = {}
-        if variant == "gridnav":
-            kwargs = {
-                "learning_rate": linear_lr_with_floor(
-                    c.lr, c.lr_final_fraction, c.lr_decay_steps, total_steps
-                ),
-                "gamma": c.gamma,
-                "buffer_size": c.buffer_size,
-                "batch_size": c.batch_size,
-                "train_freq": c.train_freq,
-                "gradient_steps": 1,
-                "learning_starts": c.learning_starts,
-                "target_update_interval": c.target_update,
-                "tau": 1.0,
-                "exploration_initial_eps": c.eps_start,
-                "exploration_final_eps": c.eps_end,
-                "exploration_fraction": eps_fraction,
-                "max_grad_norm": c.max_grad_norm,
-                "policy_kwargs": {"net_arch": list(c.hidden), "activation_fn": torch.nn.ReLU},
-            }
-        return kwargs, rows
+            eps,
+        ],
+        ("max_grad_norm", "max_grad_norm", 10),
+        ("hidden", "policy_kwargs net_arch (ReLU)", "[64, 64] ReLU", list(c.hidden)),
+        ("q_init", "-", "0 (torch init)", "not translated (no SB3 setting)"),
+        ("loss", "-", "Huber (smooth L1)", "not translated (SB3 fixes Huber)"),
+        ["weight init", "He normal", "-", "torch default", "not translated"],
+    ]
+    return _rows(c, specs)
 
-    batch = c.n_steps // c.minibatches
-    put("lr", c.lr, "learning_rate", 3e-4, c.lr)
-    put("gamma", c.gamma, "gamma", 0.99, c.gamma)
-    put("gae_lambda", c.gae_lambda, "gae_lambda", 0.95, c.gae_lambda)
-    put("n_steps", c.n_steps, "n_steps", 2048, c.n_steps)
-    put("epochs", c.epochs, "n_epochs", 10, c.epochs)
-    put("minibatches", c.minibatches, "batch_size (= n_steps / minibatches)", 64, batch)
-    put("clip_eps", c.clip_eps, "clip_range", 0.2, c.clip_eps)
-    put("ent_coef", c.ent_coef, "ent_coef", 0.0, c.ent_coef)
-    put(
-        "vf_coef",
-        c.vf_coef,
-        "vf_coef",
-        0.5,
-        f"{c.vf_coef / 2:g} (gridnav weighs (V-R)^2 / 2, SB3 (V-R)^2)",
-    )
-    put("max_grad_norm", c.max_grad_norm, "max_grad_norm", 0.5, c.max_grad_norm)
-    put("normalize_advantages", c.normalize_advantages, "normalize_advantage", True,
-        c.normalize_advantages)  # fmt: skip
-    put(
-        "hidden",
-        c.hidden,
-        "policy_kwargs net_arch pi/vf, activation_fn",
-        "pi [64, 64], vf [64, 64], Tanh",
-        f"pi {list(c.hidden)}, vf {list(c.hidden)}, ReLU",
-    )
-    put("weight init", "He normal, actor head x0.01", "ortho_init", True, "not translated")
-    kwargs = {}
-    if variant == "gridnav":
-        kwargs = {
-            "learning_rate": c.lr,
-            "gamma": c.gamma,
-            "gae_lambda": c.gae_lambda,
-            "n_steps": c.n_steps,
-            "n_epochs": c.epochs,
-            "batch_size": batch,
-            "clip_range": c.clip_eps,
-            "ent_coef": c.ent_coef,
-            "vf_coef": c.vf_coef / 2,
-            "max_grad_norm": c.max_grad_norm,
-            "normalize_advantage": c.normalize_advantages,
-            "policy_kwargs": {
-                "net_arch": {"pi": list(c.hidden), "vf": list(c.hidden)},
-                "activation_fn": torch.nn.ReLU,
-            },
-        }
-    return kwargs, rows
+
+def dqn_kwargs(c, total_steps: int, activation) -> dict:
+    """SB3 ``DQN`` keyword arguments for ``DQNConfig`` ``c``."""
+    return {
+        "learning_rate": dqn_lr_schedule(c, total_steps),
+        "gamma": c.gamma,
+        "buffer_size": c.buffer_size,
+        "batch_size": c.batch_size,
+        "train_freq": c.train_freq,
+        "gradient_steps": 1,
+        "learning_starts": c.learning_starts,
+        "target_update_interval": c.target_update,
+        "tau": 1.0,
+        "exploration_initial_eps": c.eps_start,
+        "exploration_final_eps": c.eps_end,
+        "exploration_fraction": c.eps_decay_steps / total_steps,
+        "max_grad_norm": c.max_grad_norm,
+        "policy_kwargs": {"net_arch": list(c.hidden), "activation_fn": activation},
+    }
+
+
+def ppo_rows(c, total_steps: int) -> list[list[str]]:
+    """The translation table of ``PPOConfig`` ``c`` (``total_steps`` is not used)."""
+    hidden = list(c.hidden)
+    specs = [
+        ("lr", "learning_rate", 3e-4),
+        ("gamma", "gamma", 0.99),
+        ("gae_lambda", "gae_lambda", 0.95),
+        ("n_steps", "n_steps", 2048),
+        ("epochs", "n_epochs", 10),
+        ("minibatches", "batch_size (= n_steps / minibatches)", 64, c.n_steps // c.minibatches),
+        ("clip_eps", "clip_range", 0.2),
+        ("ent_coef", "ent_coef", 0.0),
+        (
+            "vf_coef",
+            "vf_coef",
+            0.5,
+            f"{c.vf_coef / 2:g} (gridnav weighs (V-R)^2 / 2, SB3 (V-R)^2)",
+        ),
+        ("max_grad_norm", "max_grad_norm", 0.5),
+        ("normalize_advantages", "normalize_advantage", True),
+        (
+            "hidden",
+            "policy_kwargs net_arch pi/vf, activation_fn",
+            "pi [64, 64], vf [64, 64], Tanh",
+            f"pi {hidden}, vf {hidden}, ReLU",
+        ),
+        ["weight init", "He normal, actor head x0.01", "ortho_init", True, "not translated"],
+    ]
+    return _rows(c, specs)
+
+
+def ppo_kwargs(c, total_steps: int, activation) -> dict:
+    """SB3 ``PPO`` keyword arguments for ``PPOConfig`` ``c`` (``total_steps`` is not used)."""
+    return {
+        "learning_rate": c.lr,
+        "gamma": c.gamma,
+        "gae_lambda": c.gae_lambda,
+        "n_steps": c.n_steps,
+        "n_epochs": c.epochs,
+        "batch_size": c.n_steps // c.minibatches,
+        "clip_range": c.clip_eps,
+        "ent_coef": c.ent_coef,
+        "vf_coef": c.vf_coef / 2,
+        "max_grad_norm": c.max_grad_norm,
+        "normalize_advantage": c.normalize_advantages,
+        "policy_kwargs": {
+            "net_arch": {"pi": list(c.hidden), "vf": list(c.hidden)},
+            "activation_fn": activation,
+        },
+    }
+
+
+TRANSLATIONS = {"dqn": (dqn_rows, dqn_kwargs), "ppo": (ppo_rows, ppo_kwargs)}
+
+
+def _default_config(algo: str):
+    from gridnav.agents.registry import learner_classes
+
+    _, config_cls = learner_classes(algo)
+    return config_cls()
+
+
+def sb3_settings(algo: str, variant: str, total_steps: int) -> tuple[dict, list[list[str]]]:
+    """Keyword arguments for the SB3 class (none for the ``default`` variant) and the translation
+    table rows ``[gridnav field, gridnav value, SB3 parameter, SB3 default, used]``."""
+    c = _default_config(algo)
+    rows_of, kwargs_of = TRANSLATIONS[algo]
+    if variant != "gridnav":
+        return {}, rows_of(c, total_steps)
+    import torch
+
+    return kwargs_of(c, total_steps, torch.nn.ReLU), rows_of(c, total_steps)
+
+
+def translation_rows(algo: str, total_steps: int) -> list[list[str]]:
+    """The translation table of ``algo``'s default config (what ``sb3_settings`` returns with
+    the keyword arguments, without importing torch)."""
+    rows_of, _ = TRANSLATIONS[algo]
+    return rows_of(_default_config(algo), total_steps)
+
+
+# ---------------------------------------------------------------------------------------------
+# Stable-Baselines3: training
+# ---------------------------------------------------------------------------------------------
 
 
 def make_counter(max_steps: int | None):
@@ -494,16 +392,9 @@ def sb3_batch(algo, variant, k, episodes, max_steps, log) -> Batch:
 
 def gridnav_batch(algo: str, experiments: int, episodes: int, seed: int = 0) -> Batch:
     """gridnav's batched run of ``experiments`` (experiment i has key fold_in(key(seed), i))."""
-    from gridnav.agents.registry import learner_classes
-    from gridnav.experiments import runner
-    from gridnav.world.env import GridNavEnv, WorldConfig
     from gridnav.world.maps import paper_map
 
-    grid_map = paper_map()
-    env = GridNavEnv.for_map(grid_map)
-    params = env.make_params(grid_map, WorldConfig())
-    cls, cfg = learner_classes(algo)
-    r = runner.train(cls(env, cfg()), params, experiments, episodes, seed)
+    r = train_gridnav(algo, paper_map(), experiments, episodes, seed)
     total = r.compile_s + r.run_s
     records = [
         Experiment(
@@ -529,40 +420,6 @@ def gridnav_batch(algo: str, experiments: int, episodes: int, seed: int = 0) -> 
 # ---------------------------------------------------------------------------------------------
 # The machine's matmul rates
 # ---------------------------------------------------------------------------------------------
-
-
-def batched_matmul_gflops(batch: int, m: int, k: int, n: int, repeats: int = 20) -> float:
-    """Median float32 GFLOP/s of ``batch`` independent (m x k) @ (k x n) products in NumPy."""
-    rng = np.random.default_rng(0)
-    a = rng.standard_normal((batch, m, k)).astype(np.float32)
-    b = rng.standard_normal((batch, k, n)).astype(np.float32)
-    np.matmul(a, b)
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        for _ in range(10):
-            np.matmul(a, b)
-        times.append((time.perf_counter() - t) / 10)
-    return 2 * batch * m * k * n / statistics.median(times) / 1e9
-
-
-def jax_batched_matmul_gflops(batch: int, m: int, k: int, n: int, repeats: int = 20) -> float:
-    """The same through ``jax.jit`` (XLA on the CPU, as gridnav's learners run)."""
-    import jax
-    import jax.numpy as jnp
-
-    a = jax.random.normal(jax.random.key(0), (batch, m, k), jnp.float32)
-    b = jax.random.normal(jax.random.key(1), (batch, k, n), jnp.float32)
-    f = jax.jit(jnp.matmul)
-    jax.block_until_ready(f(a, b))
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        for _ in range(10):
-            out = f(a, b)
-        jax.block_until_ready(out)
-        times.append((time.perf_counter() - t) / 10)
-    return 2 * batch * m * k * n / statistics.median(times) / 1e9
 
 
 def matmul_rates(experiments: int, repeats: int) -> dict[str, float]:
@@ -622,12 +479,13 @@ def quality_row(batch: Batch, label: str) -> list:
     ]
 
 
-def build_report(res: dict, args) -> str:
+def report_intro(res: dict, args) -> list[str]:
+    """Title, the command line and the protocol notes."""
     k, n, m = args.k, args.experiments, args.episodes
     from gridnav.world.maps import paper_map
 
     optimal = paper_map().optimal_length
-    out = [
+    return [
         "## gridnav vs Stable-Baselines3 on the paper map",
         "",
         f"Generated by `python benchmarks/vs_sb3.py --k {k} --episodes {m} --experiments {n}"
@@ -640,6 +498,22 @@ def build_report(res: dict, args) -> str:
         f"- Versions: {versions_line(('stable-baselines3', 'torch'))}.",
         f"- Protocol: {m} episodes per experiment on `GridNavGymEnv(map='paper')` (SB3) and on the "
         f"same world through gridnav's JAX core (gridnav); default world `{world_line()}`.",
+        sb3_protocol_note(args),
+        f"- gridnav: `runner.train(learner, params, N, {m}, seed=0)`, experiment i keyed "
+        "`fold_in(key(0), i)`; its wall time is compile + run of the whole batch, divided by N "
+        "for seconds per experiment.",
+        "- Greedy: after training, one deterministic rollout from reset for at most 200 steps; "
+        f"path length in moves over the runs that arrive (the optimum is {optimal}).",
+        "- Intervals: 95 %; Student-t for means (collisions, path length; clipped at 0), Wilson "
+        f"score for success rates. With K = {k} the SB3 intervals are wide.",
+        "",
+    ]
+
+
+def sb3_protocol_note(args) -> str:
+    """The bullet on how the SB3 experiments ran."""
+    k, m = args.k, args.episodes
+    return (
         f"- SB3: experiments one after another in one process, seeds 0..{k - 1}, `device='cpu'`, "
         f"`torch.set_num_threads({args.torch_threads})`, one env (SB3 wraps it in `DummyVecEnv` "
         f"and `Monitor`), `total_timesteps = {m} x 200` (an upper bound: SB3's exploration "
@@ -652,27 +526,24 @@ def build_report(res: dict, args) -> str:
             else ""
         )
         + ". Wall time is model construction plus `learn`; collisions are counted by a "
-        "callback from `info['collided']`.",
-        f"- gridnav: `runner.train(learner, params, N, {m}, seed=0)`, experiment i keyed "
-        "`fold_in(key(0), i)`; its wall time is compile + run of the whole batch, divided by N "
-        "for seconds per experiment.",
-        "- Greedy: after training, one deterministic rollout from reset for at most 200 steps; "
-        f"path length in moves over the runs that arrive (the optimum is {optimal}).",
-        "- Intervals: 95 %; Student-t for means (collisions, path length; clipped at 0), Wilson "
-        f"score for success rates. With K = {k} the SB3 intervals are wide.",
-        "",
-        "### Speed and quality",
-        "",
-    ]
-    headers = [
-        "method",
-        "experiments",
-        "s / experiment",
-        "env steps / exp",
-        "training collisions / exp [95% CI]",
-        "greedy success [95% CI]",
-        "greedy path length [95% CI]",
-    ]
+        "callback from `info['collided']`."
+    )
+
+
+QUALITY_HEADERS = [
+    "method",
+    "experiments",
+    "s / experiment",
+    "env steps / exp",
+    "training collisions / exp [95% CI]",
+    "greedy success [95% CI]",
+    "greedy path length [95% CI]",
+]
+
+
+def quality_section(res: dict, args) -> list[str]:
+    """Speed and quality of every method, and which SB3 runs --max-steps stopped."""
+    k, n = args.k, args.experiments
     rows = []
     for algo in args.algos:
         for variant in args.variants:
@@ -680,7 +551,7 @@ def build_report(res: dict, args) -> str:
         rows.append(quality_row(res["gn_k"][algo], f"gridnav {algo.upper()}, N = {k}"))
         if n != k:
             rows.append(quality_row(res["gn_n"][algo], f"gridnav {algo.upper()}, N = {n}"))
-    out += [md_table(headers, rows), ""]
+    out = ["### Speed and quality", "", md_table(QUALITY_HEADERS, rows), ""]
     capped = [
         f"{b.method}: {b.capped} of {b.n}"
         for a in args.algos
@@ -689,28 +560,12 @@ def build_report(res: dict, args) -> str:
     ]
     if capped:
         out += ["Stopped by --max-steps before their episodes: " + "; ".join(capped) + ".", ""]
+    return out
 
-    out += [
-        "### Time ratios (gridnav / SB3; below 1 means gridnav is faster)",
-        "",
-        f"Per experiment: gridnav's seconds per experiment (compile included) over SB3's mean. "
-        f"Whole protocol ({n} x {m}): gridnav's measured batch of {n} against SB3's mean per "
-        f"experiment times {n}, **extrapolated from K = {k}** (SB3 runs experiments one by one).",
-        "",
-    ]
-    headers = [
-        "learner",
-        "SB3 variant",
-        "SB3 s / exp",
-        f"gridnav s / exp (N = {k})",
-        f"ratio (N = {k})",
-        f"gridnav s / exp (N = {n})",
-        f"ratio (N = {n})",
-        f"SB3 {n} x {m}, extrapolated s",
-        f"gridnav {n} x {m}, measured s",
-        "protocol ratio",
-        "speed-up",
-    ]
+
+def ratio_rows(res: dict, args) -> list[list]:
+    """One row per learner and SB3 variant: seconds per experiment and whole-protocol times."""
+    n = args.experiments
     rows = []
     for algo in args.algos:
         gk, gn = res["gn_k"][algo], res["gn_n"][algo]
@@ -732,19 +587,47 @@ def build_report(res: dict, args) -> str:
                     _speedup(sb_total, gn.total_s),
                 ]
             )
-    out += [md_table(headers, rows), ""]
-    out += [
-        f"gridnav's batch of {n}: "
-        + "; ".join(
-            f"{a.upper()} compile {g.compile_s:.1f} s + run {g.run_s:.1f} s"
-            for a, g in res["gn_n"].items()
-        )
-        + f". SB3's time per env step includes the Gymnasium adapter's own step "
-        f"({res['adapter_us']:.0f} us per step measured here: one jit dispatch and a device_get).",
+    return rows
+
+
+def ratio_section(res: dict, args) -> list[str]:
+    """gridnav's time over SB3's, per experiment and for the whole protocol."""
+    k, n, m = args.k, args.experiments, args.episodes
+    headers = [
+        "learner",
+        "SB3 variant",
+        "SB3 s / exp",
+        f"gridnav s / exp (N = {k})",
+        f"ratio (N = {k})",
+        f"gridnav s / exp (N = {n})",
+        f"ratio (N = {n})",
+        f"SB3 {n} x {m}, extrapolated s",
+        f"gridnav {n} x {m}, measured s",
+        "protocol ratio",
+        "speed-up",
+    ]
+    batches = "; ".join(
+        f"{a.upper()} compile {g.compile_s:.1f} s + run {g.run_s:.1f} s"
+        for a, g in res["gn_n"].items()
+    )
+    return [
+        "### Time ratios (gridnav / SB3; below 1 means gridnav is faster)",
+        "",
+        f"Per experiment: gridnav's seconds per experiment (compile included) over SB3's mean. "
+        f"Whole protocol ({n} x {m}): gridnav's measured batch of {n} against SB3's mean per "
+        f"experiment times {n}, **extrapolated from K = {k}** (SB3 runs experiments one by one).",
+        "",
+        md_table(headers, ratio_rows(res, args)),
+        "",
+        f"gridnav's batch of {n}: {batches}. SB3's time per env step includes the Gymnasium "
+        f"adapter's own step ({res['adapter_us']:.0f} us per step measured here: one jit "
+        "dispatch and a device_get).",
         "",
     ]
 
-    out += ["### Per experiment (SB3)", ""]
+
+def per_experiment_section(res: dict, args) -> list[str]:
+    """Every SB3 experiment on its own row."""
     headers = ["run", "seed", "s", "env steps", "episodes", "collisions", "greedy", "moves"]
     rows = []
     for algo in args.algos:
@@ -762,9 +645,12 @@ def build_report(res: dict, args) -> str:
                         "-" if math.isnan(e.greedy_length) else int(e.greedy_length),
                     ]
                 )
-    out += [md_table(headers, rows), ""]
+    return ["### Per experiment (SB3)", "", md_table(headers, rows), ""]
 
-    out += [
+
+def settings_section(args) -> list[str]:
+    """The translation tables of the learners that ran."""
+    out = [
         "### Settings: gridnav's defaults translated to SB3",
         "",
         "The `default` runs leave every SB3 parameter at its default; the `gridnav` runs set the "
@@ -774,38 +660,29 @@ def build_report(res: dict, args) -> str:
     ]
     headers = ["gridnav field", "gridnav value", "SB3 parameter", "SB3 default", "gridnav run uses"]
     for algo in args.algos:
-        _, trows = sb3_settings(algo, "gridnav", m * 200)
+        trows = translation_rows(algo, args.episodes * 200)
         out += [f"**{algo.upper()}**", "", md_table(headers, trows), ""]
+    return out
 
+
+FLOPS_HEADERS = [
+    "learner",
+    "N",
+    "GFLOP / exp",
+    "run s",
+    "achieved GFLOP/s",
+    "bound at 1024^2, s",
+    "x bound (1024^2)",
+    "bound at own shape (numpy), s",
+    "x bound (own shape)",
+]
+
+
+def flops_rows(res: dict, args) -> list[list]:
+    """Per learner: gridnav's FLOPs and run time against the FLOP-bound times."""
     rates = res["rates"]
-    out += [
-        "### The limit: FLOPs against the machine's matmul rate",
-        "",
-        "FLOPs per experiment are `TrainResult.flops_per_experiment` (counted from the network "
-        "shapes and the lockstep iterations run, so the slowest experiment sets them; "
-        "backward ~ 2x forward). Matmul rates are float32 medians measured in this run:",
-        "",
-        md_table(["shape", "GFLOP/s"], [[name, f"{v:.1f}"] for name, v in rates.items()]),
-        "",
-        "The FLOP-bound time is the batch's FLOPs divided by a rate; the ratio is gridnav's "
-        "measured run time (compile excluded) over it. Against the 1024^2 rate it is the gap to "
-        "the machine's peak; against the learner's own small batched shape it is the gap to what "
-        "matmuls of that size can do here.",
-        "",
-    ]
     peak = rates["numpy 1024x1024"]
     small = list(rates.values())
-    headers = [
-        "learner",
-        "N",
-        "GFLOP / exp",
-        "run s",
-        "achieved GFLOP/s",
-        "bound at 1024^2, s",
-        "x bound (1024^2)",
-        "bound at own shape (numpy), s",
-        "x bound (own shape)",
-    ]
     rows = []
     for algo in args.algos:
         g = res["gn_n"][algo]
@@ -824,7 +701,40 @@ def build_report(res: dict, args) -> str:
                 _ratio(g.run_s, flops / (own * 1e9)),
             ]
         )
-    out += [md_table(headers, rows), ""]
+    return rows
+
+
+def flops_section(res: dict, args) -> list[str]:
+    """The matmul rates measured and how far gridnav's runs are from their FLOP bound."""
+    rates = res["rates"]
+    return [
+        "### The limit: FLOPs against the machine's matmul rate",
+        "",
+        "FLOPs per experiment are `TrainResult.flops_per_experiment` (counted from the network "
+        "shapes and the lockstep iterations run, so the slowest experiment sets them; "
+        "backward ~ 2x forward). Matmul rates are float32 medians measured in this run:",
+        "",
+        md_table(["shape", "GFLOP/s"], [[name, f"{v:.1f}"] for name, v in rates.items()]),
+        "",
+        "The FLOP-bound time is the batch's FLOPs divided by a rate; the ratio is gridnav's "
+        "measured run time (compile excluded) over it. Against the 1024^2 rate it is the gap to "
+        "the machine's peak; against the learner's own small batched shape it is the gap to what "
+        "matmuls of that size can do here.",
+        "",
+        md_table(FLOPS_HEADERS, flops_rows(res, args)),
+        "",
+    ]
+
+
+REPORT_SECTIONS = (report_intro, quality_section, ratio_section, per_experiment_section)
+
+
+def build_report(res: dict, args) -> str:
+    """The Markdown section of ``--out``: protocol, speed and quality, time ratios, the SB3
+    experiments one by one, the translation tables and the FLOP limit."""
+    out = [line for section in REPORT_SECTIONS for line in section(res, args)]
+    out += settings_section(args)
+    out += flops_section(res, args)
     return "\n".join(out)
 
 
@@ -867,9 +777,8 @@ def parse_args(argv=None):
     parser.add_argument("--variants", default="default,gridnav", help="default, gridnav")
     parser.add_argument("--matmul-repeats", type=int, default=20)
     args = parser.parse_args(argv)
-    for name in ("k", "episodes", "experiments", "torch_threads", "matmul_repeats"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')}: got {getattr(args, name)}, allowed >= 1")
+    positive = ("k", "episodes", "experiments", "torch_threads", "matmul_repeats")
+    require_positive(parser, args, positive)
     if args.max_steps is not None and args.max_steps < 1:
         parser.error(f"--max-steps: got {args.max_steps}, allowed an integer >= 1")
     args.algos = [a.strip() for a in args.algos.split(",") if a.strip()]
@@ -885,17 +794,14 @@ def parse_args(argv=None):
     return args
 
 
-def main(argv=None) -> dict:
-    """Run the comparison, print the report and write it into ``--out``; returns the results."""
-    args = parse_args(argv)
+def set_torch_threads(threads: int) -> None:
     import torch
 
-    torch.set_num_threads(args.torch_threads)
+    torch.set_num_threads(threads)
 
-    def log(msg):
-        print(msg, flush=True)
 
-    t0 = time.perf_counter()
+def run_all(args, log) -> dict:
+    """Every batch of the comparison, the adapter's step time and the matmul rates."""
     res = {"sb3": {}, "gn_k": {}, "gn_n": {}, "load_start": load_average()}
     res["adapter_us"] = adapter_step_us()
     for algo in args.algos:
@@ -914,6 +820,19 @@ def main(argv=None) -> dict:
             log(f"gridnav {algo}, N = {args.experiments} x {args.episodes}")
             res["gn_n"][algo] = gridnav_batch(algo, args.experiments, args.episodes)
     res["rates"] = matmul_rates(args.experiments, args.matmul_repeats)
+    return res
+
+
+def main(argv=None) -> dict:
+    """Run the comparison, print the report and write it into ``--out``; returns the results."""
+    args = parse_args(argv)
+    set_torch_threads(args.torch_threads)
+
+    def log(msg):
+        print(msg, flush=True)
+
+    t0 = time.perf_counter()
+    res = run_all(args, log)
     report = build_report(res, args)
     report += f"\nWhole benchmark: {time.perf_counter() - t0:.0f} s.\n"
     print(report)

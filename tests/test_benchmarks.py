@@ -1,15 +1,25 @@
-"""Smoke test of benchmarks/vs_sb3.py and checks of its report helpers."""
+"""Checks of the benchmark scripts (benchmarks/) and the helpers they share (benchmarks/common.py).
+
+Nothing here trains: SB3 models are only constructed, and the runs behind a report are
+stand-ins, so the whole file takes seconds.
+"""
 
 from __future__ import annotations
 
+import argparse
+import ast
+import importlib
 import importlib.util
 import math
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+SCRIPTS = ("vs_sb3", "scaling", "train_speed", "env_throughput")
 
 
 def load(name: str):
@@ -23,33 +33,51 @@ def load(name: str):
     return module
 
 
+def shared():
+    """benchmarks/common.py as the scripts import it (one module object for all of them)."""
+    if str(BENCHMARKS) not in sys.path:
+        sys.path.insert(0, str(BENCHMARKS))
+    module = importlib.import_module("common")
+    assert Path(module.__file__).resolve() == BENCHMARKS / "common.py"
+    return module
+
+
+# ---------------------------------------------------------------------------------------------
+# benchmarks/common.py
+# ---------------------------------------------------------------------------------------------
+
+
 def test_wilson_interval_known_values():
-    vs = load("vs_sb3")
-    p, lo, hi = vs.wilson_interval(3, 3)
+    common = shared()
+    p, lo, hi = common.wilson_interval(3, 3)
     assert p == 1.0 and hi == 1.0
     assert lo == pytest.approx(0.4385, abs=1e-3)  # z^2 / (n + z^2) for n = 3
-    p, lo, hi = vs.wilson_interval(0, 10)
+    p, lo, hi = common.wilson_interval(0, 10)
     assert p == 0.0 and lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-3)
-    assert all(math.isnan(x) for x in vs.wilson_interval(0, 0))
+    assert all(math.isnan(x) for x in common.wilson_interval(0, 0))
+    assert common.fmt_rate_ci([True, True, True]) == "100% [44, 100]"
 
 
 def test_t_interval_known_values():
-    vs = load("vs_sb3")
-    mean, lo, hi = vs.t_interval([1.0, 2.0, 3.0])
+    common = shared()
+    mean, lo, hi = common.t_interval([1.0, 2.0, 3.0])
     # t(0.975, 2) = 4.3027, sd = 1, n = 3
     assert mean == 2.0
     assert hi - mean == pytest.approx(4.302653 / math.sqrt(3), rel=1e-5)
     assert lo == pytest.approx(2 * mean - hi)
-    assert vs.t_interval([5.0]) == (5.0, 5.0, 5.0)
-    assert vs.fmt_mean_ci([5.0]) == "5.0 (n = 1)"
+    assert common.t_interval([5.0]) == (5.0, 5.0, 5.0)
+    assert common.fmt_mean_ci([5.0]) == "5.0 (n = 1)"
+    # The interval of 3 values reaches below 0 and is clipped there; NaNs are left out.
+    assert common.fmt_mean_ci([0.0, 0.0, 3.0, math.nan], 0) == "1 [0, 5]"
+    assert common.fmt_mean_ci([math.nan]) == "-"
 
 
 def test_update_section_keeps_the_other_sections(tmp_path):
-    vs = load("vs_sb3")
+    common = shared()
     path = tmp_path / "B.md"
-    vs.update_section(path, "one", "first")
-    vs.update_section(path, "two", "second")
-    vs.update_section(path, "one", "first, again")
+    common.update_section(path, "one", "first")
+    common.update_section(path, "two", "second")
+    common.update_section(path, "one", "first, again")
     text = path.read_text()
     assert text.startswith("# gridnav benchmarks")
     assert "first, again" in text and "second" in text
@@ -59,19 +87,141 @@ def test_update_section_keeps_the_other_sections(tmp_path):
 
 
 def test_md_table_aligns_numbers_right():
-    vs = load("vs_sb3")
-    table = vs.md_table(["name", "s"], [["a", "1.5"], ["b", "12 [3, 4]"]])
+    common = shared()
+    table = common.md_table(["name", "s"], [["a", "1.5"], ["b", "12 [3, 4]"]])
     lines = table.splitlines()
+    assert lines[0] == "| name | s |"
     assert lines[1] == "| --- | ---: |"
     assert lines[3] == "| b | 12 [3, 4] |"
+    assert common.md_table(["x"], [["3x"], ["-"], ["85%"]]).splitlines()[1] == "| ---: |"
 
 
-def test_lr_schedule_matches_gridnav_decay():
+def test_median_seconds_times_every_call():
+    common = shared()
+    calls, finished = [], []
+    seconds = common.median_seconds(
+        lambda: calls.append(1) or len(calls), repeats=3, inner=4, finish=finished.append
+    )
+    assert len(calls) == 12
+    assert finished == [4, 8, 12]  # the last result of each repeat
+    assert 0 <= seconds < 1
+
+
+def test_require_positive_names_the_option():
+    common = shared()
+    parser = argparse.ArgumentParser()
+    with pytest.raises(SystemExit):
+        common.require_positive(parser, SimpleNamespace(k=1, map_episodes=0), ("k", "map_episodes"))
+    common.require_positive(parser, SimpleNamespace(k=1), ("k",))  # no error
+
+
+def test_scripts_take_the_shared_helpers_from_common():
+    """No benchmark script defines again a function that benchmarks/common.py has."""
+    common = shared()
+    helpers = {
+        node.name
+        for node in ast.parse((BENCHMARKS / "common.py").read_text()).body
+        if isinstance(node, ast.FunctionDef)
+    }
+    assert {"md_table", "update_section", "machine_line", "t_interval"} <= helpers
+    for name in SCRIPTS:
+        tree = ast.parse((BENCHMARKS / f"{name}.py").read_text())
+        defined = {node.name for node in tree.body if isinstance(node, ast.FunctionDef)}
+        assert not defined & helpers, f"{name}.py defines {sorted(defined & helpers)} again"
     vs = load("vs_sb3")
-    schedule = vs.linear_lr_with_floor(1e-3, 0.1, decay_steps=1000, total_steps=10_000)
-    assert schedule(1.0) == pytest.approx(1e-3)
-    assert schedule(0.95) == pytest.approx(1e-3 * (1 - 0.9 * 0.5))  # step 500 of 1000
-    assert schedule(0.5) == pytest.approx(1e-4)  # past the decay: the floor
+    assert vs.md_table is common.md_table and vs.fmt_mean_ci is common.fmt_mean_ci
+    assert load("train_speed").matmul_gflops is common.matmul_gflops
+
+
+# ---------------------------------------------------------------------------------------------
+# vs_sb3.py: the translation of gridnav's defaults
+# ---------------------------------------------------------------------------------------------
+
+
+def gridnav_step_size(dqn, grad_step: int) -> float:
+    """The step size gridnav's own DQN optimizer takes at gradient step ``grad_step``.
+
+    It is the first Adam update of a unit gradient (whose size is the learning rate, up to
+    Adam's eps) with the learning-rate schedule's count set to ``grad_step``.
+    """
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    def is_schedule(s):
+        return isinstance(s, optax.ScaleByScheduleState)
+
+    def at_step(s):
+        return s._replace(count=jnp.asarray(grad_step, s.count.dtype)) if is_schedule(s) else s
+
+    params = {"w": jnp.zeros(())}
+    state = jax.tree_util.tree_map(at_step, dqn.optimizer.init(params), is_leaf=is_schedule)
+    updates, _ = dqn.optimizer.update({"w": jnp.ones(())}, state, params)
+    return -float(updates["w"])
+
+
+def sb3_gradient_step_env_steps(train_freq: int, learning_starts: int, count: int) -> list[int]:
+    """Env steps of SB3 DQN's first ``count`` gradient steps with one env: it collects
+    ``train_freq`` steps, then trains once if ``num_timesteps > learning_starts``."""
+    steps = range(train_freq, train_freq * (count + learning_starts + 1) + 1, train_freq)
+    return [s for s in steps if s > learning_starts][:count]
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {},
+        {
+            "train_freq": 3,
+            "learning_starts": 100,
+            "lr_decay_steps": 1000,
+            "lr_final_fraction": 0.25,
+        },
+    ],
+    ids=["defaults", "odd-train-freq"],
+)
+def test_lr_schedule_matches_gridnav_decay(overrides):
+    """gridnav's DQN optimizer and the SB3 schedule the benchmark gives SB3 agree at every
+    gradient step: before, during and after the decay."""
+    from gridnav.agents.dqn import DQN, DQNConfig
+    from gridnav.world.env import GridNavEnv
+    from gridnav.world.maps import paper_map
+
+    vs = load("vs_sb3")
+    c = DQNConfig(**overrides)
+    total = 500 * 200
+    dqn = DQN(GridNavEnv.for_map(paper_map()), c)
+    schedule = vs.dqn_lr_schedule(c, total)
+    span = max(1, c.lr_decay_steps // c.train_freq)
+    grad_steps = sorted({0, 1, 7, span // 3, span // 2, span - 1, span, span + 1, 3 * span})
+    env_steps = sb3_gradient_step_env_steps(c.train_freq, c.learning_starts, grad_steps[-1] + 1)
+    assert env_steps[-1] < total
+    for g in grad_steps:
+        progress_remaining = 1.0 - env_steps[g] / total  # as SB3 computes it
+        assert schedule(progress_remaining) == pytest.approx(gridnav_step_size(dqn, g), rel=1e-5), g
+    # The schedule decays at all (so agreement is not two constants) and ends at the floor.
+    assert gridnav_step_size(dqn, span // 2) < 0.9 * c.lr
+    assert gridnav_step_size(dqn, 3 * span) == pytest.approx(c.lr * c.lr_final_fraction, rel=1e-5)
+    # SB3 builds its optimizer with the schedule at progress 1: gridnav's first rate.
+    assert schedule(1.0) == pytest.approx(c.lr)
+
+
+def test_translation_tables_name_every_row():
+    vs = load("vs_sb3")
+    from gridnav.agents.dqn import DQNConfig
+
+    d = DQNConfig()
+    rows = vs.translation_rows("dqn", 500 * 200)
+    assert all(len(r) == 5 and all(isinstance(x, str) for x in r) for r in rows)
+    by_field = {r[0]: r for r in rows}
+    assert by_field["gamma"] == ["gamma", str(d.gamma), "gamma", "0.99", str(d.gamma)]
+    assert by_field["q_init"][-1] == "not translated (no SB3 setting)"
+    assert by_field["eps_start, eps_end, eps_decay_steps"][-1].startswith(
+        f"{d.eps_start}, {d.eps_end}, {d.eps_decay_steps / (500 * 200):.4f}"
+    )
+    ppo = {r[0]: r for r in vs.translation_rows("ppo", 500 * 200)}
+    assert "(V-R)^2 / 2" in ppo["vf_coef"][-1]
+    assert vs.sb3_settings("ppo", "default", 500 * 200) == ({}, list(ppo.values()))
 
 
 @pytest.mark.slow
@@ -93,8 +243,12 @@ def test_translated_settings_reach_the_sb3_models():
     assert model.gamma == d.gamma and model.batch_size == d.batch_size
     assert model.target_update_interval == d.target_update
     assert model.train_freq.frequency == d.train_freq
+    assert model.learning_starts == d.learning_starts
     assert model.exploration_schedule(1.0 - d.eps_decay_steps / total) == pytest.approx(d.eps_end)
     assert model.exploration_schedule(1.0) == pytest.approx(d.eps_start)
+    mid = 1.0 - (d.learning_starts + d.lr_decay_steps / 2) / total
+    assert model.lr_schedule(mid) == pytest.approx(vs.dqn_lr_schedule(d, total)(mid))
+    assert model.lr_schedule(mid) < d.lr
     assert [m.out_features for m in model.q_net.q_net if hasattr(m, "out_features")] == [
         *d.hidden,
         4,
@@ -112,26 +266,162 @@ def test_translated_settings_reach_the_sb3_models():
     assert vs.sb3_settings("ppo", "default", total)[0] == {}
 
 
-@pytest.mark.slow
-def test_vs_sb3_main_smoke(tmp_path):
-    pytest.importorskip("stable_baselines3")
+# ---------------------------------------------------------------------------------------------
+# vs_sb3.py: results and the report, from stand-in runs
+# ---------------------------------------------------------------------------------------------
+
+
+def stand_in_batch(vs, method: str, n: int, seconds: float, **extra):
+    """``n`` experiments of ``seconds`` each; the second one fails its greedy rollout."""
+    experiments = [
+        vs.Experiment(
+            seconds=seconds,
+            env_steps=1000 + 2 * i,
+            episodes=5,
+            collisions=10 * (i + 1),
+            greedy_success=i != 1,
+            greedy_length=math.nan if i == 1 else 18.0,
+        )
+        for i in range(n)
+    ]
+    return vs.Batch(method, experiments, total_s=extra.pop("total_s", seconds * n), **extra)
+
+
+def test_gridnav_batch_turns_a_train_result_into_experiments(monkeypatch):
     vs = load("vs_sb3")
+    result = SimpleNamespace(
+        compile_s=3.0,
+        run_s=1.0,
+        env_steps=np.array([120, 80]),
+        lengths=np.zeros((2, 7)),
+        collisions=np.array([[1, 2, 0, 0, 0, 0, 0], [0] * 7]),
+        eval_success=np.array([True, False]),
+        paths=[[(0, 0)] * 19, [(0, 0)] * 5],
+        flops_per_experiment=2e9,
+    )
+    monkeypatch.setattr(vs, "train_gridnav", lambda *args: result)
+    batch = vs.gridnav_batch("dqn", 2, 7)
+    first, second = batch.experiments
+    assert batch.total_s == 4.0 and batch.seconds_per_experiment == 2.0
+    assert (first.env_steps, first.episodes, first.collisions) == (120, 7, 3)
+    assert first.greedy_success and first.greedy_length == 18.0  # 19 cells, 18 moves
+    assert not second.greedy_success and math.isnan(second.greedy_length)
+    assert batch.flops_per_experiment == 2e9 and batch.compile_s == 3.0
+
+
+def test_main_writes_the_report_from_its_batches(monkeypatch, tmp_path):
+    vs = load("vs_sb3")
+    calls = []
+
+    def sb3_batch(algo, variant, k, episodes, max_steps, log):
+        calls.append(("sb3", algo, variant, k, episodes, max_steps))
+        return stand_in_batch(vs, f"SB3 {algo} {variant}", k, 10.0, capped=1)
+
+    def gridnav_batch(algo, experiments, episodes):
+        calls.append(("gridnav", algo, experiments, episodes))
+        run_s = 0.5 * experiments - 1.0
+        return stand_in_batch(
+            vs,
+            f"gridnav {algo}",
+            experiments,
+            0.5,
+            compile_s=1.0,
+            run_s=run_s,
+            flops_per_experiment=1e9,
+        )
+
+    rates = {"numpy 1024x1024": 100.0, "dqn": 10.0, "ppo": 20.0, "jax dqn": 1.0, "jax ppo": 2.0}
+    monkeypatch.setattr(vs, "sb3_batch", sb3_batch)
+    monkeypatch.setattr(vs, "gridnav_batch", gridnav_batch)
+    monkeypatch.setattr(vs, "matmul_rates", lambda experiments, repeats: rates)
+    monkeypatch.setattr(vs, "adapter_step_us", lambda: 42.0)
+    monkeypatch.setattr(vs, "set_torch_threads", lambda threads: calls.append(("threads", threads)))
     out = tmp_path / "BENCHMARKS.md"
-    # DQN only keeps it short (one gridnav compile); the PPO settings are checked above.
-    argv = ["--k", "1", "--episodes", "3", "--experiments", "1", "--out", str(out)]
-    res = vs.main([*argv, "--algos", "dqn", "--matmul-repeats", "2"])
-    for algo in ("dqn",):
-        for variant in ("default", "gridnav"):
-            (e,) = res["sb3"][algo][variant].experiments
-            assert e.episodes == 3
-            assert 3 <= e.env_steps <= 3 * 200
-            assert 0 <= e.collisions <= e.env_steps
-            assert e.seconds > 0
-        (g,) = res["gn_k"][algo].experiments
-        assert g.episodes == 3 and g.env_steps >= 3
-        assert res["gn_n"][algo] is res["gn_k"][algo]
+    out.write_text("# gridnav benchmarks\n\n<!-- begin other -->\nkept\n<!-- end other -->\n")
+    argv = ["--k", "2", "--episodes", "4", "--experiments", "4", "--max-steps", "50"]
+    res = vs.main([*argv, "--out", str(out), "--torch-threads", "2"])
+
+    assert ("threads", 2) in calls
+    assert ("sb3", "dqn", "gridnav", 2, 4, 50) in calls
+    assert ("sb3", "ppo", "default", 2, 4, 50) in calls
+    assert ("gridnav", "ppo", 2, 4) in calls and ("gridnav", "ppo", 4, 4) in calls
+    assert res["gn_n"]["dqn"].n == 4 and res["adapter_us"] == 42.0
     text = out.read_text()
-    assert "## gridnav vs Stable-Baselines3" in text
-    assert "SB3 DQN, gridnav" in text and "gridnav DQN, N = 1" in text
-    assert "extrapolated from K = 1" in text
-    assert "numpy 1024x1024" in text
+    assert "<!-- begin other -->\nkept\n<!-- end other -->" in text
+    assert text.count("<!-- begin vs_sb3 -->") == 1 and "Whole benchmark:" in text
+    assert "--k 2 --episodes 4 --experiments 4 --max-steps 50`" in text
+    # SB3 10 s per experiment, gridnav 0.5 s at N = 2 and N = 4: ratios 0.05; the protocol of
+    # 4 experiments takes SB3 40 s (extrapolated) and gridnav 2 s (measured), 20x.
+    ratios = "| DQN | gridnav | 10.00 | 0.500 | 0.05 | 0.500 | 0.05 | 40.00 | 2.00 | 0.05 | 20x |"
+    assert ratios in text
+    quality = "| SB3 DQN, default | 2 | 10.00 | 1,001 | 15 [0, 79] | 50% [9, 91] | 18.0 (n = 1) |"
+    assert quality in text
+    assert "| gridnav PPO, N = 4 | 4 |" in text
+    assert "| SB3 PPO, gridnav | 1 | 10.0 | 1002 | 5 | 20 | fails | - |" in text
+    assert "Stopped by --max-steps before their episodes: SB3 dqn default: 1 of 2;" in text
+    assert "42 us per step" in text and "**PPO**" in text
+    # 4 x 1 GFLOP in 1 s of run time: 4 GFLOP/s; the 1024^2 bound is 0.04 s, 25x below.
+    assert "| DQN | 4 | 1.00 | 1.0 | 4.00 | 0.04 | 25 | 0.40 | 2.5 |" in text
+
+
+def test_main_reuses_the_k_batch_when_n_equals_k(monkeypatch, tmp_path):
+    vs = load("vs_sb3")
+    counts = []
+    monkeypatch.setattr(vs, "sb3_batch", lambda a, v, k, *_: stand_in_batch(vs, a, k, 2.0))
+
+    def gridnav_batch(algo, experiments, episodes):
+        counts.append(experiments)
+        return stand_in_batch(vs, algo, experiments, 1.0, run_s=1.0)
+
+    monkeypatch.setattr(vs, "gridnav_batch", gridnav_batch)
+    monkeypatch.setattr(vs, "matmul_rates", lambda *_: {"numpy 1024x1024": 1.0, "a": 1, "b": 1})
+    monkeypatch.setattr(vs, "adapter_step_us", lambda: 1.0)
+    monkeypatch.setattr(vs, "set_torch_threads", lambda threads: None)
+    argv = ["--k", "3", "--experiments", "3", "--algos", "dqn", "--variants", "gridnav"]
+    res = vs.main([*argv, "--out", str(tmp_path / "B.md")])
+    assert counts == [3]
+    assert res["gn_n"]["dqn"] is res["gn_k"]["dqn"]
+    text = (tmp_path / "B.md").read_text()
+    assert "gridnav DQN, N = 3" in text and "SB3 DQN, default" not in text
+    assert "**PPO**" not in text and "Stopped by --max-steps" not in text
+
+
+def test_parse_args_refuses_bad_values():
+    vs = load("vs_sb3")
+    for argv in (["--k", "0"], ["--algos", "sac"], ["--variants", ""], ["--max-steps", "0"]):
+        with pytest.raises(SystemExit):
+            vs.parse_args(argv)
+    assert vs.parse_args(["--algos", "ppo, dqn"]).algos == ["ppo", "dqn"]
+
+
+# ---------------------------------------------------------------------------------------------
+# scaling.py
+# ---------------------------------------------------------------------------------------------
+
+
+def test_scaling_report_and_throughput_section(monkeypatch):
+    scaling = load("scaling")
+    row = {"sweep": "experiments", "algo": "dqn", "map": "10x10", "cells": 100}
+    row |= {"experiments": 10, "episodes": 5, "compile_s": 1.3, "run_s": 5.5, "total_s": 6.8}
+    row |= {"env_steps": 123456, "steps_per_s": 22446.4, "success": 0.5, "optimal": 18}
+    args = scaling.parse_args(["--experiments", "1", "1000", "--big-episodes", "50"])
+    args.load_start = "1.00, 1.00, 1.00"
+    text = scaling.build_report([row], args, Path("scaling.png"), 12.0)
+    assert text.startswith("## Scaling: experiments and map size")
+    table_row = (
+        "| experiments | DQN | 10x10 | 10 | 5 | 1.3 | 5.50 | 0.680 | 123,456 | 22,446 | 50% | 18 |"
+    )
+    assert table_row in text
+    assert "(N >= 1000: 50 episodes" in text and "![scaling](scaling.png)" in text
+    args = scaling.parse_args(["--experiments", "1", "10"])
+    args.load_start = "-"
+    assert "(N >= " not in scaling.build_report([row], args, Path("s.png"), 1.0)
+
+    import env_throughput
+
+    rows = [{"envs": 100, "steps": 10, "compile_s": 0.5, "run_s": 0.0125, "episodes": 3}]
+    rows[0] |= {"steps_per_s": 80000.4, "best_steps_per_s": 90000.0}
+    monkeypatch.setattr(env_throughput, "main", lambda argv: rows)
+    section = scaling.throughput_section(["--envs", "100"])
+    assert "`python benchmarks/env_throughput.py --envs 100`" in section
+    assert section.splitlines()[-1] == "| 100 | 10 | 0.50 | 0.0125 | 80,000 | 90,000 | 3 |"
