@@ -25,7 +25,6 @@ import numpy as np
 from gridnav import __version__, runfolder
 from gridnav.experiments.config import MAX_STATE_BYTES, StudyConfig
 
-WORKERS = 2  # learners trained at once (the machines here have 2 cores)
 RESULT_FILES = runfolder.RUN_FILES
 
 
@@ -55,14 +54,19 @@ def learner_discounts(config: StudyConfig) -> dict:
 
 
 def estimate_state_bytes(config: StudyConfig, obs_size: int) -> int:
-    """Rough bytes of the batched training state of the largest learner."""
+    """Rough bytes of the batched training state of the largest learner (the masked variants
+    included: their replay buffer or rollout also keeps a mask of allowed moves)."""
     n, m = config.protocol.experiments, config.protocol.episodes
-    per = 13 * m
-    if "dqn" in config.learners:
-        per += config.algos["dqn"].buffer_size * (2 * obs_size + 3) * 4
-    if "ppo" in config.learners:
-        per += config.algos["ppo"].n_steps * (obs_size + 8) * 4 * 4
-    return n * per
+    largest = 0
+    for name in config.learners:
+        algo, per = config.algos[name], 0
+        mask = 8 if getattr(algo, "safe", False) else 0  # bool[A] per transition, A <= 8
+        if hasattr(algo, "buffer_size"):  # DQN: obs and next obs, action, reward, flag
+            per = algo.buffer_size * ((2 * obs_size + 3) * 4 + mask)
+        elif hasattr(algo, "n_steps"):  # PPO: the rollout and its copies in the update
+            per = algo.n_steps * ((obs_size + 8) * 4 * 4 + mask)
+        largest = max(largest, per)
+    return n * (13 * m + largest)
 
 
 def check_output(out: Path, config: StudyConfig) -> str:
@@ -212,22 +216,40 @@ def run_study(
     same ``out`` again resumes from them. Ctrl-C saves a checkpoint and raises
     :class:`Interrupted`.
     """
-    import jax
-
-    from gridnav.agents.registry import learner_classes
-    from gridnav.experiments import runner
     from gridnav.world.env import GridNavEnv
-    from gridnav.world.mapfiles import format_ascii
-    from gridnav.world.planners import plan, sensing_replanner
 
     out = Path(out)
-    state = check_output(out, config)
-    if state == "finished":
+    if check_output(out, config) == "finished":
         log(f"{out} already holds this finished run; nothing to recompute")
         return out
     t_start = time.perf_counter()
     grid_map = resolve_map(config)
     env = GridNavEnv.for_map(grid_map, config.observation)
+    _check_before_training(config, grid_map, env, log)
+    work = work_dir(out)
+    if _prepare_work(work, config):
+        log(f"resuming the unfinished run in {work}")
+    trained = _train_learners(
+        config, grid_map, env, work, progress, checkpoint_every_s, chunk_steps
+    )
+    results = _Results(grid_map)
+    for name, result in zip(config.learners, trained, strict=True):
+        results.add_learner(name, result)
+    for name in config.planners:
+        results.add_planner(name)
+    # A failure below leaves the work folder and its checkpoints for a resume.
+    results.write(work, config)
+    runfolder.write_json(work / "manifest.json", manifest(config, results.timings, t_start))
+    shutil.rmtree(work / "checkpoints", ignore_errors=True)
+    _move_into_place(work, out)
+    return out
+
+
+def _check_before_training(config: StudyConfig, grid_map, env, log) -> None:
+    """Refuse a study that cannot fit in memory or whose world rewards a collision or a detour
+    (the exact check of gridnav.world.exact), and say when the learners get an oracle."""
+    from gridnav.world.exact import require_safe_world
+
     need = estimate_state_bytes(config, env.observation_size)
     if need > MAX_STATE_BYTES:
         raise ValueError(
@@ -235,23 +257,22 @@ def run_study(
             f"{config.protocol.episodes} episodes need about {need / 1024**3:.1f} GiB of "
             f"training state; allowed at most {MAX_STATE_BYTES / 1024**3:.0f} GiB"
         )
-    # Every learner's world is checked exactly before anything trains (gridnav.world.exact).
-    from gridnav.world.exact import require_safe_world
-
     require_safe_world(grid_map, config.world, learner_discounts(config))
     for oracle in config.oracles:
         log(f"note: ORACLE information for the learners: {oracle}")
+
+
+def _train_learners(config, grid_map, env, work, progress, checkpoint_every_s, chunk_steps):
+    """Every learner's ``TrainResult``, in ``config.learners`` order, a few at a time."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments import runner
+
     n, m, seed = (config.protocol.experiments, config.protocol.episodes, config.protocol.seed)
-    work = work_dir(out)
-    if _prepare_work(work, config):
-        log(f"resuming the unfinished run in {work}")
     stop = threading.Event()
 
-    episodes = {c: [] for c in runfolder.EPISODE_COLUMNS}
-    evaluation, paths, timings, policies = [], {}, {}, {}
-
-    def train_one(position_name):
-        position, name = position_name
+    def train_one(position, name):
         cls, _ = learner_classes(name)
         learner = cls(env, config.algos[name])
         # The shaping's gamma follows the learner's discount unless the world fixes it.
@@ -273,14 +294,12 @@ def run_study(
         finally:
             bar.close()
 
-    # Two learners at a time: one XLA program keeps about one of the two cores busy, so a
-    # second one in parallel cuts the wall time by about a third (results do not depend on it).
-    from concurrent.futures import ThreadPoolExecutor
-
-    pool = ThreadPoolExecutor(max_workers=WORKERS)
-    futures = [pool.submit(train_one, job) for job in enumerate(config.learners)]
+    # One XLA program keeps about one core busy, so learners train in parallel, one per core
+    # (results do not depend on the number of workers).
+    pool = ThreadPoolExecutor(max_workers=workers(len(config.learners)))
+    futures = [pool.submit(train_one, i, name) for i, name in enumerate(config.learners)]
     try:
-        results = [f.result() for f in futures]
+        return [f.result() for f in futures]
     except (KeyboardInterrupt, runner.Interrupted):
         stop.set()  # every running learner saves a checkpoint at its next chunk boundary
         pool.shutdown(wait=True, cancel_futures=True)
@@ -289,61 +308,89 @@ def run_study(
         ) from None
     finally:
         pool.shutdown(wait=True)
-    for name, result in zip(config.learners, results, strict=True):
-        timings[name] = {
+
+
+def workers(jobs: int) -> int:
+    """Learners trained at once: one per CPU core, at most ``jobs`` (``GRIDNAV_WORKERS`` sets
+    it)."""
+    given = os.environ.get("GRIDNAV_WORKERS", "")
+    count = int(given) if given.isdigit() and int(given) > 0 else (os.cpu_count() or 1)
+    return max(1, min(jobs, count))
+
+
+class _Results:
+    """The tables of a finished study, filled learner by learner and planner by planner."""
+
+    def __init__(self, grid_map):
+        self.grid_map = grid_map
+        self.episodes = {c: [] for c in runfolder.EPISODE_COLUMNS}
+        self.evaluation, self.paths, self.timings, self.policies = [], {}, {}, {}
+
+    def add_learner(self, name: str, result) -> None:
+        import jax
+
+        n, m = result.returns.shape
+        self.timings[name] = {
             "compile_s": round(result.compile_s, 3),
             "run_s": round(result.run_s, 3),
             "env_steps_max": int(result.env_steps.max()),
             "env_steps_mean": float(result.env_steps.mean()),
             "gflop_per_experiment": result.flops_per_experiment / 1e9,
         }
-        exp = np.repeat(np.arange(n, dtype=np.int32), m)
-        episodes["algorithm"] += [name] * (n * m)
-        episodes["experiment"].append(exp)
-        episodes["episode"].append(np.tile(np.arange(m, dtype=np.int32), n))
-        episodes["return"].append(result.returns.reshape(-1).astype(np.float32))
-        episodes["length"].append(result.lengths.reshape(-1).astype(np.int32))
-        episodes["collisions"].append(result.collisions.reshape(-1).astype(np.int32))
-        episodes["success"].append(result.success.reshape(-1))
+        ep = self.episodes
+        ep["algorithm"] += [name] * (n * m)
+        ep["experiment"].append(np.repeat(np.arange(n, dtype=np.int32), m))
+        ep["episode"].append(np.tile(np.arange(m, dtype=np.int32), n))
+        ep["return"].append(result.returns.reshape(-1).astype(np.float32))
+        ep["length"].append(result.lengths.reshape(-1).astype(np.int32))
+        ep["collisions"].append(result.collisions.reshape(-1).astype(np.int32))
+        ep["success"].append(result.success.reshape(-1))
         first = np.where(result.success.any(1), result.success.argmax(1), -1)
-        evaluation += evaluation_rows(
-            name, result.paths, grid_map, result.eval_collisions, result.collisions.sum(1), first
+        train = result.collisions.sum(1)
+        self.evaluation += evaluation_rows(
+            name, result.paths, self.grid_map, result.eval_collisions, train, first
         )
-        paths[name] = [[list(c) for c in p] for p in result.paths]
+        self.paths[name] = [[list(c) for c in p] for p in result.paths]
         leaves, _ = jax.tree_util.tree_flatten_with_path(result.policy)
-        policies[name] = {jax.tree_util.keystr(k): np.asarray(x) for k, x in leaves}
-    for name in config.planners:
-        hits = 0
+        self.policies[name] = {jax.tree_util.keystr(k): np.asarray(x) for k, x in leaves}
+
+    def add_planner(self, name: str) -> None:
+        from gridnav.world.planners import plan, sensing_replanner
+
+        g, hits = self.grid_map, 0
         if name == "sensing":  # it walks the true map, so it can report its own collisions
-            walked = sensing_replanner(
-                grid_map.obstacles, grid_map.start, grid_map.goal, grid_map.connectivity
-            )
+            walked = sensing_replanner(g.obstacles, g.start, g.goal, g.connectivity)
             path, hits = walked.path, walked.collisions
         else:
-            path = plan(name, grid_map) or [grid_map.start]
-        evaluation += evaluation_rows(name, [path], grid_map, [hits], [0], [-1])
-        paths[name] = [[list(c) for c in path]]
+            path = plan(name, g) or [g.start]
+        self.evaluation += evaluation_rows(name, [path], g, [hits], [0], [-1])
+        self.paths[name] = [[list(c) for c in path]]
 
-    # A failure below leaves the work folder and its checkpoints for a resume.
-    runfolder.write_json(work / "config.json", config.to_dict())
-    runfolder.write_text(work / "map.txt", format_ascii(grid_map))
-    if config.learners:
-        for c in runfolder.EPISODE_COLUMNS[1:]:
-            episodes[c] = np.concatenate(episodes[c])
+    def write(self, work: Path, config: StudyConfig) -> None:
+        """The result files of the run folder schema (``runfolder``), manifest aside."""
+        from gridnav.world.mapfiles import format_ascii
+
+        runfolder.write_json(work / "config.json", config.to_dict())
+        runfolder.write_text(work / "map.txt", format_ascii(self.grid_map))
+        episodes = {
+            c: v if c == "algorithm" or not v else np.concatenate(v)
+            for c, v in self.episodes.items()
+        }
         runfolder.write_parquet(work / "episodes.parquet", episodes, runfolder.EPISODE_SCHEMA)
-    else:
-        empty = {c: [] for c in runfolder.EPISODE_COLUMNS}
-        runfolder.write_parquet(work / "episodes.parquet", empty, runfolder.EPISODE_SCHEMA)
-    runfolder.write_parquet(
-        work / "evaluation.parquet",
-        {k: [r[k] for r in evaluation] for k in runfolder.EVALUATION_COLUMNS},
-        runfolder.EVALUATION_SCHEMA,
-    )
-    runfolder.write_json(work / "paths.json", paths)
-    (work / "policies").mkdir()
-    for name, arrays in policies.items():
-        runfolder.write_npz(work / "policies" / f"{name}.npz", arrays)
-    manifest = {
+        columns = {k: [r[k] for r in self.evaluation] for k in runfolder.EVALUATION_COLUMNS}
+        runfolder.write_parquet(work / "evaluation.parquet", columns, runfolder.EVALUATION_SCHEMA)
+        runfolder.write_json(work / "paths.json", self.paths)
+        (work / "policies").mkdir(exist_ok=True)
+        for name, arrays in self.policies.items():
+            runfolder.write_npz(work / "policies" / f"{name}.npz", arrays)
+
+
+def manifest(config: StudyConfig, timings: dict, t_start: float) -> dict:
+    """Provenance of a run: versions, git revision, machine, seeds, fingerprint and times."""
+    import jax
+
+    seed, n = config.protocol.seed, config.protocol.experiments
+    return {
         "gridnav_version": __version__,
         "git_revision": _git_revision(),
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -366,10 +413,6 @@ def run_study(
         "timings": timings,
         "wall_s": round(time.perf_counter() - t_start, 3),
     }
-    runfolder.write_json(work / "manifest.json", manifest)
-    shutil.rmtree(work / "checkpoints", ignore_errors=True)
-    _move_into_place(work, out)
-    return out
 
 
 def _move_into_place(staging: Path, out: Path) -> None:

@@ -538,7 +538,10 @@ def _ray_init(address: str | None):
     if ray.is_initialized():
         return ray, False
     if address is None:
-        ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
+        import os
+
+        cpus = os.cpu_count() or 1  # a local Ray gets this machine's cores
+        ray.init(address="local", num_cpus=cpus, include_dashboard=False, log_to_driver=False)
         return ray, True
     if address != "auto":
         check_ray_address(address)
