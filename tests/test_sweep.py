@@ -222,6 +222,11 @@ def test_sample_is_seeded_and_multiplies_the_grid(tmp_path):
             "axes.algos.dqn.lr: value 'fast' is refused (lr: got 'fast', allowed a finite number",
         ),
         ('"world.shaping" = [0.1, 0.1]\n', "allowed each value at most once"),
+        (
+            '"algos.dqn.lr+algos.ppo.lr" = [[0.1, 0.2], [0.3]]\n',
+            "axes.algos.dqn.lr+algos.ppo.lr: got [0.3], allowed a list of 2 values",
+        ),
+        ('"algos.dqn.lr+algos.ppo.lrr" = [[0.1, 0.2]]\n', "(did you mean 'algos.ppo.lr'?)"),
         ("", "axes: got none, allowed one or more dotted fields"),
     ],
 )
@@ -268,6 +273,29 @@ def test_unknown_sweep_key_and_bad_base(tmp_path):
         parse_sweep({"base": "nope.toml", "axes": {"world.shaping": [0.0]}}, here=tmp_path)
     with pytest.raises(ValueError, match="metric: got 'colisions'"):
         parse_sweep({"metric": "colisions", "axes": {"world.shaping": [0.0]}})
+
+
+def test_tied_axes_change_together_and_multiply_the_rest():
+    sweep = parse_sweep(
+        {
+            "base": {"methods": ["dqn", "ppo"]},
+            "axes": {
+                "map": ["paper", "maze"],
+                "algos.dqn.count_bonus+algos.ppo.count_bonus": [[0.0, 0.0], [0.1, 0.2]],
+            },
+        }
+    )
+    assert sweep.fields == ("map", "algos.dqn.count_bonus", "algos.ppo.count_bonus")
+    got = [
+        (c.overrides["map"], c.config.algos["dqn"].count_bonus, c.config.algos["ppo"].count_bonus)
+        for c in sweep.cells
+    ]
+    assert got == [
+        ("paper", 0.0, 0.0),
+        ("paper", 0.1, 0.2),
+        ("maze", 0.0, 0.0),
+        ("maze", 0.1, 0.2),
+    ]
 
 
 def test_base_from_a_config_file(tmp_path):

@@ -51,12 +51,20 @@ def finite(name: str, value, low=None, high=None, low_open=False, high_open=Fals
     return v
 
 
+def suggest(value, allowed, cutoff: float = 0.6, show=None) -> str:
+    """`` (did you mean 'x'?)`` for the allowed name nearest to ``value``, or ``""``; ``show``
+    maps the match to what is suggested (e.g. ``random`` -> ``random:SEED``)."""
+    near = difflib.get_close_matches(str(value), [str(a) for a in allowed], n=1, cutoff=cutoff)
+    if not near:
+        return ""
+    return f" (did you mean {(show or (lambda x: x))(near[0])!r}?)"
+
+
 def choice(name: str, value, allowed) -> str:
     """``value`` if it is one of ``allowed``, else an error suggesting the nearest name."""
     if value in allowed:
         return value
-    near = difflib.get_close_matches(str(value), [str(a) for a in allowed], n=1)
-    hint = f" (did you mean {near[0]!r}?)" if near else ""
+    hint = suggest(value, allowed)
     raise ValueError(f"{name}: got {value!r}, allowed one of {', '.join(map(str, allowed))}{hint}")
 
 
@@ -67,8 +75,7 @@ def from_dict(cls, data: dict, where: str = ""):
     names = [f.name for f in dataclasses.fields(cls)]
     for key in data:
         if key not in names:
-            near = difflib.get_close_matches(key, names, n=1)
-            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            hint = suggest(key, names)
             prefix = f"{where}." if where else ""
             raise ValueError(f"{prefix}{key}: unknown setting{hint}; allowed {', '.join(names)}")
     return cls(**data)

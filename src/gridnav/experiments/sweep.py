@@ -30,7 +30,6 @@ token (or ``RAY_AUTH_MODE=disabled`` set for both), else joining fails after abo
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import itertools
 import json
@@ -41,6 +40,7 @@ from pathlib import Path
 
 from gridnav import runfolder
 from gridnav.experiments.config import StudyConfig, read_config_file
+from gridnav.validation import suggest
 
 MAX_CELLS = 64
 """Sweeps with more cells are refused unless ``yes=True``."""
@@ -111,8 +111,7 @@ def valid_fields() -> dict:
 
 def _check_field(where: str, name, fields: dict) -> str:
     if not isinstance(name, str) or name not in fields:
-        near = difflib.get_close_matches(str(name), list(fields), n=1)
-        hint = f" (did you mean {near[0]!r}?)" if near else ""
+        hint = suggest(name, list(fields))
         raise ValueError(
             f"{where}: unknown field {name!r}{hint}; allowed a dotted field of the study config "
             "such as map, world.collision_penalty, protocol.experiments or algos.dqn.lr"
@@ -150,8 +149,7 @@ def _sample_values(name: str, spec, default) -> list:
         )
     for key in spec:
         if key not in SAMPLE_KEYS:
-            near = difflib.get_close_matches(str(key), SAMPLE_KEYS, n=1)
-            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            hint = suggest(key, SAMPLE_KEYS)
             raise ValueError(
                 f"{where}.{key}: unknown setting{hint}; allowed {', '.join(SAMPLE_KEYS)}"
             )
@@ -197,10 +195,35 @@ def parse_sweep(data: dict, here: Path | None = None) -> Sweep:
     here = Path(here) if here is not None else Path.cwd()
     for key in data:
         if key not in SWEEP_KEYS:
-            near = difflib.get_close_matches(str(key), SWEEP_KEYS, n=1)
-            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            hint = suggest(key, SWEEP_KEYS)
             raise ValueError(f"sweep.{key}: unknown setting{hint}; allowed {', '.join(SWEEP_KEYS)}")
-    base = data.get("base", {})
+    base_config = _parse_base(data.get("base", {}), here)
+    metric = data.get("metric", DEFAULT_METRIC)
+    if metric not in METRICS:
+        hint = suggest(metric, METRICS)
+        raise ValueError(f"metric: got {metric!r}{hint}, allowed one of {', '.join(METRICS)}")
+    fields = valid_fields()
+    axes, sample = data.get("axes", {}), data.get("sample", {})
+    for name, table in (("axes", axes), ("sample", sample)):
+        if not isinstance(table, dict):
+            raise ValueError(f"{name}: got {table!r}, allowed a table of dotted field names")
+    if not axes and not sample:
+        raise ValueError("axes: got none, allowed one or more dotted fields with lists of values")
+    grid = [_axis(name, values, fields, here) for name, values in axes.items()]
+    sampled_names, points = _parse_sample(sample, grid, fields)
+    n_cells = math.prod(len(v) for _, v in grid) * len(points)
+    if n_cells > MAX_CELLS * 1000:
+        raise ValueError(
+            f"cells: the sweep has {n_cells} cells, allowed at most {MAX_CELLS * 1000}"
+        )
+    names = tuple(n for group, _ in grid for n in group) + tuple(sampled_names)
+    base_dict = base_config.to_dict()
+    cells = _build_cells(base_dict, grid, names, points, sampled_names)
+    return Sweep(base_dict, names, cells, metric)
+
+
+def _parse_base(base, here: Path) -> StudyConfig:
+    """The base study: a config file (relative to ``here``) or a table shaped like config.json."""
     if isinstance(base, str):
         base_path = Path(base) if Path(base).is_absolute() else here / base
         try:
@@ -216,49 +239,35 @@ def parse_sweep(data: dict, here: Path | None = None) -> Sweep:
     if "map" in base:
         base["map"] = _resolve_map(base["map"], base_here)
     try:
-        base_config = StudyConfig.from_dict(base)
+        return StudyConfig.from_dict(base)
     except ValueError as e:
         raise ValueError(f"base: {e}") from None
-    metric = data.get("metric", DEFAULT_METRIC)
-    if metric not in METRICS:
-        near = difflib.get_close_matches(str(metric), METRICS, n=1)
-        hint = f" (did you mean {near[0]!r}?)" if near else ""
-        raise ValueError(f"metric: got {metric!r}{hint}, allowed one of {', '.join(METRICS)}")
 
-    fields = valid_fields()
-    axes = data.get("axes", {})
-    sample = data.get("sample", {})
-    for name, table in (("axes", axes), ("sample", sample)):
-        if not isinstance(table, dict):
-            raise ValueError(f"{name}: got {table!r}, allowed a table of dotted field names")
-    if not axes and not sample:
-        raise ValueError("axes: got none, allowed one or more dotted fields with lists of values")
-    grid = [_axis(name, values, fields, here) for name, values in axes.items()]
-    sampled_names, points = [], [()]
-    if sample:
-        columns, sizes = [], set()
-        for name, spec in sample.items():
-            _check_field("sample", name, fields)
-            if any(name in names for names, _ in grid):
-                raise ValueError(f"sample.{name}: also an axis; allowed in one of axes or sample")
-            vals = _sample_values(name, spec, fields[name])
-            sampled_names.append(name)
-            columns.append(vals)
-            sizes.add(len(vals))
-        if len(sizes) > 1:
-            raise ValueError(
-                f"sample: got n = {sorted(sizes)}, allowed the same n for every sampled field "
-                "(each point sets all of them)"
-            )
-        points = list(zip(*columns, strict=True))
-    n_cells = math.prod(len(v) for _, v in grid) * len(points)
-    if n_cells > MAX_CELLS * 1000:
+
+def _parse_sample(sample: dict, grid, fields: dict) -> tuple[list[str], list[tuple]]:
+    """The sampled field names and the sample points (one tuple of values per point)."""
+    if not sample:
+        return [], [()]
+    names, columns, sizes = [], [], set()
+    for name, spec in sample.items():
+        _check_field("sample", name, fields)
+        if any(name in group for group, _ in grid):
+            raise ValueError(f"sample.{name}: also an axis; allowed in one of axes or sample")
+        vals = _sample_values(name, spec, fields[name])
+        names.append(name)
+        columns.append(vals)
+        sizes.add(len(vals))
+    if len(sizes) > 1:
         raise ValueError(
-            f"cells: the sweep has {n_cells} cells, allowed at most {MAX_CELLS * 1000}"
+            f"sample: got n = {sorted(sizes)}, allowed the same n for every sampled field "
+            "(each point sets all of them)"
         )
-    names = tuple(n for group, _ in grid for n in group) + tuple(sampled_names)
+    return names, list(zip(*columns, strict=True))
+
+
+def _build_cells(base_dict: dict, grid, names, points, sampled_names) -> tuple[Cell, ...]:
+    """Every cell of the grid x sample, each with its validated config (duplicates dropped)."""
     cells, seen = [], set()
-    base_dict = base_config.to_dict()
     for combo in itertools.product(*(v for _, v in grid), points):
         values = [v for group in combo[:-1] for v in group] + list(combo[-1])
         overrides = dict(zip(names, values, strict=True))
@@ -278,7 +287,7 @@ def parse_sweep(data: dict, here: Path | None = None) -> Sweep:
             continue
         seen.add(cid)
         cells.append(Cell(cid, overrides, config))
-    return Sweep(base_dict, names, tuple(cells), metric)
+    return tuple(cells)
 
 
 def _axis(name: str, values, fields: dict, here: Path) -> tuple[tuple[str, ...], list[tuple]]:

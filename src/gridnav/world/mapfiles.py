@@ -14,7 +14,6 @@ Every file is checked before it is parsed (see :func:`read_bytes`); every proble
 
 from __future__ import annotations
 
-import difflib
 import os
 import re
 import stat
@@ -24,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gridnav.validation import suggest
 from gridnav.world.maps import MAX_SIZE, MIN_SIZE, GridMap, generate_map, paper_map
 
 ASCII_CHARS = "#.SG"
@@ -516,9 +516,7 @@ def load_map(spec, connectivity: int = 4) -> GridMap:
     if os.sep in spec or (os.altsep and os.altsep in spec) or suffix:
         raise ValueError(f"{path}: no such file; allowed {_SPEC_FORMS}")
     known = ("paper", "random", *names)
-    near = difflib.get_close_matches(spec.split(":")[0], known, n=1, cutoff=0.5)
-    hint = ""
-    if near:
-        suggestion = "random:SEED" if near[0] == "random" else near[0]
-        hint = f" (did you mean {suggestion!r}?)"
+    hint = suggest(
+        spec.split(":")[0], known, cutoff=0.5, show=lambda n: "random:SEED" if n == "random" else n
+    )
     raise ValueError(f"map: unknown map {spec!r}{hint}; allowed {_SPEC_FORMS}")
