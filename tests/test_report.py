@@ -230,6 +230,62 @@ def test_formatting_helpers():
     assert report.figure_number("fig2b_visitation") == "2b"
 
 
+# --- blocks ---------------------------------------------------------------------------------------
+
+_BLOCK_CASES = [
+    (report.Heading(2, "A & B"), "## A & B", "<h2>A &amp; B</h2>"),
+    (report.Paragraph("x < y"), "x < y", "<p>x &lt; y</p>"),
+    (report.Stamp("made 2024"), "_made 2024_", '<p class="stamp">made 2024</p>'),
+    (report.BulletList(["a", "b & c"]), "- a\n- b & c", "<ul><li>a</li><li>b &amp; c</li></ul>"),
+    (
+        report.Table(["method", "a|b"], [["DQN", "1.5 [1.0, 2.0]"], ["3", "n/a"], ["x", "text"]]),
+        "| method | a\\|b |\n| --- | --- |\n| DQN | 1.5 [1.0, 2.0] |\n| 3 | n/a |\n| x | text |",
+        "<table><thead><tr><th>method</th><th>a|b</th></tr></thead><tbody>"
+        '<tr><td>DQN</td><td class="num">1.5 [1.0, 2.0]</td></tr>'
+        '<tr><td>3</td><td class="num">n/a</td></tr>'
+        "<tr><td>x</td><td>text</td></tr></tbody></table>",
+    ),
+    (report.Preformatted("a<b"), "```\na<b\n```", "<pre>a&lt;b</pre>"),
+    (
+        report.Details("All <seeds>", "dqn: [1]"),
+        "<details><summary>All &lt;seeds&gt;</summary>\n\n```\ndqn: [1]\n```\n\n</details>",
+        "<details><summary>All &lt;seeds&gt;</summary><pre>dqn: [1]</pre></details>",
+    ),
+    (
+        report.Figure("fig2_paths", "2", "Paths & more."),
+        "![Figure 2: Greedy paths](figures/fig2_paths.png)\n\n**Figure 2.** Paths & more.",
+        '<figure id="fig2_paths"><img alt="Figure 2: Greedy paths" '
+        'src="data:image/png;base64,UE5H"><figcaption><strong>Figure 2.</strong> '
+        "Paths &amp; more.</figcaption></figure>",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("block", "markdown", "html"), _BLOCK_CASES, ids=[type(c[0]).__name__ for c in _BLOCK_CASES]
+)
+def test_each_block_renders_to_markdown_and_html(tmp_path, block, markdown, html):
+    (tmp_path / "fig2_paths.png").write_bytes(b"PNG")  # base64 "UE5H"
+    assert block.to_markdown() == markdown
+    assert block.to_html(tmp_path) == html
+    assert report.render_markdown([block]) == markdown + "\n"
+    page = report.render_html([block], tmp_path, "T & U")
+    assert f"<main>\n{html}\n</main>" in page and "<title>T &amp; U</title>" in page
+
+
+def test_blocks_are_frozen_values():
+    table = report.Table(["a"], [["1"], ["2"]])
+    same = report.Table(("a",), (("1",), ("2",)))
+    assert table == same and hash(table) == hash(same)
+    assert report.BulletList(["x"]).items == ("x",)
+    with pytest.raises(AttributeError):
+        table.rows = ()
+    with pytest.raises(ValueError, match="heading level"):
+        report.Heading(0, "no such level")
+    md = report.render_markdown([report.Heading(1, "T"), report.Paragraph("p")])
+    assert md == "# T\n\np\n"
+
+
 def test_scenario_report_lists_every_interval_and_embeds_its_figure(tmp_path):
     import html.parser
 

@@ -20,6 +20,7 @@ import re
 import shutil
 import sys
 import tempfile
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -229,62 +230,77 @@ def _window_means(run: Run, column: str, frac: float = 0.1):
     return out
 
 
-def captions(run: Run, facts: _Facts) -> dict[str, str]:
-    """One sentence per figure that states what the data show."""
+def _environment_caption(run: Run, facts: _Facts) -> str:
     m = run.grid_map
-    caps = {}
     cells = m.width * m.height
     ft = facts.row("fewest_turns", "turns")
     ft_text = f", and the smoothest shortest path makes {ft['mean']:.0f} turns" if ft else ""
-    caps["fig1_environment"] = (
+    return (
         f"The {m.width}×{m.height} map '{m.name}' has {m.num_obstacles} obstacles "
         f"({100 * m.num_obstacles / cells:.0f}% of the cells); its shortest path from start "
         f"{m.start} to goal {m.goal} takes {m.optimal_length} moves{ft_text}."
     )
 
+
+def _paths_caption(run: Run) -> str:
     parts = []
     for method in [x for x in run.methods if run.paths.get(x)]:
         path, count, n, reached = _path_stats(run, method)
         shape = f"{len(path) - 1} moves" if reached else "goal not reached"
         parts.append(f"{method_label(method)} {count}/{n} ({shape})")
-    caps["fig2_paths"] = (
+    return (
         "How many experiments produced each method's most common final greedy path: "
         + ", ".join(parts)
         + "."
     )
 
+
+def _visitation_caption(run: Run) -> str:
     parts = []
     for method in [x for x in run.learners if run.paths.get(x)]:
         distinct = len({tuple(map(tuple, p)) for p in run.paths[method]})
         parts.append(f"{method_label(method)} {distinct}")
-    caps["fig2b_visitation"] = (
+    return (
         f"Distinct final greedy paths across {_experiments(run)} experiments: "
         + ", ".join(parts)
         + " (fewer means the learner converges to the same route more reliably)."
     )
 
-    caps["fig3_collisions"] = facts.verdict(
+
+def _collisions_caption(run: Run, facts: _Facts) -> str:
+    return facts.verdict(
         "train_collisions", unit=f"collisions per experiment (sum over {_episodes(run)} episodes)"
     )
 
+
+def _window(run: Run) -> int:
+    """The number of episodes in the first and last windows of the captions (10%, at least 1)."""
+    return max(1, int(round(0.1 * _episodes(run))))
+
+
+def _learning_curve_caption(run: Run) -> str:
     parts = []
     for method, (_k, first, last) in _window_means(run, "collisions").items():
         parts.append(
             f"{method_label(method)} {fmt_value(float(np.mean(first)))} → "
             f"{fmt_value(float(np.mean(last)))}"
         )
-    k = max(1, int(round(0.1 * _episodes(run))))
-    caps["fig3b_learning_curve"] = (
+    k = _window(run)
+    return (
         f"Mean collisions per episode, first {k} → last {k} episodes: "
         + ", ".join(parts)
         + "; the band is mean ± 1.96 SEM over experiments (normal approximation, no bootstrap)."
     )
 
+
+def _smoothness_caption(facts: _Facts) -> str:
     ref = facts.row("fewest_turns", "turns")
-    caps["fig4_smoothness"] = facts.verdict("turns")[:-1] + (
+    return facts.verdict("turns")[:-1] + (
         f"; the fewest-turns optimum is {ref['mean']:.0f} turns." if ref else "."
     )
 
+
+def _success_caption(facts: _Facts) -> str:
     succ = ", ".join(f"{method_label(x)} {facts.ci(x, 'success')}" for x in facts.ranked("success"))
     ratio = facts.ranked("length_ratio")
     ratio_text = (
@@ -294,28 +310,40 @@ def captions(run: Run, facts: _Facts) -> dict[str, str]:
         if ratio
         else "; no learner reached the goal"
     )
-    caps["fig5_success_length"] = f"Greedy success rate: {succ}{ratio_text}."
+    return f"Greedy success rate: {succ}{ratio_text}."
 
+
+def _returns_caption(run: Run) -> str:
     parts = []
     for method, (_k, _first, last) in _window_means(run, "return").items():
         d = describe(last)
         row = {"metric": "mean_return", **d.as_dict()}
         parts.append((d.mean, f"{method_label(method)} {fmt_ci(row)}"))
     parts.sort(key=lambda t: -t[0])
-    caps["fig6_returns"] = (
-        f"Mean return over the last {k} episodes (95% bootstrap CI over experiments): "
+    return (
+        f"Mean return over the last {_window(run)} episodes (95% bootstrap CI over experiments): "
         + ", ".join(p for _, p in parts)
         + "; the band is mean ± 1.96 SEM over experiments."
     )
-    return caps
+
+
+def captions(run: Run, facts: _Facts) -> dict[str, str]:
+    """One sentence per figure that states what the data show."""
+    return {
+        "fig1_environment": _environment_caption(run, facts),
+        "fig2_paths": _paths_caption(run),
+        "fig2b_visitation": _visitation_caption(run),
+        "fig3_collisions": _collisions_caption(run, facts),
+        "fig3b_learning_curve": _learning_curve_caption(run),
+        "fig4_smoothness": _smoothness_caption(facts),
+        "fig5_success_length": _success_caption(facts),
+        "fig6_returns": _returns_caption(run),
+    }
 
 
 # ---------------------------------------------------------------------------------------------
 # The document: a list of blocks rendered to Markdown and to HTML
 # ---------------------------------------------------------------------------------------------
-
-# Blocks: ("h1"|"h2"|"h3"|"p"|"stamp", text), ("list", [text]), ("table", headers, rows),
-# ("pre", text), ("details", summary, text), ("figure", name, number, caption).
 
 FIGURE_TITLES = {
     "fig1_environment": "The environment",
@@ -334,6 +362,172 @@ def figure_number(name: str) -> str:
     return name.split("_", 1)[0].removeprefix("fig")
 
 
+def _md_escape_cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+_NUMBER = re.compile(r"(n/a|-|[<>=]? ?-?\d[\d.]*%?( \[-?[\d.]+, -?[\d.]+\])?)")
+
+
+def _is_number(text: str) -> bool:
+    """True for a table cell that is a number, ``n/a``, ``-`` or ``point [lo, hi]``."""
+    return _NUMBER.fullmatch(text.strip()) is not None
+
+
+class Block:
+    """One piece of the report; each kind renders itself to Markdown and to HTML."""
+
+    def to_markdown(self) -> str:
+        raise NotImplementedError
+
+    def to_html(self, figure_dir: Path) -> str:
+        """``figure_dir`` holds the PNG files that figures embed (other blocks ignore it)."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Heading(Block):
+    """A heading; ``level`` 1 is the page title."""
+
+    level: int
+    text: str
+
+    def __post_init__(self):
+        if self.level not in range(1, 7):
+            raise ValueError(f"heading level: got {self.level!r}, allowed 1 to 6")
+
+    def to_markdown(self) -> str:
+        return "#" * self.level + " " + self.text
+
+    def to_html(self, figure_dir: Path) -> str:
+        return f"<h{self.level}>{html.escape(self.text)}</h{self.level}>"
+
+
+@dataclass(frozen=True)
+class Paragraph(Block):
+    text: str
+
+    def to_markdown(self) -> str:
+        return self.text
+
+    def to_html(self, figure_dir: Path) -> str:
+        return f"<p>{html.escape(self.text)}</p>"
+
+
+@dataclass(frozen=True)
+class Stamp(Block):
+    """The line that says when and from what the report was generated."""
+
+    text: str
+
+    def to_markdown(self) -> str:
+        return f"_{self.text}_"
+
+    def to_html(self, figure_dir: Path) -> str:
+        return f'<p class="stamp">{html.escape(self.text)}</p>'
+
+
+@dataclass(frozen=True)
+class BulletList(Block):
+    items: tuple[str, ...]
+
+    def __post_init__(self):
+        object.__setattr__(self, "items", tuple(self.items))
+
+    def to_markdown(self) -> str:
+        return "\n".join(f"- {t}" for t in self.items)
+
+    def to_html(self, figure_dir: Path) -> str:
+        return "<ul>" + "".join(f"<li>{html.escape(t)}</li>" for t in self.items) + "</ul>"
+
+
+@dataclass(frozen=True)
+class Table(Block):
+    """A table of text cells; in HTML, number cells after the first column align right."""
+
+    headers: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+
+    def __post_init__(self):
+        object.__setattr__(self, "headers", tuple(self.headers))
+        object.__setattr__(self, "rows", tuple(tuple(r) for r in self.rows))
+
+    def to_markdown(self) -> str:
+        lines = [
+            "| " + " | ".join(_md_escape_cell(h) for h in self.headers) + " |",
+            "|" + "|".join(" --- " for _ in self.headers) + "|",
+        ]
+        lines += ["| " + " | ".join(_md_escape_cell(c) for c in r) + " |" for r in self.rows]
+        return "\n".join(lines)
+
+    def to_html(self, figure_dir: Path) -> str:
+        e = html.escape
+        head = "".join(f"<th>{e(h)}</th>" for h in self.headers)
+        body = []
+        for r in self.rows:
+            cells = "".join(
+                f'<td class="num">{e(c)}</td>' if i and _is_number(c) else f"<td>{e(c)}</td>"
+                for i, c in enumerate(r)
+            )
+            body.append(f"<tr>{cells}</tr>")
+        return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+@dataclass(frozen=True)
+class Preformatted(Block):
+    text: str
+
+    def to_markdown(self) -> str:
+        return "```\n" + self.text + "\n```"
+
+    def to_html(self, figure_dir: Path) -> str:
+        return f"<pre>{html.escape(self.text)}</pre>"
+
+
+@dataclass(frozen=True)
+class Details(Block):
+    """Preformatted text folded under a summary line."""
+
+    summary: str
+    text: str
+
+    def to_markdown(self) -> str:
+        return (
+            f"<details><summary>{html.escape(self.summary)}</summary>\n\n```\n{self.text}\n```"
+            "\n\n</details>"
+        )
+
+    def to_html(self, figure_dir: Path) -> str:
+        e = html.escape
+        return f"<details><summary>{e(self.summary)}</summary><pre>{e(self.text)}</pre></details>"
+
+
+@dataclass(frozen=True)
+class Figure(Block):
+    """Figure ``figures/NAME.png``: linked in Markdown, embedded as base64 PNG in HTML."""
+
+    name: str
+    number: str
+    caption: str
+
+    @property
+    def alt(self) -> str:
+        return f"Figure {self.number}: {FIGURE_TITLES.get(self.name, self.name)}"
+
+    def to_markdown(self) -> str:
+        return f"![{self.alt}](figures/{self.name}.png)\n\n**Figure {self.number}.** {self.caption}"
+
+    def to_html(self, figure_dir: Path) -> str:
+        e = html.escape
+        data = base64.b64encode((figure_dir / f"{self.name}.png").read_bytes()).decode("ascii")
+        return (
+            f'<figure id="{e(self.name)}"><img alt="{e(self.alt)}" '
+            f'src="data:image/png;base64,{data}">'
+            f"<figcaption><strong>Figure {self.number}.</strong> {e(self.caption)}</figcaption>"
+            "</figure>"
+        )
+
+
 def _seeds_text(seeds) -> str:
     seeds = [int(s) for s in seeds] if isinstance(seeds, list) else seeds
     if not isinstance(seeds, list) or not seeds:
@@ -345,7 +539,44 @@ def _seeds_text(seeds) -> str:
     return f"{seeds[0]}, {seeds[1]}, {seeds[2]}, ..., {seeds[-1]} ({len(seeds)} seeds)"
 
 
-def _reward_blocks(run: Run) -> list[tuple]:
+def _protocol(run: Run) -> tuple[dict, int, int]:
+    """(the config's protocol section, experiments, episodes per experiment)."""
+    cfg = run.config
+    protocol = cfg.get("protocol", {}) if isinstance(cfg.get("protocol"), dict) else {}
+    n_exp = protocol.get("experiments", _experiments(run))
+    n_ep = protocol.get("episodes", _episodes(run))
+    return protocol, n_exp, n_ep
+
+
+def _learner_names(run: Run) -> str:
+    return ", ".join(method_label(m) for m in run.learners)
+
+
+def _planner_names(run: Run) -> str:
+    return ", ".join(method_label(m) for m in run.methods if m not in run.learners)
+
+
+def _figure_blocks(names, caps: dict[str, str]) -> list[Block]:
+    return [Figure(name, figure_number(name), caps[name]) for name in names]
+
+
+def _intro_blocks(run: Run, stamp: str) -> list[Block]:
+    """Title, timestamp and what was done, in one paragraph."""
+    _, n_exp, n_ep = _protocol(run)
+    learners, planners = _learner_names(run), _planner_names(run)
+    return [
+        Heading(1, f"gridnav report: {run.grid_map.name} map, {learners}"),
+        Stamp(stamp),
+        Paragraph(
+            f"{n_exp} independent experiments of {n_ep} training episodes for each learner "
+            f"({learners}), then one greedy evaluation per experiment; classic planners "
+            f"({planners or 'none'}) as references. Every interval is a {CONFIDENCE:.0%} "
+            f"percentile bootstrap over experiments ({DEFAULT_RESAMPLES} resamples, seed 0)."
+        ),
+    ]
+
+
+def _reward_blocks(run: Run) -> list[Block]:
     """The reward in full (formula, potential, information used, values), stated first: what a
     learner was told shapes every number below."""
     from gridnav.world.env import oracles_of
@@ -361,50 +592,28 @@ def _reward_blocks(run: Run) -> list[tuple]:
     ]
     if aids:
         rows.append(["exploration aid", "; ".join(aids)])
-    blocks = [("h2", "The reward"), ("table", ["", "the learners' reward"], rows)]
+    blocks = [Heading(2, "The reward"), Table(["", "the learners' reward"], rows)]
     oracles = oracles_of(world, str(run.config.get("observation", "local")))
     if oracles:
         blocks.append(
-            (
-                "p",
+            Paragraph(
                 "ORACLE: " + "; ".join(oracles) + ". A robot does not have this information, so "
                 "the learners' numbers below measure learning with that help, not navigation of "
-                "an unknown map.",
+                "an unknown map."
             )
         )
     return blocks
 
 
-def _document(run: Run, summary, comparisons, stamp: str) -> list[tuple]:
-    from gridnav.analysis.plots import FIGURES
-
-    facts = _Facts(run, summary, comparisons)
-    caps = captions(run, facts)
-    man, cfg = run.manifest, run.config
-    protocol = cfg.get("protocol", {}) if isinstance(cfg.get("protocol"), dict) else {}
-    n_exp = protocol.get("experiments", _experiments(run))
-    n_ep = protocol.get("episodes", _episodes(run))
-    learners = ", ".join(method_label(m) for m in run.learners)
-    planners = ", ".join(method_label(m) for m in run.methods if m not in run.learners)
-    number = {name: figure_number(name) for name in FIGURES}
-    blocks = [
-        ("h1", f"gridnav report: {run.grid_map.name} map, {learners}"),
-        ("stamp", stamp),
-        (
-            "p",
-            f"{n_exp} independent experiments of {n_ep} training episodes for each learner "
-            f"({learners}), then one greedy evaluation per experiment; classic planners "
-            f"({planners or 'none'}) as references. Every interval is a {CONFIDENCE:.0%} "
-            f"percentile bootstrap over experiments ({DEFAULT_RESAMPLES} resamples, seed 0).",
-        ),
-        *_reward_blocks(run),
-        ("h2", "What was run"),
-    ]
+def _run_table(run: Run) -> Table:
+    """Map, observation, protocol and the manifest's provenance, one row each."""
+    man, cfg, m = run.manifest, run.config, run.grid_map
+    protocol, n_exp, n_ep = _protocol(run)
     info = [
         (
             "map",
-            f"{run.grid_map.name}, {run.grid_map.width}×{run.grid_map.height}, "
-            f"{run.grid_map.num_obstacles} obstacles, {run.grid_map.connectivity}-connected",
+            f"{m.name}, {m.width}×{m.height}, {m.num_obstacles} obstacles, "
+            f"{m.connectivity}-connected",
         ),
         (
             "observation",
@@ -417,12 +626,13 @@ def _document(run: Run, summary, comparisons, stamp: str) -> list[tuple]:
         ("python", str(man.get("python", "n/a"))),
         ("wall time", f"{fmt_value(float(man['wall_s']))} s" if "wall_s" in man else "n/a"),
     ]
-    blocks.append(("table", ["item", "value"], [list(r) for r in info]))
-    blocks.append(
-        ("figure", "fig1_environment", number["fig1_environment"], caps["fig1_environment"])
-    )
-    timings = man.get("timings") or {}
-    if timings:
+    return Table(["item", "value"], info)
+
+
+def _manifest_blocks(man: dict) -> list[Block]:
+    """Timings, seeds, package versions and machine, each only where the manifest has it."""
+    blocks = []
+    if timings := man.get("timings") or {}:
         rows = [
             [
                 method_label(a),
@@ -431,53 +641,59 @@ def _document(run: Run, summary, comparisons, stamp: str) -> list[tuple]:
             ]
             for a, t in timings.items()
         ]
-        blocks += [("h3", "Timings"), ("table", ["method", "compile (s)", "run (s)"], rows)]
-    seeds = man.get("seeds") or {}
-    if seeds:
+        blocks += [Heading(3, "Timings"), Table(["method", "compile (s)", "run (s)"], rows)]
+    if seeds := man.get("seeds") or {}:
         blocks += [
-            ("h3", "Seeds"),
-            (
-                "table",
-                ["method", "seeds"],
-                [[method_label(a), _seeds_text(s)] for a, s in seeds.items()],
+            Heading(3, "Seeds"),
+            Table(
+                ["method", "seeds"], [[method_label(a), _seeds_text(s)] for a, s in seeds.items()]
             ),
-            ("details", "All seeds", "\n".join(f"{a}: {json.dumps(s)}" for a, s in seeds.items())),
+            Details("All seeds", "\n".join(f"{a}: {json.dumps(s)}" for a, s in seeds.items())),
         ]
-    packages = man.get("packages") or {}
-    if packages:
+    if packages := man.get("packages") or {}:
         blocks += [
-            ("h3", "Versions"),
-            ("table", ["package", "version"], [[k, str(v)] for k, v in packages.items()]),
+            Heading(3, "Versions"),
+            Table(["package", "version"], [[k, str(v)] for k, v in packages.items()]),
         ]
     if man.get("machine"):
-        blocks.append(("details", "Machine", json.dumps(man["machine"], indent=2)))
-    blocks.append(("details", "Resolved config (config.json)", json.dumps(cfg, indent=2)))
+        blocks.append(Details("Machine", json.dumps(man["machine"], indent=2)))
+    return blocks
 
-    # SUMMARY
-    blocks += [
-        ("h2", "Results"),
-        (
-            "p",
-            "Mean with 95% CI per method; path metrics count successful greedy paths only, "
-            "training metrics learners only. Fewer is better except success.",
-        ),
+
+def _provenance_blocks(run: Run, caps: dict[str, str]) -> list[Block]:
+    """What was run: the run table, the map figure, the manifest and the resolved config."""
+    return [
+        Heading(2, "What was run"),
+        _run_table(run),
+        *_figure_blocks(["fig1_environment"], caps),
+        *_manifest_blocks(run.manifest),
+        Details("Resolved config (config.json)", json.dumps(run.config, indent=2)),
     ]
-    headers = ["method"] + [METRIC_BY_NAME[m].label for m in HEADLINE_METRICS]
-    rows = []
-    for method in run.methods:
-        rows.append(
-            [method_label(method)]
-            + [
-                fmt_ci(facts.summary[(method, m)]) if (method, m) in facts.summary else "-"
-                for m in HEADLINE_METRICS
-            ]
-        )
-    blocks.append(("table", headers, rows))
-    for name in FIGURES[1:]:
-        blocks.append(("figure", name, number[name], caps[name]))
 
-    # HONEST READING
-    blocks.append(("h2", "Reading the results"))
+
+def _results_blocks(run: Run, facts: _Facts) -> list[Block]:
+    """The headline table: method x headline metric, mean [95% CI]."""
+    headers = ["method"] + [METRIC_BY_NAME[m].label for m in HEADLINE_METRICS]
+    rows = [
+        [method_label(method)]
+        + [
+            fmt_ci(facts.summary[(method, m)]) if (method, m) in facts.summary else "-"
+            for m in HEADLINE_METRICS
+        ]
+        for method in run.methods
+    ]
+    return [
+        Heading(2, "Results"),
+        Paragraph(
+            "Mean with 95% CI per method; path metrics count successful greedy paths only, "
+            "training metrics learners only. Fewer is better except success."
+        ),
+        Table(headers, rows),
+    ]
+
+
+def _reading_blocks(run: Run, facts: _Facts, comparisons) -> list[Block]:
+    """The honest reading: one verdict per metric, the main pair, what the tests are."""
     reading = (*HEADLINE_METRICS, "mean_return")
     items = [facts.verdict(k) for k in reading]
     pair = ("dqn", "ppo") if {"dqn", "ppo"} <= set(run.learners) else tuple(run.learners[:2])
@@ -490,110 +706,89 @@ def _document(run: Run, summary, comparisons, stamp: str) -> list[tuple]:
             "all and not corrected for multiple comparisons; P(A better than B) counts ties as "
             "half."
         )
-    if planners:
+    if planners := _planner_names(run):
         items.append(
             f"The planners ({planners}) see the whole map and are references, not competitors: "
             "A* gives the optimal length (ratio 1 by construction) and the fewest-turns planner "
             "the smoothest shortest path."
         )
-    blocks.append(("list", items))
+    return [Heading(2, "Reading the results"), BulletList(items)]
 
-    # FULL TABLES
-    blocks += [
-        ("h2", "All statistics"),
-        ("p", "Also in summary.csv (one row per method × metric) and comparisons.csv."),
+
+def _statistics_blocks(summary) -> list[Block]:
+    """Every summary row: n, mean, median and IQM with their CIs."""
+    rows = [
+        [
+            method_label(r["method"]),
+            r["metric"],
+            str(r["n"]),
+            fmt_ci(r, "mean"),
+            fmt_ci(r, "median"),
+            fmt_ci(r, "iqm"),
+        ]
+        for r in summary
     ]
-    rows = []
-    for r in summary:
-        rows.append(
-            [
-                method_label(r["method"]),
-                r["metric"],
-                str(r["n"]),
-                fmt_ci(r, "mean"),
-                fmt_ci(r, "median"),
-                fmt_ci(r, "iqm"),
-            ]
-        )
-    blocks.append(
-        (
-            "table",
+    return [
+        Heading(2, "All statistics"),
+        Paragraph("Also in summary.csv (one row per method × metric) and comparisons.csv."),
+        Table(
             ["method", "metric", "n", "mean [95% CI]", "median [95% CI]", "IQM [95% CI]"],
             rows,
-        )
-    )
-    rows = []
-    for r in comparisons:
-        if r["metric"] not in HEADLINE_METRICS:
-            continue
-        rows.append(
-            [
-                r["metric"],
-                f"{method_label(r['a'])} vs {method_label(r['b'])}",
-                fmt_value(r["mean_a"], r["metric"]),
-                fmt_value(r["mean_b"], r["metric"]),
-                fmt_p(r["p_value"]).removeprefix("p ").removeprefix("= "),
-                fmt_value(r["prob_improvement"], decimals=2),
-            ]
-        )
-    if rows:
-        blocks += [
-            ("h3", "Pairwise comparisons"),
-            (
-                "table",
-                ["metric", "A vs B", "mean A", "mean B", "p (Mann-Whitney)", "P(A better)"],
-                rows,
-            ),
+        ),
+    ]
+
+
+def _comparison_blocks(comparisons) -> list[Block]:
+    """The pairwise tests of the headline metrics (nothing when there are none)."""
+    rows = [
+        [
+            r["metric"],
+            f"{method_label(r['a'])} vs {method_label(r['b'])}",
+            fmt_value(r["mean_a"], r["metric"]),
+            fmt_value(r["mean_b"], r["metric"]),
+            fmt_p(r["p_value"]).removeprefix("p ").removeprefix("= "),
+            fmt_value(r["prob_improvement"], decimals=2),
         ]
-    blocks.append(
-        (
-            "p",
-            "IQM: interquartile mean, scipy.stats.trim_mean(x, 0.25) (the mean after "
-            "cutting floor(n/4) values from each end). Figures are also in figures/ "
-            "as SVG.",
-        )
-    )
-    return blocks
+        for r in comparisons
+        if r["metric"] in HEADLINE_METRICS
+    ]
+    if not rows:
+        return []
+    return [
+        Heading(3, "Pairwise comparisons"),
+        Table(["metric", "A vs B", "mean A", "mean B", "p (Mann-Whitney)", "P(A better)"], rows),
+    ]
 
 
-def _md_escape_cell(text: str) -> str:
-    return text.replace("|", "\\|")
+_IQM_NOTE = Paragraph(
+    "IQM: interquartile mean, scipy.stats.trim_mean(x, 0.25) (the mean after "
+    "cutting floor(n/4) values from each end). Figures are also in figures/ "
+    "as SVG."
+)
+
+
+def _document(run: Run, summary, comparisons, stamp: str) -> list[Block]:
+    """The whole report, in reading order."""
+    from gridnav.analysis.plots import FIGURES
+
+    facts = _Facts(run, summary, comparisons)
+    caps = captions(run, facts)
+    return [
+        *_intro_blocks(run, stamp),
+        *_reward_blocks(run),
+        *_provenance_blocks(run, caps),
+        *_results_blocks(run, facts),
+        *_figure_blocks(FIGURES[1:], caps),
+        *_reading_blocks(run, facts, comparisons),
+        *_statistics_blocks(summary),
+        *_comparison_blocks(comparisons),
+        _IQM_NOTE,
+    ]
 
 
 def render_markdown(blocks) -> str:
     """The blocks as Markdown (figures referenced as ``figures/NAME.png``)."""
-    out = []
-    for b in blocks:
-        kind = b[0]
-        if kind in ("h1", "h2", "h3"):
-            out.append("#" * int(kind[1]) + " " + b[1])
-        elif kind == "p":
-            out.append(b[1])
-        elif kind == "stamp":
-            out.append(f"_{b[1]}_")
-        elif kind == "list":
-            out.append("\n".join(f"- {t}" for t in b[1]))
-        elif kind == "table":
-            headers, rows = b[1], b[2]
-            lines = [
-                "| " + " | ".join(_md_escape_cell(h) for h in headers) + " |",
-                "|" + "|".join(" --- " for _ in headers) + "|",
-            ]
-            lines += ["| " + " | ".join(_md_escape_cell(c) for c in r) + " |" for r in rows]
-            out.append("\n".join(lines))
-        elif kind == "pre":
-            out.append("```\n" + b[1] + "\n```")
-        elif kind == "details":
-            out.append(
-                f"<details><summary>{html.escape(b[1])}</summary>\n\n```\n{b[2]}\n```\n\n</details>"
-            )
-        elif kind == "figure":
-            name, number, caption = b[1], b[2], b[3]
-            out.append(
-                f"![Figure {number}: {FIGURE_TITLES.get(name, name)}](figures/{name}.png)"
-                f"\n\n**Figure {number}.** {caption}"
-            )
-    return "\n\n".join(out) + "\n"
+    return "\n\n".join(b.to_markdown() for b in blocks) + "\n"
 
 
 CSS = """
@@ -622,65 +817,22 @@ li { margin: 0.35rem 0; }
 """
 
 
-_NUMBER = re.compile(r"(n/a|-|[<>=]? ?-?\d[\d.]*%?( \[-?[\d.]+, -?[\d.]+\])?)")
-
-
-def _is_number(text: str) -> bool:
-    """True for a table cell that is a number, ``n/a``, ``-`` or ``point [lo, hi]``."""
-    return _NUMBER.fullmatch(text.strip()) is not None
-
-
 def render_html(blocks, figure_dir: Path, title: str) -> str:
     """The blocks as one self-contained HTML page (figures as base64 PNG, no URL, no script)."""
-    e = html.escape
-    out = [
+    head = [
         "<!DOCTYPE html>",
         '<html lang="en">',
         "<head>",
         '<meta charset="utf-8">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
-        f"<title>{e(title)}</title>",
+        f"<title>{html.escape(title)}</title>",
         f"<style>{CSS}</style>",
         "</head>",
         "<body>",
         "<main>",
     ]
-    for b in blocks:
-        kind = b[0]
-        if kind in ("h1", "h2", "h3"):
-            out.append(f"<{kind}>{e(b[1])}</{kind}>")
-        elif kind == "p":
-            out.append(f"<p>{e(b[1])}</p>")
-        elif kind == "stamp":
-            out.append(f'<p class="stamp">{e(b[1])}</p>')
-        elif kind == "list":
-            out.append("<ul>" + "".join(f"<li>{e(t)}</li>" for t in b[1]) + "</ul>")
-        elif kind == "table":
-            head = "".join(f"<th>{e(h)}</th>" for h in b[1])
-            body = []
-            for r in b[2]:
-                cells = "".join(
-                    f'<td class="num">{e(c)}</td>' if i and _is_number(c) else f"<td>{e(c)}</td>"
-                    for i, c in enumerate(r)
-                )
-                body.append(f"<tr>{cells}</tr>")
-            out.append(
-                f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
-            )
-        elif kind == "pre":
-            out.append(f"<pre>{e(b[1])}</pre>")
-        elif kind == "details":
-            out.append(f"<details><summary>{e(b[1])}</summary><pre>{e(b[2])}</pre></details>")
-        elif kind == "figure":
-            name, number, caption = b[1], b[2], b[3]
-            data = base64.b64encode((figure_dir / f"{name}.png").read_bytes()).decode("ascii")
-            alt = f"Figure {number}: {FIGURE_TITLES.get(name, name)}"
-            out.append(
-                f'<figure id="{e(name)}"><img alt="{e(alt)}" src="data:image/png;base64,{data}">'
-                f"<figcaption><strong>Figure {number}.</strong> {e(caption)}</figcaption></figure>"
-            )
-    out += ["</main>", "</body>", "</html>", ""]
-    return "\n".join(out)
+    body = [b.to_html(figure_dir) for b in blocks]
+    return "\n".join([*head, *body, "</main>", "</body>", "</html>", ""])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -717,7 +869,7 @@ def build_report(run_dir, *, now: datetime | None = None) -> Path:
         render_all(run, tmp / "figures", summary=summary)
         blocks = _document(run, summary, comparisons, stamp)
         (tmp / "report.md").write_text(render_markdown(blocks), encoding="utf-8")
-        title = blocks[0][1]
+        title = next(b.text for b in blocks if isinstance(b, Heading) and b.level == 1)
         (tmp / "report.html").write_text(
             render_html(blocks, tmp / "figures", title), encoding="utf-8"
         )
