@@ -3,14 +3,11 @@ what is allowed, exit status 2, and nothing written."""
 
 from __future__ import annotations
 
-import io
 import os
-from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import pytest
-
-from gridnav.cli import main
+from conftest import assert_one_error_line, run_cli
 
 
 def _files(T: Path) -> None:
@@ -308,16 +305,11 @@ def T(tmp_path_factory) -> Path:
     return folder
 
 
-def test_the_table_has_at_least_thirty_inputs():
-    assert len(CASES) >= 30
-
-
-@pytest.mark.parametrize(("name", "argv", "message"), CASES, ids=[c[0] for c in CASES])
-def test_bad_input_gets_one_exact_line_and_writes_nothing(T, name, argv, message):
+@pytest.mark.parametrize(
+    ("argv", "message"), [pytest.param(argv, message, id=name) for name, argv, message in CASES]
+)
+def test_bad_input_gets_one_exact_line_and_writes_nothing(T, argv, message):
     before = sorted(p.name for p in T.iterdir())
-    err = io.StringIO()
-    with redirect_stderr(err), redirect_stdout(io.StringIO()):
-        code = main(argv(T))
-    assert code == 2
-    assert err.getvalue().splitlines() == [message.format(T=T)]
+    line = assert_one_error_line(run_cli(*argv(T)))
+    assert line == message.format(T=T)
     assert sorted(p.name for p in T.iterdir()) == before  # no run, work or temp folder left

@@ -11,43 +11,18 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import TINY_5X5, CliResult, assert_one_error_line, run_cli
 
-from gridnav.cli import main
 from gridnav.world.mapfiles import format_ascii
 from gridnav.world.maps import paper_map
-
-TINY = """\
-....G
-.#...
-.#.#.
-.....
-S....
-"""
 
 
 @pytest.fixture
 def here(tmp_path, monkeypatch):
     """The test's temporary folder as working directory, with ``tiny.txt`` in it."""
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "tiny.txt").write_text(TINY)
+    (tmp_path / "tiny.txt").write_text(TINY_5X5)
     return tmp_path
-
-
-def cli(argv, capsys):
-    code = main([str(a) for a in argv])
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-def assert_one_error_line(err: str, *needles: str) -> str:
-    lines = err.strip("\n").splitlines()
-    assert len(lines) == 1, f"expected one stderr line, got {lines}"
-    line = lines[0]
-    assert line.startswith("gridnav: error: "), line
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in line, f"{needle!r} not in {line!r}"
-    return line
 
 
 TRAIN = ["train", "--map", "tiny.txt", "--out", "out", "--no-progress"]
@@ -89,46 +64,41 @@ BAD_INPUTS = [
 
 
 @pytest.mark.parametrize(("argv", "needles"), BAD_INPUTS)
-def test_bad_input_exits_2_with_one_line(here, capsys, argv, needles):
-    code, out, err = cli(argv, capsys)
-    assert code == 2
+def test_bad_input_exits_2_with_one_line(here, argv, needles):
+    result = run_cli(*argv)
     if needles:
-        assert_one_error_line(err, *needles)
+        assert_one_error_line(result, *needles)
     else:  # an option argparse does not know: its own usage message, no traceback
-        assert "unrecognized arguments: --dqn.lrr" in err and "Traceback" not in err
-    assert out == ""
+        assert result.code == 2
+        assert "unrecognized arguments: --dqn.lrr" in result.err
+        assert "Traceback" not in result.err
+    assert result.out == ""
     assert sorted(p.name for p in here.iterdir()) == ["tiny.txt"], "nothing may be written"
 
 
-def test_foreign_non_empty_out_folder_is_refused(here, capsys):
+def test_foreign_non_empty_out_folder_is_refused(here):
     (here / "out").mkdir()
     (here / "out" / "notes.txt").write_text("keep me")
-    code, out, err = cli([*TRAIN, "--algo", "random"], capsys)
-    assert code == 2
-    assert_one_error_line(err, "out: ", "not empty")
+    assert_one_error_line(run_cli(*TRAIN, "--algo", "random"), "out: ", "not empty")
     assert [p.name for p in (here / "out").iterdir()] == ["notes.txt"]
     assert (here / "out" / "notes.txt").read_text() == "keep me"
     assert sorted(p.name for p in here.iterdir()) == ["out", "tiny.txt"]
 
 
-def test_report_of_missing_folder(here, capsys):
-    code, out, err = cli(["report", "nowhere"], capsys)
-    assert code == 2
-    assert_one_error_line(err, "nowhere")
+def test_report_of_missing_folder(here):
+    assert_one_error_line(run_cli("report", "nowhere"), "nowhere")
     assert not (here / "nowhere").exists()
 
 
-def test_report_of_empty_folder(here, capsys):
+def test_report_of_empty_folder(here):
     (here / "empty").mkdir()
-    code, out, err = cli(["report", "empty"], capsys)
-    assert code == 2
-    assert_one_error_line(err, "empty", "no results")
+    assert_one_error_line(run_cli("report", "empty"), "empty", "no results")
     assert list((here / "empty").iterdir()) == []
 
 
-def test_debug_flag_shows_the_exception(here, capsys):
+def test_debug_flag_shows_the_exception(here):
     with pytest.raises(ValueError, match="^algo: "):
-        main(["--debug", *TRAIN, "--algo", "dpn"])
+        run_cli("--debug", *TRAIN, "--algo", "dpn")
 
 
 def test_module_entry_point_prints_no_traceback(here):
@@ -139,15 +109,14 @@ def test_module_entry_point_prints_no_traceback(here):
         timeout=120,
         cwd=here,
     )
-    assert proc.returncode == 2
-    assert "Traceback" not in proc.stderr
-    assert_one_error_line(proc.stderr, "algo: ", "did you mean 'dqn'")
+    result = CliResult(proc.returncode, proc.stdout, proc.stderr)
+    assert_one_error_line(result, "algo: ", "did you mean 'dqn'")
     assert proc.stdout == ""
     assert not (here / "out").exists()
 
 
-def test_map_paper_prints_the_map_and_its_shortest_path(capsys):
-    code, out, err = cli(["map", "paper"], capsys)
+def test_map_paper_prints_the_map_and_its_shortest_path():
+    code, out, err = run_cli("map", "paper")
     assert code == 0 and err == ""
     text = format_ascii(paper_map())
     assert out.startswith(text)
@@ -157,17 +126,17 @@ def test_map_paper_prints_the_map_and_its_shortest_path(capsys):
     assert "10x10" in rest[0] and "start (0, 0)" in rest[0] and "goal (9, 9)" in rest[0]
 
 
-def test_map_of_an_ascii_file(here, capsys):
-    code, out, err = cli(["map", "tiny.txt"], capsys)
+def test_map_of_an_ascii_file(here):
+    code, out, err = run_cli("map", "tiny.txt")
     assert code == 0
-    assert out.startswith(TINY)
+    assert out.startswith(TINY_5X5)
     assert "5x5, 3 obstacles" in out and "shortest path 8 moves" in out
 
 
 @pytest.mark.slow
-def test_reproduce_end_to_end(here, capsys):
+def test_reproduce_end_to_end(here):
     argv = ["reproduce", "--experiments", "2", "--episodes", "4", "--map", "tiny.txt"]
-    code, out, err = cli([*argv, "--out", "run", "--no-progress"], capsys)
+    code, out, err = run_cli(*argv, "--out", "run", "--no-progress")
     assert code == 0, err
     assert "Traceback" not in err
     run = here / "run"

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import CENTRE_3X3, LAYOUT_4X3
 
 from gridnav.world.actions import Action
 from gridnav.world.env import EnvParams, EnvState, GridNavEnv, WorldConfig, auto_reset
@@ -27,13 +28,6 @@ KEY = jax.random.key(0)
 STEP = -0.01
 BUMP = -0.01 - 0.1
 GOAL = -0.01 + 1.0
-
-# 4 x 3. Start (0, 0), goal (3, 2), obstacles (1, 1) and (2, 2).
-LAYOUT_A = """
-..#G
-.#..
-S...
-"""
 
 INFO_KEYS = {"collided", "reached_goal", "position"}
 
@@ -110,7 +104,7 @@ def check(records, expected):
 
 # ---------------------------------------------------------------------------- moves and walls
 def test_reset_starts_at_start_with_zero_steps():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     obs, state = env.reset(KEY, params)
     assert tuple(int(v) for v in state.pos) == (0, 0)
     assert int(state.t) == 0
@@ -118,7 +112,7 @@ def test_reset_starts_at_start_with_zero_steps():
 
 
 def test_moves_off_south_and_west_edges_are_collisions():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     records = rollout(env, params, [D, L, R])
     check(
         records,
@@ -131,7 +125,7 @@ def test_moves_off_south_and_west_edges_are_collisions():
 
 
 def test_moves_off_north_and_east_edges_are_collisions():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     # (0,0) -U-> (0,1) -U-> (0,2) -U-> north wall; then across the bottom to the east wall.
     records = rollout(env, params, [U, U, U, D, D, R, R, R, R])
     check(
@@ -151,7 +145,7 @@ def test_moves_off_north_and_east_edges_are_collisions():
 
 
 def test_moves_into_obstacles_are_collisions_from_every_side():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     # obstacle (1, 1): from below (1,0) UP, from the left (0,1) RIGHT, from the right (2,1) LEFT;
     # obstacle (2, 2): from (1,2) RIGHT and from (2,1) UP.
     actions = [R, U, L, U, R, D, R, R, U, L, R]
@@ -189,7 +183,7 @@ def test_moves_into_obstacles_are_collisions_from_every_side():
 
 
 def test_obstacle_below_blocks_down_move():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     # from (1, 2) DOWN into the obstacle (1, 1)
     records = rollout(env, params, [U, U, R, D])
     assert [r["collided"] for r in records] == [False, False, False, True]
@@ -198,7 +192,7 @@ def test_obstacle_below_blocks_down_move():
 
 # ---------------------------------------------------------------------------- goal and time
 def test_reaching_the_goal_terminates_and_does_not_truncate():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     records = rollout(env, params, [R, R, R, U, U])
     check(
         records,
@@ -214,7 +208,7 @@ def test_reaching_the_goal_terminates_and_does_not_truncate():
 
 
 def test_time_limit_truncates_and_does_not_terminate():
-    env, params = make(LAYOUT_A, max_steps=3)
+    env, params = make(LAYOUT_4X3, max_steps=3)
     records = rollout(env, params, [R, L, D])
     check(
         records,
@@ -227,7 +221,7 @@ def test_time_limit_truncates_and_does_not_terminate():
 
 
 def test_goal_on_the_last_allowed_step_terminates_not_truncates():
-    env, params = make(LAYOUT_A, max_steps=5)
+    env, params = make(LAYOUT_4X3, max_steps=5)
     records = rollout(env, params, [R, R, R, U, U])
     assert [r["truncated"] for r in records] == [False] * 5
     assert [r["terminated"] for r in records] == [False] * 4 + [True]
@@ -246,7 +240,7 @@ def test_one_step_limit():
 
 
 def test_default_time_limit_is_twice_the_cell_count():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     assert int(params.max_steps) == 2 * 4 * 3
     records = rollout(env, params, [L] * 24)
     assert [r["truncated"] for r in records] == [False] * 23 + [True]
@@ -254,7 +248,7 @@ def test_default_time_limit_is_twice_the_cell_count():
 
 
 def test_collision_terminal_ends_the_episode():
-    env, params = make(LAYOUT_A, collision_terminal=True)
+    env, params = make(LAYOUT_4X3, collision_terminal=True)
     records = rollout(env, params, [R, U])
     check(
         records,
@@ -267,19 +261,19 @@ def test_collision_terminal_ends_the_episode():
 
 
 def test_terminal_collision_on_last_step_is_terminated_not_truncated():
-    env, params = make(LAYOUT_A, collision_terminal=True, max_steps=2)
+    env, params = make(LAYOUT_4X3, collision_terminal=True, max_steps=2)
     records = rollout(env, params, [R, U])
     assert (records[-1]["terminated"], records[-1]["truncated"]) == (True, False)
 
 
 def test_non_terminal_collisions_by_default():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     records = rollout(env, params, [L] * 5)
     assert all(r["collided"] and not r["terminated"] for r in records)
 
 
 def test_custom_reward_values():
-    env, params = make(LAYOUT_A, goal_reward=5.0, step_cost=0.5, collision_penalty=2.0)
+    env, params = make(LAYOUT_4X3, goal_reward=5.0, step_cost=0.5, collision_penalty=2.0)
     records = rollout(env, params, [L, R, R, R, U, U])
     expected = [-2.5, -0.5, -0.5, -0.5, -0.5, 4.5]
     assert [r["reward"] for r in records] == pytest.approx(expected, abs=1e-6)
@@ -322,8 +316,7 @@ def test_eight_connected_no_corner_cutting(layout):
 
 
 def test_eight_connected_diagonal_into_an_obstacle_and_off_the_edge():
-    layout = "..G\n.#.\nS..\n"
-    env, params = make(layout, connectivity=8)
+    env, params = make(CENTRE_3X3, connectivity=8)
     records = rollout(env, params, [UR, U, UL, UR, R, DR])
     assert [r["pos"] for r in records] == [(0, 0), (0, 1), (0, 1), (0, 1), (0, 1), (0, 1)]
     # UR into the obstacle; UL off the west edge; UR from (0,1) to (1,2) cuts (1,1);
@@ -339,14 +332,33 @@ def test_eight_connected_corner_cut_onto_the_goal_is_blocked():
     assert [r["terminated"] for r in records] == [False, False, True]
 
 
-def test_four_connected_ignores_diagonal_action_ids():
-    env = GridNavEnv(4, 3, connectivity=4)
+def test_four_connected_never_moves_diagonally_and_ids_4_to_7_act_as_left():
+    """A 4-connected env has the actions 0..3. ``step`` indexes ``MOVES[:4]`` with the action,
+    and a JAX gather clamps an index past the end, so the diagonals' ids 4..7 all move LEFT (the
+    last 4-connected move), jitted or not. Nothing documents this: it is JAX's indexing, pinned
+    here so that a change (rejecting them, or a no-op) is made on purpose."""
+    env, params = make(LAYOUT_4X3)
     assert env.num_actions == 4
+    # From (1, 0) LEFT reaches the free (0, 0); UP_RIGHT and UP_LEFT would reach the free (2, 1)
+    # and (0, 1); DOWN_RIGHT and DOWN_LEFT would leave the grid.
+    _, left = rollout(env, params, [R, L])
+    assert (left["pos"], left["collided"]) == ((0, 0), False)
+    for a in (UR, DR, DL, UL):
+        _, record = rollout(env, params, [R, a])
+        assert (record["pos"], record["collided"]) == ((0, 0), False), a.name
+        assert record["reward"] == pytest.approx(STEP, abs=1e-6)
+        np.testing.assert_array_equal(record["obs"], left["obs"])
+    _, state = env.reset(KEY, params)
+    _, eager, *_ = env.step(KEY, state._replace(pos=jnp.array([1, 0], jnp.int32)), UL, params)
+    assert tuple(int(v) for v in eager.pos) == (0, 0)  # not jitted, a plain int: the same
+    # and from the start every one of them is LEFT's collision with the west wall
+    records = rollout(env, params, [UR, DR, DL, UL])
+    assert [(r["pos"], r["collided"]) for r in records] == [((0, 0), True)] * 4
 
 
 # ---------------------------------------------------------------------------- shaping
 def test_bfs_potential_by_hand():
-    env, params = make(LAYOUT_A, potential="bfs")
+    env, params = make(LAYOUT_4X3, potential="bfs")
     # moves to the goal (3, 2); obstacles get W*H = 12
     expected = np.array(
         [
@@ -360,21 +372,21 @@ def test_bfs_potential_by_hand():
 
 
 def test_manhattan_potential_by_hand():
-    env, params = make(LAYOUT_A)  # the default potential
+    env, params = make(LAYOUT_4X3)  # the default potential
     # |x - 3| + |y - 2| for every cell, obstacles included: the map is never read
     expected = np.array([[5, 4, 3, 2], [4, 3, 2, 1], [3, 2, 1, 0]], dtype=np.float32)
     np.testing.assert_array_equal(np.asarray(params.shaping_distance), expected)
 
 
 def test_manhattan_potential_is_chebyshev_when_8_connected():
-    env, params = make(LAYOUT_A, connectivity=8)
+    env, params = make(LAYOUT_4X3, connectivity=8)
     # max(|x - 3|, |y - 2|): one diagonal move covers one step on both axes
     expected = np.array([[3, 2, 2, 2], [3, 2, 1, 1], [3, 2, 1, 0]], dtype=np.float32)
     np.testing.assert_array_equal(np.asarray(params.shaping_distance), expected)
 
 
 def test_no_potential_is_zero_and_adds_no_shaping():
-    env, params = make(LAYOUT_A, potential="none", shaping=1.0)
+    env, params = make(LAYOUT_4X3, potential="none", shaping=1.0)
     assert not np.asarray(params.shaping_distance).any()
     records = rollout(env, params, [L, R, R, R, U, U])
     assert [r["reward"] for r in records] == pytest.approx([BUMP] + [STEP] * 4 + [GOAL])
@@ -403,7 +415,7 @@ def test_unknown_potential_lists_the_allowed_ones():
 
 
 def test_shaping_gamma_follows_the_learner_unless_fixed():
-    grid_map = parse_ascii(LAYOUT_A)
+    grid_map = parse_ascii(LAYOUT_4X3)
     env = GridNavEnv.for_map(grid_map)
     assert float(env.make_params(grid_map, WorldConfig(), discount=0.9).gamma) == pytest.approx(0.9)
     assert float(env.make_params(grid_map, WorldConfig()).gamma) == pytest.approx(0.95)
@@ -423,7 +435,7 @@ def test_unreachable_free_cell_gets_cell_count():
 @pytest.mark.parametrize("name", ["bfs", "manhattan"])  # equal along this path
 def test_potential_based_shaping_by_hand(name):
     shaping, gamma = 0.5, 0.9
-    env, params = make(LAYOUT_A, shaping=shaping, gamma=gamma, potential=name)
+    env, params = make(LAYOUT_4X3, shaping=shaping, gamma=gamma, potential=name)
 
     def f(d_old, d_new, terminal=False):
         phi_new = 0.0 if terminal else potential(d_new)
@@ -446,13 +458,13 @@ def test_potential_based_shaping_by_hand(name):
 
 
 def test_shaping_off_adds_nothing():
-    env, params = make(LAYOUT_A, shaping=0.0, gamma=0.5)
+    env, params = make(LAYOUT_4X3, shaping=0.0, gamma=0.5)
     records = rollout(env, params, [L, R, R, R, U, U])
     assert [r["reward"] for r in records] == pytest.approx([BUMP] + [STEP] * 4 + [GOAL])
 
 
 def test_shaping_sum_telescopes_with_gamma_one():
-    env, params = make(LAYOUT_A, shaping=1.0, gamma=1.0, step_cost=0.0, collision_penalty=0.0)
+    env, params = make(LAYOUT_4X3, shaping=1.0, gamma=1.0, step_cost=0.0, collision_penalty=0.0)
     records = rollout(env, params, [L, U, D, R, R, R, U, U])
     # sum of F = phi(terminal) - phi(start) = 0 - phi(5 moves), plus the goal reward
     assert sum(r["reward"] for r in records) == pytest.approx(1.0 - potential(5), abs=1e-5)
@@ -460,11 +472,11 @@ def test_shaping_sum_telescopes_with_gamma_one():
 
 def test_terminal_collision_keeps_the_potential_of_its_cell():
     # phi = 0 would pay 1.0 * 5 for crashing at the start; the robot stays, so phi(s') = phi(s)
-    env, params = make(LAYOUT_A, shaping=1.0, gamma=0.5, collision_terminal=True)
+    env, params = make(LAYOUT_4X3, shaping=1.0, gamma=0.5, collision_terminal=True)
     records = rollout(env, params, [L])
     assert records[0]["terminated"] is True
     assert records[0]["reward"] == pytest.approx(BUMP + (0.5 * potential(5) - potential(5)))
-    env, params = make(LAYOUT_A, shaping=1.0, gamma=1.0, collision_terminal=True)
+    env, params = make(LAYOUT_4X3, shaping=1.0, gamma=1.0, collision_terminal=True)
     assert rollout(env, params, [L])[0]["reward"] == pytest.approx(BUMP)
 
 
@@ -485,7 +497,7 @@ def test_distance_field_matches_breadth_first_search(seed, connectivity):
 
 # ---------------------------------------------------------------------------- observations
 def test_local_observation_at_start():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     obs, _ = env.reset(KEY, params)
     # position (0/3, 0/2); goal offset (3/3, 2/2); N NE E SE S SW W NW
     expected = [0, 0, 1, 1] + [0, 1, 0, 1, 1, 1, 1, 1]
@@ -493,7 +505,7 @@ def test_local_observation_at_start():
 
 
 def test_local_observation_along_a_path():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     records = rollout(env, params, [R, R, U, R])
     expected = [
         # (1, 0): N=(1,1)# NE=(2,1). E=(2,0). SE,S,SW wall W=(0,0). NW=(0,1).
@@ -517,7 +529,7 @@ def test_local_observation_offsets_can_be_negative():
 
 
 def test_onehot_observation():
-    env, params = make(LAYOUT_A, observation="onehot")
+    env, params = make(LAYOUT_4X3, observation="onehot")
     assert env.observation_shape == (12,)
     obs, _ = env.reset(KEY, params)
     np.testing.assert_array_equal(np.asarray(obs), np.eye(12, dtype=np.float32)[0])
@@ -529,7 +541,7 @@ def test_onehot_observation():
 
 
 def test_grid_observation():
-    env, params = make(LAYOUT_A, observation="grid")
+    env, params = make(LAYOUT_4X3, observation="grid")
     assert env.observation_shape == (3, 3, 4)
     assert env.observation_size == 36
     records = rollout(env, params, [R, R, U])
@@ -546,7 +558,7 @@ def test_grid_observation():
 
 @pytest.mark.parametrize("observation", ["local", "onehot", "grid"])
 def test_observation_shape_matches_env_property(observation):
-    env, params = make(LAYOUT_A, observation=observation)
+    env, params = make(LAYOUT_4X3, observation=observation)
     obs, _ = env.reset(KEY, params)
     assert obs.shape == env.observation_shape
     assert obs.size == env.observation_size
@@ -554,7 +566,7 @@ def test_observation_shape_matches_env_property(observation):
 
 # ---------------------------------------------------------------------------- info, jit, vmap
 def test_info_has_the_same_keys_and_types_every_step():
-    env, params = make(LAYOUT_A, max_steps=6)
+    env, params = make(LAYOUT_4X3, max_steps=6)
     records = rollout(env, params, [L, R, R, R, U, U])  # collision, moves, goal
     assert all(r["info_keys"] == INFO_KEYS for r in records)
     obs, state = env.reset(KEY, params)
@@ -566,7 +578,7 @@ def test_info_has_the_same_keys_and_types_every_step():
 
 
 def test_step_result_types():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     _, state = env.reset(KEY, params)
     obs, state, reward, terminated, truncated, info = env.step(KEY, state, jnp.int32(1), params)
     assert isinstance(state, EnvState)
@@ -578,7 +590,7 @@ def test_step_result_types():
 
 @pytest.mark.parametrize("observation", ["local", "onehot", "grid"])
 def test_jit_matches_eager(observation):
-    env, params = make(LAYOUT_A, connectivity=8, observation=observation)
+    env, params = make(LAYOUT_4X3, connectivity=8, observation=observation)
     step = jax.jit(env.step)
     _, state_e = env.reset(KEY, params)
     _, state_j = jax.jit(env.reset)(KEY, params)
@@ -590,7 +602,7 @@ def test_jit_matches_eager(observation):
 
 
 def test_vmap_over_actions_matches_single_calls():
-    env, params = make(LAYOUT_A, connectivity=8)
+    env, params = make(LAYOUT_4X3, connectivity=8)
     _, state = env.reset(KEY, params)
     _, state = env.step(KEY, state, jnp.int32(R), params)[:2]  # at (1, 0)
     actions = jnp.arange(8, dtype=jnp.int32)
@@ -626,7 +638,7 @@ def test_vmap_over_maps_matches_single_calls():
 
 
 def test_jitted_step_does_not_retrace():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     traces = []
 
     def step(state, action, params):
@@ -637,13 +649,13 @@ def test_jitted_step_does_not_retrace():
     _, state = jax.jit(env.reset)(KEY, params)
     for a in [R, R, U, L, D, U, U, R, R, R]:
         _, state, *_ = jstep(state, jnp.int32(a), params)
-    _, params_b = make(LAYOUT_A.replace("..#G", "...G"), shaping=0.5, max_steps=7)
+    _, params_b = make(LAYOUT_4X3.replace("..#G", "...G"), shaping=0.5, max_steps=7)
     jstep(state, jnp.int32(0), params_b)  # new values, same shapes and dtypes
     assert len(traces) == 1
 
 
 def test_jitted_scan_chunk_does_not_retrace():
-    env, params = make(LAYOUT_A, max_steps=4)
+    env, params = make(LAYOUT_4X3, max_steps=4)
     traces = []
 
     @jax.jit
@@ -672,7 +684,7 @@ def test_jitted_scan_chunk_does_not_retrace():
 
 # ---------------------------------------------------------------------------- auto_reset
 def test_auto_reset_restarts_only_when_done():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     obs0, state0 = env.reset(KEY, params)
     obs, state, *_ = env.step(KEY, state0, jnp.int32(R), params)
     kept_obs, kept = auto_reset(env, KEY, params, obs, state, jnp.bool_(False))
@@ -684,7 +696,7 @@ def test_auto_reset_restarts_only_when_done():
 
 
 def test_auto_reset_batched():
-    env, params = make(LAYOUT_A)
+    env, params = make(LAYOUT_4X3)
     _, state = env.reset(KEY, params)
     _, state, *_ = env.step(KEY, state, jnp.int32(R), params)
     obs = env.observe(state, params)
@@ -728,9 +740,17 @@ def test_world_config_rejects_bad_values(field, value):
         WorldConfig(**{field: value})
 
 
-def test_world_config_accepts_edge_values():
-    assert WorldConfig(gamma=1.0, max_steps=1).gamma == 1.0
-    assert WorldConfig(step_cost=0, collision_penalty=0.0, shaping=2).shaping == 2
+def test_world_config_edge_values_give_the_rewards_they_name():
+    # gamma 1, a one-step limit, free steps and collisions (integer 0 too) and an integer weight
+    env, params = make(
+        LAYOUT_4X3, gamma=1.0, max_steps=1, step_cost=0, collision_penalty=0.0, shaping=2
+    )
+    (bump,) = rollout(env, params, [L])  # west wall: phi stays -5, so 2 * (1 * -5 + 5) = 0
+    assert (bump["collided"], bump["terminated"], bump["truncated"]) == (True, False, True)
+    assert bump["reward"] == pytest.approx(0.0, abs=1e-6)  # gamma 0.95 would give 0.5
+    (move,) = rollout(env, params, [R])  # phi -5 -> -4: 2 * (1 * -4 + 5) = 2
+    assert (move["collided"], move["truncated"]) == (False, True)
+    assert move["reward"] == pytest.approx(2.0, abs=1e-6)
 
 
 @pytest.mark.parametrize(
@@ -754,15 +774,18 @@ def test_grid_nav_env_rejects_bad_values(kwargs, field):
 def test_make_params_rejects_a_map_of_another_size():
     env = GridNavEnv(5, 5)
     with pytest.raises(ValueError, match="map"):
-        env.make_params(parse_ascii(LAYOUT_A))
+        env.make_params(parse_ascii(LAYOUT_4X3))
 
 
 def test_params_are_a_pytree_of_arrays():
-    env, params = make(LAYOUT_A, shaping=0.25, gamma=0.8, collision_terminal=True, max_steps=9)
+    # What each value does is tested above (shaping and gamma by hand, collision_terminal,
+    # max_steps); here: every field is one array leaf, so params can be jitted, vmapped, stacked.
+    env, params = make(LAYOUT_4X3, shaping=0.25, gamma=0.8, collision_terminal=True, max_steps=9)
     assert isinstance(params, EnvParams)
-    assert float(params.shaping) == 0.25
-    assert float(params.gamma) == pytest.approx(0.8)
-    assert bool(params.collision_terminal) is True
-    assert int(params.max_steps) == 9
-    assert params.obstacles.shape == (3, 4) and params.obstacles.dtype == jnp.bool_
-    assert len(jax.tree.leaves(params)) == len(EnvParams._fields)
+    leaves = jax.tree.leaves(params)
+    assert len(leaves) == len(EnvParams._fields)
+    assert all(isinstance(leaf, jax.Array) for leaf in leaves)
+    assert params.obstacles.dtype == jnp.bool_
+    scalar = {field: () for field in EnvParams._fields[4:]}
+    want = {"obstacles": (3, 4), "start": (2,), "goal": (2,), "shaping_distance": (3, 4), **scalar}
+    assert {field: getattr(params, field).shape for field in EnvParams._fields} == want

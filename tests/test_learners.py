@@ -8,6 +8,7 @@ module fixtures, because each ``train`` call compiles its learner afresh (a few 
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 
 import jax
 import jax.numpy as jnp
@@ -16,7 +17,7 @@ import pytest
 
 from gridnav.agents.dqn import DQN, DQNConfig
 from gridnav.agents.episodes import empty_log, record_step
-from gridnav.agents.ppo import PPO, PPOConfig, gae
+from gridnav.agents.ppo import PPO, PPOConfig, Rollout, gae
 from gridnav.agents.qlearning import QLearning, QLearningConfig
 from gridnav.agents.random_policy import RandomPolicy
 from gridnav.experiments.runner import experiment_keys, train
@@ -184,11 +185,12 @@ def _next_obs():
     return jnp.asarray(np.concatenate([NEXT_FIRST4, rest], axis=1))
 
 
-def test_dqn_td_target_by_hand():
-    dqn = DQN(ENV, DQNConfig(hidden=(4,), gamma=0.9))
+@pytest.mark.parametrize("gamma", [0.9, 1.0])  # 1.0: the largest discount allowed
+def test_dqn_td_target_by_hand(gamma):
+    dqn = DQN(ENV, DQNConfig(hidden=(4,), gamma=gamma))
     # target Q(s'): row 0 [1.0, .55, .3, .2] -> max 1.0; row 2 [0, .7, 0, .6] -> max .7
     y = dqn.td_target(TARGET, ONLINE, REWARD, _next_obs(), TERMINATED)
-    np.testing.assert_allclose(y, [0.5 + 0.9 * 1.0, 1.0, -0.01 + 0.9 * 0.7], rtol=1e-6)
+    np.testing.assert_allclose(y, [0.5 + gamma * 1.0, 1.0, -0.01 + gamma * 0.7], rtol=1e-6)
 
 
 def test_double_dqn_td_target_by_hand():
@@ -324,10 +326,14 @@ def test_initial_networks_differ_across_experiments():
     learner = make_learner("dqn")
     init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, None)), static_argnums=2)
     state = init(experiment_keys(0, 3), PARAMS, 2)
-    for leaf in jax.tree.leaves(state.params):
-        if leaf.ndim >= 3:  # weight matrices, [N, in, out]
-            assert not np.array_equal(leaf[0], leaf[1])
-            assert not np.array_equal(leaf[1], leaf[2])
+    layers = state.params["q"]
+    # every weight matrix, [N, in, out] (the biases start equal: zeros, and q_init at the output)
+    sizes = (ENV.observation_size, *learner.config.hidden, ENV.num_actions)
+    assert [layer["w"].shape for layer in layers] == [(3, *pair) for pair in pairwise(sizes)]
+    for layer in layers:
+        w = np.asarray(layer["w"])
+        assert not np.array_equal(w[0], w[1])
+        assert not np.array_equal(w[1], w[2])
 
 
 def test_experiment_keys_do_not_depend_on_n():
@@ -420,16 +426,88 @@ def test_bad_config_raises_naming_the_field(cls, kwargs, field):
     assert "allowed" in str(err.value)
 
 
+def _shapes(tree):
+    return jax.tree.map(lambda leaf: (leaf.shape, leaf.dtype), tree)
+
+
+def _traced(learner):
+    """Shapes of a fresh state and of the state after one ``iterate``, traced, not compiled."""
+    state = jax.eval_shape(lambda key: learner.init(key, PARAMS, 2), jax.random.key(0))
+    return state, jax.eval_shape(learner.iterate, state, PARAMS)
+
+
 @pytest.mark.parametrize(
-    ("cls", "kwargs"),
+    ("learner", "shapes"),
     [
-        (DQNConfig, {"gamma": 1.0}),
-        (PPOConfig, {"gamma": 1.0, "clip_eps": 1e-3}),
-        (DQNConfig, {"batch_size": 32, "buffer_size": 32}),
-        (PPOConfig, {"n_steps": 12, "minibatches": 4}),
+        (DQN(ENV, DQNConfig(hidden=(7, 5))), {"q": [(12, 7), (7, 5), (5, 4)]}),
+        (
+            DQN(ENV, DQNConfig(hidden=(7, 5), dueling=True)),
+            {"trunk": [(12, 7), (7, 5)], "value": [(5, 1)], "advantage": [(5, 4)]},
+        ),
+        (
+            PPO(ENV, PPOConfig(hidden=(6,))),
+            {"actor": [(12, 6), (6, 4)], "critic": [(12, 6), (6, 1)]},
+        ),
     ],
+    ids=["dqn", "dqn-dueling", "ppo"],
 )
-def test_boundary_configs_are_accepted(cls, kwargs):
-    cfg = cls(**kwargs)
-    for key, value in kwargs.items():
-        assert getattr(cfg, key) == value
+def test_hidden_widths_give_the_network_shapes(learner, shapes):
+    params = jax.eval_shape(learner.init_params, jax.random.key(0))
+    got = {name: [layer["w"].shape for layer in layers] for name, layers in params.items()}
+    assert got == shapes
+    for layers in params.values():
+        assert all(layer["b"].shape == layer["w"].shape[1:] for layer in layers)
+
+
+def test_dqn_batch_as_large_as_the_buffer_fits_its_32_slots():
+    dqn = DQN(ENV, DQNConfig(batch_size=32, buffer_size=32))
+    state, after = _traced(dqn)
+    assert state.buffer.obs.shape == state.buffer.next_obs.shape == (32, ENV.observation_size)
+    assert state.buffer.action.shape == state.buffer.reward.shape == (32,)
+    assert _shapes(after) == _shapes(state)  # an iteration stores and samples within 32 slots
+
+
+def test_ppo_rollout_of_12_steps_in_four_minibatches_of_three():
+    ppo = PPO(ENV, PPOConfig(n_steps=12, minibatches=4))
+    assert ppo.steps_per_iteration == 12  # the runner's chunks count iterations by this
+    state, after = _traced(ppo)  # the rollout's permutation reshapes to [4, 3]
+    assert _shapes(after) == _shapes(state)
+
+
+def test_ppo_smallest_clip_bounds_the_ratio_and_gamma_one_is_allowed():
+    # One linear layer per network, all zeros: a uniform policy (log-prob -log 4) and V = 0. With
+    # the old log-probabilities lowered by log 2 the ratio is 2, so for advantages A > 0 the loss
+    # moves by -(min(2, 1 + clip_eps) - 1) * mean(A); the value and entropy terms do not move.
+    params = {
+        "actor": [{"w": jnp.zeros((12, 4)), "b": jnp.zeros(4)}],
+        "critic": [{"w": jnp.zeros((12, 1)), "b": jnp.zeros(1)}],
+    }
+    zeros = jnp.zeros(3)
+    logp = jnp.full(3, -jnp.log(4.0))
+    batch = Rollout(
+        obs=jnp.linspace(0.0, 1.0, 36).reshape(3, 12),
+        action=jnp.array([0, 1, 2]),
+        logp=logp,
+        value=zeros,
+        reward=zeros,
+        next_value=zeros,
+        terminated=zeros,
+        done=zeros,
+    )
+    adv = jnp.array([1.0, 2.0, 3.0])  # mean 2
+    ppos = [
+        PPO(ENV, PPOConfig(gamma=1.0, clip_eps=clip_eps, normalize_advantages=False))
+        for clip_eps in (1e-3, 0.2)
+    ]
+
+    @jax.jit
+    def gaps():
+        doubled = batch._replace(logp=logp - jnp.log(2.0))
+        return [
+            ppo.loss(params, doubled, adv, zeros) - ppo.loss(params, batch, adv, zeros)
+            for ppo in ppos
+        ]
+
+    smallest, default = (float(g) for g in gaps())
+    assert smallest == pytest.approx(-1e-3 * 2.0, abs=2e-6)
+    assert default == pytest.approx(-0.2 * 2.0, abs=2e-6)

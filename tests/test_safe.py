@@ -17,8 +17,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gridnav.agents.dqn import DQN, DQNConfig
-from gridnav.agents.ppo import PPO, PPOConfig, Rollout
+from gridnav.agents.dqn import DQN, DQNConfig, SafeDQNConfig
+from gridnav.agents.ppo import PPO, PPOConfig, Rollout, SafePPOConfig
 from gridnav.experiments.runner import train
 from gridnav.world.actions import Action
 from gridnav.world.env import EnvState, GridNavEnv
@@ -206,23 +206,25 @@ def test_safe_ppo_loss_does_not_depend_on_disallowed_logits():
 # ---------------------------------------------------------------------------------------------
 
 EXPERIMENTS, EPISODES = 10, 30
-CONFIGS = {"dqn": (DQN, DQNConfig), "ppo": (PPO, PPOConfig)}
+# learner, its config, and the config of its masked method ("DQN+mask", "PPO+mask")
+CONFIGS = {"dqn": (DQN, DQNConfig, SafeDQNConfig), "ppo": (PPO, PPOConfig, SafePPOConfig)}
 
 
 @pytest.fixture(scope="module")
 def paper_runs():
-    """Per learner: trained with safe=True, with the default config and with safe=False."""
+    """Per learner: its masked method, the default config (no config given) and the masked
+    method's config with the mask switched off."""
     grid_map = paper_map()
     env = GridNavEnv.for_map(grid_map)
     params = env.make_params(grid_map)
     runs = {}
-    for name, (cls, config_cls) in CONFIGS.items():
+    for name, (cls, _, safe_cls) in CONFIGS.items():
         runs[name] = {
             label: train(cls(env, config), params, EXPERIMENTS, EPISODES, seed=0)
             for label, config in (
-                ("safe", config_cls(safe=True)),
+                ("safe", safe_cls()),
                 ("default", None),
-                ("off", config_cls(safe=False)),
+                ("off", safe_cls(safe=False)),
             )
         }
     return runs
@@ -243,8 +245,12 @@ def test_safe_learner_never_collides_and_unsafe_one_does(paper_runs, name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", CONFIGS)
 def test_mask_off_gives_the_default_records(paper_runs, name):
-    _, config_cls = CONFIGS[name]
-    assert config_cls().safe is False
+    # The masked method's config with the mask off is another config (another class, whose
+    # default is safe=True) than the learner's default; the mask must be all that tells them
+    # apart, so switching it off must run the default program, draw for draw.
+    _, config_cls, safe_cls = CONFIGS[name]
+    assert config_cls().safe is False and safe_cls().safe is True
+    assert safe_cls(safe=False) != config_cls()
     default, off = paper_runs[name]["default"], paper_runs[name]["off"]
     for field in ("returns", "lengths", "collisions", "success", "env_steps", "eval_collisions"):
         np.testing.assert_array_equal(getattr(off, field), getattr(default, field), err_msg=field)

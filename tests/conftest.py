@@ -1,0 +1,72 @@
+"""What several test files share: tiny ASCII maps, the command line run in-process, and the check
+that a bad input got exactly one error line.
+
+Test files import these names (``from conftest import run_cli``): pytest puts ``tests/`` on
+``sys.path``, as it does for ``fake_run``.
+"""
+
+from __future__ import annotations
+
+import io
+from contextlib import redirect_stderr, redirect_stdout
+from typing import NamedTuple
+
+# --- tiny maps (top text line = highest y) ------------------------------------------------------
+
+LAYOUT_4X3 = """\
+..#G
+.#..
+S...
+"""
+"""4 x 3: start (0, 0), goal (3, 2), obstacles (1, 1) and (2, 2). test_env, test_gym_env."""
+
+TINY_5X5 = """\
+....G
+.#...
+.#.#.
+.....
+S....
+"""
+"""5 x 5: start (0, 0), goal (4, 4), 3 obstacles, shortest path 8 moves. test_cli, test_study."""
+
+CENTRE_3X3 = "..G\n.#.\nS..\n"
+"""3 x 3 with one obstacle in the centre (1, 1). test_env, test_contracts."""
+
+WALL_4X4 = "...G\n.#..\n....\nS...\n"
+"""4 x 4 with one obstacle at (1, 2). test_faults, test_resume, test_sweep."""
+
+
+# --- the command line ---------------------------------------------------------------------------
+
+
+class CliResult(NamedTuple):
+    """Exit status and everything ``gridnav.cli.main`` printed."""
+
+    code: int
+    out: str
+    err: str
+
+
+def run_cli(*args) -> CliResult:
+    """Run ``gridnav.cli.main(args)`` in this process (every argument as ``str``), capturing
+    stdout and stderr. An exception ``main`` lets through (``--debug``) propagates."""
+    from gridnav.cli import main  # imported here: files that never run the CLI do not load it
+
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stderr(err), redirect_stdout(out):
+        code = main([str(a) for a in args])
+    return CliResult(code, out.getvalue(), err.getvalue())
+
+
+def assert_one_error_line(result: CliResult, *needles: str) -> str:
+    """Assert ``result`` is a clean refusal: exit status 2, exactly one line on stderr, starting
+    ``gridnav: error: `` and containing every needle, and no traceback. Returns that line."""
+    assert result.code == 2, f"exit status {result.code}, stderr {result.err!r}"
+    assert "Traceback" not in result.err, result.err
+    lines = result.err.splitlines()
+    assert len(lines) == 1, f"expected one stderr line, got {lines}"
+    line = lines[0]
+    assert line.startswith("gridnav: error: "), line
+    for needle in needles:
+        assert needle in line, f"{needle!r} not in {line!r}"
+    return line
