@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import optax
 
 from gridnav import validation as v
 from gridnav.agents.episodes import EpisodeLog, active, empty_log, freeze, record_step
@@ -151,8 +152,6 @@ class DQN:
     name = "dqn"
 
     def __init__(self, env: GridNavEnv, config: DQNConfig | None = None):
-        import optax
-
         self.env = env
         self.config = config or DQNConfig()
         c = self.config
@@ -285,8 +284,6 @@ class DQN:
         q_sa = jnp.take_along_axis(q, action[:, None], axis=-1)[:, 0]
         td = q_sa - y
         if self.config.loss == "huber":
-            import optax
-
             return optax.huber_loss(td).mean()
         return jnp.mean(td**2)
 
@@ -297,8 +294,8 @@ class DQN:
 
         # One PRNG call per iteration: threefry runs as a loop on the CPU, and a handful of
         # separate draws per env step cost more than the env itself at N = 100.
-        keys = jax.random.split(state.key, 3 + c.train_freq)
-        key, k_bits, env_keys = keys[0], keys[1], keys[3:]
+        keys = jax.random.split(state.key, 2 + c.train_freq)
+        key, k_bits, env_keys = keys[0], keys[1], keys[2:]
         bits = jax.random.bits(k_bits, (c.train_freq * 2 + c.batch_size,), jnp.uint32)
         uniforms = (bits[: c.train_freq] >> 8).astype(jnp.float32) * (2.0**-24)
         randoms = bits[c.train_freq : 2 * c.train_freq]
@@ -307,59 +304,67 @@ class DQN:
 
         # COLLECT TRANSITIONS
         def env_step(s: DQNState, xs):
-            u, rand, k_env = xs
-            q = self.q_values(s.params, s.obs)
-            explore = u < self.epsilon(s.step)
-            if c.safe:
-                allowed = allowed_actions(self.env, s.obs, s.env_state, env_params)
-                action = jnp.where(
-                    explore, random_allowed(rand, allowed), masked_argmax(q, allowed)
-                )
-            else:
-                action = jnp.where(explore, rand, jnp.argmax(q))
-            next_obs, env_state, reward, term, trunc, info = self.env.step(
-                k_env, s.env_state, action, env_params
-            )
-            next_obs = next_obs.reshape(-1)
-            learned, visits = reward, s.visits
-            if c.count_bonus > 0:
-                visits, bonus = count_and_bonus(visits, info["position"], c.count_bonus)
-                learned = reward + bonus
-            b = s.buffer
-            next_allowed = None
-            if c.safe:  # the moves allowed in the true next state, before any reset
-                next_allowed = b.next_allowed.at[b.ptr].set(
-                    allowed_actions(self.env, next_obs, env_state, env_params)
-                )
-            buffer = Buffer(
-                obs=b.obs.at[b.ptr].set(s.obs),
-                action=b.action.at[b.ptr].set(action),
-                reward=b.reward.at[b.ptr].set(learned),
-                next_obs=b.next_obs.at[b.ptr].set(next_obs),
-                terminated=b.terminated.at[b.ptr].set(term),
-                ptr=(b.ptr + 1) % c.buffer_size,
-                size=jnp.minimum(b.size + 1, c.buffer_size),
-                next_allowed=next_allowed,
-            )
-            done = term | trunc
-            log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
-            obs, env_state = auto_reset(self.env, k_env, env_params, next_obs, env_state, done)
-            return s._replace(
-                buffer=buffer,
-                env_state=env_state,
-                obs=obs.reshape(-1),
-                log=log,
-                step=s.step + 1,
-                visits=visits,
-            ), None
+            return self._env_step(s, env_params, *xs), None
 
         new, _ = jax.lax.scan(env_step, state, (uniforms, randoms, env_keys))
 
         # UPDATE NETWORK
+        new = self._update(state, new, bits[2 * c.train_freq :])
+        return new._replace(key=key)
+
+    def _env_step(self, s: DQNState, env_params, u, rand, k_env) -> DQNState:
+        """One epsilon-greedy step (``u`` uniform, ``rand`` random bits), stored in the buffer."""
+        c = self.config
+        q = self.q_values(s.params, s.obs)
+        explore = u < self.epsilon(s.step)
+        if c.safe:
+            allowed = allowed_actions(self.env, s.obs, s.env_state, env_params)
+            action = jnp.where(explore, random_allowed(rand, allowed), masked_argmax(q, allowed))
+        else:
+            action = jnp.where(explore, rand, jnp.argmax(q))
+        next_obs, env_state, reward, term, trunc, info = self.env.step(
+            k_env, s.env_state, action, env_params
+        )
+        next_obs = next_obs.reshape(-1)
+        learned, visits = reward, s.visits
+        if c.count_bonus > 0:
+            visits, bonus = count_and_bonus(visits, info["position"], c.count_bonus)
+            learned = reward + bonus
+        b = s.buffer
+        next_allowed = None
+        if c.safe:  # the moves allowed in the true next state, before any reset
+            next_allowed = b.next_allowed.at[b.ptr].set(
+                allowed_actions(self.env, next_obs, env_state, env_params)
+            )
+        buffer = Buffer(
+            obs=b.obs.at[b.ptr].set(s.obs),
+            action=b.action.at[b.ptr].set(action),
+            reward=b.reward.at[b.ptr].set(learned),
+            next_obs=b.next_obs.at[b.ptr].set(next_obs),
+            terminated=b.terminated.at[b.ptr].set(term),
+            ptr=(b.ptr + 1) % c.buffer_size,
+            size=jnp.minimum(b.size + 1, c.buffer_size),
+            next_allowed=next_allowed,
+        )
+        done = term | trunc
+        log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
+        obs, env_state = auto_reset(self.env, k_env, env_params, next_obs, env_state, done)
+        return s._replace(
+            buffer=buffer,
+            env_state=env_state,
+            obs=obs.reshape(-1),
+            log=log,
+            step=s.step + 1,
+            visits=visits,
+        )
+
+    def _update(self, before: DQNState, new: DQNState, bits) -> DQNState:
+        """One Adam step on a uniform batch (``bits`` u32[batch] pick it) and the target copy."""
+        c = self.config
         b = new.buffer
         # Uniform indices by modulo: the bias is below size / 2**32 < 3e-6.
         size = jnp.maximum(b.size, 1).astype(jnp.uint32)
-        idx = (bits[2 * c.train_freq :] % size).astype(jnp.int32)
+        idx = (bits % size).astype(jnp.int32)
         batch = (
             b.obs[idx],
             b.action[idx],
@@ -371,12 +376,10 @@ class DQN:
             batch = (*batch, b.next_allowed[idx])
         grads = jax.grad(self.loss)(new.params, new.target, batch)
         updates, opt_state = self.optimizer.update(grads, new.opt_state, new.params)
-        import optax
-
         params = optax.apply_updates(new.params, updates)
         learn = (b.size >= c.learning_starts) & active(new.log)
         params = freeze(learn, params, new.params)
         opt_state = freeze(learn, opt_state, new.opt_state)
-        crossed = (state.step // c.target_update) != (new.step // c.target_update)
+        crossed = (before.step // c.target_update) != (new.step // c.target_update)
         target = freeze(crossed & active(new.log), params, new.target)
-        return new._replace(params=params, target=target, opt_state=opt_state, key=key)
+        return new._replace(params=params, target=target, opt_state=opt_state)

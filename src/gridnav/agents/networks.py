@@ -1,7 +1,7 @@
 """Small multilayer perceptrons in plain JAX: parameters are a list of ``{"w", "b"}`` dicts.
 
 Weights use a scaled normal init (He for hidden layers), never an orthogonal one: a batched QR
-inside a vmap over 100 experiments deadlocked XLA's CPU thread pool on this machine.
+inside a vmap over 100 experiments deadlocked XLA's CPU thread pool (jax 0.4, 2 CPU cores).
 """
 
 from __future__ import annotations

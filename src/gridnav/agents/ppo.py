@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import optax
 
 from gridnav import validation as v
 from gridnav.agents.episodes import EpisodeLog, active, empty_log, freeze, record_step
@@ -152,8 +153,6 @@ class PPO:
     name = "ppo"
 
     def __init__(self, env: GridNavEnv, config: PPOConfig | None = None):
-        import optax
-
         self.env = env
         self.config = config or PPOConfig()
         c = self.config
@@ -249,34 +248,11 @@ class PPO:
     # ------------------------------------------------------------------ one iteration
     def iterate(self, state: PPOState, env_params) -> PPOState:
         """One rollout and its update (skipped if the experiment finished during the rollout)."""
-        import optax
-
         c = self.config
 
         # COLLECT TRAJECTORIES
         def env_step(s: PPOState, _):
-            key, k_act, k_env, k_reset = jax.random.split(s.key, 4)
-            logits = self.logits(s.params, s.obs)
-            allowed = None
-            if c.safe:
-                allowed = allowed_actions(self.env, s.obs, s.env_state, env_params)
-                logits = mask_logits(logits, allowed)
-            action = jax.random.categorical(k_act, logits)
-            logp = jax.nn.log_softmax(logits)[action]
-            next_obs, env_state, reward, term, trunc, info = self.env.step(
-                k_env, s.env_state, action, env_params
-            )
-            next_obs = next_obs.reshape(-1)
-            done = term | trunc
-            learned, visits = reward, s.visits
-            if c.count_bonus > 0:
-                visits, bonus = count_and_bonus(visits, info["position"], c.count_bonus)
-                learned = reward + bonus
-            step = (s.obs, action, logp, learned, next_obs, term, done, allowed)
-            log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
-            obs, env_state = auto_reset(self.env, k_reset, env_params, next_obs, env_state, done)
-            new = s._replace(env_state=env_state, obs=obs.reshape(-1), log=log, key=key)
-            return new._replace(visits=visits), step
+            return self._env_step(s, env_params)
 
         new, (obs, action, logp, reward, next_obs, term, done, allowed) = jax.lax.scan(
             env_step, state, None, length=c.n_steps
@@ -308,25 +284,53 @@ class PPO:
         )
 
         # UPDATE NETWORK
+        return self._update(new, rollout, advantages, returns)
+
+    def _env_step(self, s: PPOState, env_params):
+        """One step of the stochastic policy: the new state and the step's rollout record."""
+        c = self.config
+        key, k_act, k_env, k_reset = jax.random.split(s.key, 4)
+        logits = self.logits(s.params, s.obs)
+        allowed = None
+        if c.safe:
+            allowed = allowed_actions(self.env, s.obs, s.env_state, env_params)
+            logits = mask_logits(logits, allowed)
+        action = jax.random.categorical(k_act, logits)
+        logp = jax.nn.log_softmax(logits)[action]
+        next_obs, env_state, reward, term, trunc, info = self.env.step(
+            k_env, s.env_state, action, env_params
+        )
+        next_obs = next_obs.reshape(-1)
+        done = term | trunc
+        learned, visits = reward, s.visits
+        if c.count_bonus > 0:
+            visits, bonus = count_and_bonus(visits, info["position"], c.count_bonus)
+            learned = reward + bonus
+        step = (s.obs, action, logp, learned, next_obs, term, done, allowed)
+        log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
+        obs, env_state = auto_reset(self.env, k_reset, env_params, next_obs, env_state, done)
+        new = s._replace(env_state=env_state, obs=obs.reshape(-1), log=log, key=key, visits=visits)
+        return new, step
+
+    def _update(self, new: PPOState, rollout: Rollout, advantages, returns) -> PPOState:
+        """``epochs`` passes of ``minibatches`` Adam steps on the rollout (frozen once done)."""
+        c = self.config
         size = c.n_steps // c.minibatches
         progress = new.log.count / new.log.num_episodes
         step_scale = 1.0 - (1.0 - c.lr_final_fraction) * progress
 
-        def epoch(carry, key):
+        def minibatch(carry, idx):
             params, opt_state = carry
+            batch = jax.tree.map(lambda x: x[idx], rollout)
+            grads = jax.grad(self.loss)(params, batch, advantages[idx], returns[idx])
+            updates, opt_state = self.optimizer.update(grads, opt_state, params)
+            if c.lr_final_fraction != 1.0:  # annealed step size (Adam: scales the step)
+                updates = jax.tree.map(lambda u: u * step_scale, updates)
+            return (optax.apply_updates(params, updates), opt_state), None
+
+        def epoch(carry, key):
             perm = jax.random.permutation(key, c.n_steps).reshape(c.minibatches, size)
-
-            def minibatch(carry, idx):
-                params, opt_state = carry
-                batch = jax.tree.map(lambda x: x[idx], rollout)
-                grads = jax.grad(self.loss)(params, batch, advantages[idx], returns[idx])
-                updates, opt_state = self.optimizer.update(grads, opt_state, params)
-                if c.lr_final_fraction != 1.0:  # annealed step size (Adam: scales the step)
-                    updates = jax.tree.map(lambda u: u * step_scale, updates)
-                return (optax.apply_updates(params, updates), opt_state), None
-
-            carry, _ = jax.lax.scan(minibatch, (params, opt_state), perm)
-            return carry, None
+            return jax.lax.scan(minibatch, carry, perm)[0], None
 
         key, k_epochs = jax.random.split(new.key)
         (params, opt_state), _ = jax.lax.scan(

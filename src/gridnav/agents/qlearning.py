@@ -2,7 +2,8 @@
 
 The table is indexed by the robot's cell (it sees the world as a lookup table, not through the
 observation encoding): ``Q[s, a] += alpha * (r + gamma * (1 - terminated) * max Q[s'] - Q[s, a])``,
-epsilon-greedy with a linear decay. A zero-initialised table is optimistic under step costs.
+epsilon-greedy with a linear decay. The table starts at ``q_init`` (5 by default), above every
+true value: optimistic, so untried moves get tried.
 """
 
 from __future__ import annotations

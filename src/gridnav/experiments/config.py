@@ -15,7 +15,7 @@ from gridnav import validation as v
 from gridnav.agents.registry import DEFAULT_METHODS, LEARNERS, METHODS, learner_classes
 from gridnav.world.env import OBSERVATION_MODES, WorldConfig, oracles_of
 
-# Above this estimated training-state size a run is refused (the machine has 24 GiB).
+# Above this estimated training-state size a run is refused before it starts.
 MAX_STATE_BYTES = 8 * 1024**3
 MAX_EXPERIMENTS = 100_000
 MAX_EPISODES = 1_000_000

@@ -1,4 +1,4 @@
-"""Two protocols beyond one fixed map (issue 7, parts 3 and 4).
+"""Two protocols beyond one fixed map: a map that changes, and many maps.
 
 ``dynamic``: DQN trains on map A for ``k`` episodes, then on a second solvable map B of the same
 size for the remaining ``M - k``. The protocol runs in two phases of the same batched learner

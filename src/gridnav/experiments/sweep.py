@@ -549,7 +549,7 @@ def _ray_init(address: str | None):
     if address is None:
         import os
 
-        cpus = os.cpu_count() or 1  # a local Ray gets this machine's cores
+        cpus = os.cpu_count() or 1  # a local Ray gets every core
         ray.init(address="local", num_cpus=cpus, include_dashboard=False, log_to_driver=False)
         return ray, True
     if address != "auto":
