@@ -337,34 +337,10 @@ def _nearest_free(free: np.ndarray, corner: tuple[int, int]) -> tuple[int, int] 
     return int(xs[best]), int(ys[best])
 
 
-def read_ros_map(yaml_path, start=None, goal=None, connectivity: int = 4) -> GridMap:
-    """The map of a ROS ``map_server`` YAML file and the PGM image it names.
-
-    The YAML needs ``image`` (a path, relative ones resolved against the YAML's folder),
-    ``resolution`` (> 0), ``origin`` ([x, y, yaw]), ``negate`` (0 or 1), ``occupied_thresh`` and
-    ``free_thresh`` (in [0, 1], free below occupied); ``mode`` is optional: ``trinary``
-    (default), ``scale`` or ``raw``. ``resolution`` and ``origin`` are checked but not used: cells
-    are pixels. The image is a PGM (P5 or P2, maxval up to 65535); its top row is the map's
-    highest y.
-
-    Each pixel ``v`` (of ``maxval``) gives an occupancy ``p`` as in ``map_server``:
-    ``p = (maxval - v) / maxval`` if ``negate`` is 0 (dark = occupied), else ``p = v / maxval``.
-    The cell is occupied if ``p > occupied_thresh``, free if ``p < free_thresh``, and unknown
-    otherwise. **Unknown cells are obstacles** (a planner must not route through what nobody
-    has seen), and so are the in-between cells of ``scale`` mode. In ``raw`` mode the pixel,
-    scaled to 0..255, is the occupancy value itself: 0..100 a percentage ``p * 100`` (negate
-    ignored, as in nav2), anything above 100 unknown; the thresholds then apply to ``p``.
-
-    ``start`` and ``goal`` default to None, meaning: start is the free cell nearest the
-    lower-left corner (0, 0) and goal the free cell nearest the upper-right corner
-    (W - 1, H - 1), by Euclidean distance (ties go to the cell nearer the corner's row, then
-    column). The map must be solvable between them. Every problem (YAML missing or malformed,
-    image missing, PGM malformed or truncated, thresholds out of range, a map bigger than
-    256x256, no path) is a ``ValueError`` naming the file.
-    """
+def _ros_settings(path: Path):
+    """``(image, negate, occupied_thresh, free_thresh, mode)`` of a map_server YAML, checked."""
     import yaml  # PyYAML: only map loading needs it
 
-    path = _as_path(yaml_path)
     text = read_text(path, "ROS map YAML")
     try:
         doc = yaml.safe_load(text)
@@ -408,6 +384,36 @@ def read_ros_map(yaml_path, start=None, goal=None, connectivity: int = 4) -> Gri
     if mode not in ROS_MODES:
         raise ValueError(f"{path}: mode: got {mode!r}, allowed one of {', '.join(ROS_MODES)}")
 
+    return image, negate, occupied, free_t, mode
+
+
+def read_ros_map(yaml_path, start=None, goal=None, connectivity: int = 4) -> GridMap:
+    """The map of a ROS ``map_server`` YAML file and the PGM image it names.
+
+    The YAML needs ``image`` (a path, relative ones resolved against the YAML's folder),
+    ``resolution`` (> 0), ``origin`` ([x, y, yaw]), ``negate`` (0 or 1), ``occupied_thresh`` and
+    ``free_thresh`` (in [0, 1], free below occupied); ``mode`` is optional: ``trinary``
+    (default), ``scale`` or ``raw``. ``resolution`` and ``origin`` are checked but not used: cells
+    are pixels. The image is a PGM (P5 or P2, maxval up to 65535); its top row is the map's
+    highest y.
+
+    Each pixel ``v`` (of ``maxval``) gives an occupancy ``p`` as in ``map_server``:
+    ``p = (maxval - v) / maxval`` if ``negate`` is 0 (dark = occupied), else ``p = v / maxval``.
+    The cell is occupied if ``p > occupied_thresh``, free if ``p < free_thresh``, and unknown
+    otherwise. **Unknown cells are obstacles** (a planner must not route through what nobody
+    has seen), and so are the in-between cells of ``scale`` mode. In ``raw`` mode the pixel,
+    scaled to 0..255, is the occupancy value itself: 0..100 a percentage ``p * 100`` (negate
+    ignored, as in nav2), anything above 100 unknown; the thresholds then apply to ``p``.
+
+    ``start`` and ``goal`` default to None, meaning: start is the free cell nearest the
+    lower-left corner (0, 0) and goal the free cell nearest the upper-right corner
+    (W - 1, H - 1), by Euclidean distance (ties go to the cell nearer the corner's row, then
+    column). The map must be solvable between them. Every problem (YAML missing or malformed,
+    image missing, PGM malformed or truncated, thresholds out of range, a map bigger than
+    256x256, no path) is a ``ValueError`` naming the file.
+    """
+    path = _as_path(yaml_path)
+    image, negate, occupied, free_t, mode = _ros_settings(path)
     image_path = Path(image)
     if not image_path.is_absolute():
         image_path = path.parent / image_path
@@ -457,6 +463,25 @@ def bundled_maps() -> tuple[str, ...]:
     return tuple(sorted(p.name[:-4] for p in folder.iterdir() if p.name.endswith(".txt")))
 
 
+def _random_map(spec: str, connectivity: int) -> GridMap:
+    """The map of ``random:SEED`` or ``random:SEED:WxH``."""
+    match = _RANDOM.fullmatch(spec)
+    if not match:
+        raise ValueError(
+            f"map: got {spec!r}, allowed 'random:SEED' or 'random:SEED:WxH' with SEED an "
+            "integer >= 0 and W, H integers (e.g. 'random:7' or 'random:7:20x15')"
+        )
+    seed = int(match[1])
+    try:
+        if match[2] is None:
+            return generate_map(seed, connectivity=connectivity)
+        width, height = int(match[2]), int(match[3])
+        label = f"random-{seed}-{width}x{height}"
+        return generate_map(seed, width, height, connectivity=connectivity, name=label)
+    except ValueError as err:
+        raise ValueError(f"map {spec!r}: {err}") from None
+
+
 def load_map(spec, connectivity: int = 4) -> GridMap:
     """The map a spec names (the ``--map`` of the CLI):
 
@@ -481,21 +506,7 @@ def load_map(spec, connectivity: int = 4) -> GridMap:
     if spec == "paper":
         return paper_map(connectivity)
     if spec.startswith("random:"):
-        match = _RANDOM.fullmatch(spec)
-        if not match:
-            raise ValueError(
-                f"map: got {spec!r}, allowed 'random:SEED' or 'random:SEED:WxH' with SEED an "
-                "integer >= 0 and W, H integers (e.g. 'random:7' or 'random:7:20x15')"
-            )
-        seed = int(match[1])
-        try:
-            if match[2] is None:
-                return generate_map(seed, connectivity=connectivity)
-            width, height = int(match[2]), int(match[3])
-            label = f"random-{seed}-{width}x{height}"
-            return generate_map(seed, width, height, connectivity=connectivity, name=label)
-        except ValueError as err:
-            raise ValueError(f"map {spec!r}: {err}") from None
+        return _random_map(spec, connectivity)
     names = bundled_maps()
     if spec in names:
         text = (resources.files("gridnav.world") / "maps_data" / f"{spec}.txt").read_text("utf-8")

@@ -230,6 +230,28 @@ def _check_positive(name: str, value, allow_zero: bool = False) -> float:
     return value
 
 
+def _field(obs, goal, attraction: float, repulsion: float, rho: float):
+    """The potential ``U(cell)`` of :func:`potential_field_path`, memoised per cell."""
+    h, w = obs.shape
+    reach = int(math.floor(rho))
+    cache: dict = {}
+
+    def potential(cell) -> float:
+        if cell not in cache:
+            x, y = cell
+            u = attraction * math.hypot(x - goal[0], y - goal[1])
+            y0, y1 = max(y - reach, 0), min(y + reach, h - 1)
+            x0, x1 = max(x - reach, 0), min(x + reach, w - 1)
+            for oy, ox in np.argwhere(obs[y0 : y1 + 1, x0 : x1 + 1]):
+                d = math.hypot(int(ox) + x0 - x, int(oy) + y0 - y)
+                if d <= rho:
+                    u += repulsion * 0.5 * (1.0 / d - 1.0 / rho) ** 2
+            cache[cell] = u
+        return cache[cell]
+
+    return potential
+
+
 def potential_field_path(
     obstacles,
     start,
@@ -279,23 +301,7 @@ def potential_field_path(
         raise ValueError(f"strict: got {strict!r}, allowed True or False")
     if obs[start[1], start[0]] or obs[goal[1], goal[0]]:
         return PotentialFieldResult([], False, BLOCKED)
-
-    reach = int(math.floor(rho))
-    cache: dict = {}
-
-    def potential(cell) -> float:
-        if cell not in cache:
-            x, y = cell
-            u = attraction * math.hypot(x - goal[0], y - goal[1])
-            y0, y1 = max(y - reach, 0), min(y + reach, h - 1)
-            x0, x1 = max(x - reach, 0), min(x + reach, w - 1)
-            for oy, ox in np.argwhere(obs[y0 : y1 + 1, x0 : x1 + 1]):
-                d = math.hypot(int(ox) + x0 - x, int(oy) + y0 - y)
-                if d <= rho:
-                    u += repulsion * 0.5 * (1.0 / d - 1.0 / rho) ** 2
-            cache[cell] = u
-        return cache[cell]
-
+    potential = _field(obs, goal, attraction, repulsion, rho)
     path = [start]
     visited = {start}
     cell = start
