@@ -410,9 +410,9 @@ def main(argv=None) -> int:
         print("gridnav: interrupted; no results were written", file=sys.stderr)
         return 130
     except Exception as e:
-        from gridnav.experiments.study import Interrupted
+        from gridnav.experiments.study import StudyInterrupted
 
-        if not isinstance(e, Interrupted):
+        if not isinstance(e, StudyInterrupted):
             raise
         print(f"gridnav: {e}", file=sys.stderr)
         return 130

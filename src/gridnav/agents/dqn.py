@@ -36,7 +36,7 @@ class DQNConfig:
 
     hidden: tuple[int, ...] = (32, 32)
     """Widths of the Q-network's hidden layers."""
-    lr: float = 3e-3
+    lr: float = 5e-3
     """Adam learning rate."""
     gamma: float = 0.95
     """Discount factor, in (0, 1]."""
@@ -46,7 +46,7 @@ class DQNConfig:
     """Transitions per gradient step (<= buffer_size)."""
     train_freq: int = 2
     """Env steps per gradient step."""
-    learning_starts: int = 256
+    learning_starts: int = 64
     """Transitions stored before the first gradient step."""
     target_update: int = 50
     """Env steps between hard copies of the online network into the target network."""
@@ -54,7 +54,7 @@ class DQNConfig:
     """Initial exploration rate."""
     eps_end: float = 0.02
     """Final exploration rate."""
-    eps_decay_steps: int = 1_500
+    eps_decay_steps: int = 1_000
     """Env steps of the linear decay from eps_start to eps_end."""
     loss: str = "mse"
     """`mse` (the paper's squared TD error) or `huber`."""
@@ -69,7 +69,7 @@ class DQNConfig:
     1 keeps it constant). A smaller final step steadies the greedy policy the run ends with."""
     lr_decay_steps: int = 10_000
     """Env steps of the linear learning-rate decay."""
-    q_init: float = 5.0
+    q_init: float = 2.0
     """Initial bias of the Q outputs: a value above the true ones is optimistic and drives
     exploration towards untried moves (Sutton & Barto, sec. 2.6)."""
     safe: bool = False

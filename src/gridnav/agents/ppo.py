@@ -36,15 +36,15 @@ class PPOConfig:
 
     hidden: tuple[int, ...] = (64, 64)
     """Widths of the hidden layers of the actor and of the critic (separate networks)."""
-    lr: float = 1e-3
+    lr: float = 2e-3
     """Adam learning rate."""
-    gamma: float = 0.95
+    gamma: float = 0.99
     """Discount factor, in (0, 1]."""
     gae_lambda: float = 0.9
     """GAE(lambda) trace parameter, in [0, 1]."""
     n_steps: int = 128
     """Env steps per rollout."""
-    epochs: int = 4
+    epochs: int = 8
     """Passes over each rollout."""
     minibatches: int = 2
     """Minibatches per pass (must divide n_steps)."""
@@ -56,7 +56,7 @@ class PPOConfig:
     """Weight of the entropy bonus."""
     max_grad_norm: float = 0.5
     """Global gradient-norm clip (0 = off)."""
-    normalize_advantages: bool = True
+    normalize_advantages: bool = False
     """Normalise advantages to zero mean, unit variance per minibatch."""
     safe: bool = False
     """Mask moves the robot senses as blocked: the policy gives probability 0 to every move its

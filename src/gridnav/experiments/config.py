@@ -157,18 +157,19 @@ class StudyConfig:
 
     def diff(self, other: StudyConfig) -> list[str]:
         """Dotted names of the fields that differ from ``other``."""
-
-        def flat(d, prefix=""):
-            out = {}
-            for k, val in d.items():
-                if isinstance(val, dict):
-                    out.update(flat(val, f"{prefix}{k}."))
-                else:
-                    out[f"{prefix}{k}"] = val
-            return out
-
-        a, b = flat(self.to_dict()), flat(other.to_dict())
+        a, b = flatten(self.to_dict()), flatten(other.to_dict())
         return sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+
+
+def flatten(d: dict, prefix: str = "") -> dict:
+    """A nested config dict as ``{"world.shaping": 0.2, ...}`` (dotted names of the leaves)."""
+    out = {}
+    for k, val in d.items():
+        if isinstance(val, dict):
+            out.update(flatten(val, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = val
+    return out
 
 
 MAX_CONFIG_BYTES = 1024 * 1024

@@ -28,8 +28,8 @@ from gridnav.experiments.config import MAX_STATE_BYTES, StudyConfig
 RESULT_FILES = runfolder.RUN_FILES
 
 
-def resolve_map(config: StudyConfig):
-    """The study's GridMap."""
+def study_map(config: StudyConfig):
+    """The study's GridMap (its ``map`` spec at its ``connectivity``)."""
     from gridnav.world.mapfiles import load_map
 
     try:
@@ -197,8 +197,9 @@ def _prepare_work(work: Path, config: StudyConfig) -> bool:
     return False
 
 
-class Interrupted(Exception):
-    """The study was interrupted; its checkpoints are saved and a rerun resumes."""
+class StudyInterrupted(Exception):
+    """The study was interrupted; its checkpoints are saved and a rerun resumes (a learner's own
+    stop is ``runner.Interrupted``)."""
 
 
 def run_study(
@@ -214,7 +215,7 @@ def run_study(
     Checkpoints of every learner's batched state are written to :func:`work_dir` at chunk
     boundaries (at most every ``checkpoint_every_s`` seconds); running the same config on the
     same ``out`` again resumes from them. Ctrl-C saves a checkpoint and raises
-    :class:`Interrupted`.
+    :class:`StudyInterrupted`.
     """
     from gridnav.world.env import GridNavEnv
 
@@ -223,7 +224,7 @@ def run_study(
         log(f"{out} already holds this finished run; nothing to recompute")
         return out
     t_start = time.perf_counter()
-    grid_map = resolve_map(config)
+    grid_map = study_map(config)
     env = GridNavEnv.for_map(grid_map, config.observation)
     _check_before_training(config, grid_map, env, log)
     work = work_dir(out)
@@ -303,7 +304,7 @@ def _train_learners(config, grid_map, env, work, progress, checkpoint_every_s, c
     except (KeyboardInterrupt, runner.Interrupted):
         stop.set()  # every running learner saves a checkpoint at its next chunk boundary
         pool.shutdown(wait=True, cancel_futures=True)
-        raise Interrupted(
+        raise StudyInterrupted(
             f"interrupted; checkpoints are saved in {work}; run the same command again to resume"
         ) from None
     finally:

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gridnav import runfolder
-from gridnav.experiments.config import StudyConfig, read_config_file
+from gridnav.experiments.config import StudyConfig, flatten, read_config_file
 from gridnav.validation import suggest
 
 MAX_CELLS = 64
@@ -94,19 +94,9 @@ class SweepResult:
     """Seconds this call took."""
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, val in d.items():
-        if isinstance(val, dict):
-            out.update(_flat(val, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = val
-    return out
-
-
 def valid_fields() -> dict:
     """Every dotted field name a sweep may vary -> its default value."""
-    return _flat(StudyConfig().to_dict())
+    return flatten(StudyConfig().to_dict())
 
 
 def _check_field(where: str, name, fields: dict) -> str:
@@ -134,7 +124,7 @@ def cell_id(overrides: dict) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:10]
 
 
-def _resolve_map(value, here: Path):
+def _absolute_map(value, here: Path):
     """A relative map file that exists beside the sweep file becomes an absolute path."""
     if isinstance(value, str) and not Path(value).is_absolute() and (here / value).is_file():
         return str((here / value).resolve())
@@ -237,7 +227,7 @@ def _parse_base(base, here: Path) -> StudyConfig:
         raise ValueError(f"base: got {base!r}, allowed a config file path or a table of settings")
     base = copy.deepcopy(base)
     if "map" in base:
-        base["map"] = _resolve_map(base["map"], base_here)
+        base["map"] = _absolute_map(base["map"], base_here)
     try:
         return StudyConfig.from_dict(base)
     except ValueError as e:
@@ -314,7 +304,7 @@ def _axis(name: str, values, fields: dict, here: Path) -> tuple[tuple[str, ...],
         values = [(val,) for val in values]
     if "map" in group:
         i = group.index("map")
-        values = [(*v[:i], _resolve_map(v[i], here), *v[i + 1 :]) for v in values]
+        values = [(*v[:i], _absolute_map(v[i], here), *v[i + 1 :]) for v in values]
     keys = [json.dumps(val, sort_keys=True) for val in values]
     if len(set(keys)) != len(keys):
         raise ValueError(f"axes.{name}: got {raw!r}, allowed each value at most once")
@@ -355,13 +345,13 @@ def run_cell(config_dict: dict, out: str) -> dict:
     Never raises on a failing study (the error is returned), so one bad cell does not stop the
     sweep; this is also the body of the Ray task.
     """
-    from gridnav.experiments.study import Interrupted, run_study
+    from gridnav.experiments.study import StudyInterrupted, run_study
 
     t0 = time.perf_counter()
     try:
         config = StudyConfig.from_dict(config_dict)
         run_study(config, Path(out), progress=False, log=lambda *a, **k: None)
-    except Interrupted:  # Ctrl-C stops the sweep (the cell's checkpoints are kept)
+    except StudyInterrupted:  # Ctrl-C stops the sweep (the cell's checkpoints are kept)
         raise
     except Exception as e:  # noqa: BLE001 - reported in cells.json, the sweep goes on
         return {"status": "failed", "error": f"{type(e).__name__}: {e}", "wall_s": _since(t0)}

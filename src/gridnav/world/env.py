@@ -74,7 +74,7 @@ class WorldConfig:
     |dx| + |dy| when 4-connected, max(|dx|, |dy|) when 8-connected; map-free, it uses only the
     robot's and the goal's positions), `bfs` (ORACLE: h = shortest-path moves to the goal, which
     uses the whole map) or `none` (no shaping: the paper's sparse reward)."""
-    shaping: float = 0.2
+    shaping: float = 0.5
     """Weight w of potential-based shaping F = w * (gamma * phi(s') - phi(s)), with phi(goal) = 0
     once reached; 0 turns it off (Ng et al. 1999; see the README's ablation)."""
     gamma: float | None = None
