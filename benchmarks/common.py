@@ -268,9 +268,11 @@ def train_gridnav(algo: str, grid_map, experiments: int, episodes: int, seed: in
     from gridnav.world.env import GridNavEnv, WorldConfig
 
     env = GridNavEnv.for_map(grid_map)
-    params = env.make_params(grid_map, WorldConfig())
     cls, cfg = learner_classes(algo)
-    return runner.train(cls(env, cfg()), params, experiments, episodes, seed)
+    config = cfg()
+    # As in a study: the shaping's gamma is the learner's own discount.
+    params = env.make_params(grid_map, WorldConfig(), discount=getattr(config, "gamma", None))
+    return runner.train(cls(env, config), params, experiments, episodes, seed)
 
 
 def require_positive(parser, args, names) -> None:

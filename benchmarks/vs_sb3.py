@@ -341,11 +341,15 @@ def run_sb3(algo: str, variant: str, seed: int, episodes: int, max_steps: int | 
 
     from gridnav.world.gym_env import GridNavGymEnv
 
-    env = GridNavGymEnv(map="paper")
+    probe = GridNavGymEnv(map="paper")
     # total_timesteps is the hard bound (every episode ends by the time limit), so the episode
     # callback is what stops; SB3's fraction-based schedules are relative to it.
-    total = episodes * int(env.params.max_steps)
+    total = episodes * int(probe.params.max_steps)
     kwargs, _ = sb3_settings(algo, variant, total)
+    # The same world as a gridnav study: shaping potential-based for the learner's own discount
+    # (SB3's default gamma is 0.99).
+    gamma = float(kwargs.get("gamma", 0.99))
+    env = GridNavGymEnv(map="paper", gamma=gamma)
     cls = DQN if algo == "dqn" else PPO
     start = time.perf_counter()
     model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
@@ -353,7 +357,9 @@ def run_sb3(algo: str, variant: str, seed: int, episodes: int, max_steps: int | 
     stop = StopTrainingOnMaxEpisodes(max_episodes=episodes)
     model.learn(total_timesteps=total, callback=CallbackList([stop, counter]))
     seconds = time.perf_counter() - start
-    success, length = sb3_greedy(model, GridNavGymEnv(map="paper"), EVAL_SEED_OFFSET + seed)
+    success, length = sb3_greedy(
+        model, GridNavGymEnv(map="paper", gamma=gamma), EVAL_SEED_OFFSET + seed
+    )
     record = Experiment(
         seconds=seconds,
         env_steps=int(model.num_timesteps),

@@ -295,6 +295,37 @@ CASES = [
         lambda T: ["eval", str(T / "foreign"), "--episodes", "0"],
         "gridnav: error: episodes: got 0, allowed an integer >= 1 and <= 10000",
     ),
+    (
+        "unknown potential",
+        lambda T: base + ["--world.potential", "octile", "--out", str(T / "o")],
+        "gridnav: error: potential: got 'octile', allowed one of manhattan, bfs, none",
+    ),
+    (
+        "negative step cost",
+        lambda T: base + ["--world.step_cost", "-0.01", "--out", str(T / "o")],
+        "gridnav: error: step_cost: got -0.01, allowed >= 0 (a negative step cost pays the "
+        "robot to wander)",
+    ),
+    (
+        "world whose optimum detours",
+        lambda T: [
+            "train",
+            "--algo",
+            "qlearning",
+            "--map",
+            "maze",
+            "--world.gamma",
+            "1",
+            "--no-progress",
+            "--out",
+            str(T / "o"),
+        ],
+        "gridnav: error: world: refused for qlearning (gamma 0.95) on this map: at cell (0, 3) "
+        "the move UP (a move off every shortest path, worth 4.821) beats the best shortest-path "
+        "move (4.306); the exact check (gridnav.world.exact) requires that only shortest-path "
+        "moves are optimal: lower the shaping or its gamma mismatch, or raise the collision "
+        "penalty",
+    ),
 ]
 
 

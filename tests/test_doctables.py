@@ -15,6 +15,8 @@ REQUIRED = {
     "results/paper/summary.csv",
     "results/ablation/sweep_cells.csv",
     "results/exploration/sweep_cells.csv",
+    "results/defaults/sweep_cells.csv",
+    "results/paper/manifest.json",
 }
 
 
@@ -70,7 +72,7 @@ def test_a_stale_table_is_found_and_rewritten(tmp_path):
 
 def test_an_unknown_source_is_refused(tmp_path):
     (tmp_path / "other.csv").write_text("a\n")
-    with pytest.raises(ValueError, match="table: other.csv: allowed a sweep_cells.csv"):
+    with pytest.raises(ValueError, match="table: other.csv: allowed a sweep_cells.csv or a run"):
         doctables.render("other.csv", tmp_path)
     with pytest.raises(ValueError, match="table: missing.csv does not exist"):
         doctables.render("missing.csv", tmp_path)

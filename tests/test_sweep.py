@@ -317,11 +317,11 @@ def test_ctrl_c_stops_the_sweep_and_keeps_finished_cells(tmp_path, monkeypatch):
     def interrupted_second(config, out, **kw):
         calls.append(out)
         if len(calls) == 2:
-            raise study.Interrupted("interrupted")
+            raise study.StudyInterrupted("interrupted")
         return real(config, out, **kw)
 
     monkeypatch.setattr(study, "run_study", interrupted_second)
-    with pytest.raises(study.Interrupted):
+    with pytest.raises(study.StudyInterrupted):
         run_sweep(path, tmp_path / "out", progress=False, log=quiet)
     cells = json.loads((tmp_path / "out" / "cells.json").read_text())["cells"]
     assert [c["status"] for c in cells] == ["done", "pending"]

@@ -10,8 +10,9 @@ and is exactly :func:`render` of the named file, a copy of what a command wrote 
 names the command beside the table). ``python -m gridnav.analysis.doctables README.md`` checks every
 table and ``--write`` rewrites them from their files; the test suite runs the check.
 
-Two kinds of file are understood: a sweep's ``sweep_cells.csv`` (one row per cell and method)
-and a run's ``summary.csv`` (one row per method and metric).
+Three kinds of file are understood: a sweep's ``sweep_cells.csv`` (one row per cell and
+method), a run's ``summary.csv`` (one row per method and metric) and a run's ``manifest.json``
+(its timings).
 """
 
 from __future__ import annotations
@@ -126,6 +127,26 @@ def render_summary(path: Path) -> str:
     return _markdown(headers, out)
 
 
+def render_timings(path: Path) -> str:
+    """A run's ``manifest.json``: compile and training seconds and the slowest experiment's env
+    steps per learner, then the study's wall time."""
+    import json
+
+    manifest = json.loads(path.read_text(encoding="utf-8"))
+    headers = ["learner", "compile (s)", "training (s)", "env steps of the slowest experiment"]
+    rows = [
+        [
+            _label(name),
+            f"{t['compile_s']:.1f}",
+            f"{t['run_s']:.1f}",
+            _count(t["env_steps_max"]),
+        ]
+        for name, t in manifest.get("timings", {}).items()
+    ]
+    rows.append(["whole study (training, evaluation, files)", "", f"{manifest['wall_s']:.1f}", ""])
+    return _markdown(headers, rows)
+
+
 def render(source, root: Path | None = None) -> str:
     """The Markdown table of a saved output file (path relative to ``root``)."""
     path = (root or Path.cwd()) / source
@@ -135,7 +156,11 @@ def render(source, root: Path | None = None) -> str:
         return render_cells(path)
     if path.name == "summary.csv":
         return render_summary(path)
-    raise ValueError(f"table: {source}: allowed a sweep_cells.csv or a run's summary.csv")
+    if path.name == "manifest.json":
+        return render_timings(path)
+    raise ValueError(
+        f"table: {source}: allowed a sweep_cells.csv or a run's summary.csv or manifest.json"
+    )
 
 
 def tables(text: str) -> list[tuple[str, str]]:
