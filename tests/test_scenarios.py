@@ -207,7 +207,10 @@ def tiny_dynamic():
         seed=1,
         maps=(MAP_A, MAP_B),
         config=config,
-        world=WorldConfig(max_steps=64, gamma=1.0),  # gamma 1: the shaping telescopes
+        # pinned: the return formula of _start_distance; gamma 1: the shaping telescopes
+        world=WorldConfig(
+            max_steps=64, gamma=1.0, shaping=0.2, step_cost=0.01, collision_penalty=0.5
+        ),
     )
 
 

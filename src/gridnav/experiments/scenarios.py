@@ -322,32 +322,39 @@ def dynamic(
     phase1 = {k: np.asarray(getattr(state.log, k)) for k in LOG_FIELDS}
     out = {"maps": (map_a, map_b), "change_at": change_at, "phase1": phase1}
     remaining = episodes - change_at
-    checks = tuple(e for e in GREEDY_CHECKS if e < remaining)
     for name, reset in (("keep", False), ("reset", True)):
-        s2 = next_phase(learner, state, params_b, remaining, reset_buffer=reset)
-        size_at_change = int(np.asarray(s2.buffer.size).max())
-        s2 = run_phase(learner, s2, params_b, progress=progress)
-        log2 = {k: np.asarray(getattr(s2.log, k)) for k in LOG_FIELDS}
-        # The greedy policy after e phase-2 episodes, for e in `checks`: a run of e episodes
-        # from the same state and keys is exactly the first e episodes of the full phase
-        # (each experiment freezes at its own e-th episode end).
-        optimal_after = {}
-        for e in checks:
-            se = run_phase(
-                learner, next_phase(learner, state, params_b, e, reset_buffer=reset), params_b
-            )
-            g = greedy_on_maps(learner, se, [map_b], env)
-            optimal_after[e] = g["success"][:, 0] & (g["spl"][:, 0] >= 1.0)
-        final = greedy_on_maps(learner, s2, [map_b], env)
-        optimal_after[remaining] = final["success"][:, 0] & (final["spl"][:, 0] >= 1.0)
-        out[name] = {
-            "phase2": log2,
-            "collisions": np.concatenate([phase1["collisions"], log2["collisions"]], axis=1),
-            "greedy_b": final,
-            "greedy_optimal_after": optimal_after,
-            "buffer_size_at_start": size_at_change,
-        }
+        out[name] = _phase_two(learner, env, state, params_b, map_b, remaining, reset, progress)
+        out[name]["collisions"] = np.concatenate(
+            [phase1["collisions"], out[name]["phase2"]["collisions"]], axis=1
+        )
     return out
+
+
+def _phase_two(learner, env, state, params_b, map_b, episodes, reset, progress) -> dict:
+    """Phase 2 of :func:`dynamic` from the phase-1 ``state`` (kept intact): its records, the
+    final greedy policy on B and after which episode counts the greedy path was optimal."""
+    s2 = next_phase(learner, state, params_b, episodes, reset_buffer=reset)
+    size_at_change = int(np.asarray(s2.buffer.size).max())
+    s2 = run_phase(learner, s2, params_b, progress=progress)
+    log2 = {k: np.asarray(getattr(s2.log, k)) for k in LOG_FIELDS}
+    # The greedy policy after e phase-2 episodes: a run of e episodes from the same state and
+    # keys is exactly the first e episodes of the full phase (each experiment freezes at its own
+    # e-th episode end).
+    optimal_after = {}
+    for e in (e for e in GREEDY_CHECKS if e < episodes):
+        se = run_phase(
+            learner, next_phase(learner, state, params_b, e, reset_buffer=reset), params_b
+        )
+        g = greedy_on_maps(learner, se, [map_b], env)
+        optimal_after[e] = g["success"][:, 0] & (g["spl"][:, 0] >= 1.0)
+    final = greedy_on_maps(learner, s2, [map_b], env)
+    optimal_after[episodes] = final["success"][:, 0] & (final["spl"][:, 0] >= 1.0)
+    return {
+        "phase2": log2,
+        "greedy_b": final,
+        "greedy_optimal_after": optimal_after,
+        "buffer_size_at_start": size_at_change,
+    }
 
 
 def greedy_recovery_episodes(optimal_after: dict) -> np.ndarray:
@@ -524,20 +531,15 @@ def run_scenario(
 
     ``world`` (a ``WorldConfig``, default the default world) sets the reward of every map,
     its potential included; ``config`` is DQN's ``DQNConfig``."""
+    import dataclasses
+
     from gridnav.validation import choice
     from gridnav.world.env import WorldConfig
 
     choice("scenario", name, SCENARIOS)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    report = None
-    if progress:
-
-        def report(done, total, collisions):
-            print(f"\r{name}: {done}/{total} episodes, {collisions} collisions", end="", flush=True)
-
-    import dataclasses
-
+    report = _printer(name) if progress else None
     world = world or WorldConfig()
     meta = {
         "scenario": name,
@@ -573,3 +575,12 @@ def run_scenario(
         print()
     (out / f"{name}.json").write_text(json.dumps(headline, indent=2, default=float) + "\n")
     return headline
+
+
+def _printer(name: str):
+    """A progress callback that rewrites one terminal line."""
+
+    def report(done, total, collisions):
+        print(f"\r{name}: {done}/{total} episodes, {collisions} collisions", end="", flush=True)
+
+    return report
