@@ -418,7 +418,7 @@ def test_shaping_gamma_follows_the_learner_unless_fixed():
     grid_map = parse_ascii(LAYOUT_4X3)
     env = GridNavEnv.for_map(grid_map)
     assert float(env.make_params(grid_map, WorldConfig(), discount=0.9).gamma) == pytest.approx(0.9)
-    assert float(env.make_params(grid_map, WorldConfig()).gamma) == pytest.approx(0.95)
+    assert float(env.make_params(grid_map, WorldConfig()).gamma) == pytest.approx(0.99)
     fixed = WorldConfig(gamma=1.0)
     assert float(env.make_params(grid_map, fixed, discount=0.9).gamma) == 1.0
 

@@ -131,7 +131,7 @@ def test_the_old_terminal_collision_reward_is_caught():
     # Before the fix a terminal collision got phi(s') = 0: w * h(s) paid for crashing, +3.09 at
     # the start of the paper map against about 2.7 for the whole path at gamma 0.95.
     grid_map = load_map("paper")
-    world = WorldConfig(potential="bfs", gamma=1.0, collision_terminal=True)
+    world = WorldConfig(potential="bfs", shaping=0.2, gamma=1.0, collision_terminal=True)
     t = tables(grid_map, world, 0.95)
     env = GridNavEnv.for_map(grid_map)
     h = np.asarray(env.make_params(grid_map, world).shaping_distance).reshape(-1)

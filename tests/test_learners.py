@@ -382,7 +382,8 @@ def test_different_seed_gives_different_records(runs):
 @pytest.mark.parametrize("cls", [DQN, PPO])
 def test_learns_open_5x5(cls):
     learner = cls(ENV)
-    params = ENV.make_params(OPEN_MAP)  # default world, shaping on
+    # the default world, shaped for the learner's own discount as in a study
+    params = ENV.make_params(OPEN_MAP, discount=learner.config.gamma)
     r = train(learner, params, 8, 150, seed=0)
     assert r.eval_success.mean() >= 0.9, r.eval_success
     assert r.lengths[:, -20:].mean() < r.lengths[:, :20].mean()

@@ -29,9 +29,11 @@ POTENTIALS = ("manhattan", "bfs", "none")
 """Shaping potentials. ``manhattan`` and ``none`` use only the robot's and the goal's positions;
 ``bfs`` is an oracle: it is computed from the whole obstacle map."""
 ORACLE_POTENTIALS = ("bfs",)
-DEFAULT_DISCOUNT = 0.95
-"""The shaping's gamma when neither the world nor a learner gives one (gridnav's learners' gamma;
-the Gymnasium and gymnax adapters use it)."""
+DEFAULT_DISCOUNT = 0.99
+"""The shaping's gamma when neither the world nor a learner gives one (the Gymnasium adapter,
+whose learner is unknown). 0.99 is the usual discount of Gymnasium learners (SB3's default).
+Set ``gamma`` to the learner's: a shaping gamma below the learner's pays w (gamma_l - gamma_s) h
+per step for staying far from the goal, above it charges that much (see gridnav.world.exact)."""
 
 
 class EnvParams(NamedTuple):

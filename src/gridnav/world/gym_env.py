@@ -100,8 +100,8 @@ class GridNavGymEnv(gym.Env):
         connectivity: 4 or 8 moves; None keeps the map's.
         goal_reward, step_cost, collision_penalty, potential, shaping, gamma,
         collision_terminal, max_steps: the :class:`~gridnav.world.env.WorldConfig` fields; None
-        keeps
-        its default (``potential="bfs"`` is the oracle; ``gamma=None`` shapes for gamma 0.95).
+        keeps its default (``potential="bfs"`` is the oracle; ``gamma=None`` shapes for gamma
+        0.99: set it to your learner's discount).
         world: a whole ``WorldConfig``; the single fields above override it.
         render_mode: None, ``"rgb_array"`` or ``"ansi"``.
         cell_pixels: side of one cell in the ``rgb_array`` picture.
