@@ -69,9 +69,9 @@ def distance_field(obstacles: jax.Array, goal: jax.Array, connectivity: int = 4)
 # ---------------------------------------------------------------------------------------------
 # Host-side planners (NumPy + the standard library). Each takes ``obstacles`` bool[H, W] indexed
 # [y, x], ``start`` and ``goal`` cells (x, y) and ``connectivity`` 4 or 8; every move costs 1
-# (diagonals included) and legal moves are those of ``gridnav.world.maps.neighbours`` (diagonals
-# never
-# cut a blocked corner). A start or goal on an obstacle is unreachable.
+# (diagonals included; ``octile_astar`` alone charges a diagonal sqrt(2)) and legal moves are
+# those of ``gridnav.world.maps.neighbours`` (diagonals never cut a blocked corner). A start or
+# goal on an obstacle is unreachable.
 # ---------------------------------------------------------------------------------------------
 
 PLANNERS = ("astar", "fewest_turns", "potential_field", "sensing")
@@ -146,6 +146,86 @@ def astar(obstacles, start, goal, connectivity: int = 4) -> list | None:
             parent[nxt] = cell
             h = _heuristic(nxt, goal, connectivity)
             heapq.heappush(frontier, (g_next + h, h, next(counter), nxt))
+    return None
+
+
+SQRT2 = math.sqrt(2.0)
+"""The cost of a diagonal move in octile planning (a straight move costs 1)."""
+
+
+def octile_distance(a, b) -> float:
+    """Octile distance between cells ``a`` and ``b``: the length of the shortest 8-connected
+    path on an empty grid, ``max(dx, dy) - min(dx, dy) + sqrt(2) * min(dx, dy)`` with
+    ``dx = |a_x - b_x|``, ``dy = |a_y - b_y|``."""
+    dx, dy = abs(a[0] - b[0]), abs(a[1] - b[1])
+    lo, hi = min(dx, dy), max(dx, dy)
+    return (hi - lo) + SQRT2 * lo
+
+
+def octile_length(path) -> float:
+    """Length of ``path`` (cells ``(x, y)``, consecutive cells one move apart): 1 per straight
+    move, ``sqrt(2)`` per diagonal one, summed as ``straight + sqrt(2) * diagonal`` so that equal
+    paths always give the same float. A step that is not a unit move is a ``ValueError``."""
+    straight = diagonal = 0
+    for i, (a, b) in enumerate(itertools.pairwise(path)):
+        dx, dy = abs(b[0] - a[0]), abs(b[1] - a[1])
+        if (dx, dy) in ((0, 1), (1, 0)):
+            straight += 1
+        elif (dx, dy) == (1, 1):
+            diagonal += 1
+        else:
+            raise ValueError(
+                f"path: step {i} from {tuple(a)} to {tuple(b)} is not a unit move; allowed "
+                "consecutive cells one straight or diagonal move apart"
+            )
+    return straight + SQRT2 * diagonal
+
+
+def octile_astar(obstacles, start, goal, connectivity: int = 8) -> tuple[list, float] | None:
+    """A path of least octile length from ``start`` to ``goal`` and that length, or None if
+    unreachable (or the start or goal is an obstacle).
+
+    Costs are those of the MovingAI benchmark (Sturtevant 2012): a straight move costs 1, a
+    diagonal ``sqrt(2)``, and the moves are those of :func:`gridnav.world.maps.neighbours`: a
+    diagonal needs both cells beside it free (no corner cutting). The heuristic is
+    :func:`octile_distance` (Manhattan, i.e. unit cost, with ``connectivity`` 4), admissible and
+    consistent, so the first time the goal leaves the frontier its path is optimal. Unlike
+    :func:`astar`, which counts moves, this minimises length: a path with more moves but fewer
+    diagonals can win. Ties in ``f`` go to the smaller ``h``, then to the earlier push
+    (neighbours in ``Action`` order), so the result is deterministic. The length returned is
+    :func:`octile_length` of the path.
+    """
+    obs, start, goal = _check_problem(obstacles, start, goal, connectivity)
+    if obs[start[1], start[0]] or obs[goal[1], goal[0]]:
+        return None
+
+    def h(cell) -> float:
+        if connectivity == 4:
+            return float(abs(cell[0] - goal[0]) + abs(cell[1] - goal[1]))
+        return octile_distance(cell, goal)
+
+    g = {start: 0.0}
+    parent = {start: None}
+    closed = set()
+    counter = itertools.count()
+    frontier = [(h(start), h(start), next(counter), start)]
+    while frontier:
+        _, _, _, cell = heapq.heappop(frontier)
+        if cell in closed:
+            continue
+        if cell == goal:
+            path = _walk_back(parent, cell)
+            return path, octile_length(path)
+        closed.add(cell)
+        for nxt in neighbours(obs, *cell, connectivity):
+            step = SQRT2 if nxt[0] != cell[0] and nxt[1] != cell[1] else 1.0
+            g_next = g[cell] + step
+            if nxt in closed or g.get(nxt, math.inf) <= g_next:
+                continue
+            g[nxt] = g_next
+            parent[nxt] = cell
+            h_next = h(nxt)
+            heapq.heappush(frontier, (g_next + h_next, h_next, next(counter), nxt))
     return None
 
 
