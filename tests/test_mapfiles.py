@@ -1,6 +1,7 @@
 """Tests for gridnav.world.mapfiles: ASCII maps, ROS map_server maps (YAML + PGM), load_map."""
 
 import os
+import re
 
 import numpy as np
 import pytest
@@ -633,3 +634,27 @@ def test_bundled_maps(name, size, length4, length8):
 
 def test_bundled_names_do_not_shadow_specs():
     assert not {"paper", "random"} & set(bundled_maps())
+
+
+# ------------------------------------------------------------------------------ family specs
+def test_family_spec_builds_the_family_map():
+    from gridnav.world.families import make_family
+
+    m = load_map("family:rooms:20x20:2:rooms=3x3,extra=0.5")
+    same = make_family("rooms", (20, 20), 2, rooms=(3, 3), extra=0.5)
+    assert m == same
+    assert load_map("family:trap:10x10:1", connectivity=8).connectivity == 8
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("family:maze:10x10", "allowed 'family:NAME:WxH:SEED'"),
+        ("family:mase:10x10:1", "(did you mean 'maze'?)"),
+        ("family:random:10x10:1:density", "parameter 'density' is not k=v"),
+        ("family:random:10x10:1:density=0.9", "density: got 0.9, allowed"),
+    ],
+)
+def test_bad_family_specs_name_the_problem(spec, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        load_map(spec)

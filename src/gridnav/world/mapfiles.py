@@ -780,8 +780,13 @@ def _movingai_corners(map_path: Path, obstacles: np.ndarray, connectivity: int) 
 
 _RANDOM = re.compile(r"random:([0-9]{1,19})(?::([0-9]{1,4})x([0-9]{1,4}))?")
 _SPEC_FORMS = (
-    "'paper', 'random:SEED', 'random:SEED:WxH', a bundled map name, a .txt or .yaml path, "
-    "'movingai:PATH.map' or 'movingai:PATH.map#N'"
+    "'paper', 'random:SEED', 'random:SEED:WxH', 'family:NAME:WxH:SEED[:k=v,...]', a bundled "
+    "map name, a .txt or .yaml path, 'movingai:PATH.map' or 'movingai:PATH.map#N'"
+)
+_FAMILY_SPEC = re.compile(r"family:([a-z]+):(\d+)x(\d+):(\d+)(?::(.+))?")
+_FAMILY_FORM = (
+    "allowed 'family:NAME:WxH:SEED' or 'family:NAME:WxH:SEED:k=v,...' (e.g. "
+    "'family:maze:10x10:3' or 'family:random:20x20:1:density=0.3')"
 )
 _MOVINGAI_SPEC = "allowed 'movingai:PATH.map' or 'movingai:PATH.map#N' with N an integer >= 0"
 
@@ -792,6 +797,42 @@ def bundled_maps() -> tuple[str, ...]:
     if not folder.is_dir():
         return ()
     return tuple(sorted(p.name[:-4] for p in folder.iterdir() if p.name.endswith(".txt")))
+
+
+def _family_spec(spec: str, connectivity: int) -> GridMap:
+    """The map of ``family:NAME:WxH:SEED[:k=v,...]`` (:func:`gridnav.world.families.make_family`;
+    numbers in ``k=v`` are read as numbers, ``rooms=3x2`` as a pair)."""
+    from gridnav.world.families import make_family
+
+    match = _FAMILY_SPEC.fullmatch(spec)
+    if not match:
+        raise ValueError(f"map: got {spec!r}, {_FAMILY_FORM}")
+    params = {}
+    for item in (match[5] or "").split(","):
+        if not item:
+            continue
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"map: got {spec!r}: parameter {item!r} is not k=v; {_FAMILY_FORM}")
+        params[key] = _spec_number(value)
+    size = (int(match[2]), int(match[3]))
+    try:
+        return make_family(match[1], size, int(match[4]), connectivity=connectivity, **params)
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"map {spec!r}: {err}") from None
+
+
+def _spec_number(text: str):
+    """``"0.3"`` -> 0.3, ``"2"`` -> 2, ``"3x2"`` -> (3, 2); anything else stays text."""
+    if re.fullmatch(r"\d+x\d+", text):
+        a, b = text.split("x")
+        return (int(a), int(b))
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
 
 def _random_map(spec: str, connectivity: int) -> GridMap:
@@ -861,6 +902,8 @@ def load_map(spec, connectivity: int | None = None) -> GridMap:
         raise ValueError(f"map: got an empty spec {spec!r}, allowed {_SPEC_FORMS}")
     if spec.startswith("movingai:"):
         return _movingai_spec(spec, 8 if connectivity is None else connectivity)
+    if spec.startswith("family:"):
+        return _family_spec(spec, 4 if connectivity is None else connectivity)
     if connectivity is None:
         connectivity = 4
     if spec == "paper":
