@@ -96,7 +96,8 @@ def _add_study_options(p, algos_default: str):
     p.add_argument(
         "--map",
         default=None,
-        help="paper (default), a bundled map, random:SEED[:WxH], an ASCII .txt or a ROS .yaml",
+        help="paper (default), a bundled map (maze, rooms, trap), random:SEED[:WxH], "
+        "family:NAME:WxH:SEED[:k=v,...], movingai:PATH.map[#N], an ASCII .txt or a ROS .yaml",
     )
     p.add_argument(
         "--experiments", type=int, default=None, help="independent experiments N (default 100)"

@@ -47,7 +47,8 @@ class StudyConfig:
     """Everything a run needs; ``config.json`` of a run folder."""
 
     map: str = "paper"
-    """Map spec: `paper`, a bundled map, `random:SEED[:WxH]`, an ASCII .txt or a ROS .yaml."""
+    """Map spec: `paper`, a bundled map, `random:SEED[:WxH]`, `family:NAME:WxH:SEED[:k=v,...]`,
+    `movingai:PATH.map[#N]`, an ASCII .txt or a ROS .yaml."""
     connectivity: int = 4
     """4- or 8-connected moves."""
     observation: str = "local"
