@@ -146,8 +146,8 @@ CASES = [
         "map name unknown",
         lambda T: base + ["--map", "papr", "--out", str(T / "o")],
         "gridnav: error: map: unknown map 'papr' (did you mean 'paper'?); allowed "
-        "'paper', 'random:SEED', 'random:SEED:WxH', a bundled map name, a .txt or .yaml "
-        "path",
+        "'paper', 'random:SEED', 'random:SEED:WxH', 'family:NAME:WxH:SEED[:k=v,...]', a bundled "
+        "map name, a .txt or .yaml path, 'movingai:PATH.map' or 'movingai:PATH.map#N'",
     ),
     (
         "map ragged",
