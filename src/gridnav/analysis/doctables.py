@@ -188,7 +188,11 @@ def main(argv=None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     write = "--write" in args
     docs = [a for a in args if a != "--write"] or ["README.md"]
-    stale = [f"{d}: {s}" for d in docs for s in sync(d, write)]
+    try:
+        stale = [f"{d}: {s}" for d in docs for s in sync(d, write)]
+    except (ValueError, OSError) as err:
+        print(f"doctables: error: {err}", file=sys.stderr)
+        return 2
     for line in stale:
         print(("rewrote " if write else "stale: ") + line)
     return 0 if write or not stale else 1
