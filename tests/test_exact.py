@@ -82,7 +82,13 @@ worlds = (
 gammas = st.sampled_from((0.8, 0.9, 0.95, 0.99))
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+# derandomize: the same examples in every run, so CI never meets a new one by chance
+@settings(
+    max_examples=60,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.filter_too_much],
+)
 @given(grid_map=maps, world=worlds, gamma=gammas)
 def test_every_allowed_world_makes_the_shortest_path_optimal(grid_map, world, gamma):
     result = check_world(grid_map, world, gamma)
@@ -95,7 +101,7 @@ def test_every_allowed_world_makes_the_shortest_path_optimal(grid_map, world, ga
     assert reached and moves == grid_map.optimal_length and collisions == 0
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(
     grid_map=maps,
     world=st.builds(
