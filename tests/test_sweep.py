@@ -341,3 +341,13 @@ def test_a_sweep_folder_of_another_base_is_refused(tmp_path):
     (tmp_path / "junk" / "x").write_text("x")
     with pytest.raises(ValueError, match=r"out: .* is not empty and holds no sweep"):
         run_sweep(path, tmp_path / "junk", progress=False, log=quiet)
+
+
+@pytest.mark.parametrize("name", ["sweep", "ablation", "exploration", "defaults"])
+def test_example_sweep_files_are_valid(name):
+    from pathlib import Path
+
+    from gridnav.experiments.sweep import load_sweep
+
+    sweep = load_sweep(Path(__file__).resolve().parents[1] / "examples" / f"{name}.toml")
+    assert sweep.cells  # every cell's config was built and validated
