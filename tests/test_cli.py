@@ -150,3 +150,19 @@ def test_reproduce_end_to_end(here):
     assert str(Path("run") / "report.md") in out
     html = (run / "report.html").read_text()
     assert "<html" in html.lower() and "DQN" in html
+
+
+def test_debug_works_after_the_subcommand_too():
+    from gridnav.cli import main
+
+    for argv in (["--debug", "map", "nope"], ["map", "nope", "--debug"]):
+        with pytest.raises(ValueError, match="unknown map 'nope'"):
+            main(argv)
+
+
+def test_scenario_refuses_zero_experiments(tmp_path):
+    from conftest import assert_one_error_line, run_cli
+
+    result = run_cli("scenario", "dynamic", "--experiments", "0", "--out", str(tmp_path / "o"))
+    assert "experiments: got 0" in assert_one_error_line(result)
+    assert not (tmp_path / "o").exists()

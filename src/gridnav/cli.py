@@ -246,15 +246,18 @@ def _cmd_scenario(args):
     import json
 
     from gridnav.experiments.scenarios import run_scenario
+    from gridnav.validation import positive_int
 
     out = _out_dir(args, f"scenario-{name}")
     config = _study_config(args, ["dqn"])  # the world and DQN settings the options give
     headline = run_scenario(
         name,
         out,
-        experiments=args.experiments or 20,
-        episodes=args.episodes or 200,
-        seed=args.seed or 0,
+        experiments=20
+        if args.experiments is None
+        else positive_int("experiments", args.experiments),
+        episodes=200 if args.episodes is None else positive_int("episodes", args.episodes),
+        seed=0 if args.seed is None else args.seed,
         progress=not args.no_progress,
         world=config.world,
         config=config.algos["dqn"],
@@ -388,6 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Entry point; returns the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    if "--debug" in argv:  # a global flag, accepted anywhere (after the subcommand too)
+        argv = ["--debug", *(a for a in argv if a != "--debug")]
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
