@@ -12,11 +12,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Every measured table the README must carry, by the file it is rendered from.
 REQUIRED = {
-    "results/paper/summary.csv",
-    "results/ablation/sweep_cells.csv",
-    "results/exploration/sweep_cells.csv",
-    "results/defaults/sweep_cells.csv",
-    "results/paper/manifest.json",
+    "docs/measured/paper/summary.csv",
+    "docs/measured/ablation/sweep_cells.csv",
+    "docs/measured/exploration/sweep_cells.csv",
+    "docs/measured/defaults/sweep_cells.csv",
+    "docs/measured/paper/manifest.json",
 }
 
 

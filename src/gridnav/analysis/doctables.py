@@ -2,7 +2,7 @@
 
 No number is typed into the README: each measured table there sits between two markers::
 
-    <!-- table: results/ablation/sweep_cells.csv -->
+    <!-- table: docs/measured/ablation/sweep_cells.csv -->
     | ... the table ... |
     <!-- end table -->
 
