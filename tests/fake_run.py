@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from gridnav.analysis.metrics import path_metrics
+from gridnav.analysis.metrics import METRIC_KEYS, path_metrics
 from gridnav.runfolder import (
     EPISODE_COLUMNS,
     EPISODE_SCHEMA,
@@ -120,19 +120,8 @@ def write_fake_run(
 
     def add_eval(algo, exp, path, train_collisions, first_success):
         shape = path_metrics(path, grid_map.goal, optimal)
-        row = {
-            k: shape[k]
-            for k in (
-                "success",
-                "path_length",
-                "optimal_length",
-                "length_ratio",
-                "spl",
-                "turns",
-                "reversals",
-                "heading_change",
-            )
-        }
+        # the path metrics that are evaluation columns, as the study writes them
+        row = {k: shape[k] for k in METRIC_KEYS if k in EVALUATION_COLUMNS}
         row.update(
             algorithm=algo,
             experiment=exp,

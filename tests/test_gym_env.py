@@ -198,33 +198,23 @@ def test_both_ids_are_registered_and_make_works():
 
 def test_make_kwargs_configure_everything():
     custom = generate_map(3, 6, 5, connectivity=8)
+    world = {
+        "goal_reward": 2.0,
+        "step_cost": 0.5,
+        "collision_penalty": 0.25,
+        "potential": "manhattan",
+        "shaping": 0.1,
+        "gamma": 0.9,
+        "collision_terminal": True,
+        "max_steps": 11,
+    }
     env = gym.make(
-        "gridnav/GridNav-v0",
-        map=custom,
-        observation="grid",
-        goal_reward=2.0,
-        step_cost=0.5,
-        collision_penalty=0.25,
-        potential="manhattan",
-        shaping=0.1,
-        gamma=0.9,
-        collision_terminal=True,
-        max_steps=11,
-        render_mode="ansi",
+        "gridnav/GridNav-v0", map=custom, observation="grid", render_mode="ansi", **world
     ).unwrapped
     assert env.grid_map == custom
     assert env.action_space == spaces.Discrete(8)
     assert env.observation_space.shape == (3, 5, 6)
-    assert env.world == WorldConfig(
-        goal_reward=2.0,
-        step_cost=0.5,
-        collision_penalty=0.25,
-        potential="manhattan",
-        shaping=0.1,
-        gamma=0.9,
-        collision_terminal=True,
-        max_steps=11,
-    )
+    assert env.world == WorldConfig(**world)
     assert int(env.params.max_steps) == 11
     assert env.render_mode == "ansi"
 

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gridnav.validation import choice
 from gridnav.world.actions import MOVES, NEIGHBOURS, num_actions
 from gridnav.world.maps import MAX_SIZE, MIN_SIZE, GridMap
 
@@ -42,9 +43,7 @@ class EnvParams(NamedTuple):
     obstacles: jax.Array  # bool[H, W], indexed [y, x]
     start: jax.Array  # i32[2], (x, y)
     goal: jax.Array  # i32[2], (x, y)
-    shaping_distance: (
-        jax.Array
-    )  # f32[H, W], h(cell) of the potential phi = -h (see potential_table)
+    shaping_distance: jax.Array  # f32[H, W], h of the potential phi = -h (potential_table)
     goal_reward: jax.Array  # f32[]
     step_cost: jax.Array  # f32[], paid on every step
     collision_penalty: jax.Array  # f32[], paid on top of step_cost when a move is blocked
@@ -169,10 +168,7 @@ class WorldConfig:
                 "goal_reward: got 0 with step_cost 0, allowed a positive goal reward or step "
                 "cost (otherwise reaching the goal earns nothing)"
             )
-        if not isinstance(self.potential, str) or self.potential not in POTENTIALS:
-            from gridnav import validation as v
-
-            v.choice("potential", self.potential, POTENTIALS)
+        choice("potential", self.potential, POTENTIALS)
         if self.gamma is not None and not 0 < self.gamma <= 1:
             raise ValueError(f"gamma: got {self.gamma!r}, allowed a number in (0, 1] or none")
         if not isinstance(self.collision_terminal, bool):
