@@ -126,17 +126,17 @@ def test_ctrl_c_saves_a_checkpoint_and_says_how_to_resume(tmp_path, reference):
 
 def test_a_different_config_refuses_to_resume_and_names_the_field(tmp_path):
     from gridnav.experiments.config import ProtocolConfig, StudyConfig
-    from gridnav.experiments.study import _prepare_work
+    from gridnav.experiments.study import prepare_work
 
     work = work_dir(tmp_path / "run")
     a = StudyConfig(methods=("random",), protocol=ProtocolConfig(2, 3, 0))
-    assert _prepare_work(work, a) is False
+    assert prepare_work(work, a) is False
     (work / "checkpoints" / ".random.npz.abc.tmp").write_bytes(b"half")
-    assert _prepare_work(work, a) is True
+    assert prepare_work(work, a) is True
     assert not (work / "checkpoints" / ".random.npz.abc.tmp").exists()  # stale temp cleaned
     b = StudyConfig(methods=("random",), protocol=ProtocolConfig(2, 4, 0))
     with pytest.raises(ValueError, match=r"differs in protocol\.episodes"):
-        _prepare_work(work, b)
+        prepare_work(work, b)
 
 
 def test_a_corrupt_or_foreign_checkpoint_is_refused_naming_the_file(tmp_path):

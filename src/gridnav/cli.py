@@ -1,4 +1,4 @@
-"""The command line: ``gridnav reproduce | train | report | eval | scenario | sweep | map``.
+"""The command line: ``gridnav reproduce | train | report | eval | scenario | sweep | suite | map``.
 
 Every error is one line on stderr and exit status 2 (``--debug`` shows the traceback).
 Config fields are exposed as options generated from the dataclasses, with their docstrings as
@@ -295,6 +295,100 @@ def _cmd_sweep(args):
     return 1 if result.failed else 0
 
 
+def _suite_config(args):
+    """The suite's config: ``--suite`` (default or a file), explicit options on top."""
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments.suite import SuiteConfig, load_suite
+    from gridnav.world.env import WorldConfig
+
+    base = load_suite(args.suite)
+    data = base.to_dict()
+    for key in ("connectivity", "observation"):
+        if getattr(args, key) is not None:
+            data[key] = getattr(args, key)
+    for key in ("experiments", "episodes", "seed"):
+        if getattr(args, key) is not None:
+            data["protocol"][key] = getattr(args, key)
+    if args.methods is not None:
+        data["methods"] = [m.strip() for m in args.methods.split(",") if m.strip()]
+    data["world"].update(_overrides(args, "world", WorldConfig))
+    for name in LEARNERS:
+        data["algos"][name].update(_overrides(args, name, learner_classes(name)[1]))
+    return SuiteConfig.from_dict(data)
+
+
+def _cmd_suite(args):
+    from gridnav.analysis.suite_report import build_suite_report, format_suite_table
+    from gridnav.experiments.suite import run_suite
+    from gridnav.validation import finite, positive_int
+
+    finite("checkpoint_every", args.checkpoint_every, 0)
+    positive_int("chunk_steps", args.chunk_steps)
+    config = _suite_config(args)
+    out = _out_dir(args, f"suite-{Path(args.suite).stem}")
+    run_suite(
+        config,
+        out,
+        progress=not args.no_progress,
+        log=_info,
+        checkpoint_every_s=args.checkpoint_every,
+        chunk_steps=args.chunk_steps,
+    )
+    html = build_suite_report(out)
+    print(format_suite_table(out))
+    print(f"report: {html}")
+    print(f"        {out / 'report.md'}")
+
+
+def _add_suite_options(p):
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments.suite import SUITE_METHODS
+    from gridnav.world.env import WorldConfig
+
+    p.add_argument(
+        "--suite",
+        default="default",
+        metavar="FILE",
+        help="default (the families at 10x10 and 20x20, the paper map, maze, rooms, trap) or "
+        "a suite TOML (see examples/suite.toml)",
+    )
+    p.add_argument(
+        "--methods",
+        default=None,
+        help=f"comma-separated methods of {', '.join(METHODS)} "
+        f"(default: {','.join(SUITE_METHODS)})",
+    )
+    p.add_argument(
+        "--experiments", type=int, default=None, help="experiments N per map (default 100)"
+    )
+    p.add_argument(
+        "--episodes", type=int, default=None, help="episodes per experiment M (default 500)"
+    )
+    p.add_argument("--seed", type=int, default=None, help="base seed (default 0)")
+    p.add_argument("--connectivity", type=int, default=None, help="4 (default) or 8")
+    p.add_argument("--observation", default=None, help="local (default), onehot or grid")
+    p.add_argument("--out", default=None, help="suite folder (default runs/suite-<name>)")
+    p.add_argument("--name", default=None, help="run name under runs/")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=15.0,
+        metavar="S",
+        help="seconds between checkpoints of the training state (0 = every chunk)",
+    )
+    p.add_argument(
+        "--chunk-steps",
+        type=int,
+        default=2000,
+        metavar="N",
+        help="env steps per compiled chunk (progress and checkpoint granularity)",
+    )
+    _add_config_options(p, "world", WorldConfig)
+    for name in LEARNERS:
+        _add_config_options(p, name, learner_classes(name)[1])
+
+
 def _cmd_map(args):
     from gridnav.world.mapfiles import format_ascii, load_map
 
@@ -381,6 +475,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_sweep)
 
+    p = sub.add_parser("suite", help="the paper's protocol on every map of a suite, and a report")
+    _add_suite_options(p)
+    p.set_defaults(func=_cmd_suite)
+
     p = sub.add_parser("map", help="print a map and its shortest-path length")
     p.add_argument("spec", nargs="?", default="paper")
     p.add_argument("--connectivity", type=int, default=4)
@@ -403,7 +501,7 @@ def main(argv=None) -> int:
             from gridnav.validation import choice
 
             choice("algo", args.algo, LEARNERS)
-        if args.command in ("train", "reproduce", "scenario", "sweep"):
+        if args.command in ("train", "reproduce", "scenario", "sweep", "suite"):
             _enable_compilation_cache()
         code = args.func(args)
     except (ValueError, OSError) as e:

@@ -55,6 +55,19 @@ its blocked moves (``eval_collisions``) and the experiment's training collisions
 EPISODE_COLUMNS = tuple(name for name, _ in EPISODE_SCHEMA)
 EVALUATION_COLUMNS = tuple(name for name, _ in EVALUATION_SCHEMA)
 
+SUITE_FILES = ("suite.json", "maps.json", "evaluation.parquet", "manifest.json")
+"""The files every finished suite folder holds (plus one run folder per map in ``maps/``)."""
+SUITE_EVALUATION_SCHEMA = (
+    ("map", "string"),
+    ("family", "string"),
+    ("size", "string"),
+    ("method", "string"),
+    *(column for column in EVALUATION_SCHEMA if column[0] != "algorithm"),
+)
+"""A suite's ``evaluation.parquet``: the tidy table of every map's ``evaluation.parquet``, one
+row per map x method x experiment (``method`` is a run folder's ``algorithm``)."""
+SUITE_EVALUATION_COLUMNS = tuple(name for name, _ in SUITE_EVALUATION_SCHEMA)
+
 
 def arrow_schema(spec):
     """The ``pyarrow.Schema`` of a ``(name, type)`` spec such as ``EVALUATION_SCHEMA``."""

@@ -53,13 +53,15 @@ class TrainResult:
     extra: dict = field(default_factory=dict)
 
 
-def make_chunk(learner, chunk: int):
+def make_chunk(learner, chunk: int, params_axis: int | None = None):
     """Up to ``chunk`` iterations of every experiment, compiled once per shape.
 
     A ``while_loop`` around the vmapped ``iterate`` stops as soon as every experiment has
-    finished, so the last chunk does not run on for nothing.
+    finished, so the last chunk does not run on for nothing. ``params_axis`` is None when every
+    experiment acts on the same ``env_params``, 0 when ``env_params`` carries one world per
+    experiment (a suite batches the maps of one shape this way).
     """
-    step_all = jax.vmap(learner.iterate, in_axes=(0, None))
+    step_all = jax.vmap(learner.iterate, in_axes=(0, params_axis))
 
     def run(state, env_params):
         def cond(carry):
@@ -98,11 +100,22 @@ def greedy_rollout(learner, state, env_params, key, max_steps: int):
     return pos, collided, reached
 
 
-def init_states(learner, env_params, experiments: int, episodes: int, seed: int = 0):
+def init_states(
+    learner,
+    env_params,
+    experiments: int,
+    episodes: int,
+    seed: int = 0,
+    keys=None,
+    params_axis: int | None = None,
+):
     """Batched fresh states of ``experiments`` experiments; experiment i from
-    ``fold_in(key(seed), i)``, so it is the same whatever the batch size."""
-    init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, None)), static_argnums=2)
-    return init(experiment_keys(seed, experiments), env_params, episodes)
+    ``fold_in(key(seed), i)``, so it is the same whatever the batch size (``keys``, key[N],
+    overrides them; ``params_axis`` as in :func:`make_chunk`)."""
+    init = jax.jit(jax.vmap(learner.init, in_axes=(0, params_axis, None)), static_argnums=2)
+    if keys is None:
+        keys = experiment_keys(seed, experiments)
+    return init(keys, env_params, episodes)
 
 
 @dataclass
@@ -125,6 +138,7 @@ def advance(
     checkpoint=None,
     checkpoint_every_s: float = 15.0,
     stop=None,
+    params_axis: int | None = None,
 ) -> Advanced:
     """Advance every experiment of the batched ``state`` until its episode log is full: the one
     chunk loop of gridnav (studies and scenarios alike).
@@ -136,13 +150,14 @@ def advance(
     With ``checkpoint`` (a path), the whole batched state is saved there at chunk boundaries
     (at most every ``checkpoint_every_s`` seconds; 0 = every chunk) and a run finding one
     resumes from it. Results do not depend on where a run was interrupted: every chunk is the
-    same deterministic program. ``stop`` (a ``threading.Event``) ends the run at the next chunk
+    same deterministic program. ``params_axis`` is :func:`make_chunk`'s. ``stop`` (a
+    ``threading.Event``) ends the run at the next chunk
     boundary with a checkpoint saved, raising :class:`Interrupted`. ``state`` is consumed (its
     buffers are donated): pass a copy to keep it.
     """
     chunk = max(1, chunk_steps // learner.steps_per_iteration)
     t0 = time.perf_counter()
-    compiled = make_chunk(learner, chunk).lower(state, env_params).compile()
+    compiled = make_chunk(learner, chunk, params_axis).lower(state, env_params).compile()
     compile_s = time.perf_counter() - t0
 
     t1 = time.perf_counter()
@@ -204,21 +219,23 @@ class Greedy:
 
 
 @functools.lru_cache(maxsize=64)
-def _rollouts(learner, max_steps: int):
+def _rollouts(learner, max_steps: int, params_axis: int | None = None):
     def one(state, env_params, key):
         return greedy_rollout(learner, state, env_params, key, max_steps)
 
-    return jax.jit(jax.vmap(one, in_axes=(0, None, 0)))
+    return jax.jit(jax.vmap(one, in_axes=(0, params_axis, 0)))
 
 
-def evaluate_greedy(learner, state, env_params, keys, max_steps: int | None = None) -> Greedy:
+def evaluate_greedy(
+    learner, state, env_params, keys, max_steps: int | None = None, params_axis=None
+) -> Greedy:
     """The one greedy evaluation: every experiment of the batched ``state`` rolls out its greedy
     policy once on ``env_params`` (key ``keys[i]`` for experiment i; the time limit
-    ``max_steps``, default the env's). Compiled once per learner and limit."""
-    steps = int(env_params.max_steps) if max_steps is None else int(max_steps)
-    pos, collided, reached = (
-        np.asarray(a) for a in _rollouts(learner, steps)(state, env_params, keys)
-    )
+    ``max_steps``, default the env's, the largest one with per-experiment params).
+    Compiled once per learner and limit; ``params_axis`` as in :func:`make_chunk`."""
+    steps = int(np.max(np.asarray(env_params.max_steps))) if max_steps is None else int(max_steps)
+    rollouts = _rollouts(learner, steps, params_axis)
+    pos, collided, reached = (np.asarray(a) for a in rollouts(state, env_params, keys))
     return Greedy(pos, collided, reached)
 
 

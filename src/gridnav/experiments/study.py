@@ -69,8 +69,13 @@ def estimate_state_bytes(config: StudyConfig, obs_size: int) -> int:
     return n * (13 * m + largest)
 
 
-def check_output(out: Path, config: StudyConfig) -> str:
-    """``"new"``, or ``"finished"`` for a finished run of the same config; else a ValueError."""
+def check_output(
+    out: Path, config, config_file: str = "config.json", files=RESULT_FILES, kind: str = "run"
+) -> str:
+    """``"new"``, or ``"finished"`` for a finished run of the same config; else a ValueError.
+
+    ``config`` is a ``StudyConfig`` (or a suite's config: anything with ``from_dict`` and
+    ``diff``), stored as ``config_file`` of a finished folder holding ``files``."""
     out = Path(out)
     try:
         out.resolve(strict=False)
@@ -79,31 +84,31 @@ def check_output(out: Path, config: StudyConfig) -> str:
     if out.is_symlink() and not out.exists():
         raise ValueError(f"out: {out} is a broken or looping symbolic link")
     if out.exists() and not out.is_dir():
-        raise ValueError(f"out: {out} exists and is not a folder; allowed a new or run folder")
+        raise ValueError(f"out: {out} exists and is not a folder; allowed a new or {kind} folder")
     if not out.exists() or not any(out.iterdir()):
         parent = out if out.exists() else _existing_parent(out)
         if not os.access(parent, os.W_OK):
             raise ValueError(f"out: {parent} is not writable")
         return "new"
-    cfg_file = out / "config.json"
+    cfg_file = out / config_file
     if not (out / "manifest.json").exists() or not cfg_file.exists():
         raise ValueError(
-            f"out: {out} is not empty and holds no gridnav run; allowed a new or empty folder, "
-            "or a run folder of the same config"
+            f"out: {out} is not empty and holds no gridnav {kind}; allowed a new or empty "
+            f"folder, or a {kind} folder of the same config"
         )
     try:
-        old = StudyConfig.from_dict(json.loads(cfg_file.read_text()))
+        old = type(config).from_dict(json.loads(cfg_file.read_text()))
     except (ValueError, json.JSONDecodeError) as e:
         raise ValueError(f"out: {cfg_file} is not a valid gridnav config ({e})") from None
     differing = old.diff(config)
     if differing:
         raise ValueError(
-            f"out: {out} holds a run of a different config (differs in {', '.join(differing)}); "
-            "allowed a new folder"
+            f"out: {out} holds a {kind} of a different config (differs in "
+            f"{', '.join(differing)}); allowed a new folder"
         )
-    missing = [f for f in RESULT_FILES if not (out / f).exists()]
+    missing = [f for f in files if not (out / f).exists()]
     if missing:
-        raise ValueError(f"out: {out} is a run folder missing {', '.join(missing)}")
+        raise ValueError(f"out: {out} is a {kind} folder missing {', '.join(missing)}")
     return "finished"
 
 
@@ -171,12 +176,13 @@ def work_dir(out: Path) -> Path:
     return out.parent / f".{out.name}.partial"
 
 
-def _prepare_work(work: Path, config: StudyConfig) -> bool:
-    """Create the work folder, or check that it belongs to ``config``; True when resuming."""
-    cfg_file = work / "config.json"
+def prepare_work(work: Path, config, config_file: str = "config.json") -> bool:
+    """Create the work folder, or check that it belongs to ``config`` (a ``StudyConfig`` or a
+    suite's, stored as ``config_file``); True when resuming."""
+    cfg_file = work / config_file
     if work.exists():
         try:
-            old = StudyConfig.from_dict(json.loads(cfg_file.read_text()))
+            old = type(config).from_dict(json.loads(cfg_file.read_text()))
         except (OSError, ValueError, json.JSONDecodeError) as e:
             raise ValueError(
                 f"out: {work} holds an unfinished run whose config cannot be read ({e}); "
@@ -188,7 +194,7 @@ def _prepare_work(work: Path, config: StudyConfig) -> bool:
                 f"out: {work} holds an unfinished run of a different config (differs in "
                 f"{', '.join(differing)}); rerun with that config to resume, or delete it"
             )
-        for stale in [*work.glob(".*.tmp"), *work.glob("checkpoints/.*.tmp")]:
+        for stale in [*work.glob("**/.*.tmp")]:
             stale.unlink(missing_ok=True)  # left by a write that was killed midway
         return True
     work.mkdir(parents=True)
@@ -226,14 +232,14 @@ def run_study(
     t_start = time.perf_counter()
     grid_map = study_map(config)
     env = GridNavEnv.for_map(grid_map, config.observation)
-    _check_before_training(config, grid_map, env, log)
+    check_before_training(config, grid_map, env, log)
     work = work_dir(out)
-    if _prepare_work(work, config):
+    if prepare_work(work, config):
         log(f"resuming the unfinished run in {work}")
     trained = _train_learners(
         config, grid_map, env, work, progress, checkpoint_every_s, chunk_steps
     )
-    results = _Results(grid_map)
+    results = Results(grid_map)
     for name, result in zip(config.learners, trained, strict=True):
         results.add_learner(name, result)
     for name in config.planners:
@@ -242,20 +248,22 @@ def run_study(
     results.write(work, config)
     runfolder.write_json(work / "manifest.json", manifest(config, results.timings, t_start))
     shutil.rmtree(work / "checkpoints", ignore_errors=True)
-    _move_into_place(work, out)
+    move_into_place(work, out)
     return out
 
 
-def _check_before_training(config: StudyConfig, grid_map, env, log) -> None:
+def check_before_training(config: StudyConfig, grid_map, env, log, batch: int = 1) -> None:
     """Refuse a study that cannot fit in memory or whose world rewards a collision or a detour
-    (the exact check of gridnav.world.exact), and say when the learners get an oracle."""
+    (the exact check of gridnav.world.exact), and say when the learners get an oracle.
+    ``batch`` maps train together (a suite's), multiplying the training state."""
     from gridnav.world.exact import require_safe_world
 
-    need = estimate_state_bytes(config, env.observation_size)
+    need = batch * estimate_state_bytes(config, env.observation_size)
     if need > MAX_STATE_BYTES:
+        maps = f" x {batch} maps" if batch > 1 else ""
         raise ValueError(
             f"experiments: {config.protocol.experiments} experiments x "
-            f"{config.protocol.episodes} episodes need about {need / 1024**3:.1f} GiB of "
+            f"{config.protocol.episodes} episodes{maps} need about {need / 1024**3:.1f} GiB of "
             f"training state; allowed at most {MAX_STATE_BYTES / 1024**3:.0f} GiB"
         )
     require_safe_world(grid_map, config.world, learner_discounts(config))
@@ -278,7 +286,7 @@ def _train_learners(config, grid_map, env, work, progress, checkpoint_every_s, c
         learner = cls(env, config.algos[name])
         # The shaping's gamma follows the learner's discount unless the world fixes it.
         env_params = env.make_params(grid_map, config.world, discount=discount_of(learner.config))
-        bar = _progress_bar(name, n * m, progress, position)
+        bar = progress_bar(name, n * m, progress, position)
         try:
             return runner.train(
                 learner,
@@ -319,7 +327,7 @@ def workers(jobs: int) -> int:
     return max(1, min(jobs, count))
 
 
-class _Results:
+class Results:
     """The tables of a finished study, filled learner by learner and planner by planner."""
 
     def __init__(self, grid_map):
@@ -386,8 +394,10 @@ class _Results:
             runfolder.write_npz(work / "policies" / f"{name}.npz", arrays)
 
 
-def manifest(config: StudyConfig, timings: dict, t_start: float) -> dict:
-    """Provenance of a run: versions, git revision, machine, seeds, fingerprint and times."""
+def manifest(config, timings: dict, t_start: float) -> dict:
+    """Provenance of a run: versions, git revision, machine, seeds, fingerprint and times
+    (``config`` a ``StudyConfig`` or a suite's, which has the same ``protocol`` and
+    ``learners``)."""
     import jax
 
     seed, n = config.protocol.seed, config.protocol.experiments
@@ -416,7 +426,7 @@ def manifest(config: StudyConfig, timings: dict, t_start: float) -> dict:
     }
 
 
-def _move_into_place(staging: Path, out: Path) -> None:
+def move_into_place(staging: Path, out: Path) -> None:
     if out.exists():
         out.rmdir()  # check_output allowed only an empty folder here
     os.replace(staging, out)
@@ -430,7 +440,7 @@ class _NoBar:
         pass
 
 
-def _progress_bar(name: str, total: int, enabled: bool, position: int = 0):
+def progress_bar(name: str, total: int, enabled: bool, position: int = 0):
     if not enabled:
         return _NoBar()
     from tqdm.auto import tqdm

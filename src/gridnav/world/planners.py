@@ -508,3 +508,26 @@ def sensing_replanner(
             route, i = astar(belief, nxt, goal, connectivity), 0
             replans += 1
     return SensingResult(path, path[-1] == goal, replans, collisions, int(known.sum()))
+
+
+def potential_minima(grid_map) -> list:
+    """Free cells reachable from the start, other than the goal, from which no legal move
+    lowers the map-free distance to the goal (Manhattan when 4-connected, Chebyshev when
+    8-connected; the world's ``manhattan`` potential): the local minima where steepest descent
+    on that potential stops. An analysis of a map (it reads the whole map), never given to a
+    learner. Sorted (x, y) cells."""
+    obs = np.asarray(grid_map.obstacles, dtype=bool)
+    goal, conn = tuple(grid_map.goal), grid_map.connectivity
+    seen, frontier = {tuple(grid_map.start)}, [tuple(grid_map.start)]
+    while frontier:
+        cell = frontier.pop()
+        for nxt in neighbours(obs, *cell, conn):
+            if nxt not in seen:
+                seen.add(nxt)
+                frontier.append(nxt)
+    minima = []
+    for cell in seen - {goal}:
+        here = _heuristic(cell, goal, conn)
+        if all(_heuristic(n, goal, conn) >= here for n in neighbours(obs, *cell, conn)):
+            minima.append(cell)
+    return sorted(minima)

@@ -1,0 +1,584 @@
+"""The paper's protocol on every map of a suite: N experiments x M episodes per learner per map.
+
+Maps of one shape (width, height, connectivity) train together: their worlds are stacked on a
+map axis that is folded into the experiment axis (experiment ``i`` of map ``g`` is row
+``g * N + i``), so a learner compiles one program per shape, not per map. Experiment ``i`` of
+every map starts from the key of experiment ``i`` of a single-map study, ``fold_in(key(seed),
+i)``, so a suite's results on a map are the results of ``gridnav train`` on that map.
+
+``run_suite(config, out)`` writes, into ``out``:
+
+- ``maps/<map>/``: a complete run folder per map (the study's files: ``gridnav report`` works on
+  it);
+- ``evaluation.parquet``: the tidy table of all of them (``runfolder.SUITE_EVALUATION_SCHEMA``:
+  map, family, size, method, experiment and the greedy-path metrics);
+- ``maps.json``: each map's spec, family, size, start, goal, shortest length and the
+  diagnostics the reading uses (:func:`map_facts`);
+- ``suite.json`` (the resolved config) and ``manifest.json`` (provenance and timings per
+  compiled batch).
+
+Like a study, files are written to a work folder beside ``out`` and moved into place at the
+end; checkpoints of every batch make an interrupted suite resumable (rerun the same command).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import re
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gridnav import runfolder
+from gridnav.experiments.config import StudyConfig, flatten, read_config_file
+
+SIZES = ("10x10", "20x20")
+DENSITIES = (0.1, 0.2, 0.3)
+DEFAULT_MAPS = (
+    "paper",
+    *(f"family:random:10x10:0:density={d}" for d in DENSITIES),
+    "family:maze:10x10:0",
+    "family:rooms:10x10:0",
+    "family:trap:10x10:0",
+    "maze",
+    "rooms",
+    "trap",
+    *(f"family:random:20x20:0:density={d}" for d in DENSITIES),
+    "family:maze:20x20:0",
+    "family:rooms:20x20:0",
+    "family:trap:20x20:0",
+)
+"""The default suite: the procedural families at 10x10 and 20x20 (random obstacles at three
+densities, a maze, rooms with doors, a concave trap), the paper's map and the bundled maze,
+rooms and trap."""
+SUITE_METHODS = ("dqn", "ppo", "qlearning", "sensing", "astar")
+"""The suite's default methods: the three learners, Sensing A* (it knows only what it sensed)
+and A* (it knows the map)."""
+MAX_MAPS = 256
+
+
+def _default_study() -> StudyConfig:
+    return StudyConfig(methods=SUITE_METHODS)
+
+
+@dataclass(frozen=True)
+class SuiteConfig:
+    """A suite: maps, and one study config (world, methods, protocol, learners) for all."""
+
+    maps: tuple[str, ...] = DEFAULT_MAPS
+    """Map specs (those of ``--map``), each map at most once."""
+    study: StudyConfig = field(default_factory=_default_study)
+    """Everything but the map: the config each map's run folder records (with its map)."""
+    name: str = "default"
+    """A label for the report."""
+
+    def __post_init__(self):
+        maps = self.maps
+        if isinstance(maps, str) or not isinstance(maps, list | tuple):
+            raise ValueError(f"maps: got {maps!r}, allowed a list of map specs")
+        if not maps:
+            raise ValueError("maps: got none, allowed one or more map specs")
+        if len(maps) > MAX_MAPS:
+            raise ValueError(f"maps: got {len(maps)}, allowed at most {MAX_MAPS}")
+        for spec in maps:
+            if not isinstance(spec, str) or not spec.strip():
+                raise ValueError(f"maps: got {spec!r}, allowed map specs (text)")
+        repeated = sorted({s for s in maps if maps.count(s) > 1})
+        if repeated:
+            raise ValueError(f"maps: {repeated[0]!r} is listed twice, allowed each map once")
+        object.__setattr__(self, "maps", tuple(maps))
+        if not isinstance(self.study, StudyConfig):
+            raise ValueError(f"study: got {self.study!r}, allowed a StudyConfig")
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"name: got {self.name!r}, allowed a non-empty text")
+
+    @property
+    def protocol(self):
+        return self.study.protocol
+
+    @property
+    def learners(self) -> tuple[str, ...]:
+        return self.study.learners
+
+    def map_config(self, spec: str) -> StudyConfig:
+        """The study config of one map: what ``gridnav train --map SPEC`` with the same options
+        would run (and what its run folder records)."""
+        return dataclasses.replace(self.study, map=spec)
+
+    def to_dict(self) -> dict:
+        study = self.study.to_dict()
+        del study["map"]
+        return {"name": self.name, "maps": list(self.maps), **study}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SuiteConfig:
+        """Inverse of :meth:`to_dict`: ``name``, ``maps`` and the study's keys but ``map``."""
+        if not isinstance(data, dict):
+            raise ValueError(f"suite: got {type(data).__name__}, allowed a table of settings")
+        data = dict(data)
+        if "map" in data:
+            raise ValueError("map: not a suite setting; list the suite's maps in 'maps'")
+        name = data.pop("name", "default")
+        maps = data.pop("maps", DEFAULT_MAPS)
+        if isinstance(maps, list | tuple):
+            maps = tuple(m if isinstance(m, str) else map_entry_spec(m) for m in maps)
+        study = StudyConfig.from_dict({"methods": list(SUITE_METHODS), **data})
+        return cls(maps=maps, study=study, name=name)
+
+    def fingerprint(self) -> str:
+        text = json.dumps(self.to_dict(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def diff(self, other: SuiteConfig) -> list[str]:
+        a, b = flatten(self.to_dict()), flatten(other.to_dict())
+        return sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+
+
+_SIZE = re.compile(r"(\d{1,3})x(\d{1,3})")
+
+
+def map_entry_spec(entry) -> str:
+    """The spec of a suite file's map table, ``{family = "maze", size = "10x10", seed = 3,
+    ...layout parameters}``: ``family:maze:10x10:3[:k=v,...]``."""
+    from gridnav.validation import choice
+    from gridnav.world.families import FAMILIES
+
+    if not isinstance(entry, dict):
+        raise ValueError(f"maps: got {entry!r}, allowed a map spec or a table with a family")
+    entry = dict(entry)
+    if "family" not in entry:
+        raise ValueError(f"maps: the table {entry!r} has no family; allowed {', '.join(FAMILIES)}")
+    family = choice("family", entry.pop("family"), FAMILIES)
+    size = entry.pop("size", "10x10")
+    if not isinstance(size, str) or not _SIZE.fullmatch(size):
+        raise ValueError(f"size: got {size!r}, allowed 'WxH' (e.g. '10x10' or '20x20')")
+    seed = entry.pop("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed: got {seed!r}, allowed an integer >= 0")
+    params = ",".join(
+        f"{k}={'x'.join(map(str, v)) if isinstance(v, list) else v}" for k, v in entry.items()
+    )
+    return f"family:{family}:{size}:{seed}" + (f":{params}" if params else "")
+
+
+def _line_of(text: str, needle: str) -> int:
+    """The 1-based line of ``text`` that first holds ``needle`` (1 if none does)."""
+    for number, line in enumerate(text.splitlines(), start=1):
+        if needle in line:
+            return number
+    return 1
+
+
+def read_suite_file(path) -> SuiteConfig:
+    """A suite from a TOML or JSON file: ``name``, ``maps`` (specs or family tables) and any
+    study settings (``world``, ``protocol``, ``algos``, ``methods``, ...). Every map is loaded
+    here, so a bad one is refused before anything runs, with the file and line."""
+    path = Path(path)
+    data = read_config_file(path)
+    text = path.read_text(encoding="utf-8")
+    maps = data.get("maps")
+    if maps is None:
+        raise ValueError(f"{path} line 1: maps: missing; allowed a list of map specs or tables")
+    if not isinstance(maps, list):
+        line = _line_of(text, "maps")
+        raise ValueError(f"{path} line {line}: maps: got {maps!r}, allowed a list")
+    specs = []
+    for entry in maps:
+        needle = entry if isinstance(entry, str) else str((entry or {}).get("family", entry))
+        try:
+            spec = entry if isinstance(entry, str) else map_entry_spec(entry)
+            resolve_map(spec, data.get("connectivity", 4))
+        except ValueError as err:
+            raise ValueError(f"{path} line {_line_of(text, needle)}: {err}") from None
+        specs.append(spec)
+    try:
+        return SuiteConfig.from_dict({**data, "maps": specs})
+    except ValueError as err:
+        key = str(err).split(":")[0].split(".")[-1]
+        raise ValueError(f"{path} line {_line_of(text, key)}: {err}") from None
+
+
+def load_suite(which: str) -> SuiteConfig:
+    """``default`` or a suite file (:func:`read_suite_file`)."""
+    if which == "default":
+        return SuiteConfig()
+    if not which.lower().endswith((".toml", ".json")):
+        raise ValueError(f"suite: got {which!r}, allowed 'default' or a .toml or .json file")
+    return read_suite_file(which)
+
+
+# ---------------------------------------------------------------------------------------------
+# Maps
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SuiteMap:
+    """One map of a suite."""
+
+    spec: str
+    grid_map: object  # GridMap
+    family: str
+    folder: str  # its run folder under maps/
+
+    @property
+    def name(self) -> str:
+        return self.grid_map.name
+
+    @property
+    def size(self) -> str:
+        return f"{self.grid_map.width}x{self.grid_map.height}"
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        g = self.grid_map
+        return (g.width, g.height, g.connectivity)
+
+
+def map_family(spec: str) -> str:
+    """The family a spec belongs to: a procedural family's name (the bundled maze, rooms and
+    trap are of those kinds), ``random`` for ``random:SEED``, ``paper``, ``movingai`` or
+    ``file``."""
+    if spec.startswith("family:"):
+        return spec.split(":")[1]
+    if spec.startswith("random:"):
+        return "random"
+    if spec.startswith("movingai:"):
+        return "movingai"
+    if spec in ("paper", "maze", "rooms", "trap"):
+        return spec
+    return "file"
+
+
+def resolve_map(spec: str, connectivity: int = 4) -> SuiteMap:
+    """Load one spec (a ``ValueError`` names what is wrong)."""
+    from gridnav.world.mapfiles import load_map
+
+    grid_map = load_map(spec, connectivity=connectivity)
+    folder = re.sub(r"[^A-Za-z0-9._-]+", "_", grid_map.name).strip("._") or "map"
+    return SuiteMap(spec, grid_map, map_family(spec), folder)
+
+
+def resolve_maps(config: SuiteConfig) -> list[SuiteMap]:
+    """Every map of the suite, with run folder names made unique."""
+    maps, seen = [], {}
+    for spec in config.maps:
+        m = resolve_map(spec, config.study.connectivity)
+        count = seen.get(m.folder, 0)
+        seen[m.folder] = count + 1
+        if count:
+            m = dataclasses.replace(m, folder=f"{m.folder}-{count + 1}")
+        maps.append(m)
+    return maps
+
+
+def shape_groups(maps: list[SuiteMap]) -> list[list[SuiteMap]]:
+    """Maps of the same shape together (one compiled program each), in first-seen order."""
+    groups: dict = {}
+    for m in maps:
+        groups.setdefault(m.shape, []).append(m)
+    return list(groups.values())
+
+
+def map_facts(m: SuiteMap) -> dict:
+    """What ``maps.json`` records of a map: its layout, and diagnostics of why a map-free
+    learner may find it hard, computed from the whole map for the report only (the learners
+    never see them): ``detour`` (shortest length over the obstacle-free distance) and
+    ``potential_minima`` (free cells other than the goal from which no move lowers the
+    world's map-free potential: where greedy descent on it gets stuck)."""
+    from gridnav.world.planners import potential_minima
+
+    g = m.grid_map
+    free_distance = _free_distance(g)
+    return {
+        "spec": m.spec,
+        "name": m.name,
+        "family": m.family,
+        "size": m.size,
+        "folder": m.folder,
+        "width": g.width,
+        "height": g.height,
+        "connectivity": g.connectivity,
+        "start": list(g.start),
+        "goal": list(g.goal),
+        "obstacles": int(g.num_obstacles),
+        "optimal_length": int(g.optimal_length),
+        "detour": round(g.optimal_length / max(free_distance, 1), 4),
+        "potential_minima": len(potential_minima(g)),
+    }
+
+
+def _free_distance(g) -> int:
+    dx, dy = abs(g.goal[0] - g.start[0]), abs(g.goal[1] - g.start[1])
+    return dx + dy if g.connectivity == 4 else max(dx, dy)
+
+
+# ---------------------------------------------------------------------------------------------
+# Running
+# ---------------------------------------------------------------------------------------------
+
+
+def batch_params(env, maps: list[SuiteMap], world, discount, experiments: int):
+    """``EnvParams`` with a leading axis of ``len(maps) * experiments``: map g's world in rows
+    ``g * experiments ... (g + 1) * experiments - 1``."""
+    import jax
+    import jax.numpy as jnp
+
+    params = [env.make_params(m.grid_map, world, discount=discount) for m in maps]
+    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *params)
+    return jax.tree.map(lambda x: jnp.repeat(x, experiments, axis=0), stacked)
+
+
+def _tile_keys(keys, times: int):
+    import jax.numpy as jnp
+
+    return jnp.concatenate([keys] * times)
+
+
+def train_batch(
+    learner,
+    maps: list[SuiteMap],
+    world,
+    experiments: int,
+    episodes: int,
+    seed: int = 0,
+    chunk_steps: int = 2000,
+    progress=None,
+    checkpoint=None,
+    checkpoint_every_s: float = 15.0,
+    stop=None,
+) -> list:
+    """One learner on maps of one shape, in one compiled program; a ``runner.TrainResult`` per
+    map, equal to ``runner.train`` on that map alone (same keys, same program per experiment).
+
+    A finished batch saves its final state to ``checkpoint``, so a resumed suite skips it."""
+    import jax
+
+    from gridnav.experiments import runner
+    from gridnav.experiments.checkpoint import save_state
+    from gridnav.experiments.study import discount_of
+
+    n, g = experiments, len(maps)
+    params = batch_params(learner.env, maps, world, discount_of(learner.config), n)
+    t0 = time.perf_counter()
+    keys = _tile_keys(runner.experiment_keys(seed, n), g)
+    state = runner.init_states(learner, params, n * g, episodes, keys=keys, params_axis=0)
+    init_s = time.perf_counter() - t0
+    done = runner.advance(
+        learner,
+        state,
+        params,
+        chunk_steps=chunk_steps,
+        progress=progress,
+        checkpoint=checkpoint,
+        checkpoint_every_s=checkpoint_every_s,
+        stop=stop,
+        params_axis=0,
+    )
+    if checkpoint is not None:
+        chunk = max(1, chunk_steps // learner.steps_per_iteration)
+        meta = {"learner": learner.name, "chunk": chunk}
+        save_state(checkpoint, done.state, done.iterations, meta)
+    eval_keys = _tile_keys(runner.evaluation_keys(seed, n), g)
+    greedy = runner.evaluate_greedy(learner, done.state, params, eval_keys, params_axis=0)
+    log = jax.tree.map(np.asarray, done.state.log)
+    policy = jax.tree.map(np.asarray, learner.policy_params(done.state))
+    flops = float(learner.flops_per_iteration()) * done.iterations
+    results = []
+    for i in range(g):
+        rows = slice(i * n, (i + 1) * n)
+        results.append(
+            runner.TrainResult(
+                algorithm=learner.name,
+                returns=log.returns[rows],
+                lengths=log.lengths[rows],
+                collisions=log.collisions[rows],
+                success=log.success[rows],
+                env_steps=log.steps[rows],
+                paths=greedy.paths[rows],
+                eval_collisions=greedy.collisions[rows],
+                eval_success=greedy.success[rows],
+                policy=jax.tree.map(lambda x, r=rows: x[r], policy),
+                compile_s=init_s + done.compile_s,
+                run_s=done.run_s,
+                iterations=done.iterations,
+                flops_per_experiment=flops,
+            )
+        )
+    return results
+
+
+@dataclass
+class _Job:
+    learner: str
+    maps: list
+
+    @property
+    def label(self) -> str:
+        w, h, c = self.maps[0].shape
+        return f"{self.learner}-{w}x{h}-c{c}"
+
+
+def run_suite(
+    config: SuiteConfig,
+    out,
+    progress: bool = True,
+    log=print,
+    checkpoint_every_s: float = 15.0,
+    chunk_steps: int = 2000,
+) -> Path:
+    """Run every method of ``config`` on every map into ``out`` (see the module docstring)."""
+    from gridnav.experiments.study import (
+        check_output,
+        move_into_place,
+        prepare_work,
+        work_dir,
+    )
+
+    out = Path(out)
+    state = check_output(out, config, "suite.json", runfolder.SUITE_FILES, kind="suite")
+    if state == "finished":
+        log(f"{out} already holds this finished suite; nothing to recompute")
+        return out
+    t_start = time.perf_counter()
+    maps = resolve_maps(config)
+    groups = shape_groups(maps)
+    _check_suite(config, groups, log)
+    work = work_dir(out)
+    if prepare_work(work, config, "suite.json"):
+        log(f"resuming the unfinished suite in {work}")
+    jobs = [_Job(name, group) for group in groups for name in config.learners]
+    trained = _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps)
+    timings = {
+        job.label: _job_timing(job, results) for job, results in zip(jobs, trained, strict=True)
+    }
+    per_map = {m.folder: {} for m in maps}
+    for job, results in zip(jobs, trained, strict=True):
+        for m, result in zip(job.maps, results, strict=True):
+            per_map[m.folder][job.learner] = result
+    _write_suite(config, maps, per_map, work, timings, t_start)
+    import shutil
+
+    shutil.rmtree(work / "checkpoints", ignore_errors=True)
+    move_into_place(work, out)
+    return out
+
+
+def _check_suite(config: SuiteConfig, groups, log) -> None:
+    """Every map's world passes the exact check and the batch fits in memory, before any
+    training starts."""
+    from gridnav.experiments.study import check_before_training
+    from gridnav.world.env import GridNavEnv
+
+    quiet = config.study.oracles  # said once below, not once per map
+    for group in groups:
+        for m in group:
+            env = GridNavEnv.for_map(m.grid_map, config.study.observation)
+            try:
+                check_before_training(
+                    config.map_config(m.spec), m.grid_map, env, lambda _: None, len(group)
+                )
+            except ValueError as err:
+                raise ValueError(f"map {m.spec!r}: {err}") from None
+    for oracle in quiet:
+        log(f"note: ORACLE information for the learners: {oracle}")
+
+
+def _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -> list:
+    """Every job's per-map results, in ``jobs`` order, a few jobs at a time."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments import runner
+    from gridnav.experiments.study import StudyInterrupted, progress_bar, workers
+    from gridnav.world.env import GridNavEnv
+
+    n, m, seed = config.protocol.experiments, config.protocol.episodes, config.protocol.seed
+    stop = threading.Event()
+
+    def train_one(position, job):
+        cls, _ = learner_classes(job.learner)
+        env = GridNavEnv.for_map(job.maps[0].grid_map, config.study.observation)
+        learner = cls(env, config.study.algos[job.learner])
+        w, h, _ = job.maps[0].shape
+        label = f"{job.learner} {w}x{h}x{len(job.maps)}"
+        bar = progress_bar(label, n * m * len(job.maps), progress, position)
+        try:
+            return train_batch(
+                learner,
+                job.maps,
+                config.study.world,
+                n,
+                m,
+                seed=seed,
+                chunk_steps=chunk_steps,
+                progress=bar.update_to,
+                checkpoint=work / "checkpoints" / f"{job.label}.npz",
+                checkpoint_every_s=checkpoint_every_s,
+                stop=stop,
+            )
+        finally:
+            bar.close()
+
+    pool = ThreadPoolExecutor(max_workers=workers(len(jobs)))
+    futures = [pool.submit(train_one, i, job) for i, job in enumerate(jobs)]
+    try:
+        return [f.result() for f in futures]
+    except (KeyboardInterrupt, runner.Interrupted):
+        stop.set()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise StudyInterrupted(
+            f"interrupted; checkpoints are saved in {work}; run the same command again to resume"
+        ) from None
+    finally:
+        pool.shutdown(wait=True)
+
+
+def _job_timing(job: _Job, results) -> dict:
+    first = results[0]
+    return {
+        "learner": job.learner,
+        "maps": [m.folder for m in job.maps],
+        "compile_s": round(first.compile_s, 3),
+        "run_s": round(first.run_s, 3),
+        "iterations": int(first.iterations),
+        "env_steps_max": int(max(r.env_steps.max() for r in results)),
+    }
+
+
+def _write_suite(config, maps, per_map, work: Path, timings: dict, t_start: float) -> None:
+    """Each map's run folder, the tidy table, maps.json and the manifest."""
+    from gridnav.experiments.study import Results, manifest
+
+    (work / "maps").mkdir(exist_ok=True)
+    tidy = {c: [] for c in runfolder.SUITE_EVALUATION_COLUMNS}
+    for m in maps:
+        results = Results(m.grid_map)
+        for name in config.learners:
+            results.add_learner(name, per_map[m.folder][name])
+        for name in config.study.planners:
+            results.add_planner(name)
+        folder = work / "maps" / m.folder
+        folder.mkdir(exist_ok=True)
+        map_config = config.map_config(m.spec)
+        results.write(folder, map_config)
+        map_manifest = manifest(map_config, results.timings, t_start)
+        map_manifest["suite"] = {"fingerprint": config.fingerprint(), "batched": True}
+        runfolder.write_json(folder / "manifest.json", map_manifest)
+        for row in results.evaluation:
+            for c in tidy:
+                value = {"map": m.folder, "family": m.family, "size": m.size}.get(c)
+                tidy[c].append(row["algorithm"] if c == "method" else row.get(c, value))
+    runfolder.write_parquet(work / "evaluation.parquet", tidy, runfolder.SUITE_EVALUATION_SCHEMA)
+    runfolder.write_json(work / "maps.json", [map_facts(m) for m in maps])
+    runfolder.write_json(work / "suite.json", config.to_dict())
+    man = manifest(config, {"batches": timings}, t_start)
+    man["config_fingerprint"] = config.fingerprint()
+    man["maps"] = len(maps)
+    man["compiled_batches"] = len(timings)
+    runfolder.write_json(work / "manifest.json", man)
