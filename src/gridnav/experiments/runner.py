@@ -20,6 +20,10 @@ import numpy as np
 
 from gridnav.agents.episodes import active
 
+SAVE_SHARE = 10
+"""With a checkpoint interval above 0, checkpoints come at least this many times their own
+write time apart, so writing them costs at most about a tenth of the run."""
+
 
 class Interrupted(Exception):
     """Training was asked to stop; a checkpoint was saved if one was configured."""
@@ -148,7 +152,8 @@ def advance(
     through the env's time limit, so the loop terminates on its own).
 
     With ``checkpoint`` (a path), the whole batched state is saved there at chunk boundaries
-    (at most every ``checkpoint_every_s`` seconds; 0 = every chunk) and a run finding one
+    (at most every ``checkpoint_every_s`` seconds and ``SAVE_SHARE`` times the last write's
+    duration; 0 = every chunk) and a run finding one
     resumes from it. Results do not depend on where a run was interrupted: every chunk is the
     same deterministic program. ``params_axis`` is :func:`make_chunk`'s. ``stop`` (a
     ``threading.Event``) ends the run at the next chunk
@@ -167,7 +172,7 @@ def advance(
         from gridnav.experiments.checkpoint import load_state
 
         state, iterations = load_state(checkpoint, state, meta)
-    last_save = time.perf_counter()
+    last_save, every = time.perf_counter(), checkpoint_every_s
     total = int(np.prod(state.log.count.shape)) * state.log.num_episodes
     while np.asarray(active(state.log)).any():
         ran, state = compiled(state, env_params)
@@ -176,12 +181,15 @@ def advance(
             log = state.log
             progress(int(np.asarray(log.count).sum()), total, int(np.asarray(log.collisions).sum()))
         stopping = stop is not None and stop.is_set()
-        due = time.perf_counter() - last_save >= checkpoint_every_s
+        due = time.perf_counter() - last_save >= every
         if checkpoint is not None and (due or stopping):
             from gridnav.experiments.checkpoint import save_state
 
+            t_save = time.perf_counter()
             save_state(checkpoint, state, iterations, meta)
             last_save = time.perf_counter()
+            if checkpoint_every_s > 0:  # a big state (a suite's replay buffers) saves less
+                every = max(checkpoint_every_s, SAVE_SHARE * (last_save - t_save))
         if stopping:
             raise Interrupted(f"{learner.name}: stopped after {iterations} iterations")
         if max_iterations is not None and iterations >= max_iterations:
@@ -300,6 +308,12 @@ def train(
         flops_per_experiment=float(learner.flops_per_iteration()) * done.iterations,
         state=done.state,
     )
+
+
+def policy_arrays(policy) -> dict:
+    """``{leaf path: array}`` of a policy pytree: the entries of ``policies/<learner>.npz``."""
+    leaves, _ = jax.tree_util.tree_flatten_with_path(policy)
+    return {jax.tree_util.keystr(k): np.asarray(x) for k, x in leaves}
 
 
 def trim_path(pos: np.ndarray, reached: np.ndarray) -> list:

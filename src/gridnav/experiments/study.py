@@ -336,7 +336,7 @@ class Results:
         self.evaluation, self.paths, self.timings, self.policies = [], {}, {}, {}
 
     def add_learner(self, name: str, result) -> None:
-        import jax
+        from gridnav.experiments.runner import policy_arrays
 
         n, m = result.returns.shape
         self.timings[name] = {
@@ -360,8 +360,9 @@ class Results:
             name, result.paths, self.grid_map, result.eval_collisions, train, first
         )
         self.paths[name] = [[list(c) for c in p] for p in result.paths]
-        leaves, _ = jax.tree_util.tree_flatten_with_path(result.policy)
-        self.policies[name] = {jax.tree_util.keystr(k): np.asarray(x) for k, x in leaves}
+        # A suite's resumed batch has its policy as saved arrays already.
+        saved = result.extra.get("policy_arrays")
+        self.policies[name] = saved if saved is not None else policy_arrays(result.policy)
 
     def add_planner(self, name: str) -> None:
         from gridnav.world.planners import plan, sensing_replanner

@@ -352,15 +352,19 @@ def train_batch(
     checkpoint=None,
     checkpoint_every_s: float = 15.0,
     stop=None,
+    done_file=None,
 ) -> list:
     """One learner on maps of one shape, in one compiled program; a ``runner.TrainResult`` per
     map, equal to ``runner.train`` on that map alone (same keys, same program per experiment).
 
-    A finished batch saves its final state to ``checkpoint``, so a resumed suite skips it."""
+    With ``done_file``, the finished batch's results (episode logs, greedy rollouts, policies:
+    megabytes, where the training state of a suite's DQN batch is about a gigabyte) are saved
+    there, and a later call that finds the file returns them without training again."""
+    if done_file is not None and Path(done_file).exists():
+        return _split(_load_done(done_file), len(maps), experiments, learner.name)
     import jax
 
     from gridnav.experiments import runner
-    from gridnav.experiments.checkpoint import save_state
     from gridnav.experiments.study import discount_of
 
     n, g = experiments, len(maps)
@@ -380,37 +384,79 @@ def train_batch(
         stop=stop,
         params_axis=0,
     )
-    if checkpoint is not None:
-        chunk = max(1, chunk_steps // learner.steps_per_iteration)
-        meta = {"learner": learner.name, "chunk": chunk}
-        save_state(checkpoint, done.state, done.iterations, meta)
     eval_keys = _tile_keys(runner.evaluation_keys(seed, n), g)
     greedy = runner.evaluate_greedy(learner, done.state, params, eval_keys, params_axis=0)
     log = jax.tree.map(np.asarray, done.state.log)
-    policy = jax.tree.map(np.asarray, learner.policy_params(done.state))
-    flops = float(learner.flops_per_iteration()) * done.iterations
-    results = []
-    for i in range(g):
-        rows = slice(i * n, (i + 1) * n)
-        results.append(
-            runner.TrainResult(
-                algorithm=learner.name,
-                returns=log.returns[rows],
-                lengths=log.lengths[rows],
-                collisions=log.collisions[rows],
-                success=log.success[rows],
-                env_steps=log.steps[rows],
-                paths=greedy.paths[rows],
-                eval_collisions=greedy.collisions[rows],
-                eval_success=greedy.success[rows],
-                policy=jax.tree.map(lambda x, r=rows: x[r], policy),
-                compile_s=init_s + done.compile_s,
-                run_s=done.run_s,
-                iterations=done.iterations,
-                flops_per_experiment=flops,
+    arrays = {
+        "returns": log.returns,
+        "lengths": log.lengths,
+        "collisions": log.collisions,
+        "success": log.success,
+        "env_steps": log.steps,
+        "positions": greedy.positions,
+        "collided": greedy.collided,
+        "reached": greedy.reached,
+        "compile_s": np.array(init_s + done.compile_s),
+        "run_s": np.array(done.run_s),
+        "iterations": np.array(done.iterations),
+        "flops": np.array(float(learner.flops_per_iteration()) * done.iterations),
+    }
+    for key, value in runner.policy_arrays(learner.policy_params(done.state)).items():
+        arrays[f"policy{key}"] = value
+    if done_file is not None:
+        runfolder.write_npz(Path(done_file), arrays)
+        if checkpoint is not None:  # the training state is no longer needed
+            Path(checkpoint).unlink(missing_ok=True)
+    return _split(arrays, g, n, learner.name)
+
+
+def _load_done(path) -> dict:
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise ValueError(f"checkpoint: {path} cannot be read ({e}); delete it to rerun") from None
+
+
+def _split(arrays: dict, maps: int, experiments: int, name: str) -> list:
+    """Per-map ``TrainResult`` of a batch's arrays (rows ``g * N ... (g + 1) * N - 1``)."""
+    from gridnav.experiments.runner import Greedy, TrainResult
+
+    n = experiments
+    if arrays["returns"].shape[0] != maps * n:
+        raise ValueError(
+            f"checkpoint: a finished batch of {name} holds {arrays['returns'].shape[0]} "
+            f"experiments, this suite needs {maps * n}; delete the work folder to rerun"
+        )
+    out = []
+    for g in range(maps):
+        rows = slice(g * n, (g + 1) * n)
+        greedy = Greedy(
+            arrays["positions"][rows], arrays["collided"][rows], arrays["reached"][rows]
+        )
+        policy = {k[len("policy") :]: v[rows] for k, v in arrays.items() if k.startswith("policy")}
+        out.append(
+            TrainResult(
+                algorithm=name,
+                returns=arrays["returns"][rows],
+                lengths=arrays["lengths"][rows],
+                collisions=arrays["collisions"][rows],
+                success=arrays["success"][rows],
+                env_steps=arrays["env_steps"][rows],
+                paths=greedy.paths,
+                eval_collisions=greedy.collisions,
+                eval_success=greedy.success,
+                policy=None,
+                compile_s=float(arrays["compile_s"]),
+                run_s=float(arrays["run_s"]),
+                iterations=int(arrays["iterations"]),
+                flops_per_experiment=float(arrays["flops"]),
+                extra={"policy_arrays": policy},
             )
         )
-    return results
+    return out
 
 
 @dataclass
@@ -521,6 +567,7 @@ def _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -
                 checkpoint=work / "checkpoints" / f"{job.label}.npz",
                 checkpoint_every_s=checkpoint_every_s,
                 stop=stop,
+                done_file=work / "checkpoints" / f"{job.label}.done.npz",
             )
         finally:
             bar.close()
