@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 import pytest
 
@@ -25,3 +26,71 @@ def test_experiment_in_a_batch_equals_it_alone(name):
     np.testing.assert_array_equal(batch.collisions[0], alone.collisions[0])
     np.testing.assert_allclose(batch.returns[0], alone.returns[0], atol=1e-5)
     assert not np.array_equal(batch.lengths[0], batch.lengths[1])  # and experiments differ
+
+
+def test_compacting_the_stragglers_changes_no_result():
+    """With 64 experiments the runner goes on with the unfinished few alone (a second, smaller
+    compiled program); episode logs equal the uncompacted run's."""
+    from gridnav.agents.registry import learner_classes
+
+    grid_map = paper_map()
+    env = GridNavEnv.for_map(grid_map)
+    params = env.make_params(grid_map)
+    cls, cfg = learner_classes("dqn")
+    learner = cls(env, cfg())
+    runs = {}
+    for compact in (True, False):
+        state = runner.init_states(learner, params, 64, 25, seed=1)
+        runs[compact] = runner.advance(learner, state, params, chunk_steps=200, compact=compact)
+    assert len(runs[True].batch_sizes) > 1 and runs[True].batch_sizes[0] == 64
+    assert runs[False].batch_sizes == (64,)
+    assert runs[True].iterations == runs[False].iterations
+    a, b = (runs[c].state.log for c in (True, False))
+    np.testing.assert_array_equal(np.asarray(a.lengths), np.asarray(b.lengths))
+    np.testing.assert_array_equal(np.asarray(a.collisions), np.asarray(b.collisions))
+    np.testing.assert_allclose(np.asarray(a.returns), np.asarray(b.returns), atol=1e-5)
+
+
+def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(tmp_path, monkeypatch):
+    import threading
+
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments.checkpoint import load_extra
+
+    grid_map = paper_map()
+    env = GridNavEnv.for_map(grid_map)
+    params = env.make_params(grid_map)
+    cls, cfg = learner_classes("qlearning")
+    learner = cls(env, cfg())
+    fresh = lambda: runner.init_states(learner, params, 64, 40, seed=3)  # noqa: E731
+    reference = runner.advance(learner, fresh(), params, chunk_steps=100)
+    assert len(reference.batch_sizes) > 1  # the reference compacted
+    ckpt, stop = tmp_path / "q.npz", threading.Event()
+
+    compact = runner._Compacting.compact
+
+    def compact_then_stop(self):  # stop at the first boundary after compacting: deterministic
+        compact(self)
+        if self.rows is not None:
+            stop.set()
+
+    monkeypatch.setattr(runner._Compacting, "compact", compact_then_stop)
+
+    with pytest.raises(runner.Interrupted):
+        runner.advance(
+            learner,
+            fresh(),
+            params,
+            chunk_steps=100,
+            checkpoint=ckpt,
+            checkpoint_every_s=0,
+            stop=stop,
+        )
+    assert len(load_extra(ckpt)["rows"]) < 64  # stopped while running the stragglers alone
+    resumed = runner.advance(learner, fresh(), params, chunk_steps=100, checkpoint=ckpt)
+    assert resumed.iterations == reference.iterations
+    pairs = zip(
+        jax.tree.leaves(resumed.state.log), jax.tree.leaves(reference.state.log), strict=True
+    )
+    for a, b in pairs:
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

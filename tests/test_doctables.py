@@ -72,7 +72,7 @@ def test_a_stale_table_is_found_and_rewritten(tmp_path):
 
 def test_an_unknown_source_is_refused(tmp_path):
     (tmp_path / "other.csv").write_text("a\n")
-    with pytest.raises(ValueError, match="table: other.csv: allowed a sweep_cells.csv or a run"):
+    with pytest.raises(ValueError, match="table: other.csv: allowed a sweep_cells.csv, a run"):
         doctables.render("other.csv", tmp_path)
     with pytest.raises(ValueError, match="table: missing.csv does not exist"):
         doctables.render("missing.csv", tmp_path)

@@ -156,7 +156,7 @@ def test_the_suite_report_is_self_contained_and_reads_the_numbers(small_suite):
     md = (small_suite / "report.md").read_text()
     for needle in ("## Reading", "## The reward", "Greedy success per map", "Wilson", "trap"):
         assert needle in md, needle
-    lines = (small_suite / "summary.csv").read_text().splitlines()
+    lines = (small_suite / "suite_summary.csv").read_text().splitlines()
     assert len(lines) == 1 + 3 * 4 * 3  # maps x methods x metrics
     table = format_suite_table(small_suite)
     assert table.splitlines()[0].split() == ["map", "DQN", "Q-learning", "A*", "Sensing", "A*"]

@@ -10,9 +10,9 @@ and is exactly :func:`render` of the named file, a copy of what a command wrote 
 names the command beside the table). ``python -m gridnav.analysis.doctables README.md`` checks every
 table and ``--write`` rewrites them from their files; the test suite runs the check.
 
-Three kinds of file are understood: a sweep's ``sweep_cells.csv`` (one row per cell and
-method), a run's ``summary.csv`` (one row per method and metric) and a run's ``manifest.json``
-(its timings).
+Four kinds of file are understood: a sweep's ``sweep_cells.csv`` (one row per cell and
+method), a run's ``summary.csv`` (one row per method and metric), a run's ``manifest.json``
+(its timings) and a suite's ``suite_summary.csv`` (one row per map, method and metric).
 """
 
 from __future__ import annotations
@@ -147,6 +147,29 @@ def render_timings(path: Path) -> str:
     return _markdown(headers, rows)
 
 
+def render_suite(path: Path) -> str:
+    """A suite's ``suite_summary.csv``: one line per map; per method the greedy successes out
+    of the experiments and the mean length ratio of the successful paths."""
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    by = {(r["map"], r["method"], r["metric"]): r for r in rows}
+    maps = list(dict.fromkeys(r["map"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    headers = ["map", *(f"{_label(m)}: successes (length ratio)" for m in methods)]
+    out = []
+    for name in maps:
+        cells = [name]
+        for m in methods:
+            success, ratio = by[(name, m, "success")], by[(name, m, "length_ratio")]
+            n, rate = int(success["n"]), _num(success["value"])
+            text = f"{round(rate * n)}/{n}"
+            if not math.isnan(_num(ratio["value"])):
+                text += f" ({_num(ratio['value']):.2f})"
+            cells.append(text)
+        out.append(cells)
+    return _markdown(headers, out)
+
+
 def render(source, root: Path | None = None) -> str:
     """The Markdown table of a saved output file (path relative to ``root``)."""
     path = (root or Path.cwd()) / source
@@ -158,8 +181,11 @@ def render(source, root: Path | None = None) -> str:
         return render_summary(path)
     if path.name == "manifest.json":
         return render_timings(path)
+    if path.name == "suite_summary.csv":
+        return render_suite(path)
     raise ValueError(
-        f"table: {source}: allowed a sweep_cells.csv or a run's summary.csv or manifest.json"
+        f"table: {source}: allowed a sweep_cells.csv, a run's summary.csv or manifest.json, or "
+        "a suite's suite_summary.csv"
     )
 
 

@@ -1,9 +1,10 @@
 """The report of a suite folder (``gridnav suite``): every map, every method, with intervals.
 
-``build_suite_report(suite_dir)`` writes ``summary.csv`` (map x method x metric with intervals),
-``figures/suite_families.png`` (success, path-length ratio and training collisions by family and
-size), ``figures/suite_maps.png`` (the map thumbnails), ``report.md`` and a self-contained
-``report.html`` into the suite folder, through a temporary folder moved into place at the end.
+``build_suite_report(suite_dir)`` writes ``suite_summary.csv`` (map x method x metric with
+intervals), ``figures/suite_families.png`` (success, path-length ratio and training
+collisions by family and size), ``figures/suite_maps.png`` (the map thumbnails),
+``report.md`` and a self-contained ``report.html`` into the suite folder, through a temporary
+folder moved into place at the end.
 
 Intervals: success is a Wilson score interval over experiments (it stays honest at 100/100,
 where a bootstrap collapses to a point); means are 95 % percentile bootstraps over experiments
@@ -28,7 +29,7 @@ from gridnav.analysis.stats import describe, load_run, method_label
 GOAL_SUCCESS = 0.95
 """Success the better learner should reach on every 10x10 map (the suite issue's goal)."""
 GOAL_LENGTH_RATIO = 1.1
-SUITE_REPORT_FILES = ("summary.csv", "report.md", "report.html")
+SUITE_REPORT_FILES = ("suite_summary.csv", "report.md", "report.html")
 SUITE_FIGURES = ("suite_families", "suite_maps")
 SUMMARY_COLUMNS = ("map", "family", "size", "method", "metric", "n", "value", "lo", "hi")
 Z95 = 1.959963984540054
@@ -105,7 +106,7 @@ def cell_stats(suite: Suite, map_folder: str, method: str) -> dict:
 
 
 def summary_rows(suite: Suite) -> list[dict]:
-    """``summary.csv``: one row per map x method x metric."""
+    """``suite_summary.csv``: one row per map x method x metric."""
     rows = []
     for m in suite.maps:
         for method in suite.methods:
@@ -499,7 +500,7 @@ def build_suite_report(suite_dir, *, now: datetime | None = None) -> Path:
     stamp = f"Report generated {stamp_time} by gridnav {__version__} from {suite.path.name}/"
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=suite.path))
     try:
-        write_csv(summary_rows(suite), tmp / "summary.csv", SUMMARY_COLUMNS)
+        write_csv(summary_rows(suite), tmp / "suite_summary.csv", SUMMARY_COLUMNS)
         draw_families(suite, tmp / "figures")
         draw_maps(suite, tmp / "figures")
         blocks = document(suite, stats, stamp)

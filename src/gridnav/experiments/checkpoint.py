@@ -23,11 +23,16 @@ def _is_key(x) -> bool:
     return jax.dtypes.issubdtype(getattr(x, "dtype", None), jax.dtypes.prng_key)
 
 
-def save_state(path: Path, state, iterations: int, meta: dict | None = None) -> Path:
-    """Write ``state`` (any pytree of arrays) and ``iterations`` to ``path`` atomically."""
+def save_state(
+    path: Path, state, iterations: int, meta: dict | None = None, extra: dict | None = None
+) -> Path:
+    """Write ``state`` (any pytree of arrays) and ``iterations`` to ``path`` atomically;
+    ``meta`` values must match on loading, ``extra`` arrays come back from :func:`load_extra`."""
     arrays = {"__format__": np.array(FORMAT), "__iterations__": np.array(iterations)}
     for k, v in (meta or {}).items():
         arrays[f"__meta_{k}__"] = np.array(v)
+    for k, v in (extra or {}).items():
+        arrays[f"__extra_{k}__"] = np.asarray(v)
     for i, leaf in enumerate(jax.tree.leaves(state)):
         arrays[f"leaf_{i:04d}"] = np.asarray(jax.random.key_data(leaf) if _is_key(leaf) else leaf)
     return runfolder.write_npz(path, arrays)
@@ -74,3 +79,14 @@ def load_state(path: Path, like, meta: dict | None = None):
             else jax.numpy.asarray(value)
         )
     return jax.tree.unflatten(treedef, out), int(arrays["__iterations__"])
+
+
+def load_extra(path: Path) -> dict:
+    """The ``extra`` arrays :func:`save_state` wrote to ``path`` (after :func:`load_state`
+    accepted the file)."""
+    with np.load(path, allow_pickle=False) as data:
+        return {
+            k[len("__extra_") : -2]: data[k]
+            for k in data.files
+            if k.startswith("__extra_") and k.endswith("__")
+        }

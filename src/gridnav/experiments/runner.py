@@ -10,6 +10,7 @@ After training it rolls out each greedy policy once.
 from __future__ import annotations
 
 import functools
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -130,6 +131,7 @@ class Advanced:
     iterations: int
     compile_s: float
     run_s: float
+    batch_sizes: tuple = ()  # the rows each compiled program advanced (all, then fewer)
 
 
 def advance(
@@ -143,6 +145,7 @@ def advance(
     checkpoint_every_s: float = 15.0,
     stop=None,
     params_axis: int | None = None,
+    compact: bool = True,
 ) -> Advanced:
     """Advance every experiment of the batched ``state`` until its episode log is full: the one
     chunk loop of gridnav (studies and scenarios alike).
@@ -155,38 +158,37 @@ def advance(
     (at most every ``checkpoint_every_s`` seconds and ``SAVE_SHARE`` times the last write's
     duration; 0 = every chunk) and a run finding one
     resumes from it. Results do not depend on where a run was interrupted: every chunk is the
-    same deterministic program. ``params_axis`` is :func:`make_chunk`'s. ``stop`` (a
+    same deterministic program. ``params_axis`` is :func:`make_chunk`'s. ``compact`` lets the
+    last stragglers run without the finished experiments (:class:`_Compacting`). ``stop`` (a
     ``threading.Event``) ends the run at the next chunk
     boundary with a checkpoint saved, raising :class:`Interrupted`. ``state`` is consumed (its
     buffers are donated): pass a copy to keep it.
     """
     chunk = max(1, chunk_steps // learner.steps_per_iteration)
-    t0 = time.perf_counter()
-    compiled = make_chunk(learner, chunk, params_axis).lower(state, env_params).compile()
-    compile_s = time.perf_counter() - t0
-
-    t1 = time.perf_counter()
+    batch = _Compacting(learner, chunk, params_axis, env_params, compact)
     iterations = 0
     meta = {"learner": learner.name, "chunk": chunk}
     if checkpoint is not None and Path(checkpoint).exists():
-        from gridnav.experiments.checkpoint import load_state
+        from gridnav.experiments.checkpoint import load_extra, load_state
 
         state, iterations = load_state(checkpoint, state, meta)
+        batch.start(state, load_extra(checkpoint).get("rows"))
+    else:
+        batch.start(state)
+    t1 = time.perf_counter()
     last_save, every = time.perf_counter(), checkpoint_every_s
-    total = int(np.prod(state.log.count.shape)) * state.log.num_episodes
-    while np.asarray(active(state.log)).any():
-        ran, state = compiled(state, env_params)
-        iterations += int(ran)
+    while batch.any_active():
+        iterations += batch.run_chunk()
         if progress is not None:
-            log = state.log
-            progress(int(np.asarray(log.count).sum()), total, int(np.asarray(log.collisions).sum()))
+            progress(*batch.progress())
         stopping = stop is not None and stop.is_set()
         due = time.perf_counter() - last_save >= every
         if checkpoint is not None and (due or stopping):
             from gridnav.experiments.checkpoint import save_state
 
             t_save = time.perf_counter()
-            save_state(checkpoint, state, iterations, meta)
+            full, rows = batch.full()
+            save_state(checkpoint, full, iterations, meta, {"rows": rows})
             last_save = time.perf_counter()
             if checkpoint_every_s > 0:  # a big state (a suite's replay buffers) saves less
                 every = max(checkpoint_every_s, SAVE_SHARE * (last_save - t_save))
@@ -197,8 +199,121 @@ def advance(
                 f"max_iterations: {learner.name} still had unfinished experiments after "
                 f"{iterations} iterations"
             )
+        batch.compact()
+    state, _ = batch.full()
     jax.block_until_ready(state)
-    return Advanced(state, iterations, compile_s, time.perf_counter() - t1)
+    run_s = time.perf_counter() - t1 - batch.compile_s
+    return Advanced(state, iterations, batch.compile_s, run_s, tuple(batch.programs))
+
+
+COMPACT_FRACTION = 8
+"""When at most 1/8 of the experiments being advanced are still active, the runner goes on with
+those alone (:class:`_Compacting`)."""
+COMPACT_MIN_ROWS = 64
+"""Batches smaller than this are not compacted: below it a step costs mostly its fixed overhead,
+and one more compiled program (seconds) would cost more than it saves."""
+
+
+class _Compacting:
+    """The experiments :func:`advance` runs: all of them, then only the unfinished ones.
+
+    Every experiment advances in lockstep with its batch, so one slow experiment (a policy that
+    wanders for 70,000 steps) would keep all N computing. Once at most ``1/COMPACT_FRACTION``
+    of the rows being run (at least ``COMPACT_MIN_ROWS``) are active, the active ones are
+    gathered into a batch of the next power of two (padded with a finished experiment, which
+    ``iterate`` leaves unchanged), with one compiled program per batch size, and written back into the full state when it is
+    needed. Which rows run is a function of the state at chunk boundaries, and checkpoints
+    store it (``rows``), so a resumed run advances exactly the same batches.
+    """
+
+    def __init__(self, learner, chunk: int, params_axis, env_params, compact: bool = True):
+        self.learner, self.chunk, self.params_axis = learner, chunk, params_axis
+        self.env_params = env_params
+        self.programs: dict = {}
+        self.compile_s = 0.0
+        self.enabled = compact
+
+    def start(self, state, rows=None):
+        self.whole = state
+        self.size = int(state.log.count.shape[0])
+        self.rows = None if rows is None or len(rows) == self.size else np.asarray(rows)
+        self._gather()
+
+    def _gather(self):
+        if self.rows is None:
+            self.sub, self.params = self.whole, self.env_params
+        else:
+            take = jnp.asarray(self.rows)
+            self.sub = jax.tree.map(lambda x: x[take], self.whole)
+            self.params = (
+                self.env_params
+                if self.params_axis is None
+                else jax.tree.map(lambda x: x[take], self.env_params)
+            )
+        # Progress: the rows not being run are finished, counted once here; a padded batch
+        # repeats a row, counted once (``first``).
+        counts = np.asarray(self.whole.log.count)
+        collisions = np.asarray(self.whole.log.collisions).sum(axis=-1)
+        inside = np.zeros(self.size, bool)
+        inside[slice(None) if self.rows is None else self.rows] = True
+        self.outside = (int(counts[~inside].sum()), int(collisions[~inside].sum()))
+        self.first = None
+        if self.rows is not None:
+            self.first = np.zeros(len(self.rows), bool)
+            self.first[np.unique(self.rows, return_index=True)[1]] = True
+
+    def _program(self, rows: int):
+        if rows not in self.programs:
+            t0 = time.perf_counter()
+            program = make_chunk(self.learner, self.chunk, self.params_axis)
+            self.programs[rows] = program.lower(self.sub, self.params).compile()
+            self.compile_s += time.perf_counter() - t0
+        return self.programs[rows]
+
+    def any_active(self) -> bool:
+        return bool(np.asarray(active(self.sub.log)).any())
+
+    def run_chunk(self) -> int:
+        rows = int(self.sub.log.count.shape[0])
+        ran, self.sub = self._program(rows)(self.sub, self.params)
+        return int(ran)
+
+    def progress(self) -> tuple[int, int, int]:
+        counts = np.asarray(self.sub.log.count)
+        collisions = np.asarray(self.sub.log.collisions).sum(axis=-1)
+        if self.first is not None:
+            counts, collisions = counts[self.first], collisions[self.first]
+        total = self.size * self.sub.log.num_episodes
+        return (
+            self.outside[0] + int(counts.sum()),
+            total,
+            self.outside[1] + int(collisions.sum()),
+        )
+
+    def full(self):
+        """The whole batched state (rows written back) and the rows being run (all: None)."""
+        if self.rows is None:
+            return self.sub, np.arange(self.size)
+        take = jnp.asarray(self.rows)
+        self.whole = jax.tree.map(lambda w, s: w.at[take].set(s), self.whole, self.sub)
+        return self.whole, self.rows
+
+    def compact(self) -> None:
+        """Go on with the active rows alone once they are few enough."""
+        running = int(self.sub.log.count.shape[0])
+        live = np.asarray(active(self.sub.log))
+        if not self.enabled or running < COMPACT_MIN_ROWS or not live.any():
+            return
+        if live.sum() * COMPACT_FRACTION > running:
+            return
+        whole, rows = self.full()
+        alive = np.asarray(active(whole.log))
+        keep = np.flatnonzero(alive)
+        bucket = 1 << int(math.ceil(math.log2(len(keep))))
+        pad = np.flatnonzero(~alive)[:1]
+        self.whole = whole
+        self.rows = np.concatenate([keep, np.repeat(pad, bucket - len(keep))]).astype(np.int32)
+        self._gather()
 
 
 @dataclass
@@ -307,6 +422,7 @@ def train(
         iterations=done.iterations,
         flops_per_experiment=float(learner.flops_per_iteration()) * done.iterations,
         state=done.state,
+        extra={"batch_sizes": list(done.batch_sizes)},
     )
 
 

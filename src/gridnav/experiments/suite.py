@@ -400,6 +400,7 @@ def train_batch(
         "run_s": np.array(done.run_s),
         "iterations": np.array(done.iterations),
         "flops": np.array(float(learner.flops_per_iteration()) * done.iterations),
+        "batch_sizes": np.array(done.batch_sizes, np.int64),
     }
     for key, value in runner.policy_arrays(learner.policy_params(done.state)).items():
         arrays[f"policy{key}"] = value
@@ -453,7 +454,7 @@ def _split(arrays: dict, maps: int, experiments: int, name: str) -> list:
                 run_s=float(arrays["run_s"]),
                 iterations=int(arrays["iterations"]),
                 flops_per_experiment=float(arrays["flops"]),
-                extra={"policy_arrays": policy},
+                extra={"policy_arrays": policy, "batch_sizes": arrays["batch_sizes"].tolist()},
             )
         )
     return out
@@ -594,6 +595,7 @@ def _job_timing(job: _Job, results) -> dict:
         "compile_s": round(first.compile_s, 3),
         "run_s": round(first.run_s, 3),
         "iterations": int(first.iterations),
+        "batch_sizes": [int(b) for b in first.extra.get("batch_sizes", [])],
         "env_steps_max": int(max(r.env_steps.max() for r in results)),
     }
 
