@@ -222,8 +222,9 @@ class _Compacting:
     of the rows being run (at least ``COMPACT_MIN_ROWS``) are active, the active ones are
     gathered into a batch of the next power of two (padded with a finished experiment, which
     ``iterate`` leaves unchanged), with one compiled program per batch size, and written back
-    into the full state when it is needed. Which rows run is a function of the state at chunk boundaries, and checkpoints
-    store it (``rows``), so a resumed run advances exactly the same batches.
+    into the full state when it is needed. Which rows run is a function of the state at chunk
+    boundaries, and checkpoints store it (``rows``), so a resumed run advances exactly the same
+    batches.
     """
 
     def __init__(self, learner, chunk: int, params_axis, env_params, compact: bool = True):
