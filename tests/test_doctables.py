@@ -76,3 +76,52 @@ def test_an_unknown_source_is_refused(tmp_path):
         doctables.render("other.csv", tmp_path)
     with pytest.raises(ValueError, match="table: missing.csv does not exist"):
         doctables.render("missing.csv", tmp_path)
+
+
+SUITE_SUMMARY = """map,family,size,method,metric,n,value,lo,hi
+paper,paper,10x10,dqn,success,100,0.97,0.9,0.99
+paper,paper,10x10,dqn,length_ratio,97,1.0123,1.0,1.02
+paper,paper,10x10,dqn,train_collisions,100,186.0,176,197
+paper,paper,10x10,astar,success,1,1.0,0.2,1.0
+paper,paper,10x10,astar,length_ratio,1,1.0,1.0,1.0
+paper,paper,10x10,astar,train_collisions,1,0.0,0.0,0.0
+trap-10x10-s0,trap,10x10,dqn,success,100,0.0,0.0,0.04
+trap-10x10-s0,trap,10x10,dqn,length_ratio,0,nan,nan,nan
+trap-10x10-s0,trap,10x10,dqn,train_collisions,100,900.0,850,950
+trap-10x10-s0,trap,10x10,astar,success,1,1.0,0.2,1.0
+trap-10x10-s0,trap,10x10,astar,length_ratio,1,1.0,1.0,1.0
+trap-10x10-s0,trap,10x10,astar,train_collisions,1,0.0,0.0,0.0
+"""
+
+
+def test_a_suite_summary_renders_by_hand(tmp_path):
+    path = tmp_path / "suite_summary.csv"
+    path.write_text(SUITE_SUMMARY)
+    assert doctables.render("suite_summary.csv", tmp_path) == (
+        "| map | DQN: successes (length ratio) | A*: successes (length ratio) |\n"
+        "| --- | --- | --- |\n"
+        "| paper | 97/100 (1.01) | 1/1 (1.00) |\n"
+        "| trap-10x10-s0 | 0/100 | 1/1 (1.00) |\n"
+    )
+
+
+def test_a_suite_manifest_renders_its_batches(tmp_path):
+    import json
+
+    batches = {
+        "dqn-10x10-c4": {
+            "maps": ["a", "b"],
+            "compile_s": 6.84,
+            "run_s": 91.2,
+            "env_steps_max": 100000,
+        },
+    }
+    (tmp_path / "manifest.json").write_text(
+        json.dumps({"timings": {"batches": batches}, "wall_s": 123.45})
+    )
+    assert doctables.render("manifest.json", tmp_path) == (
+        "| batch | maps | compile (s) | training (s) | env steps of the slowest experiment |\n"
+        "| --- | --- | --- | --- | --- |\n"
+        "| dqn-10x10-c4 | 2 | 6.8 | 91.2 | 100\u202f000 |\n"
+        "| whole suite (training, evaluation, files) |  |  | 123.5 |  |\n"
+    )

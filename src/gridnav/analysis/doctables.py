@@ -133,6 +133,8 @@ def render_timings(path: Path) -> str:
     import json
 
     manifest = json.loads(path.read_text(encoding="utf-8"))
+    if "batches" in manifest.get("timings", {}):
+        return _suite_timings(manifest)
     headers = ["learner", "compile (s)", "training (s)", "env steps of the slowest experiment"]
     rows = [
         [
@@ -168,6 +170,32 @@ def render_suite(path: Path) -> str:
             cells.append(text)
         out.append(cells)
     return _markdown(headers, out)
+
+
+def _suite_timings(manifest: dict) -> str:
+    """A suite's manifest: per compiled batch (learner x map shape) its maps, compile and
+    training seconds and the slowest experiment's env steps, then the suite's wall time."""
+    headers = [
+        "batch",
+        "maps",
+        "compile (s)",
+        "training (s)",
+        "env steps of the slowest experiment",
+    ]
+    rows = [
+        [
+            label,
+            str(len(t["maps"])),
+            f"{t['compile_s']:.1f}",
+            f"{t['run_s']:.1f}",
+            _count(t["env_steps_max"]),
+        ]
+        for label, t in manifest["timings"]["batches"].items()
+    ]
+    rows.append(
+        ["whole suite (training, evaluation, files)", "", "", f"{manifest['wall_s']:.1f}", ""]
+    )
+    return _markdown(headers, rows)
 
 
 def render(source, root: Path | None = None) -> str:
