@@ -157,7 +157,7 @@ def test_a_corrupt_or_foreign_checkpoint_is_refused_naming_the_file(tmp_path):
     with pytest.raises(ValueError, match=r"checkpoint: .*random\.npz cannot be read"):
         runner.train(learner, params, 2, 3, checkpoint=bad)
     save_state(bad, {"x": np.zeros(3)}, 5, {"learner": "random", "chunk": 125})
-    with pytest.raises(ValueError, match=r"random\.npz holds 1 arrays"):
+    with pytest.raises(ValueError, match=r"random\.npz lacks leaf "):
         runner.train(learner, params, 2, 3, checkpoint=bad)
     save_state(bad, {"x": np.zeros(3)}, 5, {"learner": "dqn", "chunk": 125})
     with pytest.raises(ValueError, match=r"written for learner 'dqn', this run has 'random'"):
@@ -202,3 +202,27 @@ def test_eval_reloads_saved_policies_and_refuses_mismatched_files(tmp_path):
     (out / "policies" / "qlearning.npz").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match=r"qlearning\.npz cannot be read"):
         evaluate_run(out)
+
+
+@pytest.mark.slow
+def test_one_writer_per_run_folder_and_a_killed_run_s_lock_is_taken_over(tmp_path):
+    from conftest import assert_one_error_line, run_cli
+
+    out = tmp_path / "run"
+    lock = tmp_path / ".run.lock"
+    proc = subprocess.Popen(
+        _command(out), env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.monotonic() + 60
+    while not lock.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert lock.exists(), "the first run never took the lock"
+    second = run_cli(*_command(out)[3:])  # the same command, in this process
+    assert_one_error_line(second, f"PID {proc.pid}", "being written")
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert lock.exists()  # a killed run cannot remove its lock ...
+    done = _run(out)  # ... and the next run takes it over
+    assert done.returncode == 0, done.stderr
+    assert f"taking over the lock of PID {proc.pid}" in done.stderr
+    assert not lock.exists() and (out / "manifest.json").exists()

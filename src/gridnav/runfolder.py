@@ -224,3 +224,81 @@ def write_npz(path: Path, arrays: dict) -> Path:
     import numpy as np
 
     return atomic_write(path, lambda f: np.savez(f, **arrays))
+
+
+# ---------------------------------------------------------------------------------------------
+# One writer per run folder
+# ---------------------------------------------------------------------------------------------
+
+
+def _process_start(pid: int) -> str | None:
+    """The kernel's start time of process ``pid`` (Linux ``/proc``), or None where unknown."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return stat.rsplit(")", 1)[1].split()[19]  # field 22, after the command name
+
+
+def _alive(pid: int, started: str | None) -> bool:
+    """True if ``pid`` runs and (where the OS says) is the same process that took the lock."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's process with that PID: alive
+    now = _process_start(pid)
+    return started is None or now is None or now == started
+
+
+class RunLock:
+    """``.<name>.lock`` beside a run folder while a run writes it: its PID, its process start
+    time and when it began. A second run into the same folder while the first lives is refused
+    with one line naming that PID; a lock whose process is gone (killed) is taken over. "Gone"
+    means no process has that PID, or (on Linux) the process with that PID started at another
+    time than the one recorded, so a reused PID does not keep a dead run's lock."""
+
+    def __init__(self, out: Path, log=None):
+        out = Path(out)
+        self.path = out.parent / f".{out.name}.lock"
+        self.log = log or (lambda _: None)
+
+    def __enter__(self):
+        from datetime import UTC, datetime
+
+        pid = os.getpid()
+        record = {
+            "pid": pid,
+            "process_start": _process_start(pid),
+            "started": datetime.now(UTC).isoformat(timespec="seconds"),
+        }
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                self._take_over_if_stale()
+                continue
+            with os.fdopen(fd, "w") as f:
+                json.dump(record, f)
+            return self
+        raise ValueError(f"out: {self.path} could not be taken; delete it if no run is writing")
+
+    def _take_over_if_stale(self) -> None:
+        try:
+            held = json.loads(self.path.read_text())
+            pid = int(held["pid"])
+        except (OSError, ValueError, KeyError, TypeError):
+            held, pid = {}, None  # unreadable: a write killed midway, stale
+        if pid is not None and pid != os.getpid() and _alive(pid, held.get("process_start")):
+            raise ValueError(
+                f"out: {self.path.name[1:-5]} is being written by gridnav PID {pid} (started "
+                f"{held.get('started', '?')}); wait for it or stop it"
+            )
+        self.log(f"taking over the lock of PID {pid}, which no longer runs")
+        self.path.unlink(missing_ok=True)
+
+    def __exit__(self, *exc):
+        self.path.unlink(missing_ok=True)
+        return False

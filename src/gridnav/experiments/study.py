@@ -221,14 +221,22 @@ def run_study(
     Checkpoints of every learner's batched state are written to :func:`work_dir` at chunk
     boundaries (at most every ``checkpoint_every_s`` seconds); running the same config on the
     same ``out`` again resumes from them. Ctrl-C saves a checkpoint and raises
-    :class:`StudyInterrupted`.
+    :class:`StudyInterrupted`. One run at a time writes ``out`` (``runfolder.RunLock``).
     """
-    from gridnav.world.env import GridNavEnv
-
     out = Path(out)
     if check_output(out, config) == "finished":
         log(f"{out} already holds this finished run; nothing to recompute")
         return out
+    with runfolder.RunLock(out, log):
+        if check_output(out, config) == "finished":  # another run finished it meanwhile
+            log(f"{out} already holds this finished run; nothing to recompute")
+            return out
+        return _run_study_locked(config, out, progress, log, checkpoint_every_s, chunk_steps)
+
+
+def _run_study_locked(config, out, progress, log, checkpoint_every_s, chunk_steps) -> Path:
+    from gridnav.world.env import GridNavEnv
+
     t_start = time.perf_counter()
     grid_map = study_map(config)
     env = GridNavEnv.for_map(grid_map, config.observation)

@@ -480,18 +480,20 @@ def run_suite(
     chunk_steps: int = 2000,
 ) -> Path:
     """Run every method of ``config`` on every map into ``out`` (see the module docstring)."""
-    from gridnav.experiments.study import (
-        check_output,
-        move_into_place,
-        prepare_work,
-        work_dir,
-    )
+    from gridnav.experiments.study import check_output
 
     out = Path(out)
     state = check_output(out, config, "suite.json", runfolder.SUITE_FILES, kind="suite")
     if state == "finished":
         log(f"{out} already holds this finished suite; nothing to recompute")
         return out
+    with runfolder.RunLock(out, log):
+        return _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_steps)
+
+
+def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_steps) -> Path:
+    from gridnav.experiments.study import move_into_place, prepare_work, work_dir
+
     t_start = time.perf_counter()
     maps = resolve_maps(config)
     groups = shape_groups(maps)
