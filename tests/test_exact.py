@@ -35,7 +35,7 @@ def _greedy_walk(grid_map, world, gamma, start=None):
     params = env.make_params(grid_map, world, discount=gamma)
     step = jax.jit(env.step)
     pos = jnp.asarray(start or grid_map.start, jnp.int32)
-    state = EnvState(pos=pos, t=jnp.zeros((), jnp.int32))
+    state = EnvState(pos=pos, t=jnp.zeros((), jnp.int32), heading=jnp.int32(-1))
     collisions = 0
     for moves in range(1, 4 * grid_map.width * grid_map.height):
         cell = int(state.pos[1]) * grid_map.width + int(state.pos[0])

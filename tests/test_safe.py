@@ -36,7 +36,9 @@ SHAPES = ((2, 3), (5, 5), (7, 4))  # (width, height): few shapes, so few compila
 
 
 def _state(x, y):
-    return EnvState(pos=jnp.array([x, y], jnp.int32), t=jnp.zeros((), jnp.int32))
+    return EnvState(
+        pos=jnp.array([x, y], jnp.int32), t=jnp.zeros((), jnp.int32), heading=jnp.int32(-1)
+    )
 
 
 @functools.cache
@@ -49,7 +51,7 @@ def _checker(width: int, height: int, connectivity: int):
 
     def check(obstacles, pos):
         params = base._replace(obstacles=obstacles)
-        state = EnvState(pos=pos, t=jnp.zeros((), jnp.int32))
+        state = EnvState(pos=pos, t=jnp.zeros((), jnp.int32), heading=jnp.int32(-1))
         obs = env.observe(state, params)
         mask = allowed_actions(env, obs, state, params)
         collided = jax.vmap(lambda a: env.step(key, state, a, params)[5]["collided"])(

@@ -69,6 +69,11 @@ class StudyConfig:
         if self.connectivity not in (4, 8) or isinstance(self.connectivity, bool):
             raise ValueError(f"connectivity: got {self.connectivity!r}, allowed 4 or 8")
         v.choice("observation", self.observation, OBSERVATION_MODES)
+        if self.world.heading and self.observation != "local":
+            raise ValueError(
+                f"heading: got true with observation {self.observation!r}, allowed with the "
+                "local observation only"
+            )
         methods = tuple(self.methods)
         if not methods:
             raise ValueError("methods: got none, allowed one or more of " + ", ".join(METHODS))

@@ -239,7 +239,7 @@ def _run_study_locked(config, out, progress, log, checkpoint_every_s, chunk_step
 
     t_start = time.perf_counter()
     grid_map = study_map(config)
-    env = GridNavEnv.for_map(grid_map, config.observation)
+    env = GridNavEnv.for_map(grid_map, config.observation, config.world.heading)
     check_before_training(config, grid_map, env, log)
     work = work_dir(out)
     if prepare_work(work, config):

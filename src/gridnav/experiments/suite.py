@@ -527,7 +527,9 @@ def _check_suite(config: SuiteConfig, groups, log) -> None:
     quiet = config.study.oracles  # said once below, not once per map
     for group in groups:
         for m in group:
-            env = GridNavEnv.for_map(m.grid_map, config.study.observation)
+            env = GridNavEnv.for_map(
+                m.grid_map, config.study.observation, config.study.world.heading
+            )
             try:
                 check_before_training(
                     config.map_config(m.spec), m.grid_map, env, lambda _: None, len(group)
@@ -552,7 +554,9 @@ def _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -
 
     def train_one(position, job):
         cls, _ = learner_classes(job.learner)
-        env = GridNavEnv.for_map(job.maps[0].grid_map, config.study.observation)
+        env = GridNavEnv.for_map(
+            job.maps[0].grid_map, config.study.observation, config.study.world.heading
+        )
         learner = cls(env, config.study.algos[job.learner])
         w, h, _ = job.maps[0].shape
         label = f"{job.learner} {w}x{h}x{len(job.maps)}"

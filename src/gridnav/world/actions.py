@@ -39,6 +39,19 @@ NEIGHBOURS = np.array(
 CONNECTIVITIES = (4, 8)
 
 
+def _turn_units() -> np.ndarray:
+    """f32[8, 8]: the angle between move ``a`` and move ``b`` in right angles (0, 0.5, 1, 1.5
+    or 2): what one turn from heading ``a`` to ``b`` costs, in units of ``turn_cost``."""
+    a = MOVES[:, None, :].astype(np.float64)
+    b = MOVES[None, :, :].astype(np.float64)
+    cos = (a * b).sum(-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
+    return np.round(np.degrees(np.arccos(np.clip(cos, -1, 1))) / 90.0, 6).astype(np.float32)
+
+
+TURN_UNITS = _turn_units()
+"""f32[8, 8]: right angles between two moves (a 45-degree turn 0.5, a reversal 2)."""
+
+
 def num_actions(connectivity: int) -> int:
     """Number of actions for a connectivity (4 or 8)."""
     if connectivity not in CONNECTIVITIES:

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gridnav.validation import choice
-from gridnav.world.actions import MOVES, NEIGHBOURS, num_actions
+from gridnav.world.actions import MOVES, NEIGHBOURS, TURN_UNITS, num_actions
 from gridnav.world.maps import MAX_SIZE, MIN_SIZE, GridMap
 
 OBSERVATION_MODES = ("local", "onehot", "grid")
@@ -51,6 +51,7 @@ class EnvParams(NamedTuple):
     gamma: jax.Array  # f32[], the discount the shaping is potential-based for
     collision_terminal: jax.Array  # bool[], a collision ends the episode
     max_steps: jax.Array  # i32[], time limit (truncation)
+    turn_cost: jax.Array  # f32[], paid per right angle of heading change between moves
 
 
 class EnvState(NamedTuple):
@@ -58,6 +59,7 @@ class EnvState(NamedTuple):
 
     pos: jax.Array  # i32[2], (x, y)
     t: jax.Array  # i32[], steps taken this episode
+    heading: jax.Array  # i32[], the action of the last move made (-1: none yet this episode)
 
 
 @dataclass(frozen=True)
@@ -87,6 +89,14 @@ class WorldConfig:
     """If true a collision ends the episode (terminated)."""
     max_steps: int | None = None
     """Time limit in steps; None means 2 * width * height."""
+    heading: bool = False
+    """Show the robot its heading (its last move, one-hot; none at an episode's start) in the
+    local observation: map-free, a robot knows where it faces."""
+    turn_cost: float = 0.0
+    """Cost per right angle of heading change between two consecutive moves (a 45-degree turn
+    pays half, a reversal twice; a blocked move keeps the heading and pays no turn). Needs
+    heading (without it the cost would not be Markov); every study checks it exactly against
+    the bound of gridnav.world.exact."""
 
     def shaping_gamma(self, discount: float | None = None) -> float:
         """The shaping's gamma for a learner of discount ``discount``."""
@@ -131,12 +141,18 @@ class WorldConfig:
         )
         if self.shaped:
             formula += " + w * (gamma_s * phi(s') - phi(s)), phi = 0 once the goal is reached"
+        if self.turn_cost:
+            formula += " - turn_cost * (right angles turned since the last move)"
         values = (
             f"goal_reward {self.goal_reward:g}, step_cost {self.step_cost:g}, "
             f"collision_penalty {self.collision_penalty:g}"
         )
         if self.shaped:
             values += f", w {self.shaping:g}, gamma_s {gamma}"
+        if self.turn_cost:
+            values += f", turn_cost {self.turn_cost:g}"
+        if self.heading:
+            values += "; the observation shows the robot's heading"
         limit = "2 x cells" if self.max_steps is None else str(self.max_steps)
         values += f"; {end}; time limit {limit} steps (truncation, bootstrapped)"
         return {
@@ -181,6 +197,18 @@ class WorldConfig:
             or self.max_steps <= 0
         ):
             raise ValueError(f"max_steps: got {self.max_steps!r}, allowed an integer >= 1")
+        if not isinstance(self.heading, bool):
+            raise ValueError(f"heading: got {self.heading!r}, allowed true or false")
+        cost = self.turn_cost
+        if isinstance(cost, bool) or not isinstance(cost, int | float) or not math.isfinite(cost):
+            raise ValueError(f"turn_cost: got {cost!r}, allowed a finite number >= 0")
+        if cost < 0:
+            raise ValueError(f"turn_cost: got {cost!r}, allowed >= 0 (a negative cost pays turns)")
+        if cost > 0 and not self.heading:
+            raise ValueError(
+                f"turn_cost: got {cost!r} with heading false, allowed only with heading true "
+                "(the cost depends on the last move, which the observation must then show)"
+            )
 
 
 @dataclass(frozen=True)
@@ -195,6 +223,8 @@ class GridNavEnv:
     """4 (up, right, down, left) or 8 (adds diagonals; no corner cutting)."""
     observation: str = "local"
     """`local` (position, goal offset, 8 neighbours), `onehot` (cell index) or `grid` (image)."""
+    heading: bool = False
+    """Append the robot's heading (one-hot over the moves) to the `local` observation."""
 
     def __post_init__(self):
         for name in ("width", "height"):
@@ -213,11 +243,18 @@ class GridNavEnv:
                 f"observation: got {self.observation!r}, allowed one of "
                 + ", ".join(OBSERVATION_MODES)
             )
+        if self.heading and self.observation != "local":
+            raise ValueError(
+                f"heading: got true with observation {self.observation!r}, allowed with the "
+                "local observation only"
+            )
 
     @classmethod
-    def for_map(cls, grid_map: GridMap, observation: str = "local") -> GridNavEnv:
-        """The env whose shape and moves fit ``grid_map``."""
-        return cls(grid_map.width, grid_map.height, grid_map.connectivity, observation)
+    def for_map(
+        cls, grid_map: GridMap, observation: str = "local", heading: bool = False
+    ) -> GridNavEnv:
+        """The env whose shape and moves fit ``grid_map`` (``heading``: the world's)."""
+        return cls(grid_map.width, grid_map.height, grid_map.connectivity, observation, heading)
 
     # ------------------------------------------------------------------ shapes
     @property
@@ -229,7 +266,7 @@ class GridNavEnv:
     def observation_shape(self) -> tuple[int, ...]:
         """Shape of one observation."""
         if self.observation == "local":
-            return (12,)
+            return (12 + self.num_actions * self.heading,)
         if self.observation == "onehot":
             return (self.width * self.height,)
         return (3, self.height, self.width)
@@ -271,13 +308,14 @@ class GridNavEnv:
             gamma=jnp.asarray(gamma, f32),
             collision_terminal=jnp.asarray(world.collision_terminal),
             max_steps=jnp.asarray(max_steps, jnp.int32),
+            turn_cost=jnp.asarray(world.turn_cost, f32),
         )
 
     # ------------------------------------------------------------------ dynamics
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
         """Start an episode at ``params.start``. ``key`` is unused today (fixed start)."""
         del key
-        state = EnvState(pos=params.start, t=jnp.zeros((), jnp.int32))
+        state = EnvState(pos=params.start, t=jnp.zeros((), jnp.int32), heading=jnp.int32(-1))
         return self.observe(state, params), state
 
     def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
@@ -304,14 +342,19 @@ class GridNavEnv:
         # crashing far from the goal, which beats the whole path when gamma < 1 (found by the
         # exact check in gridnav.world.exact).
         phi_new = jnp.where(reached, 0.0, phi_new)
+        # A move made from a heading pays for the angle turned; a blocked move turns nothing.
+        units = jnp.asarray(TURN_UNITS[: self.connectivity, : self.connectivity])
+        turned = jnp.where(blocked | (state.heading < 0), 0.0, units[state.heading, action])
         reward = (
             -params.step_cost
             - blocked * params.collision_penalty
             + reached * params.goal_reward
             + params.shaping * (params.gamma * phi_new - phi_old)
+            - params.turn_cost * turned
         ).astype(jnp.float32)
 
-        new_state = EnvState(pos=pos, t=t)
+        heading = jnp.where(blocked, state.heading, action).astype(jnp.int32)
+        new_state = EnvState(pos=pos, t=t, heading=heading)
         info = {"collided": blocked, "reached_goal": reached, "position": pos}
         return self.observe(new_state, params), new_state, reward, terminated, truncated, info
 
@@ -343,7 +386,10 @@ class GridNavEnv:
             offset = (params.goal - state.pos) / scale
             cells = state.pos + jnp.asarray(NEIGHBOURS)
             occupied = ~jax.vmap(self._free, in_axes=(None, 0))(params.obstacles, cells)
-            return jnp.concatenate([position, offset, occupied.astype(jnp.float32)])
+            parts = [position, offset, occupied.astype(jnp.float32)]
+            if self.heading:  # one-hot of the last move; all zeros before the first
+                parts.append(jax.nn.one_hot(state.heading, self.num_actions))
+            return jnp.concatenate(parts)
         if self.observation == "onehot":
             return jax.nn.one_hot(y * self.width + x, self.width * self.height)
         here = jnp.zeros((self.height, self.width), jnp.float32).at[y, x].set(1.0)

@@ -84,9 +84,10 @@ def observation_space(env: GridNavEnv) -> spaces.Box:
     """The ``Box`` of ``env``'s observations (float32, tight bounds)."""
     shape = env.observation_shape
     if env.observation == "local":
-        # normalised position in [0, 1], goal offset in [-1, 1], 8 occupancy flags in {0, 1}
-        low = np.array([0, 0, -1, -1] + [0] * 8, np.float32)
-        high = np.ones(12, np.float32)
+        # normalised position in [0, 1], goal offset in [-1, 1], 8 occupancy flags in {0, 1},
+        # then (with a heading) the one-hot last move
+        low = np.array([0, 0, -1, -1] + [0] * (shape[0] - 4), np.float32)
+        high = np.ones(shape[0], np.float32)
         return spaces.Box(low, high, dtype=np.float32)
     return spaces.Box(0.0, 1.0, shape, dtype=np.float32)
 
@@ -99,7 +100,8 @@ class GridNavGymEnv(gym.Env):
         observation: ``"local"``, ``"onehot"`` or ``"grid"`` (see ``GridNavEnv``).
         connectivity: 4 or 8 moves; None keeps the map's.
         goal_reward, step_cost, collision_penalty, potential, shaping, gamma,
-        collision_terminal, max_steps: the :class:`~gridnav.world.env.WorldConfig` fields; None
+        collision_terminal, max_steps, heading, turn_cost: the
+        :class:`~gridnav.world.env.WorldConfig` fields; None
         keeps its default (``potential="bfs"`` is the oracle; ``gamma=None`` shapes for gamma
         0.99: set it to your learner's discount).
         world: a whole ``WorldConfig``; the single fields above override it.
@@ -123,6 +125,8 @@ class GridNavGymEnv(gym.Env):
         gamma: float | None = None,
         collision_terminal: bool | None = None,
         max_steps: int | None = None,
+        heading: bool | None = None,
+        turn_cost: float | None = None,
         world: WorldConfig | None = None,
         render_mode: str | None = None,
         cell_pixels: int = CELL_PIXELS,
@@ -149,13 +153,15 @@ class GridNavGymEnv(gym.Env):
             "gamma": gamma,
             "collision_terminal": collision_terminal,
             "max_steps": max_steps,
+            "heading": heading,
+            "turn_cost": turn_cost,
         }
         settings = {f.name: getattr(world, f.name) for f in fields(WorldConfig)} if world else {}
         settings.update({k: v for k, v in given.items() if v is not None})
 
         self.grid_map: GridMap = resolve_map(map, connectivity)
         self.world = WorldConfig(**settings)
-        self.core = GridNavEnv.for_map(self.grid_map, observation)
+        self.core = GridNavEnv.for_map(self.grid_map, observation, self.world.heading)
         self.params = self.core.make_params(self.grid_map, self.world)
         self.render_mode = render_mode
         self.cell_pixels = cell_pixels

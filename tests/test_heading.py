@@ -1,0 +1,210 @@
+"""The robot's heading and the turn cost: exact rewards, resets, the extended exact check."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import assert_one_error_line, run_cli
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from gridnav.world.actions import MOVES, TURN_UNITS, Action
+from gridnav.world.env import GridNavEnv, WorldConfig, auto_reset
+from gridnav.world.maps import GridMap, generate_map
+
+OPEN = GridMap(np.zeros((5, 5), bool), (0, 0), (4, 4))
+KEY = jax.random.key(0)
+
+
+def _walk(grid_map, world, actions):
+    env = GridNavEnv.for_map(grid_map, heading=world.heading)
+    params = env.make_params(grid_map, world, discount=1.0)
+    obs, state = env.reset(KEY, params)
+    out = []
+    for a in actions:
+        obs, state, reward, *_ = env.step(KEY, state, jnp.int32(int(a)), params)
+        out.append((float(reward), int(state.heading), np.asarray(obs)))
+    return out
+
+
+# No shaping: every reward is -0.01 per step, -0.5 per blocked move, -0.1 per right angle.
+FLAT = dict(potential="none", step_cost=0.01, collision_penalty=0.5, heading=True)
+
+
+def test_turn_angles_in_right_angles():
+    assert TURN_UNITS[Action.UP, Action.UP] == 0
+    assert TURN_UNITS[Action.UP, Action.RIGHT] == 1
+    assert TURN_UNITS[Action.UP, Action.DOWN] == 2
+    assert TURN_UNITS[Action.RIGHT, Action.UP_RIGHT] == 0.5
+    assert TURN_UNITS[Action.UP_RIGHT, Action.DOWN_LEFT] == 2
+    assert TURN_UNITS[Action.DOWN_LEFT, Action.LEFT] == 0.5
+    assert TURN_UNITS[Action.UP_RIGHT, Action.DOWN_RIGHT] == 1
+    assert TURN_UNITS[Action.UP, Action.DOWN_RIGHT] == 1.5
+
+
+def test_4_connected_turns_reversals_and_a_blocked_move_by_hand():
+    world = WorldConfig(**FLAT, turn_cost=0.1)
+    a = Action
+    steps = _walk(OPEN, world, [a.RIGHT, a.RIGHT, a.UP, a.DOWN, a.DOWN, a.DOWN, a.LEFT])
+    rewards = [r for r, _, _ in steps]
+    # first move: no heading yet, so no turn; straight on: none; 90 degrees: 0.1;
+    # a reversal: 0.2; from (2, 0) DOWN is off the grid: blocked, heading kept, no turn paid;
+    # blocked again (still facing DOWN); then LEFT turns 90 degrees from DOWN.
+    expected = [-0.01, -0.01, -0.11, -0.21, -0.51, -0.51, -0.11]
+    np.testing.assert_allclose(rewards, expected, atol=1e-6)
+    assert [h for _, h, _ in steps] == [1, 1, 0, 2, 2, 2, 3]
+
+
+def test_8_connected_diagonal_turns_cost_their_fraction():
+    grid_map = GridMap(np.zeros((5, 5), bool), (0, 0), (4, 4), connectivity=8)
+    world = WorldConfig(**FLAT, turn_cost=0.1)
+    a = Action
+    steps = _walk(grid_map, world, [a.RIGHT, a.UP_RIGHT, a.DOWN_LEFT, a.LEFT, a.UP])
+    rewards = [r for r, _, _ in steps]
+    # 45 degrees: 0.05; a diagonal reversal: 0.2; 45: 0.05; 90: 0.1
+    np.testing.assert_allclose(rewards, [-0.01, -0.06, -0.21, -0.06, -0.11], atol=1e-6)
+
+
+def test_the_observation_shows_the_heading_and_reset_clears_it():
+    world = WorldConfig(heading=True)
+    env = GridNavEnv.for_map(OPEN, heading=True)
+    params = env.make_params(OPEN, world)
+    obs, state = env.reset(KEY, params)
+    assert obs.shape == (16,) and env.observation_shape == (16,)
+    assert int(state.heading) == -1 and not np.asarray(obs[12:]).any()
+    obs, state, *_ = env.step(KEY, state, jnp.int32(Action.UP), params)
+    np.testing.assert_array_equal(np.asarray(obs[12:]), [1, 0, 0, 0])
+    obs, state = auto_reset(env, KEY, params, obs, state, jnp.array(True))
+    assert int(state.heading) == -1 and not np.asarray(obs[12:]).any()
+    kept_obs, kept = auto_reset(env, KEY, params, obs, state, jnp.array(False))
+    assert int(kept.heading) == -1
+    headless = GridNavEnv.for_map(OPEN)
+    assert headless.observation_shape == (12,)
+
+
+def test_the_gymnasium_adapter_exposes_the_heading():
+    from gridnav.world.gym_env import GridNavGymEnv
+
+    env = GridNavGymEnv("paper", heading=True, turn_cost=0.05)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (16,) and env.observation_space.contains(obs)
+    obs, reward, *_ = env.step(int(Action.RIGHT))
+    assert obs[12 + Action.RIGHT] == 1 and env.observation_space.contains(obs)
+    obs, reward2, *_ = env.step(int(Action.UP))
+    assert reward2 < reward  # the turn is paid
+
+
+# --- the extended exact check ------------------------------------------------------------------
+
+
+def test_a_small_turn_cost_makes_the_optimum_the_smoothest_shortest_path_on_the_paper_map():
+    from gridnav.analysis.metrics import turns
+    from gridnav.world.exact import check_world, optimal_path
+    from gridnav.world.maps import paper_map
+    from gridnav.world.planners import plan
+
+    grid_map = paper_map()
+    fewest = turns(plan("fewest_turns", grid_map))
+    plain = optimal_path(grid_map, WorldConfig(), 0.95)
+    assert turns(plain) > fewest
+    for gamma in (0.95, 0.99):
+        world = WorldConfig(heading=True, turn_cost=0.05)
+        assert check_world(grid_map, world, gamma).ok
+        path = optimal_path(grid_map, world, gamma)
+        assert len(path) - 1 == grid_map.optimal_length and turns(path) == fewest
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 10_000),
+    cost=st.sampled_from([0.01, 0.05, 0.2, 1.0]),
+    gamma=st.sampled_from([0.95, 0.99]),
+)
+def test_the_check_with_a_heading_passes_only_shortest_collision_free_optima(seed, cost, gamma):
+    """Property: when the check passes, the optimum from the start is a collision-free shortest
+    path, walked through the real env; the bound it finds passes and a little above it fails."""
+    from gridnav.world.exact import check_world, optimal_path, turn_bound
+
+    grid_map = generate_map(seed, 7, 7)
+    world = WorldConfig(heading=True, turn_cost=cost)
+    result = check_world(grid_map, world, gamma)
+    if result.ok:
+        path = optimal_path(grid_map, world, gamma)
+        assert len(path) - 1 == grid_map.optimal_length and path[-1] == grid_map.goal
+        env = GridNavEnv.for_map(grid_map, heading=True)
+        params = env.make_params(grid_map, world, discount=gamma)
+        _, state = env.reset(KEY, params)
+        for here, there in zip(path, path[1:], strict=False):
+            move = (there[0] - here[0], there[1] - here[1])
+            action = [tuple(int(v) for v in m) for m in MOVES].index(move)
+            _, state, _, _, _, info = env.step(KEY, state, jnp.int32(action), params)
+            assert not bool(info["collided"])
+    bound = turn_bound(grid_map, WorldConfig(), gamma, high=1.0, tolerance=0.01)
+    if 0 < bound < 1.0:
+        at = WorldConfig(heading=True, turn_cost=bound)
+        above = WorldConfig(heading=True, turn_cost=bound + 0.01)
+        assert check_world(grid_map, at, gamma).ok
+        assert not check_world(grid_map, above, gamma).ok
+
+
+# --- bad input ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        (dict(heading=True, turn_cost=-0.1), "turn_cost: got -0.1, allowed >= 0"),
+        (dict(heading=True, turn_cost=math.inf), "turn_cost: got inf, allowed a finite number"),
+        (dict(turn_cost=0.05), "turn_cost: got 0.05 with heading false, allowed only with"),
+        (dict(heading="yes"), "heading: got 'yes', allowed true or false"),
+    ],
+)
+def test_bad_turn_settings_name_the_field(kwargs, needle):
+    with pytest.raises(ValueError, match=needle.replace("(", r"\(")):
+        WorldConfig(**kwargs)
+
+
+def test_a_turn_cost_above_the_bound_is_refused_naming_the_bound(tmp_path):
+    result = run_cli(
+        "train",
+        "--algo",
+        "dqn",
+        "--map",
+        "random:3:7x7",
+        "--world.heading",
+        "true",
+        "--world.turn_cost",
+        "1.9",
+        "--experiments",
+        "2",
+        "--episodes",
+        "2",
+        "--out",
+        tmp_path / "run",
+    )
+    line = assert_one_error_line(result, "turn_cost: got 1.9, allowed at most")
+    assert "the exact check" in line
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_heading_needs_the_local_observation(tmp_path):
+    result = run_cli(
+        "train",
+        "--algo",
+        "dqn",
+        "--world.heading",
+        "true",
+        "--observation",
+        "onehot",
+        "--experiments",
+        "2",
+        "--episodes",
+        "2",
+        "--out",
+        tmp_path / "run",
+    )
+    assert_one_error_line(result, "heading", "local observation")
