@@ -154,11 +154,14 @@ CELL_COLUMNS = (
     "train_collisions_lo",
     "train_collisions_hi",
     "length_ratio",
+    "turns",
+    "turns_lo",
+    "turns_hi",
 )
 """Columns of ``sweep_cells.csv`` after the swept fields: per cell and method, the experiments,
 how many greedy paths were optimal (success at length ratio 1), the success rate, the mean
-training collisions with its 95 % bootstrap interval, and the mean length ratio of successful
-paths."""
+training collisions with its 95 % bootstrap interval, the mean length ratio of successful
+paths, and their mean turns with its interval."""
 
 
 def _fsync_dir(folder: Path) -> None:

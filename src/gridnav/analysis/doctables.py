@@ -66,11 +66,13 @@ def render_cells(path: Path) -> str:
     with open(path, newline="", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
     fields = [k for k in (rows[0] if rows else {}) if k not in CELL_COLUMNS]
+    with_turns = bool(rows) and "turns" in rows[0]  # files written before turns were added
     headers = [
         *(_field_label(f) for f in fields),
         "learner",
         "greedy optimal",
         "train collisions / experiment [95% CI]",
+        *(["greedy turns [95% CI]"] if with_turns else []),
     ]
     out = []
     for r in rows:
@@ -78,14 +80,12 @@ def render_cells(path: Path) -> str:
             f"{_count(_num(r['train_collisions']))} "
             f"[{_count(_num(r['train_collisions_lo']))}, {_count(_num(r['train_collisions_hi']))}]"
         )
-        out.append(
-            [
-                *(r[f] for f in fields),
-                _label(r["algorithm"]),
-                f"{r['greedy_optimal']}/{r['n']}",
-                ci,
-            ]
-        )
+        line = [*(r[f] for f in fields), _label(r["algorithm"]), f"{r['greedy_optimal']}/{r['n']}"]
+        line.append(ci)
+        if with_turns:
+            t = [_num(r[k]) for k in ("turns", "turns_lo", "turns_hi")]
+            line.append("–" if math.isnan(t[0]) else f"{t[0]:.2f} [{t[1]:.2f}, {t[2]:.2f}]")
+        out.append(line)
     return _markdown(headers, out)
 
 

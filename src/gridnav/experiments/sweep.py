@@ -704,6 +704,7 @@ def cell_rows(table, fields) -> list[dict]:
         ratio = np.array([float(col["length_ratio"][i]) for i in sel])
         optimal = success & np.isclose(ratio, 1.0, rtol=0, atol=1e-9)
         collisions = describe(np.array([float(col["train_collisions"][i]) for i in sel]))
+        turns = describe(np.array([float(col["turns"][i]) for i in sel])[success])
         row = {f: col[f][sel[0]] for f in fields}
         row.update(
             algorithm=algo,
@@ -714,6 +715,9 @@ def cell_rows(table, fields) -> list[dict]:
             train_collisions_lo=collisions.mean_lo,
             train_collisions_hi=collisions.mean_hi,
             length_ratio=float(ratio[success].mean()) if success.any() else float("nan"),
+            turns=turns.mean,
+            turns_lo=turns.mean_lo,
+            turns_hi=turns.mean_hi,
         )
         out.append(row)
     return out
