@@ -307,6 +307,15 @@ def test_run_scenario_dynamic_writes_json_and_figure(tmp_path):
     diff = saved["reset_minus_keep_collisions_after"]["mean"]
     keep, reset = (saved[n]["collisions_in_window_after"]["mean"] for n in ("keep", "reset"))
     assert diff == pytest.approx(reset - keep)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())  # a study's provenance
+    for key in ("git_revision", "packages", "machine", "seeds", "created", "config"):
+        assert key in manifest, key
+    assert manifest["config"]["protocol"] == {"experiments": 2, "episodes": 6, "seed": 0}
+    assert saved["dqn"]["lr"] == manifest["config"]["algos"]["dqn"]["lr"]
+    from gridnav.analysis.report import write_scenario_report
+
+    html = write_scenario_report(tmp_path, head).read_text()
+    assert "Provenance" in html and manifest["git_revision"] in html
 
 
 def test_greedy_recovery_is_the_first_checked_count_with_an_optimal_greedy_path():
@@ -337,3 +346,14 @@ def test_a_run_of_e_episodes_is_the_prefix_of_the_full_phase():
         np.testing.assert_array_equal(
             np.asarray(getattr(part.log, field)), np.asarray(getattr(full.log, field))[:, :2]
         )
+
+
+@pytest.mark.parametrize(
+    "option", [["--map", "maze"], ["--ppo.lr", "0.01"], ["--observation", "onehot"]]
+)
+def test_scenario_dynamic_refuses_options_it_would_ignore(tmp_path, option):
+    from conftest import assert_one_error_line, run_cli
+
+    result = run_cli("scenario", "dynamic", *option, "--out", tmp_path / "o")
+    assert_one_error_line(result, "not used by scenario dynamic")
+    assert not (tmp_path / "o").exists()

@@ -249,6 +249,7 @@ def _cmd_scenario(args):
     from gridnav.validation import positive_int
 
     out = _out_dir(args, f"scenario-{name}")
+    _refuse_unused_scenario_options(args, name)
     config = _study_config(args, ["dqn"])  # the world and DQN settings the options give
     headline = run_scenario(
         name,
@@ -261,12 +262,35 @@ def _cmd_scenario(args):
         progress=not args.no_progress,
         world=config.world,
         config=config.algos["dqn"],
+        study=config,
     )
     from gridnav.analysis.report import write_scenario_report
 
     html = write_scenario_report(out, headline)
     print(json.dumps(headline, indent=2, default=float))
     print(f"report: {html}")
+
+
+def _refuse_unused_scenario_options(args, name: str) -> None:
+    """dynamic and generalise train DQN on their own generated maps: an option they would
+    ignore is refused by name rather than silently dropped."""
+    from gridnav.agents.registry import learner_classes
+
+    unused = [k for k in ("map", "connectivity", "observation") if getattr(args, k) is not None]
+    for learner in LEARNERS:
+        if learner != "dqn" and _overrides(args, learner, learner_classes(learner)[1]):
+            unused.append(f"{learner}.*")
+    if args.config:
+        from gridnav.experiments.config import read_config_file
+
+        data = read_config_file(args.config)
+        unused += [k for k in ("map", "connectivity", "observation") if k in data]
+    if unused:
+        raise ValueError(
+            f"{unused[0].split('.')[0]}: not used by scenario {name}, which trains DQN on its "
+            "own generated maps; allowed --world.*, --dqn.*, --experiments, --episodes, --seed "
+            "and --config (world and dqn settings)"
+        )
 
 
 def _cmd_sweep(args):

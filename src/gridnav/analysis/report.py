@@ -1000,6 +1000,28 @@ def write_scenario_report(out_dir, headline: dict) -> Path:
     md += [f"| {k} | {v} |" for k, v in rows]
     if figure:
         md += ["", f"![{name}]({figure})"]
+    provenance = ""
+    if (out / "manifest.json").exists():  # written by run_scenario: versions, revision, config
+        man = json.loads((out / "manifest.json").read_text())
+        facts = [
+            ("gridnav", man.get("gridnav_version")),
+            ("git revision", man.get("git_revision")),
+            ("created", man.get("created")),
+            ("config fingerprint", man.get("config_fingerprint")),
+        ]
+        md += ["", "## Provenance", "", "| item | value |", "| --- | --- |"]
+        md += [f"| {k} | {v} |" for k, v in facts]
+        md += ["", "```", json.dumps(man, indent=2), "```"]
+        provenance = (
+            "<h2>Provenance</h2><table>"
+            + "".join(
+                f"<tr><td>{_html.escape(k)}</td><td>{_html.escape(str(v))}</td></tr>"
+                for k, v in facts
+            )
+            + "</table><details><summary>manifest.json</summary><pre>"
+            + _html.escape(json.dumps(man, indent=2))
+            + "</pre></details>"
+        )
     runfolder.write_text(out / "report.md", "\n".join(md) + "\n")
     body = "".join(
         f"<tr><td>{_html.escape(k)}</td><td>{_html.escape(v)}</td></tr>" for k, v in rows
@@ -1015,6 +1037,6 @@ def write_scenario_report(out_dir, headline: dict) -> Path:
         "td{padding:.2em .8em;border-bottom:1px solid #ddd;}img{max-width:100%;}</style>"
         f"</head><body><h1>gridnav scenario: {_html.escape(name)}</h1>"
         "<p>Mean [95 % bootstrap CI over experiments] unless a single value is shown.</p>"
-        f"<table>{body}</table>{img}</body></html>\n"
+        f"<table>{body}</table>{img}{provenance}</body></html>\n"
     )
     return runfolder.write_text(out / "report.html", page)

@@ -525,18 +525,27 @@ def run_scenario(
     train_maps=(10, 100, 1000),
     world=None,
     config=None,
+    study=None,
 ) -> dict:
     """Run scenario ``name`` ("dynamic" or "generalise"), write ``<name>.json`` (and for dynamic
-    ``dynamic_collisions.png``) into ``out_dir``; return the headline numbers with CIs.
+    ``dynamic_collisions.png``) and ``manifest.json`` into ``out_dir``; return the headline
+    numbers with CIs.
 
     ``world`` (a ``WorldConfig``, default the default world) sets the reward of every map,
-    its potential included; ``config`` is DQN's ``DQNConfig``."""
+    its potential included; ``config`` is DQN's ``DQNConfig``; ``study`` (a ``StudyConfig``,
+    optional) is the resolved config the options gave, recorded with the manifest."""
     import dataclasses
+    import time
 
+    from gridnav import runfolder
+    from gridnav.agents.dqn import DQNConfig
+    from gridnav.experiments.config import ProtocolConfig, StudyConfig
+    from gridnav.experiments.study import manifest
     from gridnav.validation import choice
     from gridnav.world.env import WorldConfig
 
     choice("scenario", name, SCENARIOS)
+    t_start = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report = _printer(name) if progress else None
@@ -547,6 +556,7 @@ def run_scenario(
         "episodes": episodes,
         "seed": seed,
         "world": dataclasses.asdict(world),
+        "dqn": dataclasses.asdict(config if config is not None else DQNConfig()),
         "oracle": world.oracle,
     }
     if name == "dynamic":
@@ -574,6 +584,16 @@ def run_scenario(
     if progress:
         print()
     (out / f"{name}.json").write_text(json.dumps(headline, indent=2, default=float) + "\n")
+    if study is None:
+        algos = {"dqn": config} if config is not None else {}
+        study = StudyConfig(methods=("dqn",), world=world, algos=algos)
+    study = dataclasses.replace(
+        study, protocol=ProtocolConfig(experiments, episodes, seed), methods=("dqn",)
+    )
+    provenance = manifest(study, {}, t_start)
+    provenance["config"] = study.to_dict()
+    provenance["scenario"] = name
+    runfolder.write_json(out / "manifest.json", provenance)
     return headline
 
 

@@ -453,9 +453,26 @@ def run_sweep(
             ray.shutdown()
     merge_sweep(out, sweep)
     report_sweep(out, sweep.metric)
+    _write_manifest(out, sweep, records, t0)
     failed = sum(r["status"] == "failed" for r in records.values())
     done = sum(r["status"] == "done" for r in records.values())
     return SweepResult(out, done, failed, skipped, _since(t0))
+
+
+def _write_manifest(out: Path, sweep: Sweep, records: dict, t0: float) -> None:
+    """``manifest.json`` of the sweep: a study's provenance (versions, git revision, machine,
+    seeds of the base config) plus every cell's overrides and status."""
+    from gridnav import runfolder
+    from gridnav.experiments.study import manifest
+
+    base = StudyConfig.from_dict(sweep.base)
+    provenance = manifest(base, {}, t0)
+    provenance["config"] = sweep.base
+    provenance["cells"] = {
+        c.cell_id: {"overrides": c.overrides, "status": records.get(c.cell_id, {}).get("status")}
+        for c in sweep.cells
+    }
+    runfolder.write_json(out / "manifest.json", provenance)
 
 
 def _run_cells(sweep: Sweep, out: Path, ray, progress: bool, log) -> tuple[dict, int]:
