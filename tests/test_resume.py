@@ -104,15 +104,33 @@ def test_sigkill_five_times_then_resume_gives_byte_identical_results(tmp_path, r
     assert not work_dir(out).exists()
 
 
+def _held(tmp_path: Path):
+    """The env of a run that waits at its first chunk boundary (and before writing its results)
+    until the test says go: the signal lands where the test wants, whatever the load."""
+    folder = tmp_path / "hold"
+    folder.mkdir()
+    return {**_env(), "GRIDNAV_TEST_HOLD": str(folder)}, folder
+
+
+def _wait_for(path: Path, proc, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        assert proc.poll() is None, f"the run ended before {path.name}"
+        assert time.monotonic() < deadline, f"no {path.name} in time"
+        time.sleep(0.01)
+
+
 @pytest.mark.slow
-def test_ctrl_c_saves_a_checkpoint_and_says_how_to_resume(tmp_path, reference):
+def test_ctrl_c_mid_training_saves_a_checkpoint_and_says_how_to_resume(tmp_path, reference):
     out = tmp_path / "run"
-    before = time.time()
+    env, hold = _held(tmp_path)
     proc = subprocess.Popen(
-        _command(out), env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        _command(out), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
-    assert _wait_for_new_checkpoint(proc, _checkpoint(out), before)
+    _wait_for(hold / "held", proc)  # certainly mid-training: the first chunk has just run
     proc.send_signal(signal.SIGINT)
+    time.sleep(0.2)  # the main thread takes the signal and asks the learners to stop
+    (hold / "go").touch()
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "resume" in err and "Traceback" not in err
@@ -122,6 +140,27 @@ def test_ctrl_c_saves_a_checkpoint_and_says_how_to_resume(tmp_path, reference):
     assert "resuming" in done.stderr
     for name in RESULTS:
         assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+
+
+@pytest.mark.slow
+def test_ctrl_c_after_the_last_chunk_finishes_the_run_and_exits_0(tmp_path, reference):
+    out = tmp_path / "run"
+    env, hold = _held(tmp_path)
+    proc = subprocess.Popen(
+        _command(out), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    _wait_for(hold / "held", proc)
+    (hold / "go").touch()  # let it train to the end
+    _wait_for(hold / "trained", proc)  # every chunk has run; the results are not written yet
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.2)
+    (hold / "go-write").touch()
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert "the run is finished" in err and "Traceback" not in err
+    for name in RESULTS:
+        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+    assert not work_dir(out).exists()
 
 
 def test_a_different_config_refuses_to_resume_and_names_the_field(tmp_path):

@@ -26,6 +26,24 @@ SAVE_SHARE = 10
 write time apart, so writing them costs at most about a tenth of the run."""
 
 
+HOLD_ENV = "GRIDNAV_TEST_HOLD"
+"""Test hook (never set in normal use): a folder. At the first chunk boundary of a run the runner
+writes ``held`` there and waits until ``go`` appears, so a test can send a signal while the run
+is certainly mid-training, whatever the machine's load."""
+
+
+def hold(name: str, go: str) -> None:
+    """Write ``$GRIDNAV_TEST_HOLD/<name>`` and wait for ``$GRIDNAV_TEST_HOLD/<go>`` (if set)."""
+    import os
+
+    folder = os.environ.get(HOLD_ENV)
+    if not folder:
+        return
+    Path(folder, name).touch()
+    while not Path(folder, go).exists():
+        time.sleep(0.01)
+
+
 class Interrupted(Exception):
     """Training was asked to stop; a checkpoint was saved if one was configured."""
 
@@ -177,8 +195,12 @@ def advance(
         batch.start(state)
     t1 = time.perf_counter()
     last_save, every = time.perf_counter(), checkpoint_every_s
+    first_boundary = True
     while batch.any_active():
         iterations += batch.run_chunk()
+        if first_boundary:
+            hold("held", "go")
+            first_boundary = False
         if progress is not None:
             progress(*batch.progress())
         stopping = stop is not None and stop.is_set()

@@ -247,17 +247,51 @@ def _run_study_locked(config, out, progress, log, checkpoint_every_s, chunk_step
     trained = _train_learners(
         config, grid_map, env, work, progress, checkpoint_every_s, chunk_steps
     )
-    results = Results(grid_map)
-    for name, result in zip(config.learners, trained, strict=True):
-        results.add_learner(name, result)
-    for name in config.planners:
-        results.add_planner(name)
-    # A failure below leaves the work folder and its checkpoints for a resume.
-    results.write(work, config)
-    runfolder.write_json(work / "manifest.json", manifest(config, results.timings, t_start))
-    shutil.rmtree(work / "checkpoints", ignore_errors=True)
-    move_into_place(work, out)
+    with finishing(log):  # training is done: a Ctrl-C now no longer loses anything
+        results = Results(grid_map)
+        for name, result in zip(config.learners, trained, strict=True):
+            results.add_learner(name, result)
+        for name in config.planners:
+            results.add_planner(name)
+        # A failure below leaves the work folder and its checkpoints for a resume.
+        results.write(work, config)
+        runfolder.write_json(work / "manifest.json", manifest(config, results.timings, t_start))
+        shutil.rmtree(work / "checkpoints", ignore_errors=True)
+        move_into_place(work, out)
     return out
+
+
+class finishing:
+    """Once the last chunk has run, finish writing the results even if Ctrl-C comes: the
+    interrupt is held until the run folder is complete, then the run says it finished (exit 0),
+    since stopping there would only throw away a finished run. Only the main thread can
+    install a signal handler; elsewhere this does nothing."""
+
+    def __init__(self, log):
+        self.log, self.caught, self.previous = log, False, None
+
+    def __enter__(self):
+        import signal
+
+        from gridnav.experiments.runner import hold
+
+        if threading.current_thread() is threading.main_thread():
+
+            def note(signum, frame):
+                self.caught = True
+
+            self.previous = signal.signal(signal.SIGINT, note)
+        hold("trained", "go-write")
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+        if self.caught and exc[0] is None:
+            self.log("interrupt received after the last chunk: the run is finished and written")
+        return False
 
 
 def check_before_training(config: StudyConfig, grid_map, env, log, batch: int = 1) -> None:

@@ -510,11 +510,14 @@ def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_step
     for job, results in zip(jobs, trained, strict=True):
         for m, result in zip(job.maps, results, strict=True):
             per_map[m.folder][job.learner] = result
-    _write_suite(config, maps, per_map, work, timings, t_start)
     import shutil
 
-    shutil.rmtree(work / "checkpoints", ignore_errors=True)
-    move_into_place(work, out)
+    from gridnav.experiments.study import finishing
+
+    with finishing(log):  # every batch is trained: a Ctrl-C now no longer loses anything
+        _write_suite(config, maps, per_map, work, timings, t_start)
+        shutil.rmtree(work / "checkpoints", ignore_errors=True)
+        move_into_place(work, out)
     return out
 
 
