@@ -205,23 +205,32 @@ def draw_families(suite: Suite, out_dir: Path) -> Path:
                 value = np.array([t[0] for t in stats])
                 err = np.array([[t[0] - t[1] for t in stats], [t[2] - t[0] for t in stats]])
                 err = np.nan_to_num(np.maximum(err, 0))
+                learner = method in suite.learners
                 ax.errorbar(
                     x - 0.4 + width * (j + 0.5),
                     value,
-                    yerr=err,
-                    fmt="o",
-                    ms=4,
+                    # a planner is deterministic: one path per map, no interval over experiments
+                    yerr=err if learner else None,
+                    fmt="o" if learner else "D",
+                    ms=4 if learner else 3.5,
+                    mfc=method_color(method) if learner else "white",
                     capsize=2,
                     color=method_color(method),
                     label=method_label(method),
                 )
             ax.set_ylabel(label)
             if metric == "train_collisions":
-                ax.set_yscale("symlog", linthresh=10)
+                from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
+
+                ax.set_yscale("log")
+                ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+                ax.yaxis.set_major_formatter(ScalarFormatter())
+                ax.yaxis.set_minor_formatter(NullFormatter())
             if metric == "success":
                 ax.set_ylim(-0.03, 1.03)
         axes[-1].set_xticks(x, [f"{f}\n{s}" for f, s in keys])
-        axes[0].legend(ncol=len(suite.methods), loc="lower left", fontsize=7.5)
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside upper center", ncol=len(labels), fontsize=8)
         out_dir.mkdir(parents=True, exist_ok=True)
         path = out_dir / "suite_families.png"
         fig.savefig(path, dpi=150, metadata={"Software": None})

@@ -499,7 +499,8 @@ def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_step
     groups = shape_groups(maps)
     _check_suite(config, groups, log)
     work = work_dir(out)
-    if prepare_work(work, config, "suite.json"):
+    resumed = prepare_work(work, config, "suite.json")
+    if resumed:
         log(f"resuming the unfinished suite in {work}")
     jobs = [_Job(name, group) for group in groups for name in config.learners]
     trained = _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps)
@@ -515,7 +516,7 @@ def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_step
     from gridnav.experiments.study import finishing
 
     with finishing(log):  # every batch is trained: a Ctrl-C now no longer loses anything
-        _write_suite(config, maps, per_map, work, timings, t_start)
+        _write_suite(config, maps, per_map, work, timings, t_start, resumed)
         shutil.rmtree(work / "checkpoints", ignore_errors=True)
         move_into_place(work, out)
     return out
@@ -609,7 +610,9 @@ def _job_timing(job: _Job, results) -> dict:
     }
 
 
-def _write_suite(config, maps, per_map, work: Path, timings: dict, t_start: float) -> None:
+def _write_suite(
+    config, maps, per_map, work: Path, timings: dict, t_start: float, resumed: bool = False
+) -> None:
     """Each map's run folder, the tidy table, maps.json and the manifest."""
     from gridnav.experiments.study import Results, manifest
 
@@ -639,4 +642,6 @@ def _write_suite(config, maps, per_map, work: Path, timings: dict, t_start: floa
     man["config_fingerprint"] = config.fingerprint()
     man["maps"] = len(maps)
     man["compiled_batches"] = len(timings)
+    # wall_s is this process's; a resumed suite's batches may have trained in earlier ones
+    man["resumed"] = resumed
     runfolder.write_json(work / "manifest.json", man)
