@@ -90,6 +90,11 @@ def test_local_sweep_writes_cells_merge_and_report(local_sweep):
     assert len(set(ids)) == 4
     for cid in ids:
         assert (out / "cells" / cid / "manifest.json").is_file()
+    manifest = json.loads((out / "manifest.json").read_text())  # the sweep's own provenance
+    for key in ("git_revision", "packages", "machine", "created", "config"):
+        assert key in manifest, key
+    assert sorted(manifest["cells"]) == sorted(ids)
+    assert all(c["status"] == "done" for c in manifest["cells"].values())
     table = pq.read_table(out / "sweep.parquet")
     # 4 cells x (random: 2 experiments + astar: 1 path)
     assert table.num_rows == 4 * 3
