@@ -6,9 +6,11 @@ one program per map, measured in the same run.
 On the 10x10 maps of the default suite (``gridnav.experiments.suite.DEFAULT_MAPS``), each learner
 trains once with every map in one batch (``train_batch`` on all maps: one compile) and once map
 by map (``train_batch`` on each map: one compile each), with XLA's disk cache off so every
-compile is paid. Prints wall seconds (compile + run), the ratio, and whether the two gave the
-same episode lengths (they must: same keys, same program per experiment); writes the table to
-the ``suite-batching`` section of BENCHMARKS.md with ``--write``.
+compile is paid. Prints wall seconds (compile + run), the ratio, and how many experiments had
+the same episode lengths both ways: same keys and the same program per experiment, but the
+batch size changes XLA's floating-point summation order, so over a long run a few network
+learners' experiments drift apart (Q-learning's tables stay equal); writes the table to the
+``suite-batching`` section of BENCHMARKS.md with ``--write``.
 """
 
 from __future__ import annotations
@@ -56,11 +58,11 @@ def measure(name: str, maps, n: int, m: int, seed: int) -> dict:
     learner = cls(GridNavEnv.for_map(maps[0].grid_map), cfg())
     world = WorldConfig()
     batched_s, batched = timed(learner, maps, world, n, m, seed)
-    alone_s, same = 0.0, True
+    alone_s, same = 0.0, 0
     for i, one in enumerate(maps):
         seconds, (result,) = timed(learner, [one], world, n, m, seed)
         alone_s += seconds
-        same &= bool(np.array_equal(result.lengths, batched[i].lengths))
+        same += int((result.lengths == batched[i].lengths).all(axis=1).sum())
     compile_batched = batched[0].compile_s
     return {
         "learner": name,
@@ -69,7 +71,7 @@ def measure(name: str, maps, n: int, m: int, seed: int) -> dict:
         "batched_compile_s": compile_batched,
         "alone_s": alone_s,
         "ratio": alone_s / batched_s,
-        "same": same,
+        "same": f"{same}/{n * len(maps)}",
     }
 
 
@@ -98,7 +100,7 @@ def main(argv=None):
                 f"{r['batched_compile_s']:.1f}",
                 f"{r['alone_s']:.1f}",
                 f"{r['ratio']:.1f}x",
-                "yes" if r["same"] else "NO",
+                r["same"],
             ]
         )
         print(rows[-1], flush=True)
@@ -109,7 +111,7 @@ def main(argv=None):
         "of which compile (s)",
         "map by map (s)",
         "saved (ratio)",
-        "same episodes",
+        "experiments with identical episodes",
     ]
     table = md_table(headers, rows)
     body = "\n".join(
