@@ -49,7 +49,6 @@ def timed(learner, maps, world, n, m, seed):
 
 
 def measure(name: str, maps, n: int, m: int, seed: int) -> dict:
-    import numpy as np
 
     from gridnav.agents.registry import learner_classes
     from gridnav.world.env import GridNavEnv, WorldConfig
