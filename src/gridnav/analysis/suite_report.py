@@ -330,36 +330,28 @@ def _success_matrix(suite: Suite, stats: dict):
     return Table(["map", *(method_label(x) for x in suite.methods)], rows)
 
 
-def _why(m: dict) -> str:
-    """What makes a map hard for a learner with a map-free reward (from ``maps.json``)."""
-    reasons = []
+def _why(m: dict, never: int, n: int) -> str:
+    """Why a map was hard for a learner, from the numbers: how many experiments never reached
+    the goal while training (exploration failed) and the map's traits (``maps.json``)."""
+    reasons = [f"{never} of {n} experiments never reached the goal while training"]
     if m["family"] == "trap":
-        reasons.append(
-            "a concave trap: the map-free potential pulls the robot into the U facing the start "
-            f"({m['potential_minima']} cell(s) where no move lowers it), and the way out leads "
-            "away from the goal"
-        )
-    elif m["potential_minima"]:
-        reasons.append(
-            f"{m['potential_minima']} dead end(s) of the map-free potential (cells where no "
-            "move lowers it)"
-        )
-    if m["detour"] >= 1.5:
-        reasons.append(
-            f"the shortest path is {m['detour']:.1f}x the obstacle-free distance, so the "
-            "potential points across walls much of the way"
-        )
-    if m["width"] * m["height"] >= 400:
-        reasons.append(
-            f"{m['width'] * m['height']} cells: a random walk needs far more steps to first find "
-            "the goal than the episodes leave"
-        )
-    return "; ".join(reasons) or "no structural reason found in maps.json"
+        reasons.append("a concave trap: the potential leads into the U facing the start")
+    if m["potential_minima"]:
+        reasons.append(f"{m['potential_minima']} potential dead ends")
+    if m["detour"] >= 1.2:
+        reasons.append(f"shortest path {m['detour']:.1f}x the free distance")
+    return "; ".join(reasons)
 
 
 def reading(suite: Suite, stats: dict) -> list[str]:
     """The honest reading, one item per finding, from the numbers alone."""
-    items = []
+    items = [
+        "Where a learner falls short, the reading says in how many experiments it never reached "
+        "the goal while training (then exploration failed, not the greedy policy) and what the "
+        "map has: potential dead ends (cells where no move lowers the map-free potential, so "
+        "the shaping stops pulling there) and the detour (shortest length over the "
+        "obstacle-free distance: how far the potential points across walls)."
+    ]
     by_folder = {m["folder"]: m for m in suite.maps}
     for method in suite.learners:
         failing = [
@@ -371,11 +363,12 @@ def reading(suite: Suite, stats: dict) -> list[str]:
             f"{GOAL_SUCCESS:.0%} of the experiments on {good} of {len(by_folder)} maps"
         )
         if failing:
-            worst = sorted(failing, key=lambda f: stats[(f, method)]["k"])
-            shown = [
-                f"{f} ({stats[(f, method)]['k']}/{stats[(f, method)]['n']}: {_why(by_folder[f])})"
-                for f in worst
-            ]
+            shown = []
+            for f in sorted(failing, key=lambda f: stats[(f, method)]["k"]):
+                first = suite.column(f, method, "first_success_episode")
+                s = stats[(f, method)]
+                why = _why(by_folder[f], int((first < 0).sum()), s["n"])
+                shown.append(f"{f} ({s['k']}/{s['n']}: {why})")
             text += ". It falls short on " + "; ".join(shown)
         items.append(text + ".")
     for planner in ("sensing", "astar"):
