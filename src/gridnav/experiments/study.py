@@ -350,7 +350,7 @@ def _train_learners(config, grid_map, env, work, progress, checkpoint_every_s, c
     pool = ThreadPoolExecutor(max_workers=workers(len(config.learners)))
     futures = [pool.submit(train_one, i, name) for i, name in enumerate(config.learners)]
     try:
-        return [f.result() for f in futures]
+        return results_of(futures)
     except (KeyboardInterrupt, runner.Interrupted):
         stop.set()  # every running learner saves a checkpoint at its next chunk boundary
         pool.shutdown(wait=True, cancel_futures=True)
@@ -359,6 +359,22 @@ def _train_learners(config, grid_map, env, work, progress, checkpoint_every_s, c
         ) from None
     finally:
         pool.shutdown(wait=True)
+
+
+def results_of(futures) -> list:
+    """Every future's result, in order, waiting in short slices. The OS may hand a Ctrl-C to
+    any thread (XLA runs many); Python runs its handler only when the main thread executes
+    bytecode, so a main thread blocked in one long ``result()`` would hold the interrupt back
+    until training ends."""
+    from concurrent.futures import FIRST_EXCEPTION, wait
+
+    pending = set(futures)
+    while pending:
+        done, pending = wait(pending, timeout=0.1, return_when=FIRST_EXCEPTION)
+        for f in done:
+            if f.exception() is not None:
+                raise f.exception()
+    return [f.result() for f in futures]
 
 
 def workers(jobs: int) -> int:

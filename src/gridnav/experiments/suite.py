@@ -550,7 +550,7 @@ def _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -
 
     from gridnav.agents.registry import learner_classes
     from gridnav.experiments import runner
-    from gridnav.experiments.study import StudyInterrupted, progress_bar, workers
+    from gridnav.experiments.study import StudyInterrupted, progress_bar, results_of, workers
     from gridnav.world.env import GridNavEnv
 
     n, m, seed = config.protocol.experiments, config.protocol.episodes, config.protocol.seed
@@ -586,7 +586,7 @@ def _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -
     pool = ThreadPoolExecutor(max_workers=workers(len(jobs)))
     futures = [pool.submit(train_one, i, job) for i, job in enumerate(jobs)]
     try:
-        return [f.result() for f in futures]
+        return results_of(futures)
     except (KeyboardInterrupt, runner.Interrupted):
         stop.set()
         pool.shutdown(wait=True, cancel_futures=True)
