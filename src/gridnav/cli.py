@@ -450,9 +450,16 @@ def _info(msg):
     print(msg, file=sys.stderr)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (not the whole usage of a 130-option command)."""
+
+    def error(self, message):
+        self.exit(2, f"gridnav: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for tests and docs)."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="gridnav", description="Reinforcement-learning robot navigation on grids."
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
