@@ -131,3 +131,9 @@ def test_a_suite_manifest_renders_its_batches(tmp_path):
         "| dqn-10x10-c4 | 2 | 6.8 | 91.2 | 100\u202f000 |\n"
         "| whole suite (training, evaluation, files) |  |  | 123.5 |  |\n"
     )
+    (tmp_path / "manifest.json").write_text(
+        json.dumps({"timings": {"batches": batches}, "wall_s": 9.0, "resumed": True})
+    )
+    assert doctables.render("manifest.json", tmp_path).splitlines()[-1] == (
+        "| this run, resumed from batches trained before (evaluation, files) |  |  | 9.0 |  |"
+    )

@@ -192,9 +192,12 @@ def _suite_timings(manifest: dict) -> str:
         ]
         for label, t in manifest["timings"]["batches"].items()
     ]
-    rows.append(
-        ["whole suite (training, evaluation, files)", "", "", f"{manifest['wall_s']:.1f}", ""]
+    last = (
+        "this run, resumed from batches trained before (evaluation, files)"
+        if manifest.get("resumed")
+        else "whole suite (training, evaluation, files)"
     )
+    rows.append([last, "", "", f"{manifest['wall_s']:.1f}", ""])
     return _markdown(headers, rows)
 
 
