@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-SCRIPTS = ("vs_sb3", "scaling", "train_speed", "env_throughput", "suite_batching")
+SCRIPTS = ("vs_sb3", "scaling", "train_speed", "env_throughput", "suite_batching", "memory")
 
 
 def load(name: str):
