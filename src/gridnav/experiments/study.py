@@ -53,18 +53,33 @@ def learner_discounts(config: StudyConfig) -> dict:
     return {name: g for name, g in gammas.items() if g is not None}
 
 
+def _mlp_params(sizes) -> int:
+    """Weights and biases of a dense network with these layer sizes."""
+    return sum(a * b + b for a, b in zip(sizes, sizes[1:], strict=False))
+
+
 def estimate_state_bytes(config: StudyConfig, obs_size: int) -> int:
     """Rough bytes of the batched training state of the largest learner (the masked variants
-    included: their replay buffer or rollout also keeps a mask of allowed moves)."""
+    included: their replay buffer or rollout also keeps a mask of allowed moves), with the
+    networks, their optimiser moments and gradients, and PPO's minibatch activations
+    (``benchmarks/memory.py`` checks it against the measured peak)."""
     n, m = config.protocol.experiments, config.protocol.episodes
+    actions = config.connectivity
     largest = 0
     for name in config.learners:
         algo, per = config.algos[name], 0
         mask = 8 if getattr(algo, "safe", False) else 0  # bool[A] per transition, A <= 8
+        hidden = tuple(getattr(algo, "hidden", ()))
         if hasattr(algo, "buffer_size"):  # DQN: obs and next obs, action, reward, flag
             per = algo.buffer_size * ((2 * obs_size + 3) * 4 + mask)
+            # online and target networks, Adam's two moments, the gradient
+            per += 5 * 4 * _mlp_params((obs_size, *hidden, actions))
         elif hasattr(algo, "n_steps"):  # PPO: the rollout and its copies in the update
             per = algo.n_steps * ((obs_size + 8) * 4 * 4 + mask)
+            nets = _mlp_params((obs_size, *hidden, actions)) + _mlp_params((obs_size, *hidden, 1))
+            per += 4 * 4 * nets  # parameters, Adam's two moments, the gradient
+            # forward and backward activations of one minibatch through both networks
+            per += 3 * 4 * 2 * (algo.n_steps // algo.minibatches) * sum(hidden)
         largest = max(largest, per)
     return n * (13 * m + largest)
 
