@@ -104,6 +104,21 @@ def test_sigkill_five_times_then_resume_gives_byte_identical_results(tmp_path, r
     assert not work_dir(out).exists()
 
 
+# A background job of a non-interactive shell starts with SIGINT ignored, and a Python started
+# that way never turns SIGINT into KeyboardInterrupt: run the CLI with the default handler put
+# back, so the Ctrl-C tests behave alike wherever the test suite itself was started.
+_INTERRUPTIBLE = (
+    "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "sys.argv = ['gridnav', *sys.argv[1:]]; runpy.run_module('gridnav.cli', run_name='__main__')"
+)
+
+
+def _interruptible(command: list[str]) -> list[str]:
+    """``command`` (``python -m gridnav.cli ...``) with SIGINT raising KeyboardInterrupt."""
+    assert command[1:3] == ["-m", "gridnav.cli"]
+    return [command[0], "-c", _INTERRUPTIBLE, *command[3:]]
+
+
 def _held(tmp_path: Path):
     """The env of a run that waits at its first chunk boundary (and before writing its results)
     until the test says go: the signal lands where the test wants, whatever the load."""
@@ -125,7 +140,11 @@ def test_ctrl_c_mid_training_saves_a_checkpoint_and_says_how_to_resume(tmp_path,
     out = tmp_path / "run"
     env, hold = _held(tmp_path)
     proc = subprocess.Popen(
-        _command(out), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        _interruptible(_command(out)),
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     _wait_for(hold / "held", proc)  # certainly mid-training: the first chunk has just run
     proc.send_signal(signal.SIGINT)
@@ -147,7 +166,11 @@ def test_ctrl_c_after_the_last_chunk_finishes_the_run_and_exits_0(tmp_path, refe
     out = tmp_path / "run"
     env, hold = _held(tmp_path)
     proc = subprocess.Popen(
-        _command(out), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        _interruptible(_command(out)),
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     _wait_for(hold / "held", proc)
     (hold / "go").touch()  # let it train to the end
