@@ -63,7 +63,7 @@ CASES = [
             str(T / "o"),
         ],
         "gridnav: error: experiments: 100000 experiments x 500 episodes need about "
-        "10058.9 GiB of training state; allowed at most 8 GiB",
+        "10061.9 GiB of training state; allowed at most 8 GiB",
     ),
     (
         "lr nan",
