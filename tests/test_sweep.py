@@ -356,3 +356,46 @@ def test_example_sweep_files_are_valid(name):
 
     sweep = load_sweep(Path(__file__).resolve().parents[1] / "examples" / f"{name}.toml")
     assert sweep.cells  # every cell's config was built and validated
+
+
+@pytest.mark.slow
+def test_sigkill_a_sweep_three_times_then_rerun_gives_the_same_tables(tmp_path):
+    """A local sweep killed (SIGKILL) right after each finished cell, then rerun, merges to
+    byte-identical tables: finished cells are kept, the unfinished one restarts."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    axes = '"world.collision_penalty" = [0.1, 0.3, 0.5, 0.7]\n'
+    path = write_sweep(tmp_path / "files", axes=axes, methods='["qlearning", "astar"]')
+
+    def command(out):
+        return [sys.executable, "-m", "gridnav.cli", "sweep", str(path), "--out", str(out),
+                "--no-progress"]  # fmt: skip
+
+    env = {**os.environ, "GRIDNAV_CACHE_DIR": ""}
+    reference = tmp_path / "reference"
+    done = subprocess.run(command(reference), env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    out = tmp_path / "out"
+    kills = 0
+    for _ in range(3):
+        finished = set((out / "cells").glob("*/manifest.json")) if out.exists() else set()
+        proc = subprocess.Popen(command(out), env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)  # fmt: skip
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline:
+            if set((out / "cells").glob("*/manifest.json")) - finished:
+                break  # one more cell finished: kill during the next one
+            time.sleep(0.01)
+        if proc.poll() is not None:
+            break  # it finished every cell before the kill
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        kills += 1
+    assert kills >= 2, f"only {kills} kills landed"
+    done = subprocess.run(command(out), env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    for name in ("sweep.parquet", "sweep_summary.csv", "sweep_cells.csv"):
+        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
