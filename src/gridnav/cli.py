@@ -83,24 +83,17 @@ def _overrides(args, prefix: str, cls) -> dict:
     return out
 
 
-def _add_study_options(p, algos_default: str):
+def _add_run_options(p, out_help: str, per: str = ""):
+    """The options a study and a suite share: protocol, moves, observation, where the results
+    go, run controls, and every world and learner setting."""
     from gridnav.agents.registry import learner_classes
     from gridnav.world.env import WorldConfig
 
     p.add_argument(
-        "--config",
+        "--experiments",
+        type=int,
         default=None,
-        metavar="FILE",
-        help="a TOML or JSON study config (a run's config.json works); options win",
-    )
-    p.add_argument(
-        "--map",
-        default=None,
-        help="paper (default), a bundled map (maze, rooms, trap), random:SEED[:WxH], "
-        "family:NAME:WxH:SEED[:k=v,...], movingai:PATH.map[#N], an ASCII .txt or a ROS .yaml",
-    )
-    p.add_argument(
-        "--experiments", type=int, default=None, help="independent experiments N (default 100)"
+        help=f"independent experiments N {per}(default 100)",
     )
     p.add_argument(
         "--episodes", type=int, default=None, help="episodes per experiment M (default 500)"
@@ -108,7 +101,7 @@ def _add_study_options(p, algos_default: str):
     p.add_argument("--seed", type=int, default=None, help="base seed (default 0)")
     p.add_argument("--connectivity", type=int, default=None, help="4 (default) or 8")
     p.add_argument("--observation", default=None, help="local (default), onehot or grid")
-    p.add_argument("--out", default=None, help="run folder (default runs/<name>)")
+    p.add_argument("--out", default=None, help=out_help)
     p.add_argument("--name", default=None, help="run name under runs/")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument(
@@ -128,6 +121,22 @@ def _add_study_options(p, algos_default: str):
     _add_config_options(p, "world", WorldConfig)
     for name in LEARNERS:
         _add_config_options(p, name, learner_classes(name)[1])
+
+
+def _add_study_options(p, algos_default: str):
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="a TOML or JSON study config (a run's config.json works); options win",
+    )
+    p.add_argument(
+        "--map",
+        default=None,
+        help="paper (default), a bundled map (maze, rooms, trap), random:SEED[:WxH], "
+        "family:NAME:WxH:SEED[:k=v,...], movingai:PATH.map[#N], an ASCII .txt or a ROS .yaml",
+    )
+    _add_run_options(p, "run folder (default runs/<name>)")
 
 
 def _study_config(args, methods):
@@ -365,9 +374,7 @@ def _cmd_suite(args):
 
 
 def _add_suite_options(p):
-    from gridnav.agents.registry import learner_classes
     from gridnav.experiments.suite import SUITE_METHODS
-    from gridnav.world.env import WorldConfig
 
     p.add_argument(
         "--suite",
@@ -382,35 +389,7 @@ def _add_suite_options(p):
         help=f"comma-separated methods of {', '.join(METHODS)} "
         f"(default: {','.join(SUITE_METHODS)})",
     )
-    p.add_argument(
-        "--experiments", type=int, default=None, help="experiments N per map (default 100)"
-    )
-    p.add_argument(
-        "--episodes", type=int, default=None, help="episodes per experiment M (default 500)"
-    )
-    p.add_argument("--seed", type=int, default=None, help="base seed (default 0)")
-    p.add_argument("--connectivity", type=int, default=None, help="4 (default) or 8")
-    p.add_argument("--observation", default=None, help="local (default), onehot or grid")
-    p.add_argument("--out", default=None, help="suite folder (default runs/suite-<name>)")
-    p.add_argument("--name", default=None, help="run name under runs/")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.add_argument(
-        "--checkpoint-every",
-        type=float,
-        default=15.0,
-        metavar="S",
-        help="seconds between checkpoints of the training state (0 = every chunk)",
-    )
-    p.add_argument(
-        "--chunk-steps",
-        type=int,
-        default=2000,
-        metavar="N",
-        help="env steps per compiled chunk (progress and checkpoint granularity)",
-    )
-    _add_config_options(p, "world", WorldConfig)
-    for name in LEARNERS:
-        _add_config_options(p, name, learner_classes(name)[1])
+    _add_run_options(p, "suite folder (default runs/suite-<name>)", per="per map ")
 
 
 def _cmd_map(args):
