@@ -148,7 +148,7 @@ def test_ctrl_c_mid_training_saves_a_checkpoint_and_says_how_to_resume(tmp_path,
     )
     _wait_for(hold / "held", proc)  # certainly mid-training: the first chunk has just run
     proc.send_signal(signal.SIGINT)
-    time.sleep(0.2)  # the main thread takes the signal and asks the learners to stop
+    _wait_for(hold / "stopping", proc)  # the main thread took it and asked the learners to stop
     (hold / "go").touch()
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
@@ -176,7 +176,7 @@ def test_ctrl_c_after_the_last_chunk_finishes_the_run_and_exits_0(tmp_path, refe
     (hold / "go").touch()  # let it train to the end
     _wait_for(hold / "trained", proc)  # every chunk has run; the results are not written yet
     proc.send_signal(signal.SIGINT)
-    time.sleep(0.2)
+    _wait_for(hold / "caught", proc)  # the handler that holds Ctrl-C while writing took it
     (hold / "go-write").touch()
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
@@ -272,12 +272,11 @@ def test_one_writer_per_run_folder_and_a_killed_run_s_lock_is_taken_over(tmp_pat
 
     out = tmp_path / "run"
     lock = tmp_path / ".run.lock"
+    env, hold = _held(tmp_path)  # the first run waits mid-training: alive, holding the lock
     proc = subprocess.Popen(
-        _command(out), env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        _command(out), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
-    deadline = time.monotonic() + 60
-    while not lock.exists() and time.monotonic() < deadline:
-        time.sleep(0.01)
+    _wait_for(hold / "held", proc)
     assert lock.exists(), "the first run never took the lock"
     second = run_cli(*_command(out)[3:])  # the same command, in this process
     assert_one_error_line(second, f"PID {proc.pid}", "being written")

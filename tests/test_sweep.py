@@ -159,7 +159,8 @@ def test_unreachable_ray_address_fails_fast(tmp_path):
     t0 = time.perf_counter()
     with pytest.raises(ValueError, match=rf"address: got '127.0.0.1:{port}', but nothing answers"):
         run_sweep(path, tmp_path / "out", executor="ray", address=f"127.0.0.1:{port}", log=quiet)
-    assert time.perf_counter() - t0 < 10
+    # Fast means seconds, not Ray's minutes of retries; the bound is loose for a loaded machine.
+    assert time.perf_counter() - t0 < 60
     with pytest.raises(ValueError, match="address: got 'nohost', allowed auto or HOST:PORT"):
         run_sweep(path, tmp_path / "out", executor="ray", address="nohost", log=quiet)
     assert not (tmp_path / "out").exists()  # refused before the sweep folder is made

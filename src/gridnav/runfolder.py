@@ -164,6 +164,73 @@ training collisions with its 95 % bootstrap interval, the mean length ratio of s
 paths, and their mean turns with its interval."""
 
 
+HOLD_ENV = "GRIDNAV_TEST_HOLD"
+"""Test hook (never set in normal use): a folder. At a named moment (the runner's first chunk
+boundary, a study's results written, a report's figures in place) the program writes a file
+there and waits until a second one appears, so a test can send a signal at that moment
+whatever the machine's load."""
+
+
+def mark(name: str) -> None:
+    """Write ``$GRIDNAV_TEST_HOLD/<name>`` (if set): tells a test a moment has passed."""
+    folder = os.environ.get(HOLD_ENV)
+    if folder:
+        Path(folder, name).touch()
+
+
+def hold(name: str, go: str) -> None:
+    """Write ``$GRIDNAV_TEST_HOLD/<name>`` and wait for ``$GRIDNAV_TEST_HOLD/<go>`` (if set)."""
+    import time
+
+    folder = os.environ.get(HOLD_ENV)
+    if not folder:
+        return
+    mark(name)
+    while not Path(folder, go).exists():
+        time.sleep(0.01)
+
+
+def publish(built: Path, dest: Path, files, folder: str = "figures") -> None:
+    """Move a report built in ``built`` into ``dest`` so that a kill at any moment leaves every
+    file whole and every figure the Markdown names present.
+
+    Swapping the whole ``folder`` takes two renames (old out, new in) with a moment between
+    them when it does not exist; instead each figure is moved into place on its own (atomic),
+    then ``files`` (the report last), and only then are figures the new report no longer
+    names removed. A kill part-way leaves the previous report with figures old and new, each
+    whole; rerunning the build completes it.
+    """
+    src, target = built / folder, dest / folder
+    target.mkdir(exist_ok=True)
+    new = sorted(p.name for p in src.iterdir())
+    for name in new:
+        os.replace(src / name, target / name)
+    _fsync_dir(target)
+    hold("figures-published", "go-publish")
+    for name in files:
+        os.replace(built / name, dest / name)
+    _fsync_dir(dest)
+    for stale in sorted(set(p.name for p in target.iterdir()) - set(new)):
+        (target / stale).unlink(missing_ok=True)
+
+
+def remove_stale_builds(folder: Path, prefix: str = ".report-") -> None:
+    """Remove build folders ``<prefix><pid>-*`` left by a killed process (its PID is gone)."""
+    import shutil
+
+    for path in Path(folder).glob(f"{prefix}*"):
+        pid = path.name[len(prefix) :].split("-", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid), None):
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def build_folder(folder: Path, prefix: str = ".report-") -> Path:
+    """A fresh hidden folder in ``folder`` named for this process (so a later build can tell a
+    killed build's leftovers from a live one's)."""
+    remove_stale_builds(folder, prefix)
+    return Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}-", dir=folder))
+
+
 def _fsync_dir(folder: Path) -> None:
     fd = os.open(folder, os.O_RDONLY)
     try:

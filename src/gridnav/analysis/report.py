@@ -19,14 +19,13 @@ import os
 import re
 import shutil
 import sys
-import tempfile
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
-from gridnav import __version__
+from gridnav import __version__, runfolder
 from gridnav.analysis.stats import (
     COMPARISON_COLUMNS,
     CONFIDENCE,
@@ -858,7 +857,7 @@ def build_report(run_dir, *, now: datetime | None = None) -> Path:
     stamp_time = (now or datetime.now(UTC)).isoformat(timespec="seconds")
     stamp = f"Report generated {stamp_time} by gridnav {__version__} from {run.path.name}/"
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=run.path))
+        tmp = runfolder.build_folder(run.path)
     except OSError as err:
         raise ValueError(f"{run.path}: cannot write the report here ({err.strerror})") from None
     try:
@@ -873,13 +872,7 @@ def build_report(run_dir, *, now: datetime | None = None) -> Path:
         (tmp / "report.html").write_text(
             render_html(blocks, tmp / "figures", title), encoding="utf-8"
         )
-        # MOVE INTO PLACE (figures first, report.html last)
-        figures = run.path / "figures"
-        if figures.exists():
-            os.replace(figures, tmp / "figures.old")
-        os.replace(tmp / "figures", figures)
-        for name in REPORT_FILES:
-            os.replace(tmp / name, run.path / name)
+        runfolder.publish(tmp, run.path, REPORT_FILES)  # figures first, report.html last
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return run.path / "report.html"

@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import shutil
-import tempfile
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -500,7 +498,7 @@ def build_suite_report(suite_dir, *, now: datetime | None = None) -> Path:
     }
     stamp_time = (now or datetime.now(UTC)).isoformat(timespec="seconds")
     stamp = f"Report generated {stamp_time} by gridnav {__version__} from {suite.path.name}/"
-    tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=suite.path))
+    tmp = runfolder.build_folder(suite.path)
     try:
         write_csv(summary_rows(suite), tmp / "suite_summary.csv", SUMMARY_COLUMNS)
         draw_families(suite, tmp / "figures")
@@ -511,12 +509,7 @@ def build_suite_report(suite_dir, *, now: datetime | None = None) -> Path:
         (tmp / "report.html").write_text(
             render_html(blocks, tmp / "figures", title), encoding="utf-8"
         )
-        figures = suite.path / "figures"
-        if figures.exists():
-            shutil.rmtree(figures)
-        os.replace(tmp / "figures", figures)
-        for name in SUITE_REPORT_FILES:
-            os.replace(tmp / name, suite.path / name)
+        runfolder.publish(tmp, suite.path, SUITE_REPORT_FILES)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return suite.path / "report.html"

@@ -20,28 +20,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from gridnav.agents.episodes import active
+from gridnav.runfolder import HOLD_ENV, hold  # noqa: F401  (re-exported: the runner's hook)
 
 SAVE_SHARE = 10
 """With a checkpoint interval above 0, checkpoints come at least this many times their own
 write time apart, so writing them costs at most about a tenth of the run."""
-
-
-HOLD_ENV = "GRIDNAV_TEST_HOLD"
-"""Test hook (never set in normal use): a folder. At the first chunk boundary of a run the runner
-writes ``held`` there and waits until ``go`` appears, so a test can send a signal while the run
-is certainly mid-training, whatever the machine's load."""
-
-
-def hold(name: str, go: str) -> None:
-    """Write ``$GRIDNAV_TEST_HOLD/<name>`` and wait for ``$GRIDNAV_TEST_HOLD/<go>`` (if set)."""
-    import os
-
-    folder = os.environ.get(HOLD_ENV)
-    if not folder:
-        return
-    Path(folder, name).touch()
-    while not Path(folder, go).exists():
-        time.sleep(0.01)
 
 
 class Interrupted(Exception):

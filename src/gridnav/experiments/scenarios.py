@@ -443,8 +443,9 @@ def plot_dynamic(result: dict, path, before: int = 50, after: int = 100) -> Path
     ax.set_title(f"DQN, map A -> map B (mean over {c.shape[0]} experiments, 95 % band)")
     ax.legend()
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
+    from gridnav import runfolder
+
+    path = runfolder.atomic_write(Path(path), lambda f: fig.savefig(f, format="png", dpi=120))
     plt.close(fig)
     return path
 
@@ -583,7 +584,7 @@ def run_scenario(
         }
     if progress:
         print()
-    (out / f"{name}.json").write_text(json.dumps(headline, indent=2, default=float) + "\n")
+    runfolder.write_text(out / f"{name}.json", json.dumps(headline, indent=2, default=float) + "\n")
     if study is None:
         algos = {"dqn": config} if config is not None else {}
         study = StudyConfig(methods=("dqn",), world=world, algos=algos)

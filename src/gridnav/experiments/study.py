@@ -288,12 +288,13 @@ class finishing:
     def __enter__(self):
         import signal
 
-        from gridnav.experiments.runner import hold
+        from gridnav.runfolder import hold, mark
 
         if threading.current_thread() is threading.main_thread():
 
             def note(signum, frame):
                 self.caught = True
+                mark("caught")
 
             self.previous = signal.signal(signal.SIGINT, note)
         hold("trained", "go-write")
@@ -368,6 +369,7 @@ def _train_learners(config, grid_map, env, work, progress, checkpoint_every_s, c
         return results_of(futures)
     except (KeyboardInterrupt, runner.Interrupted):
         stop.set()  # every running learner saves a checkpoint at its next chunk boundary
+        runfolder.mark("stopping")
         pool.shutdown(wait=True, cancel_futures=True)
         raise StudyInterrupted(
             f"interrupted; checkpoints are saved in {work}; run the same command again to resume"
