@@ -20,6 +20,32 @@ GYM_IDS = {
 }
 
 
+def make(env_id: str = "GridNav-v0", **kwargs):
+    """``(env, env_params)``: gridnav's world as a gymnax environment, like ``gymnax.make``.
+
+    Keywords: ``map`` (a spec such as ``"paper"``, ``"maze"``, a file), ``world`` (a
+    ``WorldConfig``), ``observation``, or any ``WorldConfig`` field. Needs the ``gymnax`` extra;
+    see :mod:`gridnav.world.gymnax_env`.
+    """
+    try:
+        from gridnav.world.gymnax_env import make as make_gymnax
+    except ModuleNotFoundError as err:
+        if err.name not in ("gymnax", "flax"):
+            raise
+        raise ModuleNotFoundError(
+            f"gridnav.make needs {err.name}: install gridnav's gymnax extra (gridnav[gymnax])"
+        ) from None
+    return make_gymnax(env_id, **kwargs)
+
+
+def load(run_dir):
+    """The saved run folder ``run_dir`` as a :class:`gridnav.policies.Run`: its config, map and
+    trained policies (``gridnav.load(d).policy("dqn", 0).act(obs)``)."""
+    from gridnav.experiments.policies import Run
+
+    return Run(run_dir)
+
+
 def register_envs() -> None:
     """Register gridnav's Gymnasium ids (imports gymnasium; safe to call more than once)."""
     import gymnasium
