@@ -19,7 +19,15 @@ import numpy as np
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-SCRIPTS = ("vs_sb3", "scaling", "train_speed", "env_throughput", "suite_batching", "memory")
+SCRIPTS = (
+    "vs_sb3",
+    "scaling",
+    "train_speed",
+    "env_throughput",
+    "suite_batching",
+    "memory",
+    "vector_env",
+)
 
 
 def load(name: str):
@@ -425,3 +433,13 @@ def test_scaling_report_and_throughput_section(monkeypatch):
     section = scaling.throughput_section(["--envs", "100"])
     assert "`python benchmarks/env_throughput.py --envs 100`" in section
     assert section.splitlines()[-1] == "| 100 | 10 | 0.50 | 0.0125 | 80,000 | 90,000 | 3 |"
+
+
+def test_vector_env_benchmark_prints_both_modes_and_their_ratio(capsys):
+    load("vector_env").main(["--envs", "1,3", "--seconds", "0.05", "--repeats", "1"])
+    out = capsys.readouterr().out
+    assert "| envs | vector_entry_point (steps/s) | sync (steps/s) | ratio |" in out
+    rows = [
+        line for line in out.splitlines() if line.startswith("| 1 |") or line.startswith("| 3 |")
+    ]
+    assert len(rows) == 2 and all(row.rstrip(" |").endswith("x") for row in rows)

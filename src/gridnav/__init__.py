@@ -13,6 +13,7 @@ import sys
 __version__ = "0.1.0"
 
 GYM_ENTRY_POINT = "gridnav.world.gym_env:GridNavGymEnv"
+GYM_VECTOR_ENTRY_POINT = "gridnav.world.gym_vector:GridNavVectorEnv"
 # id -> gymnasium.make keyword defaults (every GridNavGymEnv argument can be overridden there)
 GYM_IDS = {
     "gridnav/GridNav-v0": {},
@@ -52,7 +53,12 @@ def register_envs() -> None:
 
     for env_id, kwargs in GYM_IDS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=GYM_ENTRY_POINT, kwargs=dict(kwargs))
+            gymnasium.register(
+                id=env_id,
+                entry_point=GYM_ENTRY_POINT,
+                vector_entry_point=GYM_VECTOR_ENTRY_POINT,
+                kwargs=dict(kwargs),
+            )
 
 
 class _RegisterAfterGymnasium:

@@ -36,6 +36,8 @@ START_RGB = (200, 215, 255)
 GOAL_RGB = (70, 185, 90)
 ROBOT_RGB = (215, 50, 45)
 LINE_RGB = (200, 200, 200)
+TRAIL_RGB = (255, 222, 160)
+FLASH_RGB = (255, 170, 0)
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -131,36 +133,22 @@ class GridNavGymEnv(gym.Env):
         render_mode: str | None = None,
         cell_pixels: int = CELL_PIXELS,
     ):
-        if render_mode is not None and render_mode not in RENDER_MODES:
-            raise ValueError(
-                f"render_mode: got {render_mode!r}, allowed None or one of "
-                + ", ".join(RENDER_MODES)
-            )
-        if isinstance(cell_pixels, bool) or not isinstance(cell_pixels, int) or cell_pixels < 1:
-            raise ValueError(f"cell_pixels: got {cell_pixels!r}, allowed an integer >= 1")
-        if observation not in OBSERVATION_MODES:
-            raise ValueError(
-                f"observation: got {observation!r}, allowed one of " + ", ".join(OBSERVATION_MODES)
-            )
-        if world is not None and not isinstance(world, WorldConfig):
-            raise ValueError(f"world: got {world!r}, allowed a WorldConfig or None")
-        given = {
-            "goal_reward": goal_reward,
-            "step_cost": step_cost,
-            "collision_penalty": collision_penalty,
-            "potential": potential,
-            "shaping": shaping,
-            "gamma": gamma,
-            "collision_terminal": collision_terminal,
-            "max_steps": max_steps,
-            "heading": heading,
-            "turn_cost": turn_cost,
-        }
-        settings = {f.name: getattr(world, f.name) for f in fields(WorldConfig)} if world else {}
-        settings.update({k: v for k, v in given.items() if v is not None})
-
-        self.grid_map: GridMap = resolve_map(map, connectivity)
-        self.world = WorldConfig(**settings)
+        check_render(render_mode, cell_pixels, observation)
+        self.grid_map, self.world = build_world(
+            map,
+            connectivity,
+            world,
+            goal_reward=goal_reward,
+            step_cost=step_cost,
+            collision_penalty=collision_penalty,
+            potential=potential,
+            shaping=shaping,
+            gamma=gamma,
+            collision_terminal=collision_terminal,
+            max_steps=max_steps,
+            heading=heading,
+            turn_cost=turn_cost,
+        )
         self.core = GridNavEnv.for_map(self.grid_map, observation, self.world.heading)
         self.params = self.core.make_params(self.grid_map, self.world)
         self.render_mode = render_mode
@@ -235,30 +223,68 @@ class GridNavGymEnv(gym.Env):
         return int(value)
 
     def _render_rgb(self) -> np.ndarray:
-        """uint8[H * px, W * px, 3]; y up (map row 0 at the bottom of the picture)."""
-        m, px = self.grid_map, self.cell_pixels
-        cells = np.empty((m.height, m.width, 3), np.uint8)
-        cells[:] = FREE_RGB
-        cells[m.obstacles] = OBSTACLE_RGB
-        cells[m.start[1], m.start[0]] = START_RGB
-        cells[m.goal[1], m.goal[0]] = GOAL_RGB
-        image = np.repeat(np.repeat(cells[::-1], px, axis=0), px, axis=1)
-        if px >= 4:  # thin lines between cells
-            image[::px, :] = LINE_RGB
-            image[:, ::px] = LINE_RGB
-        x, y = self.position
-        row, margin = m.height - 1 - y, px // 4
-        image[
-            row * px + margin : (row + 1) * px - margin, x * px + margin : (x + 1) * px - margin
-        ] = ROBOT_RGB
-        return image
+        return render_rgb(self.grid_map, self.position, self.cell_pixels)
 
     def _render_ansi(self) -> str:
-        """The ASCII map format (top line = highest y) with the robot drawn as ``R``."""
-        m = self.grid_map
-        rows = np.where(m.obstacles, "#", ".").astype("<U1")
-        rows[m.start[1], m.start[0]] = "S"
-        rows[m.goal[1], m.goal[0]] = "G"
-        x, y = self.position
-        rows[y, x] = "R"
-        return "\n".join("".join(row) for row in rows[::-1]) + "\n"
+        return render_ansi(self.grid_map, self.position)
+
+
+def check_render(render_mode, cell_pixels, observation) -> None:
+    """Refuse a render mode, cell size or observation encoding that does not exist."""
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ValueError(
+            f"render_mode: got {render_mode!r}, allowed None or one of " + ", ".join(RENDER_MODES)
+        )
+    if isinstance(cell_pixels, bool) or not isinstance(cell_pixels, int) or cell_pixels < 1:
+        raise ValueError(f"cell_pixels: got {cell_pixels!r}, allowed an integer >= 1")
+    if observation not in OBSERVATION_MODES:
+        raise ValueError(
+            f"observation: got {observation!r}, allowed one of " + ", ".join(OBSERVATION_MODES)
+        )
+
+
+def build_world(map_spec, connectivity, world, **fields_given) -> tuple[GridMap, WorldConfig]:
+    """The map and world of the Gymnasium constructors: ``world`` (or the defaults) with every
+    field given (not None) in ``fields_given`` overriding it."""
+    if world is not None and not isinstance(world, WorldConfig):
+        raise ValueError(f"world: got {world!r}, allowed a WorldConfig or None")
+    settings = {f.name: getattr(world, f.name) for f in fields(WorldConfig)} if world else {}
+    settings.update({k: v for k, v in fields_given.items() if v is not None})
+    return resolve_map(map_spec, connectivity), WorldConfig(**settings)
+
+
+def render_rgb(grid_map: GridMap, position, px: int = CELL_PIXELS, trail=(), flash=False):
+    """uint8[H * px, W * px, 3]: the map with the robot at ``position``; y up (map row 0 at the
+    bottom of the picture). ``trail``: cells drawn as visited; ``flash``: the robot drawn as
+    having just bumped into something (an animation's collision frame)."""
+    m = grid_map
+    cells = np.empty((m.height, m.width, 3), np.uint8)
+    cells[:] = FREE_RGB
+    for tx, ty in trail:
+        cells[ty, tx] = TRAIL_RGB
+    cells[m.obstacles] = OBSTACLE_RGB
+    cells[m.start[1], m.start[0]] = START_RGB
+    cells[m.goal[1], m.goal[0]] = GOAL_RGB
+    image = np.repeat(np.repeat(cells[::-1], px, axis=0), px, axis=1)
+    if px >= 4:  # thin lines between cells
+        image[::px, :] = LINE_RGB
+        image[:, ::px] = LINE_RGB
+    x, y = position
+    row, margin = m.height - 1 - y, px // 4
+    if flash:  # a ring around the robot's cell
+        image[row * px : (row + 1) * px, x * px : (x + 1) * px] = FLASH_RGB
+    image[row * px + margin : (row + 1) * px - margin, x * px + margin : (x + 1) * px - margin] = (
+        ROBOT_RGB
+    )
+    return image
+
+
+def render_ansi(grid_map: GridMap, position) -> str:
+    """The ASCII map format (top line = highest y) with the robot drawn as ``R``."""
+    m = grid_map
+    rows = np.where(m.obstacles, "#", ".").astype("<U1")
+    rows[m.start[1], m.start[0]] = "S"
+    rows[m.goal[1], m.goal[0]] = "G"
+    x, y = position
+    rows[y, x] = "R"
+    return "\n".join("".join(row) for row in rows[::-1]) + "\n"
