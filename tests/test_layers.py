@@ -56,10 +56,32 @@ def test_every_module_belongs_to_a_layer():
         assert layer == "" or layer in LAYERS, f"{name}: not in a layer of {LAYERS}"
 
 
+def _top_level_imports(path: Path):
+    """Imports that run when the module is imported (not inside a function body)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    inside = {
+        id(node)
+        for fn in ast.walk(tree)
+        if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef)
+        for node in ast.walk(fn)
+    }
+    for line, target in _imports(path):
+        node = next(
+            n
+            for n in ast.walk(tree)
+            if isinstance(n, ast.Import | ast.ImportFrom) and n.lineno == line
+        )
+        if id(node) not in inside:
+            yield line, target
+
+
 @pytest.mark.parametrize("name,path", list(_modules()), ids=lambda x: str(x))
 def test_imports_run_downward(name, path):
     own = _rank(_layer(name))
-    for line, target in _imports(path):
+    # The package root is the facade (gridnav.make, gridnav.load): its functions may reach any
+    # layer when called, but importing gridnav itself must load nothing above it.
+    imports = _top_level_imports(path) if name == "gridnav" else _imports(path)
+    for line, target in imports:
         if not target.startswith("gridnav.") or target == "gridnav.__version__":
             continue
         assert _rank(_layer(target)) <= own, (

@@ -192,6 +192,7 @@ def _run(config, out, args):
 
 def _cmd_reproduce(args):
     from gridnav.analysis.report import build_report, format_summary_table
+    from gridnav.experiments.animate import animate_learners
 
     methods = (
         None if args.algos is None else [m.strip() for m in args.algos.split(",") if m.strip()]
@@ -199,6 +200,7 @@ def _cmd_reproduce(args):
     config = _study_config(args, methods)
     out = _out_dir(args, Path(config.map).stem.split(":")[0])
     _run(config, out, args)
+    animate_learners(out)
     html = build_report(out)
     print(format_summary_table(out))
     print(f"report: {html}")
@@ -214,10 +216,12 @@ def _cmd_train(args):
 
 def _cmd_report(args):
     from gridnav.analysis.report import build_report, format_summary_table
+    from gridnav.experiments.animate import animate_learners
 
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise ValueError(f"run_dir: {run_dir} is not a folder")
+    animate_learners(run_dir)
     html = build_report(run_dir)
     print(format_summary_table(run_dir))
     print(f"report: {html}")
@@ -230,6 +234,20 @@ def _cmd_eval(args):
     for line in summary_lines(out):
         print(line)
     print(f"evaluation: {out / 'evaluation.parquet'}")
+
+
+def _cmd_animate(args):
+    from gridnav.experiments.animate import animate
+
+    out = animate(args.run_dir, args.method, args.experiment, args.out, args.fps, args.cell_pixels)
+    print(f"animation: {out}")
+
+
+def _cmd_export(args):
+    from gridnav.experiments.export import export_policy
+
+    out = export_policy(args.run_dir, args.method, args.experiment, args.format, args.out)
+    print(f"policy: {out}")
 
 
 SCENARIO_METHODS = {
@@ -469,6 +487,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=1, help="greedy episodes per experiment")
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
     p.set_defaults(func=_cmd_eval)
+
+    p = sub.add_parser("animate", help="an animated GIF of a trained policy's greedy episode")
+    p.add_argument("run_dir")
+    p.add_argument("--method", default=None, help="a learner of the run (default: the first)")
+    p.add_argument("--experiment", type=int, default=0, help="which experiment's policy")
+    p.add_argument("--out", default=None, help="the GIF (default RUN_DIR/animations/M-I.gif)")
+    p.add_argument("--fps", type=int, default=4, help="frames per second")
+    p.add_argument("--cell-pixels", type=int, default=24, help="side of one cell in pixels")
+    p.set_defaults(func=_cmd_animate)
+
+    p = sub.add_parser("export", help="a trained policy as an ONNX or npz file")
+    p.add_argument("run_dir")
+    p.add_argument("--method", required=True, help="dqn or ppo")
+    p.add_argument("--experiment", type=int, default=0, help="which experiment's policy")
+    p.add_argument("--format", default="onnx", help="onnx (default) or npz")
+    p.add_argument("--out", default=None, help="the file (default RUN_DIR/export/M-I.FORMAT)")
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("scenario", help="beyond the paper: safe | unknown | dynamic | generalise")
     p.add_argument("scenario", help="safe, unknown, dynamic or generalise")

@@ -155,30 +155,38 @@ class _Facts:
                 f"{method_label(best)}, {METRIC_BY_NAME[metric].label}: "
                 f"{self.ci(best, metric)} {unit} (no other learner to compare with)."
             )
-        head = f"{method_label(best)} {verb}: {self.ci(best, metric)} {unit}"
+        label = METRIC_BY_NAME[metric].label
+        tied = [m for m in ranked if self.row(m, metric)["mean"] == self.row(best, metric)["mean"]]
+        if len(tied) > 1:  # a tie names no winner
+            names = _and([method_label(m) for m in tied])
+            values = ", ".join(f"{method_label(m)} {self.ci(m, metric)}" for m in tied)
+            rest = "".join(f", {method_label(m)} {self.ci(m, metric)}" for m in ranked[len(tied) :])
+            return f"{names} tie on {label}: {values} {unit}{rest}; neither is better."
         second = ranked[1]
         p, prob = self.comparison(metric, best, second)
         rest = "".join(f", {method_label(m)} {self.ci(m, metric)}" for m in ranked[2:])
-        text = (
-            f"{head}, against {method_label(second)} {self.ci(second, metric)}{rest} "
+        tests = (
             f"({fmt_p(p)}, P({method_label(best)} better than {method_label(second)}) = "
             f"{fmt_value(prob, decimals=2)})"
         )
-        rb, rs = self.row(best, metric), self.row(second, metric)
-        if rb["mean"] == rs["mean"]:
-            text += "; the means tie, so neither is better"
-        elif self.overlap(metric, best, second):
-            if math.isfinite(p) and p < 0.05:
-                text += (
-                    "; the 95% CIs of the two means overlap, though the rank test finds a "
-                    "difference"
-                )
-            else:
-                text += (
-                    "; the 95% CIs overlap and the rank test finds no difference, so this "
-                    "lead is not clear"
-                )
-        elif math.isfinite(p) and p >= 0.05:
+        overlap = self.overlap(metric, best, second)
+        differs = math.isfinite(p) and p < 0.05
+        if overlap and not differs:  # nothing supports a lead: say so first
+            return (
+                f"No clear difference in {label} between {method_label(best)} and "
+                f"{method_label(second)}: {method_label(best)} {self.ci(best, metric)} {unit}, "
+                f"{method_label(second)} {self.ci(second, metric)}{rest} {tests}; the 95% CIs "
+                "overlap and the rank test finds no difference."
+            )
+        text = (
+            f"{method_label(best)} {verb}: {self.ci(best, metric)} {unit}, against "
+            f"{method_label(second)} {self.ci(second, metric)}{rest} {tests}"
+        )
+        if overlap:
+            text += (
+                "; the 95% CIs of the two means overlap, though the rank test finds a difference"
+            )
+        elif not differs:
             text += "; the CIs do not overlap but the rank test finds no difference"
         return text + "."
 
@@ -201,6 +209,20 @@ class _Facts:
             parts.append("no clear difference on " + ", ".join(unclear))
         body = "; ".join(parts) if parts else "no metric could be compared"
         return f"{la} vs {lb} (p < {alpha} counted as a difference): {body}."
+
+
+def _and(names: list[str]) -> str:
+    """'A', 'A and B', 'A, B and C'."""
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
+PLANNER_KNOWLEDGE = {
+    "astar": "A* plans on the whole map (the optimal length: ratio 1 by construction)",
+    "fewest_turns": "the fewest-turns planner plans on the whole map (the smoothest shortest path)",
+    "sensing": "Sensing A* knows only the cells its range sensors have reported and replans "
+    "as it discovers obstacles",
+}
+"""What each planner knows of the map, in words (the reading says it beside the numbers)."""
 
 
 def _experiments(run: Run) -> int:
@@ -527,6 +549,26 @@ class Figure(Block):
         )
 
 
+@dataclass(frozen=True)
+class Animation(Block):
+    """An animated GIF of the run folder: linked in Markdown, embedded as base64 in HTML."""
+
+    link: str
+    path: str
+    caption: str
+
+    def to_markdown(self) -> str:
+        return f"![{self.caption}]({self.link})\n\n{self.caption}"
+
+    def to_html(self, figure_dir: Path) -> str:
+        e = html.escape
+        data = base64.b64encode(Path(self.path).read_bytes()).decode("ascii")
+        return (
+            f'<figure><img alt="{e(self.caption)}" src="data:image/gif;base64,{data}">'
+            f"<figcaption>{e(self.caption)}</figcaption></figure>"
+        )
+
+
 def _seeds_text(seeds) -> str:
     seeds = [int(s) for s in seeds] if isinstance(seeds, list) else seeds
     if not isinstance(seeds, list) or not seeds:
@@ -660,11 +702,10 @@ def _manifest_blocks(man: dict) -> list[Block]:
 
 
 def _provenance_blocks(run: Run, caps: dict[str, str]) -> list[Block]:
-    """What was run: the run table, the map figure, the manifest and the resolved config."""
+    """What was run: the run table, the manifest and the resolved config (the report's end)."""
     return [
         Heading(2, "What was run"),
         _run_table(run),
-        *_figure_blocks(["fig1_environment"], caps),
         *_manifest_blocks(run.manifest),
         Details("Resolved config (config.json)", json.dumps(run.config, indent=2)),
     ]
@@ -705,12 +746,12 @@ def _reading_blocks(run: Run, facts: _Facts, comparisons) -> list[Block]:
             "all and not corrected for multiple comparisons; P(A better than B) counts ties as "
             "half."
         )
-    if planners := _planner_names(run):
-        items.append(
-            f"The planners ({planners}) see the whole map and are references, not competitors: "
-            "A* gives the optimal length (ratio 1 by construction) and the fewest-turns planner "
-            "the smoothest shortest path."
-        )
+    planners = [m for m in run.methods if m not in run.learners]
+    if planners:
+        known = [
+            PLANNER_KNOWLEDGE.get(m, f"{method_label(m)} is a classic planner") for m in planners
+        ]
+        items.append("The planners are references, not competitors: " + "; ".join(known) + ".")
     return [Heading(2, "Reading the results"), BulletList(items)]
 
 
@@ -772,16 +813,45 @@ def _document(run: Run, summary, comparisons, stamp: str) -> list[Block]:
 
     facts = _Facts(run, summary, comparisons)
     caps = captions(run, facts)
+    first = ("fig3_collisions", "fig2_paths")  # the paper's two figures open the report
+    rest = [name for name in FIGURES if name not in first]
     return [
         *_intro_blocks(run, stamp),
-        *_reward_blocks(run),
-        *_provenance_blocks(run, caps),
         *_results_blocks(run, facts),
-        *_figure_blocks(FIGURES[1:], caps),
+        *_figure_blocks(first, caps),
         *_reading_blocks(run, facts, comparisons),
+        *_animation_blocks(run),
+        *_reward_blocks(run),
+        Heading(2, "More figures"),
+        *_figure_blocks(rest, caps),
         *_statistics_blocks(summary),
         *_comparison_blocks(comparisons),
         _IQM_NOTE,
+        *_provenance_blocks(run, caps),
+    ]
+
+
+def _animation_blocks(run: Run) -> list[Block]:
+    """One animated greedy episode per learner, where the run folder has one
+    (``animations/<learner>-0.gif``, written by ``gridnav report`` and ``reproduce``)."""
+    found = [
+        (m, run.path / "animations" / f"{m}-0.gif")
+        for m in run.learners
+        if (run.path / "animations" / f"{m}-0.gif").is_file()
+    ]
+    if not found:
+        return []
+    return [
+        Heading(2, "Watching the learners"),
+        *(
+            Animation(
+                f"animations/{path.name}",
+                str(path),
+                f"{method_label(m)}, experiment 0: its final greedy episode (trail filled, "
+                "cells its sensors report framed in blue, a blocked move ringed in orange).",
+            )
+            for m, path in found
+        ),
     ]
 
 

@@ -23,6 +23,7 @@ import jax
 import numpy as np
 from gymnasium import spaces
 
+from gridnav.world.actions import NEIGHBOURS
 from gridnav.world.env import OBSERVATION_MODES, GridNavEnv, WorldConfig
 from gridnav.world.maps import GridMap, paper_map
 
@@ -38,6 +39,7 @@ ROBOT_RGB = (215, 50, 45)
 LINE_RGB = (200, 200, 200)
 TRAIL_RGB = (255, 222, 160)
 FLASH_RGB = (255, 170, 0)
+SENSED_RGB = (90, 150, 235)
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -157,6 +159,7 @@ class GridNavGymEnv(gym.Env):
         self.observation_space = observation_space(self.core)
         self._key = None
         self._state = None
+        self._trail, self._bumped = [], False
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -166,6 +169,7 @@ class GridNavGymEnv(gym.Env):
             raise ValueError(f"options: got {options!r}, allowed None or an empty dict")
         key = jax.random.key(int(self.np_random.integers(0, 2**32)))
         self._key, obs, self._state = _reset(self.core, key, self.params)
+        self._trail, self._bumped = [self.grid_map.start], False
         info = {
             "collided": False,
             "reached_goal": False,
@@ -188,6 +192,8 @@ class GridNavGymEnv(gym.Env):
             "position": (int(info["position"][0]), int(info["position"][1])),
         }
         obs = np.array(obs, dtype=np.float32)
+        self._trail.append(info["position"])
+        self._bumped = info["collided"]
         return obs, float(reward), bool(terminated), bool(truncated), info
 
     def render(self):
@@ -223,7 +229,18 @@ class GridNavGymEnv(gym.Env):
         return int(value)
 
     def _render_rgb(self) -> np.ndarray:
-        return render_rgb(self.grid_map, self.position, self.cell_pixels)
+        sensed = ()
+        if self.core.observation == "local":  # what the 8 range sensors just reported
+            x, y = self.position
+            m = self.grid_map
+            sensed = [
+                (x + dx, y + dy)
+                for dx, dy in NEIGHBOURS
+                if 0 <= x + dx < m.width and 0 <= y + dy < m.height
+            ]
+        return render_rgb(
+            self.grid_map, self.position, self.cell_pixels, self._trail, self._bumped, sensed
+        )
 
     def _render_ansi(self) -> str:
         return render_ansi(self.grid_map, self.position)
@@ -253,10 +270,13 @@ def build_world(map_spec, connectivity, world, **fields_given) -> tuple[GridMap,
     return resolve_map(map_spec, connectivity), WorldConfig(**settings)
 
 
-def render_rgb(grid_map: GridMap, position, px: int = CELL_PIXELS, trail=(), flash=False):
+def render_rgb(
+    grid_map: GridMap, position, px: int = CELL_PIXELS, trail=(), flash=False, sensed=()
+):
     """uint8[H * px, W * px, 3]: the map with the robot at ``position``; y up (map row 0 at the
-    bottom of the picture). ``trail``: cells drawn as visited; ``flash``: the robot drawn as
-    having just bumped into something (an animation's collision frame)."""
+    bottom of the picture). ``trail``: cells visited this episode (filled); ``sensed``: cells
+    the robot's sensors just reported (framed); ``flash``: the robot's cell ringed, its last
+    move was blocked (a collision)."""
     m = grid_map
     cells = np.empty((m.height, m.width, 3), np.uint8)
     cells[:] = FREE_RGB
@@ -269,6 +289,16 @@ def render_rgb(grid_map: GridMap, position, px: int = CELL_PIXELS, trail=(), fla
     if px >= 4:  # thin lines between cells
         image[::px, :] = LINE_RGB
         image[:, ::px] = LINE_RGB
+    if px >= 6:
+        for sx, sy in sensed:
+            top, left, w = (m.height - 1 - sy) * px, sx * px, max(1, px // 8)
+            box = image[top + 1 : top + px, left + 1 : left + px]
+            box[:w], box[-w:], box[:, :w], box[:, -w:] = (
+                SENSED_RGB,
+                SENSED_RGB,
+                SENSED_RGB,
+                SENSED_RGB,
+            )
     x, y = position
     row, margin = m.height - 1 - y, px // 4
     if flash:  # a ring around the robot's cell
