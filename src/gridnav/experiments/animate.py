@@ -50,12 +50,14 @@ def gif_bytes(frames, fps: int = FPS) -> bytes:
 
     from PIL import Image
 
-    stack = np.stack(frames)
-    colours, index = np.unique(stack.reshape(-1, 3), axis=0, return_inverse=True)
+    stack = np.stack(frames).astype(np.uint32)
+    packed = (stack[..., 0] << 16) | (stack[..., 1] << 8) | stack[..., 2]  # one int per pixel
+    colours, index = np.unique(packed, return_inverse=True)
     if len(colours) > 256:
         raise ValueError(f"frames: {len(colours)} colours, a GIF holds at most 256")
-    index = index.reshape(stack.shape[:3]).astype(np.uint8)
-    palette = colours.astype(np.uint8).reshape(-1).tolist()
+    index = index.reshape(packed.shape).astype(np.uint8)
+    rgb = np.stack([(colours >> 16) & 255, (colours >> 8) & 255, colours & 255], axis=1)
+    palette = rgb.astype(np.uint8).reshape(-1).tolist()
     images = []
     for plane in index:
         image = Image.fromarray(plane, mode="L").convert("P")
@@ -128,4 +130,4 @@ def animate_learners(run_dir) -> list[Path]:
         run = Run(run_dir)
     except ValueError:
         return []
-    return [animate(run.path, m, 0) for m in run.methods if m != "random"]
+    return [animate(run.path, m, 0) for m in run.methods]

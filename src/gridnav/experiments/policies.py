@@ -23,6 +23,9 @@ import numpy as np
 
 from gridnav.experiments.config import StudyConfig
 
+TRAINED = ("dqn", "ppo", "qlearning")
+"""Learners whose saved policy scores actions."""
+
 
 class Run:
     """A saved run folder: its config, map, world and the learners that saved a policy."""
@@ -51,9 +54,11 @@ class Run:
 
     @property
     def methods(self) -> tuple[str, ...]:
-        """The learners of the run that saved a policy."""
+        """The learners of the run that saved a trained policy (the random policy has none)."""
         return tuple(
-            m for m in self.config.learners if (self.path / "policies" / f"{m}.npz").is_file()
+            m
+            for m in self.config.learners
+            if m in TRAINED and (self.path / "policies" / f"{m}.npz").is_file()
         )
 
     @property
@@ -104,7 +109,11 @@ class Policy:
         cls, _ = learner_classes(self.method)
         self.learner = cls(self.run.env, self.run.config.algos[self.method])
         env_params = self.run.env_params()
-        like = self.learner.policy_params(self.learner.init(jax.random.key(0), env_params, 1))
+        # the saved tree's structure, traced (eval_shape) rather than computed: no buffers built
+        like = jax.eval_shape(
+            lambda key: self.learner.policy_params(self.learner.init(key, env_params, 1)),
+            jax.random.key(0),
+        )
         leaves, treedef = jax.tree_util.tree_flatten_with_path(like)
         names = [jax.tree_util.keystr(k) for k, _ in leaves]
         if sorted(names) != sorted(self.arrays):
@@ -114,6 +123,10 @@ class Policy:
             )
         self.params = jax.tree.unflatten(treedef, [self.arrays[n] for n in names])
         self._obstacles = env_params.obstacles
+        if self.method == "dqn":
+            self._network = jax.jit(self.learner.q_values)
+        elif self.method == "ppo":
+            self._network = jax.jit(self.learner.logits)
 
     @property
     def kind(self) -> str:
@@ -142,15 +155,11 @@ class Policy:
 
         batch = self._batch(obs)
         lead = np.asarray(obs).shape[: np.asarray(obs).ndim - len(self.run.env.observation_shape)]
-        if self.method == "dqn":
-            out = self.learner.q_values(self.params, jnp.asarray(batch))
-        elif self.method == "ppo":
-            out = self.learner.logits(self.params, jnp.asarray(batch.reshape(len(batch), -1)))
+        if self.method in ("dqn", "ppo"):
+            out = self._network(self.params, jnp.asarray(batch.reshape(len(batch), -1)))
         elif self.method == "qlearning":
             cells = [y * self.run.env.width + x for x, y in map(self.cell_of, batch)]
             out = self.params["table"][np.asarray(cells, np.int64)]
-        else:
-            raise ValueError(f"method: {self.method} has no action scores")
         return np.asarray(jax.device_get(out), np.float32).reshape(*lead, self.num_actions)
 
     def act(self, obs):
