@@ -1,10 +1,16 @@
 """Training speed of every learner on the paper's protocol, beside the machine's matmul rate.
 
     python benchmarks/train_speed.py [--experiments 100] [--episodes 500] [--algos dqn,ppo]
+                                     [--diagnostics-cost REPEATS] [--write]
 
 Prints, per learner: compile time, run time, env steps of the slowest experiment (all N
 advance in lockstep, so it sets the cost), FLOPs per experiment counted from the network shapes
 and the iterations actually run, and the achieved rate against float32 matmul measured here.
+
+``--diagnostics-cost R`` then measures what the training diagnostics cost (``training.parquet``):
+each learner with diagnostics trains R times with them and R times without (the state's
+``diag`` set to None, which every learner skips), alternating, compile excluded; the table shows
+the median run times and their ratio. ``--write`` puts that table into BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -17,7 +23,38 @@ _HERE = Path(__file__).resolve().parent
 if str(_HERE) not in sys.path:
     sys.path.insert(0, str(_HERE))
 
-from common import matmul_gflops, train_gridnav  # noqa: E402  (the benchmarks' shared module)
+from common import (  # noqa: E402  (the benchmarks' shared module)
+    load_average,
+    machine_line,
+    matmul_gflops,
+    md_table,
+    train_gridnav,
+    update_section,
+    versions_line,
+)
+
+
+def diagnostics_cost(algo: str, grid_map, experiments: int, episodes: int, repeats: int):
+    """(median run s with diagnostics, median run s without), runs alternating."""
+    import statistics
+
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments import runner
+    from gridnav.world.env import GridNavEnv, WorldConfig
+
+    env = GridNavEnv.for_map(grid_map)
+    cls, cfg = learner_classes(algo)
+    config = cfg()
+    learner = cls(env, config)
+    params = env.make_params(grid_map, WorldConfig(), discount=getattr(config, "gamma", None))
+    times = {True: [], False: []}
+    for _ in range(repeats):
+        for on in (True, False):
+            state = runner.init_states(learner, params, experiments, episodes, 0)
+            if not on:
+                state = state._replace(diag=None)
+            times[on].append(runner.advance(learner, state, params).run_s)
+    return statistics.median(times[True]), statistics.median(times[False])
 
 
 def main():
@@ -26,6 +63,8 @@ def main():
     parser.add_argument("--episodes", type=int, default=500)
     parser.add_argument("--algos", default="dqn,ppo,qlearning,random")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--diagnostics-cost", type=int, default=0, metavar="REPEATS")
+    parser.add_argument("--write", action="store_true", help="update BENCHMARKS.md")
     args = parser.parse_args()
 
     from gridnav.world.maps import paper_map
@@ -54,6 +93,35 @@ def main():
             f"{ratio:>12}"
         )
     print(f"\nall learners, compile included: {total:.1f} s")
+    if args.diagnostics_cost > 0:
+        rows = []
+        for name in [a for a in args.algos.split(",") if a in ("dqn", "ppo")]:
+            on, off = diagnostics_cost(
+                name, grid_map, args.experiments, args.episodes, args.diagnostics_cost
+            )
+            rows.append([name, f"{off:.2f}", f"{on:.2f}", f"{100 * (on / off - 1):+.1f}%"])
+        table = md_table(["learner", "run s without", "run s with", "cost"], rows)
+        print()
+        print(table)
+        if args.write:
+            body = "\n".join(
+                [
+                    "## Training diagnostics: what they cost",
+                    "",
+                    f"`python benchmarks/train_speed.py --experiments {args.experiments} "
+                    f"--episodes {args.episodes} --algos {args.algos} --diagnostics-cost "
+                    f"{args.diagnostics_cost} --write`: median training time (compile "
+                    f"excluded) of {args.diagnostics_cost} runs each, with the diagnostics of "
+                    "`training.parquet` and without (the state's `diag` None), alternating, "
+                    "paper map.",
+                    "",
+                    table,
+                    "",
+                    f"{machine_line()}. Load average at the end: {load_average()}. "
+                    f"{versions_line()}.",
+                ]
+            )
+            update_section(_HERE.parent / "BENCHMARKS.md", "diagnostics-cost", body)
 
 
 if __name__ == "__main__":

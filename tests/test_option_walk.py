@@ -11,7 +11,16 @@ from gridnav.cli import _study_config, _suite_config, build_parser
 from gridnav.experiments.config import flatten
 
 # Options that steer the run, not the experiment: not part of the recorded config.
-RUN_CONTROLS = {"out", "name", "no_progress", "checkpoint_every", "chunk_steps", "debug", "config"}
+RUN_CONTROLS = {
+    "out",
+    "name",
+    "no_progress",
+    "checkpoint_every",
+    "chunk_steps",
+    "debug",
+    "config",
+    "tensorboard",  # where live curves go, like --out (tests/test_diagnostics.py checks it)
+}
 # Values for fields whose generic non-default would be invalid or need a partner.
 SPECIAL = {
     "map": "maze",

@@ -14,7 +14,7 @@ import pytest
 
 from gridnav.experiments.study import work_dir
 
-RESULTS = ("episodes.parquet", "evaluation.parquet", "paths.json")
+RESULTS = ("episodes.parquet", "evaluation.parquet", "paths.json", "training.parquet")
 
 
 def _command(out: Path) -> list[str]:

@@ -73,7 +73,7 @@ def test_run_folder_holds_every_result_file(study):
     assert out.is_dir()
     names = {p.name for p in out.iterdir()}
     assert set(RESULT_FILES) <= names
-    assert names == set(RESULT_FILES) | {"policies"}
+    assert names == set(RESULT_FILES) | {"policies", "training.parquet"}  # DQN's diagnostics
     assert sorted(p.name for p in (out / "policies").iterdir()) == ["dqn.npz", "random.npz"]
     # no staging folder (or temporary file) left beside or inside the run
     assert [p.name for p in out.parent.iterdir() if p.name.startswith(".")] == []

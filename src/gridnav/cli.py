@@ -187,6 +187,7 @@ def _run(config, out, args):
         log=_info,
         checkpoint_every_s=args.checkpoint_every,
         chunk_steps=args.chunk_steps,
+        tensorboard=getattr(args, "tensorboard", None),
     )
 
 
@@ -454,6 +455,15 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"gridnav: error: {message} (see {self.prog} --help)\n")
 
 
+def _add_tensorboard_option(p) -> None:
+    p.add_argument(
+        "--tensorboard",
+        default=None,
+        metavar="DIR",
+        help="write live TensorBoard event files of the training diagnostics into DIR",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for tests and docs)."""
     parser = _Parser(
@@ -470,11 +480,13 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"comma-separated methods of {', '.join(METHODS)} "
         f"(default: {','.join(DEFAULT_METHODS)})",
     )
+    _add_tensorboard_option(p)
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("train", help="one learner's N x M protocol into a run folder")
     p.add_argument("--algo", required=True, help=f"one of {', '.join(LEARNERS)}")
     _add_study_options(p, "")
+    _add_tensorboard_option(p)
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("report", help="figures, tables and report of a saved run")

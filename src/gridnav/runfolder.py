@@ -52,6 +52,16 @@ EVALUATION_SCHEMA = (
 )
 """``evaluation.parquet``: one row per method x experiment: the final greedy path's metrics,
 its blocked moves (``eval_collisions``) and the experiment's training collisions."""
+TRAINING_SCHEMA = (
+    ("algorithm", "string"),
+    ("experiment", "int32"),
+    ("env_step", "int64"),
+    ("name", "string"),
+    ("value", "float64"),
+)
+"""``training.parquet`` (learners with diagnostics: DQN, PPO): one row per learner x experiment
+x chunk x diagnostic, the mean over the chunk's updates, at the env step the experiment had
+reached at the chunk's end. Absent from folders whose learners have none."""
 EPISODE_COLUMNS = tuple(name for name, _ in EPISODE_SCHEMA)
 EVALUATION_COLUMNS = tuple(name for name, _ in EVALUATION_SCHEMA)
 

@@ -23,7 +23,15 @@ import jax.numpy as jnp
 import optax
 
 from gridnav import validation as v
-from gridnav.agents.episodes import EpisodeLog, active, empty_log, freeze, record_step
+from gridnav.agents.episodes import (
+    EpisodeLog,
+    active,
+    add_diag,
+    empty_diag,
+    empty_log,
+    freeze,
+    record_step,
+)
 from gridnav.agents.exploration import count_and_bonus, empty_counts
 from gridnav.agents.networks import count_macs, mlp_apply, mlp_init
 from gridnav.world.env import GridNavEnv, auto_reset
@@ -144,12 +152,15 @@ class DQNState(NamedTuple):
     step: jax.Array  # i32[], env steps so far
     obstacles: jax.Array | None = None  # bool[H, W] the sensors read (only when safe)
     visits: jax.Array | None = None  # i32[H, W] entries per cell (only with a count bonus)
+    diag: jax.Array | None = None  # f32[K + 2] diagnostics since the chunk began (episodes.py)
 
 
 class DQN:
     """DQN on a :class:`GridNavEnv`; pure functions of the state, one experiment at a time."""
 
     name = "dqn"
+    diagnostics = ("td_loss", "mean_max_q", "epsilon", "learning_rate")
+    """Per update: the TD loss, the batch's mean max_a Q(s, a), epsilon and the step size."""
 
     def __init__(self, env: GridNavEnv, config: DQNConfig | None = None):
         self.env = env
@@ -159,6 +170,7 @@ class DQN:
         lr = optax.linear_schedule(
             c.lr, c.lr * c.lr_final_fraction, max(1, c.lr_decay_steps // c.train_freq)
         )
+        self.lr_schedule = lr
         self.optimizer = optax.chain(*chain, optax.adam(lr))
 
     @property
@@ -228,6 +240,7 @@ class DQN:
             step=jnp.zeros((), jnp.int32),
             obstacles=env_params.obstacles if c.safe else None,
             visits=empty_counts(self.env.height, self.env.width) if c.count_bonus > 0 else None,
+            diag=empty_diag(self.diagnostics),
         )
 
     def epsilon(self, step):
@@ -275,6 +288,10 @@ class DQN:
         ``batch`` is ``(obs, action, reward, next_obs, terminated)``, with ``next_allowed`` as a
         sixth entry when safe.
         """
+        return self._loss_and_max_q(params, target_params, batch)[0]
+
+    def _loss_and_max_q(self, params, target_params, batch):
+        """(the loss, the batch's mean max_a Q(s, a)): one forward pass gives both."""
         obs, action, reward, next_obs, terminated = batch[:5]
         next_allowed = batch[5] if len(batch) > 5 else None
         y = jax.lax.stop_gradient(
@@ -283,9 +300,10 @@ class DQN:
         q = self.q_values(params, obs)
         q_sa = jnp.take_along_axis(q, action[:, None], axis=-1)[:, 0]
         td = q_sa - y
+        max_q = jax.lax.stop_gradient(q.max(axis=-1).mean())
         if self.config.loss == "huber":
-            return optax.huber_loss(td).mean()
-        return jnp.mean(td**2)
+            return optax.huber_loss(td).mean(), max_q
+        return jnp.mean(td**2), max_q
 
     # ------------------------------------------------------------------ one iteration
     def iterate(self, state: DQNState, env_params) -> DQNState:
@@ -374,7 +392,9 @@ class DQN:
         )
         if c.safe:
             batch = (*batch, b.next_allowed[idx])
-        grads = jax.grad(self.loss)(new.params, new.target, batch)
+        (loss, max_q), grads = jax.value_and_grad(self._loss_and_max_q, has_aux=True)(
+            new.params, new.target, batch
+        )
         updates, opt_state = self.optimizer.update(grads, new.opt_state, new.params)
         params = optax.apply_updates(new.params, updates)
         learn = (b.size >= c.learning_starts) & active(new.log)
@@ -382,4 +402,19 @@ class DQN:
         opt_state = freeze(learn, opt_state, new.opt_state)
         crossed = (before.step // c.target_update) != (new.step // c.target_update)
         target = freeze(crossed & active(new.log), params, new.target)
-        return new._replace(params=params, target=target, opt_state=opt_state)
+        diag = new.diag
+        if diag is not None:
+            step_size = self.lr_schedule(_update_count(new.opt_state))
+            values = (loss, max_q, self.epsilon(new.step), step_size)
+            diag = add_diag(diag, values, learn, active(before.log))
+        return new._replace(params=params, target=target, opt_state=opt_state, diag=diag)
+
+
+def _update_count(opt_state):
+    """The number of optimiser updates so far (the step-size schedule's clock)."""
+    for leaf in jax.tree.leaves(
+        opt_state, is_leaf=lambda x: isinstance(x, optax.ScaleByScheduleState)
+    ):
+        if isinstance(leaf, optax.ScaleByScheduleState):
+            return leaf.count
+    raise ValueError("opt_state: no step-size schedule in the optimiser state")

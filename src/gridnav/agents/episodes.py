@@ -93,3 +93,27 @@ def record_step(log: EpisodeLog, reward, collided, reached, done) -> EpisodeLog:
 def freeze(live, new, old):
     """``new`` where ``live`` else ``old``, leaf by leaf (a finished experiment keeps ``old``)."""
     return jax.tree.map(lambda n, o: jnp.where(live, n, o), new, old)
+
+
+# ---------------------------------------------------------------------------------------------
+# Training diagnostics: sums since the chunk began, kept in the learner's state
+# ---------------------------------------------------------------------------------------------
+# A learner with diagnostics names them in ``diagnostics`` and keeps ``state.diag`` f32[K + 2]:
+# the sums of its K values over the updates made, the number of updates, and the number of
+# iterations run. The runner zeroes it at the start of every chunk and reads it at the end, so
+# ``iterate`` keeps its contract (state in, state out) and the numbers ride along with the
+# state through vmap, compaction and checkpoints.
+
+
+def empty_diag(names) -> jax.Array:
+    """f32[K + 2] of zeros for the diagnostics ``names``."""
+    return jnp.zeros(len(names) + 2, jnp.float32)
+
+
+def add_diag(diag, values, updated, ran) -> jax.Array:
+    """``diag`` plus one iteration: ``values`` f32[K] counted where ``updated`` (a learning
+    update happened), the iteration counted where ``ran`` (the experiment was active)."""
+    values = jnp.asarray(values, jnp.float32)
+    return diag + jnp.concatenate(
+        [jnp.where(updated, values, 0.0), jnp.stack([updated, ran]).astype(jnp.float32)]
+    )

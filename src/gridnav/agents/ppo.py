@@ -23,7 +23,15 @@ import jax.numpy as jnp
 import optax
 
 from gridnav import validation as v
-from gridnav.agents.episodes import EpisodeLog, active, empty_log, freeze, record_step
+from gridnav.agents.episodes import (
+    EpisodeLog,
+    active,
+    add_diag,
+    empty_diag,
+    empty_log,
+    freeze,
+    record_step,
+)
 from gridnav.agents.exploration import count_and_bonus, empty_counts
 from gridnav.agents.networks import count_macs, mlp_apply, mlp_init
 from gridnav.world.env import GridNavEnv, auto_reset
@@ -114,6 +122,7 @@ class PPOState(NamedTuple):
     key: jax.Array
     obstacles: jax.Array | None = None  # bool[H, W] the sensors read (only when safe)
     visits: jax.Array | None = None  # i32[H, W] entries per cell (only with a count bonus)
+    diag: jax.Array | None = None  # f32[K + 2] diagnostics since the chunk began (episodes.py)
 
 
 class Rollout(NamedTuple):
@@ -151,6 +160,17 @@ class PPO:
     """PPO on a :class:`GridNavEnv`; pure functions of the state, one experiment at a time."""
 
     name = "ppo"
+    diagnostics = (
+        "policy_loss",
+        "value_loss",
+        "entropy",
+        "approx_kl",
+        "clip_fraction",
+        "explained_variance",
+    )
+    """Per update (means over its epochs and minibatches): the clipped surrogate loss, the value
+    loss, the policy's entropy, the approximate KL from the rollout policy, the fraction of
+    clipped ratios, and the explained variance of the rollout's value predictions."""
 
     def __init__(self, env: GridNavEnv, config: PPOConfig | None = None):
         self.env = env
@@ -208,6 +228,7 @@ class PPO:
             visits=empty_counts(self.env.height, self.env.width)
             if self.config.count_bonus > 0
             else None,
+            diag=empty_diag(self.diagnostics),
         )
 
     def greedy_action(self, state: PPOState, obs, env_state, key):
@@ -229,6 +250,10 @@ class PPO:
     # ------------------------------------------------------------------ loss
     def loss(self, params, batch: Rollout, advantages, returns):
         """Clipped surrogate + value loss - entropy bonus, over one minibatch."""
+        return self._loss_terms(params, batch, advantages, returns)[0]
+
+    def _loss_terms(self, params, batch: Rollout, advantages, returns):
+        """(the loss, f32[5]: policy loss, value loss, entropy, approximate KL, clip fraction)."""
         c = self.config
         logits = self.logits(params, batch.obs)
         if c.safe:
@@ -243,7 +268,20 @@ class PPO:
         )
         value_loss = 0.5 * jnp.mean((self.value(params, batch.obs) - returns) ** 2)
         entropy = -jnp.mean(jnp.sum(jnp.exp(logp_all) * logp_all, axis=-1))
-        return -surrogate.mean() + c.vf_coef * value_loss - c.ent_coef * entropy
+        policy_loss = -surrogate.mean()
+        log_ratio = logp - batch.logp
+        terms = jax.lax.stop_gradient(
+            jnp.stack(
+                [
+                    policy_loss,
+                    value_loss,
+                    entropy,
+                    jnp.mean(jnp.exp(log_ratio) - 1.0 - log_ratio),  # KL(old || new), k3
+                    jnp.mean(jnp.abs(ratio - 1.0) > c.clip_eps),
+                ]
+            )
+        )
+        return policy_loss + c.vf_coef * value_loss - c.ent_coef * entropy, terms
 
     # ------------------------------------------------------------------ one iteration
     def iterate(self, state: PPOState, env_params) -> PPOState:
@@ -284,7 +322,7 @@ class PPO:
         )
 
         # UPDATE NETWORK
-        return self._update(new, rollout, advantages, returns)
+        return self._update(new, rollout, advantages, returns, active(state.log))
 
     def _env_step(self, s: PPOState, env_params):
         """One step of the stochastic policy: the new state and the step's rollout record."""
@@ -312,7 +350,7 @@ class PPO:
         new = s._replace(env_state=env_state, obs=obs.reshape(-1), log=log, key=key, visits=visits)
         return new, step
 
-    def _update(self, new: PPOState, rollout: Rollout, advantages, returns) -> PPOState:
+    def _update(self, new: PPOState, rollout: Rollout, advantages, returns, ran) -> PPOState:
         """``epochs`` passes of ``minibatches`` Adam steps on the rollout (frozen once done)."""
         c = self.config
         size = c.n_steps // c.minibatches
@@ -322,23 +360,32 @@ class PPO:
         def minibatch(carry, idx):
             params, opt_state = carry
             batch = jax.tree.map(lambda x: x[idx], rollout)
-            grads = jax.grad(self.loss)(params, batch, advantages[idx], returns[idx])
+            grads, terms = jax.grad(self._loss_terms, has_aux=True)(
+                params, batch, advantages[idx], returns[idx]
+            )
             updates, opt_state = self.optimizer.update(grads, opt_state, params)
             if c.lr_final_fraction != 1.0:  # annealed step size (Adam: scales the step)
                 updates = jax.tree.map(lambda u: u * step_scale, updates)
-            return (optax.apply_updates(params, updates), opt_state), None
+            return (optax.apply_updates(params, updates), opt_state), terms
 
         def epoch(carry, key):
             perm = jax.random.permutation(key, c.n_steps).reshape(c.minibatches, size)
-            return jax.lax.scan(minibatch, carry, perm)[0], None
+            return jax.lax.scan(minibatch, carry, perm)
 
         key, k_epochs = jax.random.split(new.key)
-        (params, opt_state), _ = jax.lax.scan(
+        (params, opt_state), terms = jax.lax.scan(
             epoch, (new.params, new.opt_state), jax.random.split(k_epochs, c.epochs)
         )
         learn = active(new.log)
+        diag = new.diag
+        if diag is not None:
+            # explained variance of the rollout's value predictions (before this update)
+            residual = jnp.var(returns - rollout.value) / jnp.maximum(jnp.var(returns), 1e-8)
+            values = jnp.concatenate([terms.mean(axis=(0, 1)), (1.0 - residual)[None]])
+            diag = add_diag(diag, values, learn, ran)
         return new._replace(
             params=freeze(learn, params, new.params),
             opt_state=freeze(learn, opt_state, new.opt_state),
             key=key,
+            diag=diag,
         )

@@ -8,6 +8,7 @@ origin at the lower-left cell, as everywhere in gridnav.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from pathlib import Path
 
@@ -573,6 +574,62 @@ def fig6_returns(run: Run, out_dir: Path, summary=None) -> list[Path]:
     return _save(fig, out_dir, "fig6_returns", run)
 
 
+def read_training(run_dir) -> dict | None:
+    """``training.parquet`` as ``{learner: {name: (env steps f[T], values f[N, T])}}``, or None.
+
+    Column k is every experiment's k-th recorded chunk (NaN where it had finished); its env
+    step is the median over experiments (all advance in lockstep, so they differ only in the
+    chunk where an experiment finished)."""
+    path = Path(run_dir) / "training.parquet"
+    if not path.is_file():
+        return None
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(path).to_pydict()
+    algo, name = np.asarray(t["algorithm"]), np.asarray(t["name"])
+    exp, step, value = (np.asarray(t[c]) for c in ("experiment", "env_step", "value"))
+    out: dict = {}
+    for a in dict.fromkeys(algo.tolist()):
+        out[a] = {}
+        for n in dict.fromkeys(name[algo == a].tolist()):
+            sel = np.flatnonzero((algo == a) & (name == n))
+            sel = sel[np.lexsort((step[sel], exp[sel]))]
+            e = exp[sel]
+            k = np.arange(len(sel)) - np.searchsorted(e, e)  # rank within the experiment
+            grid = np.full((int(e.max()) + 1, int(k.max()) + 1), np.nan)
+            steps = np.full_like(grid, np.nan)
+            grid[e, k], steps[e, k] = value[sel], step[sel]
+            out[a][n] = (np.nanmedian(steps, axis=0), grid)
+    return out
+
+
+def fig7_training(run: Run, out_dir: Path, summary=None) -> list[Path] | None:
+    """Training diagnostics over env steps, one panel per value and learner: the mean over
+    experiments with a mean ± 1.96 SEM band (None when the run has no ``training.parquet``)."""
+    from gridnav.analysis.stats import method_label, normal_band
+
+    data = read_training(run.path)
+    if not data:
+        return None
+    rows = [(a, n) for a in data for n in data[a]]
+    cols = 3
+    fig = _figure(3.1 * cols, 2.1 * math.ceil(len(rows) / cols) + 0.4)
+    axes = np.atleast_1d(fig.subplots(math.ceil(len(rows) / cols), cols)).reshape(-1)
+    for ax, (a, n) in zip(axes, rows, strict=False):
+        steps, grid = data[a][n]
+        mean, lo, hi = normal_band(grid)
+        color = method_color(a)
+        ax.plot(steps, mean, color=color, lw=1.4)
+        ax.fill_between(steps, lo, hi, color=color, alpha=0.2, lw=0)
+        ax.set_title(f"{method_label(a)}: {n.replace('_', ' ')}", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("env steps", fontsize=7)
+    for ax in axes[len(rows) :]:
+        ax.axis("off")
+    fig.suptitle("Training diagnostics per chunk: mean over experiments, 95% band", fontsize=9)
+    return _save(fig, out_dir, "fig7_training", run)
+
+
 _DRAWERS = {
     "fig1_environment": fig1_environment,
     "fig2_paths": fig2_paths,
@@ -594,7 +651,11 @@ def render_all(run_dir, out_dir, summary=None) -> dict[str, list[Path]]:
         summary = summarise(run)
     out_dir = Path(out_dir)
     with matplotlib.rc_context(STYLE):
-        return {name: _DRAWERS[name](run, out_dir, summary) for name in FIGURES}
+        drawn = {name: _DRAWERS[name](run, out_dir, summary) for name in FIGURES}
+        training = fig7_training(run, out_dir, summary)  # only where the run recorded them
+    if training is not None:
+        drawn["fig7_training"] = training
+    return drawn
 
 
 __all__ = [

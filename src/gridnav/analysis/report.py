@@ -375,6 +375,7 @@ FIGURE_TITLES = {
     "fig4_smoothness": "Path smoothness",
     "fig5_success_length": "Success and path length",
     "fig6_returns": "Returns",
+    "fig7_training": "Training diagnostics",
 }
 
 
@@ -807,14 +808,21 @@ _IQM_NOTE = Paragraph(
 )
 
 
-def _document(run: Run, summary, comparisons, stamp: str) -> list[Block]:
-    """The whole report, in reading order."""
+def _document(run: Run, summary, comparisons, stamp: str, training: bool = False) -> list[Block]:
+    """The whole report, in reading order (``training``: the diagnostics figure was drawn)."""
     from gridnav.analysis.plots import FIGURES
 
     facts = _Facts(run, summary, comparisons)
     caps = captions(run, facts)
     first = ("fig3_collisions", "fig2_paths")  # the paper's two figures open the report
     rest = [name for name in FIGURES if name not in first]
+    if training:
+        rest.append("fig7_training")
+        caps["fig7_training"] = (
+            "What the learners' updates did, per chunk of training: DQN's TD loss, mean max Q, "
+            "epsilon and step size; PPO's policy and value losses, entropy, approximate KL, "
+            "clip fraction and explained variance (training.parquet)."
+        )
     return [
         *_intro_blocks(run, stamp),
         *_results_blocks(run, facts),
@@ -935,8 +943,8 @@ def build_report(run_dir, *, now: datetime | None = None) -> Path:
         comparisons = compare_learners(run)
         write_csv(summary, tmp / "summary.csv", SUMMARY_COLUMNS)
         write_csv(comparisons, tmp / "comparisons.csv", COMPARISON_COLUMNS)
-        render_all(run, tmp / "figures", summary=summary)
-        blocks = _document(run, summary, comparisons, stamp)
+        drawn = render_all(run, tmp / "figures", summary=summary)
+        blocks = _document(run, summary, comparisons, stamp, "fig7_training" in drawn)
         (tmp / "report.md").write_text(render_markdown(blocks), encoding="utf-8")
         title = next(b.text for b in blocks if isinstance(b, Heading) and b.level == 1)
         (tmp / "report.html").write_text(

@@ -226,9 +226,13 @@ def normal_band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     ``values`` is f[N, T] (experiments x episodes, NaN where missing); returns three f[T]. With
     one experiment the band has zero width.
     """
+    import warnings
+
     v = np.asarray(values, dtype=np.float64)
     count = np.sum(~np.isnan(v), axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    # a column with one value (or none) has no spread: its band is zero wide, said below
+    with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
         mean = np.nanmean(v, axis=0) if v.size else np.zeros(v.shape[1:])
         sd = np.nanstd(v, axis=0, ddof=1) if v.shape[0] > 1 else np.zeros(v.shape[1:])
         sem = np.where(count > 1, sd / np.sqrt(np.maximum(count, 1)), 0.0)

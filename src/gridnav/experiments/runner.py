@@ -70,6 +70,9 @@ def make_chunk(learner, chunk: int, params_axis: int | None = None):
     step_all = jax.vmap(learner.iterate, in_axes=(0, params_axis))
 
     def run(state, env_params):
+        if getattr(state, "diag", None) is not None:  # diagnostics: this chunk's sums only
+            state = state._replace(diag=jnp.zeros_like(state.diag))
+
         def cond(carry):
             i, s = carry
             return (i < chunk) & jnp.any(active(s.log))
@@ -133,6 +136,7 @@ class Advanced:
     compile_s: float
     run_s: float
     batch_sizes: tuple = ()  # the rows each compiled program advanced (all, then fewer)
+    diagnostics: dict | None = None  # {"names": (K,), "records": f64[R, 2 + K]} (Diagnostics)
 
 
 def advance(
@@ -147,6 +151,7 @@ def advance(
     stop=None,
     params_axis: int | None = None,
     compact: bool = True,
+    on_chunk=None,
 ) -> Advanced:
     """Advance every experiment of the batched ``state`` until its episode log is full: the one
     chunk loop of gridnav (studies and scenarios alike).
@@ -163,7 +168,9 @@ def advance(
     last stragglers run without the finished experiments (:class:`_Compacting`). ``stop`` (a
     ``threading.Event``) ends the run at the next chunk
     boundary with a checkpoint saved, raising :class:`Interrupted`. ``state`` is consumed (its
-    buffers are donated): pass a copy to keep it.
+    buffers are donated): pass a copy to keep it. ``on_chunk(names, records, done_episodes,
+    total_episodes, collisions)`` is called after every chunk with that chunk's diagnostics
+    rows (experiment, env step, one value per name; see ``_Compacting``).
     """
     chunk = max(1, chunk_steps // learner.steps_per_iteration)
     batch = _Compacting(learner, chunk, params_axis, env_params, compact)
@@ -173,7 +180,8 @@ def advance(
         from gridnav.experiments.checkpoint import load_extra, load_state
 
         state, iterations = load_state(checkpoint, state, meta)
-        batch.start(state, load_extra(checkpoint).get("rows"))
+        extra = load_extra(checkpoint)
+        batch.start(state, extra.get("rows"), extra)
     else:
         batch.start(state)
     t1 = time.perf_counter()
@@ -186,6 +194,9 @@ def advance(
             first_boundary = False
         if progress is not None:
             progress(*batch.progress())
+        if on_chunk is not None:  # this chunk's diagnostics rows and the progress so far
+            latest = batch.records[-1] if batch.names and batch.records else np.zeros((0, 2))
+            on_chunk(batch.names, latest, *batch.progress())
         stopping = stop is not None and stop.is_set()
         due = time.perf_counter() - last_save >= every
         if checkpoint is not None and (due or stopping):
@@ -193,7 +204,7 @@ def advance(
 
             t_save = time.perf_counter()
             full, rows = batch.full()
-            save_state(checkpoint, full, iterations, meta, {"rows": rows})
+            save_state(checkpoint, full, iterations, meta, {"rows": rows, **batch.diag_extra()})
             last_save = time.perf_counter()
             if checkpoint_every_s > 0:  # a big state (a suite's replay buffers) saves less
                 every = max(checkpoint_every_s, SAVE_SHARE * (last_save - t_save))
@@ -208,7 +219,9 @@ def advance(
     state, _ = batch.full()
     jax.block_until_ready(state)
     run_s = time.perf_counter() - t1 - batch.compile_s
-    return Advanced(state, iterations, batch.compile_s, run_s, tuple(batch.programs))
+    return Advanced(
+        state, iterations, batch.compile_s, run_s, tuple(batch.programs), batch.diagnostics()
+    )
 
 
 COMPACT_FRACTION = 8
@@ -238,12 +251,49 @@ class _Compacting:
         self.programs: dict = {}
         self.compile_s = 0.0
         self.enabled = compact
+        self.names = tuple(getattr(learner, "diagnostics", ()))
 
-    def start(self, state, rows=None):
+    def start(self, state, rows=None, extra=None):
         self.whole = state
         self.size = int(state.log.count.shape[0])
         self.rows = None if rows is None or len(rows) == self.size else np.asarray(rows)
+        extra = extra or {}
+        self.env_steps = np.asarray(extra.get("diag_steps", np.zeros(self.size)), np.int64)
+        kept = extra.get("diag_records")
+        self.records = [np.asarray(kept, np.float64)] if kept is not None else []
         self._gather()
+
+    # Diagnostics: per chunk and experiment, the means of the learner's values over the chunk's
+    # updates, at the env step the experiment has reached (host side; see agents.episodes).
+    def _record(self) -> None:
+        diag = getattr(self.sub, "diag", None)
+        if not self.names or diag is None:
+            return
+        d = np.asarray(diag, np.float64)
+        ids = np.arange(self.size) if self.rows is None else self.rows
+        take = d[:, -1] > 0  # the rows that ran this chunk ...
+        if self.first is not None:
+            take &= self.first  # ... once each (a padded batch repeats a finished row)
+        ids, d = ids[take], d[take]
+        self.env_steps[ids] += d[:, -1].astype(np.int64) * self.learner.steps_per_iteration
+        updated = d[:, -2] > 0
+        values = d[updated, : len(self.names)] / d[updated, -2:-1]
+        self.records.append(np.column_stack([ids[updated], self.env_steps[ids[updated]], values]))
+
+    def diagnostics(self) -> dict | None:
+        """``{"names", "records"}``: rows (experiment, env step, value per name), chunk order."""
+        if not self.names:
+            return None
+        width = 2 + len(self.names)
+        records = [r.reshape(-1, width) for r in self.records]
+        return {"names": self.names, "records": np.concatenate(records or [np.zeros((0, width))])}
+
+    def diag_extra(self) -> dict:
+        """What a checkpoint keeps so that a resumed run's diagnostics equal an uninterrupted
+        run's: the env steps reached and the records so far."""
+        if not self.names:
+            return {}
+        return {"diag_steps": self.env_steps, "diag_records": self.diagnostics()["records"]}
 
     def _gather(self):
         if self.rows is None:
@@ -282,6 +332,7 @@ class _Compacting:
     def run_chunk(self) -> int:
         rows = int(self.sub.log.count.shape[0])
         ran, self.sub = self._program(rows)(self.sub, self.params)
+        self._record()
         return int(ran)
 
     def progress(self) -> tuple[int, int, int]:
@@ -387,6 +438,7 @@ def train(
     checkpoint_every_s: float = 15.0,
     stop=None,
     state=None,
+    on_chunk=None,
 ) -> TrainResult:
     """Train ``experiments`` independent experiments of ``episodes`` episodes each, then
     evaluate each greedy policy once (:func:`evaluate_greedy`).
@@ -409,6 +461,7 @@ def train(
         checkpoint=checkpoint,
         checkpoint_every_s=checkpoint_every_s,
         stop=stop,
+        on_chunk=on_chunk,
     )
     greedy = evaluate_greedy(learner, done.state, env_params, evaluation_keys(seed, experiments))
     log = jax.tree.map(np.asarray, done.state.log)
@@ -428,7 +481,7 @@ def train(
         iterations=done.iterations,
         flops_per_experiment=float(learner.flops_per_iteration()) * done.iterations,
         state=done.state,
-        extra={"batch_sizes": list(done.batch_sizes)},
+        extra={"batch_sizes": list(done.batch_sizes), "diagnostics": done.diagnostics},
     )
 
 

@@ -230,6 +230,7 @@ def run_study(
     log=print,
     checkpoint_every_s: float = 15.0,
     chunk_steps: int = 2000,
+    tensorboard=None,
 ) -> Path:
     """Run the whole study into ``out`` (see the module docstring); returns ``out``.
 
@@ -237,8 +238,13 @@ def run_study(
     boundaries (at most every ``checkpoint_every_s`` seconds); running the same config on the
     same ``out`` again resumes from them. Ctrl-C saves a checkpoint and raises
     :class:`StudyInterrupted`. One run at a time writes ``out`` (``runfolder.RunLock``).
+    ``tensorboard`` (a folder) gets live event files of every learner's diagnostics.
     """
     out = Path(out)
+    if tensorboard is not None:
+        from gridnav.experiments.tensorboard import check_logdir
+
+        check_logdir(tensorboard)
     if check_output(out, config) == "finished":
         log(f"{out} already holds this finished run; nothing to recompute")
         return out
@@ -246,10 +252,14 @@ def run_study(
         if check_output(out, config) == "finished":  # another run finished it meanwhile
             log(f"{out} already holds this finished run; nothing to recompute")
             return out
-        return _run_study_locked(config, out, progress, log, checkpoint_every_s, chunk_steps)
+        return _run_study_locked(
+            config, out, progress, log, checkpoint_every_s, chunk_steps, tensorboard
+        )
 
 
-def _run_study_locked(config, out, progress, log, checkpoint_every_s, chunk_steps) -> Path:
+def _run_study_locked(
+    config, out, progress, log, checkpoint_every_s, chunk_steps, tensorboard=None
+) -> Path:
     from gridnav.world.env import GridNavEnv
 
     t_start = time.perf_counter()
@@ -260,7 +270,7 @@ def _run_study_locked(config, out, progress, log, checkpoint_every_s, chunk_step
     if prepare_work(work, config):
         log(f"resuming the unfinished run in {work}")
     trained = _train_learners(
-        config, grid_map, env, work, progress, checkpoint_every_s, chunk_steps
+        config, grid_map, env, work, progress, checkpoint_every_s, chunk_steps, tensorboard
     )
     with finishing(log):  # training is done: a Ctrl-C now no longer loses anything
         results = Results(grid_map)
@@ -329,7 +339,9 @@ def check_before_training(config: StudyConfig, grid_map, env, log, batch: int = 
         log(f"note: ORACLE information for the learners: {oracle}")
 
 
-def _train_learners(config, grid_map, env, work, progress, checkpoint_every_s, chunk_steps):
+def _train_learners(
+    config, grid_map, env, work, progress, checkpoint_every_s, chunk_steps, tensorboard=None
+):
     """Every learner's ``TrainResult``, in ``config.learners`` order, a few at a time."""
     from concurrent.futures import ThreadPoolExecutor
 
@@ -345,6 +357,11 @@ def _train_learners(config, grid_map, env, work, progress, checkpoint_every_s, c
         # The shaping's gamma follows the learner's discount unless the world fixes it.
         env_params = env.make_params(grid_map, config.world, discount=discount_of(learner.config))
         bar = progress_bar(name, n * m, progress, position)
+        writer = None
+        if tensorboard is not None:
+            from gridnav.experiments.tensorboard import ChunkWriter
+
+            writer = ChunkWriter(tensorboard, name)
         try:
             return runner.train(
                 learner,
@@ -357,9 +374,12 @@ def _train_learners(config, grid_map, env, work, progress, checkpoint_every_s, c
                 checkpoint=work / "checkpoints" / f"{name}.npz",
                 checkpoint_every_s=checkpoint_every_s,
                 stop=stop,
+                on_chunk=writer,
             )
         finally:
             bar.close()
+            if writer is not None:
+                writer.close()
 
     # One XLA program keeps about one core busy, so learners train in parallel, one per core
     # (results do not depend on the number of workers).
@@ -409,6 +429,7 @@ class Results:
         self.grid_map = grid_map
         self.episodes = {c: [] for c in runfolder.EPISODE_COLUMNS}
         self.evaluation, self.paths, self.timings, self.policies = [], {}, {}, {}
+        self.training = {c: [] for c, _ in runfolder.TRAINING_SCHEMA}
 
     def add_learner(self, name: str, result) -> None:
         from gridnav.experiments.runner import policy_arrays
@@ -436,9 +457,23 @@ class Results:
             name, result.paths, self.grid_map, result.eval_collisions, train, first
         )
         self.paths[name] = [[list(c) for c in p] for p in result.paths]
+        self.add_diagnostics(name, result.extra.get("diagnostics"))
         # A suite's resumed batch has its policy as saved arrays already.
         saved = result.extra.get("policy_arrays")
         self.policies[name] = saved if saved is not None else policy_arrays(result.policy)
+
+    def add_diagnostics(self, name: str, diagnostics: dict | None) -> None:
+        """The learner's per-chunk diagnostics as tidy rows of ``training.parquet``."""
+        if not diagnostics or not len(diagnostics["records"]):
+            return
+        names, records = diagnostics["names"], diagnostics["records"]
+        k = len(names)
+        t = self.training
+        t["algorithm"] += [name] * (len(records) * k)
+        t["experiment"].append(np.repeat(records[:, 0].astype(np.int32), k))
+        t["env_step"].append(np.repeat(records[:, 1].astype(np.int64), k))
+        t["name"] += list(names) * len(records)
+        t["value"].append(records[:, 2:].reshape(-1))
 
     def add_planner(self, name: str) -> None:
         from gridnav.world.planners import plan, sensing_replanner
@@ -466,6 +501,12 @@ class Results:
         columns = {k: [r[k] for r in self.evaluation] for k in runfolder.EVALUATION_COLUMNS}
         runfolder.write_parquet(work / "evaluation.parquet", columns, runfolder.EVALUATION_SCHEMA)
         runfolder.write_json(work / "paths.json", self.paths)
+        if self.training["algorithm"]:
+            training = {
+                c: v if c in ("algorithm", "name") else np.concatenate(v)
+                for c, v in self.training.items()
+            }
+            runfolder.write_parquet(work / "training.parquet", training, runfolder.TRAINING_SCHEMA)
         (work / "policies").mkdir(exist_ok=True)
         for name, arrays in self.policies.items():
             runfolder.write_npz(work / "policies" / f"{name}.npz", arrays)
