@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from flax.linen.initializers import constant, orthogonal
+from flax.linen.initializers import constant, variance_scaling
 from flax.training.train_state import TrainState
 from gymnax.wrappers.purerl import FlattenObservationWrapper, LogWrapper
 
@@ -42,19 +42,26 @@ CONFIG = {
 }
 
 
+def scaled(gain: float):
+    """Normal init with variance gain**2 / fan_in. PureJaxRL uses orthogonal init here, but a QR
+    decomposition batched under ``jax.vmap`` (many seeds at once) can deadlock XLA's CPU thread
+    pool on a 2-core machine; this keeps PureJaxRL's gains without the QR."""
+    return variance_scaling(gain**2, "fan_in", "truncated_normal")
+
+
 class ActorCritic(nn.Module):
     action_dim: int
 
     @nn.compact
     def __call__(self, x):
         def trunk(x):
-            x = nn.tanh(nn.Dense(64, kernel_init=orthogonal(np.sqrt(2)))(x))
-            return nn.tanh(nn.Dense(64, kernel_init=orthogonal(np.sqrt(2)))(x))
+            x = nn.tanh(nn.Dense(64, kernel_init=scaled(np.sqrt(2)))(x))
+            return nn.tanh(nn.Dense(64, kernel_init=scaled(np.sqrt(2)))(x))
 
-        logits = nn.Dense(self.action_dim, kernel_init=orthogonal(0.01), bias_init=constant(0))(
+        logits = nn.Dense(self.action_dim, kernel_init=scaled(0.01), bias_init=constant(0))(
             trunk(x)
         )
-        value = nn.Dense(1, kernel_init=orthogonal(1.0), bias_init=constant(0))(trunk(x))
+        value = nn.Dense(1, kernel_init=scaled(1.0), bias_init=constant(0))(trunk(x))
         return logits, jnp.squeeze(value, axis=-1)
 
 
