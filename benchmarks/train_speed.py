@@ -8,9 +8,10 @@ advance in lockstep, so it sets the cost), FLOPs per experiment counted from the
 and the iterations actually run, and the achieved rate against float32 matmul measured here.
 
 ``--diagnostics-cost R`` then measures what the training diagnostics cost (``training.parquet``):
-each learner with diagnostics trains R times with them and R times without (the state's
-``diag`` set to None, which every learner skips), alternating, compile excluded; the table shows
-the median run times and their ratio. ``--write`` puts that table into BENCHMARKS.md.
+one compiled chunk of ``DIAGNOSTICS_STEPS`` env steps per experiment runs R times with them and
+R times without (the state's ``diag`` set to None, which every learner skips), alternating,
+from fresh states (no experiment finishes, so both do exactly the same steps); the table shows
+the medians and their ratio. ``--write`` puts that table into BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -33,10 +34,17 @@ from common import (  # noqa: E402  (the benchmarks' shared module)
     versions_line,
 )
 
+DIAGNOSTICS_STEPS = 8_000
+"""Env steps per experiment of the chunk the diagnostics' cost is measured on."""
 
-def diagnostics_cost(algo: str, grid_map, experiments: int, episodes: int, repeats: int):
-    """(median run s with diagnostics, median run s without), runs alternating."""
+
+def diagnostics_cost(algo: str, grid_map, experiments: int, env_steps: int, repeats: int):
+    """(median s with diagnostics, median s without) of one compiled chunk of ``env_steps``
+    env steps per experiment, from fresh states, the two alternating ``repeats`` times."""
     import statistics
+    import time
+
+    import jax
 
     from gridnav.agents.registry import learner_classes
     from gridnav.experiments import runner
@@ -47,13 +55,20 @@ def diagnostics_cost(algo: str, grid_map, experiments: int, episodes: int, repea
     config = cfg()
     learner = cls(env, config)
     params = env.make_params(grid_map, WorldConfig(), discount=getattr(config, "gamma", None))
+    chunk = runner.make_chunk(learner, max(1, env_steps // learner.steps_per_iteration))
+
+    def fresh(on: bool):  # episodes enough that no experiment finishes inside the chunk
+        state = runner.init_states(learner, params, experiments, 100_000, 0)
+        return jax.block_until_ready(state if on else state._replace(diag=None))
+
+    programs = {on: chunk.lower(fresh(on), params).compile() for on in (True, False)}
     times = {True: [], False: []}
     for _ in range(repeats):
         for on in (True, False):
-            state = runner.init_states(learner, params, experiments, episodes, 0)
-            if not on:
-                state = state._replace(diag=None)
-            times[on].append(runner.advance(learner, state, params).run_s)
+            state = fresh(on)
+            t0 = time.perf_counter()
+            jax.block_until_ready(programs[on](state, params))
+            times[on].append(time.perf_counter() - t0)
     return statistics.median(times[True]), statistics.median(times[False])
 
 
@@ -97,7 +112,7 @@ def main():
         rows = []
         for name in [a for a in args.algos.split(",") if a in ("dqn", "ppo")]:
             on, off = diagnostics_cost(
-                name, grid_map, args.experiments, args.episodes, args.diagnostics_cost
+                name, grid_map, args.experiments, DIAGNOSTICS_STEPS, args.diagnostics_cost
             )
             rows.append([name, f"{off:.2f}", f"{on:.2f}", f"{100 * (on / off - 1):+.1f}%"])
         table = md_table(["learner", "run s without", "run s with", "cost"], rows)
@@ -110,10 +125,11 @@ def main():
                     "",
                     f"`python benchmarks/train_speed.py --experiments {args.experiments} "
                     f"--episodes {args.episodes} --algos {args.algos} --diagnostics-cost "
-                    f"{args.diagnostics_cost} --write`: median training time (compile "
-                    f"excluded) of {args.diagnostics_cost} runs each, with the diagnostics of "
-                    "`training.parquet` and without (the state's `diag` None), alternating, "
-                    "paper map.",
+                    f"{args.diagnostics_cost} --write`: median time of one compiled chunk of "
+                    f"{DIAGNOSTICS_STEPS:,} env steps per experiment ({args.experiments} "
+                    f"experiments, fresh states, paper map), {args.diagnostics_cost} runs each "
+                    "with the diagnostics of `training.parquet` and without (the state's "
+                    "`diag` None), alternating; the first table above is the full protocol.",
                     "",
                     table,
                     "",
