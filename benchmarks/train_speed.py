@@ -129,7 +129,8 @@ def main():
                     f"{DIAGNOSTICS_STEPS:,} env steps per experiment ({args.experiments} "
                     f"experiments, fresh states, paper map), {args.diagnostics_cost} runs each "
                     "with the diagnostics of `training.parquet` and without (the state's "
-                    "`diag` None), alternating; the first table above is the full protocol.",
+                    "`diag` None), alternating (the script prints the full protocol's "
+                    "timings first).",
                     "",
                     table,
                     "",
