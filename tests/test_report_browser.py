@@ -24,6 +24,13 @@ def test_every_image_loads_and_nothing_overflows_at_1280_px(tmp_path):
     assert shot.read_bytes().startswith(b"\x89PNG")
 
 
+def test_a_relative_run_folder_works(tmp_path, monkeypatch):
+    run_dir = write_fake_run(tmp_path / "run", experiments=2, episodes=5)
+    report.build_report(run_dir)
+    monkeypatch.chdir(tmp_path)
+    assert check_page("run")["broken"] == 0
+
+
 def test_a_broken_image_is_reported(tmp_path):
     run_dir = write_fake_run(tmp_path / "run", experiments=2, episodes=5)
     report.build_report(run_dir)

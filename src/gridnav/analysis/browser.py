@@ -56,7 +56,7 @@ def _chromium(browser: str, *args: str, timeout: float = 120) -> subprocess.Comp
 def check_page(run_dir, width: int = WIDTH, browser: str | None = None) -> dict:
     """Load ``RUN_DIR/report.html`` in headless Chromium at ``width`` px; returns
     ``{"images", "broken", "width", "scroll_width", "too_wide", "screenshot"}``."""
-    run_dir = Path(run_dir)
+    run_dir = Path(run_dir).resolve()  # file URIs need absolute paths
     page = run_dir / "report.html"
     if not page.is_file():
         raise ValueError(f"run_dir: {page} is missing; build the report first (gridnav report)")
