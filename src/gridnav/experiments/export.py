@@ -47,7 +47,7 @@ def metadata(policy) -> dict:
 
     env, run = policy.run.env, policy.run
     layout = {
-        "local": "x/(W-1), y/(W-1 or H-1), (goal_x-x)/(W-1), (goal_y-y)/(H-1), occupancy of "
+        "local": "x/(W-1), y/(H-1), (goal_x-x)/(W-1), (goal_y-y)/(H-1), occupancy of "
         "the 8 neighbours N, NE, E, SE, S, SW, W, NW (1 = blocked or off the grid)"
         + (", then the one-hot last move" if env.heading else ""),
         "onehot": "one-hot of the cell index y*W + x",

@@ -166,6 +166,7 @@ class Policy:
         """The greedy action of ``obs`` (an int; an int array for a batch), as the run's
         evaluation chose it: argmax of the scores, over the shield's allowed moves in a safe
         run."""
+        import jax
         import jax.numpy as jnp
 
         scores = self.scores(obs)
@@ -173,14 +174,9 @@ class Policy:
         if getattr(config, "safe", False):
             from gridnav.world.masks import allowed_at
 
-            cells = [self.cell_of(o) for o in self._batch(obs)]
-            allowed = np.stack(
-                [
-                    np.asarray(allowed_at(self.run.env, jnp.asarray(c, jnp.int32), self._obstacles))
-                    for c in cells
-                ]
-            ).reshape(scores.shape)
-            scores = np.where(allowed, scores, -np.inf)
+            cells = jnp.asarray([self.cell_of(o) for o in self._batch(obs)], jnp.int32)
+            allowed = jax.vmap(lambda c: allowed_at(self.run.env, c, self._obstacles))(cells)
+            scores = np.where(np.asarray(allowed).reshape(scores.shape), scores, -np.inf)
         actions = np.argmax(scores, axis=-1)
         return int(actions) if actions.ndim == 0 else actions
 

@@ -35,10 +35,10 @@ from gridnav.world.gym_env import (
 MAX_ENVS = 1 << 20
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _vreset(core: GridNavEnv, params, num_envs_like):
-    keys = jax.random.split(jax.random.key(0), num_envs_like.shape[0])  # the core's reset is
-    return jax.vmap(core.reset, in_axes=(0, None))(keys, params)  # deterministic (fixed start)
+@functools.partial(jax.jit, static_argnums=(0, 2))
+def _vreset(core: GridNavEnv, params, num_envs: int):
+    keys = jax.random.split(jax.random.key(0), num_envs)  # the core's reset is deterministic
+    return jax.vmap(core.reset, in_axes=(0, None))(keys, params)  # (fixed start)
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -105,7 +105,6 @@ class GridNavVectorEnv(gym.vector.VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._state = None
-        self._ids = np.arange(self.num_envs)
 
     def reset(self, *, seed=None, options=None):
         """Start every env's episode (the start cell is fixed, so ``seed`` seeds only
@@ -115,7 +114,7 @@ class GridNavVectorEnv(gym.vector.VectorEnv):
             self.action_space.seed(seed)
         if options:
             raise ValueError(f"options: got {options!r}, allowed None or an empty dict")
-        obs, self._state = _vreset(self.core, self.params, self._ids)
+        obs, self._state = _vreset(self.core, self.params, self.num_envs)
         n = self.num_envs
         start = np.broadcast_to(np.asarray(self.grid_map.start, np.int32), (n, 2)).copy()
         info = {

@@ -168,21 +168,19 @@ def make(env_id: str = "GridNav-v0", *, map=None, world=None, observation="local
     """
     if env_id not in ENV_IDS:
         raise ValueError(f"env_id: got {env_id!r}, allowed one of " + ", ".join(ENV_IDS))
-    from gridnav.world.gym_env import resolve_map
+    import dataclasses
+
+    from gridnav.world.gym_env import build_world
 
     if isinstance(world, dict):
         world = WorldConfig(**world)
-    world = world or WorldConfig()
-    if kwargs:
-        import dataclasses
-
-        allowed = {f.name for f in dataclasses.fields(WorldConfig)}
-        unknown = sorted(set(kwargs) - allowed)
-        if unknown:
-            raise ValueError(
-                f"{unknown[0]}: not an option of gridnav.make; allowed map, world, observation "
-                "or a WorldConfig field (" + ", ".join(sorted(allowed)) + ")"
-            )
-        world = dataclasses.replace(world, **kwargs)
-    env = GridNavGymnax(resolve_map("paper" if map is None else map), world, observation)
+    allowed = {f.name for f in dataclasses.fields(WorldConfig)}
+    unknown = sorted(set(kwargs) - allowed)
+    if unknown:
+        raise ValueError(
+            f"{unknown[0]}: not an option of gridnav.make; allowed map, world, observation "
+            "or a WorldConfig field (" + ", ".join(sorted(allowed)) + ")"
+        )
+    grid_map, world = build_world("paper" if map is None else map, None, world, **kwargs)
+    env = GridNavGymnax(grid_map, world, observation)
     return env, env.default_params
