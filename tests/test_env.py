@@ -786,6 +786,7 @@ def test_params_are_a_pytree_of_arrays():
     assert len(leaves) == len(EnvParams._fields)
     assert all(isinstance(leaf, jax.Array) for leaf in leaves)
     assert params.obstacles.dtype == jnp.bool_
-    scalar = {field: () for field in EnvParams._fields[4:]}
+    scalar = {field: () for field in EnvParams._fields[4:-2]}
     want = {"obstacles": (3, 4), "start": (2,), "goal": (2,), "shaping_distance": (3, 4), **scalar}
+    want |= {"moves": (12, 4), "cell_obs": (12, 12)}  # per-cell tables (test_env_tables.py)
     assert {field: getattr(params, field).shape for field in EnvParams._fields} == want

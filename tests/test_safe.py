@@ -50,7 +50,7 @@ def _checker(width: int, height: int, connectivity: int):
     key = jax.random.key(0)
 
     def check(obstacles, pos):
-        params = base._replace(obstacles=obstacles)
+        params = env.with_obstacles(base, obstacles)
         state = EnvState(pos=pos, t=jnp.zeros((), jnp.int32), heading=jnp.int32(-1))
         obs = env.observe(state, params)
         mask = allowed_actions(env, obs, state, params)

@@ -101,7 +101,7 @@ def stacked_params(env, maps, world=None, discount=None):
     import jax
     import jax.numpy as jnp
 
-    from gridnav.world.env import WorldConfig, potential_table
+    from gridnav.world.env import WorldConfig, cell_tables, potential_table
 
     world = world or WorldConfig()
     first = env.make_params(maps[0], world, discount=discount)
@@ -119,14 +119,23 @@ def stacked_params(env, maps, world=None, discount=None):
         return potential_table(world.potential, o, g, env.connectivity)
 
     dist = jax.jit(jax.vmap(table))(obstacles, goals)
+    moves, cell_obs = cell_tables(np.asarray(obstacles), np.asarray(goals), env.connectivity)
     n = len(maps)
-    per_map = ("obstacles", "start", "goal", "shaping_distance")
+    per_map = ("obstacles", "start", "goal", "shaping_distance", "moves", "cell_obs")
     rest = {
         k: jnp.broadcast_to(v, (n, *v.shape))
         for k, v in first._asdict().items()
         if k not in per_map
     }
-    return type(first)(obstacles=obstacles, start=starts, goal=goals, shaping_distance=dist, **rest)
+    return type(first)(
+        obstacles=obstacles,
+        start=starts,
+        goal=goals,
+        shaping_distance=dist,
+        moves=jnp.asarray(moves),
+        cell_obs=jnp.asarray(cell_obs),
+        **rest,
+    )
 
 
 def select_map(params, index):

@@ -52,6 +52,9 @@ class EnvParams(NamedTuple):
     collision_terminal: jax.Array  # bool[], a collision ends the episode
     max_steps: jax.Array  # i32[], time limit (truncation)
     turn_cost: jax.Array  # f32[], paid per right angle of heading change between moves
+    # Per-cell tables (:func:`cell_tables`), so a step is a few gathers; cell index y * W + x.
+    moves: jax.Array  # i32[H*W, A], the cell each move leads to (the same cell when blocked)
+    cell_obs: jax.Array  # f32[H*W, 12], the `local` observation of each cell, heading apart
 
 
 class EnvState(NamedTuple):
@@ -296,6 +299,7 @@ class GridNavEnv:
         goal = jnp.asarray(grid_map.goal, dtype=jnp.int32)
         max_steps = world.max_steps or 2 * self.width * self.height
         f32 = jnp.float32
+        moves, cell_obs = cell_tables(grid_map.obstacles, grid_map.goal, self.connectivity)
         return EnvParams(
             obstacles=obstacles,
             start=jnp.asarray(grid_map.start, dtype=jnp.int32),
@@ -309,7 +313,16 @@ class GridNavEnv:
             collision_terminal=jnp.asarray(world.collision_terminal),
             max_steps=jnp.asarray(max_steps, jnp.int32),
             turn_cost=jnp.asarray(world.turn_cost, f32),
+            moves=jnp.asarray(moves),
+            cell_obs=jnp.asarray(cell_obs),
         )
+
+    def with_obstacles(self, params: EnvParams, obstacles) -> EnvParams:
+        """``params`` on another obstacle layout ``obstacles`` bool[H, W] (jit-able): the
+        per-cell tables are rebuilt with it; replacing ``obstacles`` alone would leave them
+        describing the old layout."""
+        moves, cell_obs = cell_tables(obstacles, params.goal, self.connectivity, xp=jnp)
+        return params._replace(obstacles=obstacles, moves=moves, cell_obs=cell_obs)
 
     # ------------------------------------------------------------------ dynamics
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
@@ -325,11 +338,10 @@ class GridNavEnv:
         limit, and never together with ``terminated``. ``info`` always has the same keys.
         """
         del key
-        moves = jnp.asarray(MOVES[: self.connectivity])
-        delta = moves[action]
-        target = state.pos + delta
-        blocked = self._blocked(params.obstacles, state.pos, delta)
-        pos = jnp.where(blocked, state.pos, target)
+        here = state.pos[1] * self.width + state.pos[0]
+        there = params.moves[here, action]
+        blocked = there == here  # every move changes the cell unless it is blocked
+        pos = jnp.stack([there % self.width, there // self.width]).astype(jnp.int32)
         t = state.t + 1
         reached = jnp.all(pos == params.goal)
         terminated = reached | (blocked & params.collision_terminal)
@@ -358,44 +370,63 @@ class GridNavEnv:
         info = {"collided": blocked, "reached_goal": reached, "position": pos}
         return self.observe(new_state, params), new_state, reward, terminated, truncated, info
 
-    def _blocked(self, obstacles, pos, delta):
-        """True if moving from ``pos`` by ``delta`` hits a wall, an obstacle or a cut corner."""
-        target = pos + delta
-        blocked = ~self._free(obstacles, target)
-        if self.connectivity == 8:
-            diagonal = (delta[0] != 0) & (delta[1] != 0)
-            side_x = self._free(obstacles, jnp.stack([target[0], pos[1]]))
-            side_y = self._free(obstacles, jnp.stack([pos[0], target[1]]))
-            blocked = blocked | (diagonal & ~(side_x & side_y))
-        return blocked
-
-    def _free(self, obstacles, cell):
-        x, y = cell[0], cell[1]
-        inside = (x >= 0) & (x < self.width) & (y >= 0) & (y < self.height)
-        xs = jnp.clip(x, 0, self.width - 1)
-        ys = jnp.clip(y, 0, self.height - 1)
-        return inside & ~obstacles[ys, xs]
-
     # ------------------------------------------------------------------ observations
     def observe(self, state: EnvState, params: EnvParams) -> jax.Array:
         """The observation of ``state`` in this env's encoding (f32, ``observation_shape``)."""
         x, y = state.pos[0], state.pos[1]
         if self.observation == "local":
-            scale = jnp.array([self.width - 1, self.height - 1], jnp.float32)
-            position = state.pos / scale
-            offset = (params.goal - state.pos) / scale
-            cells = state.pos + jnp.asarray(NEIGHBOURS)
-            occupied = ~jax.vmap(self._free, in_axes=(None, 0))(params.obstacles, cells)
-            parts = [position, offset, occupied.astype(jnp.float32)]
-            if self.heading:  # one-hot of the last move; all zeros before the first
-                parts.append(jax.nn.one_hot(state.heading, self.num_actions))
-            return jnp.concatenate(parts)
+            cell = params.cell_obs[y * self.width + x]
+            if not self.heading:
+                return cell
+            # one-hot of the last move; all zeros before the first
+            return jnp.concatenate([cell, jax.nn.one_hot(state.heading, self.num_actions)])
         if self.observation == "onehot":
             return jax.nn.one_hot(y * self.width + x, self.width * self.height)
         here = jnp.zeros((self.height, self.width), jnp.float32).at[y, x].set(1.0)
         goal = jnp.zeros((self.height, self.width), jnp.float32)
         goal = goal.at[params.goal[1], params.goal[0]].set(1.0)
         return jnp.stack([params.obstacles.astype(jnp.float32), here, goal])
+
+
+def cell_tables(obstacles, goal, connectivity: int, xp=np):
+    """``(moves, cell_obs)`` of :class:`EnvParams` for ``obstacles`` bool[..., H, W] and
+    ``goal`` i32[..., 2] (leading axes: a stack of maps).
+
+    ``moves[c, a]`` is the cell (index y * W + x) that move ``a`` leads to from cell ``c``: the
+    same cell when the move is blocked (off the grid, into an obstacle, or a diagonal cutting a
+    blocked corner). ``cell_obs[c]`` is the `local` observation there without the heading:
+    position / (W - 1, H - 1), goal offset / (W - 1, H - 1), then the occupancy of the 8
+    neighbours in ``NEIGHBOURS`` order (off the grid counts as occupied). Both depend only on
+    the map, so the step reads them instead of computing them. ``xp`` is ``numpy`` (host side,
+    nothing to compile) or ``jax.numpy`` (inside a traced function); the values are the same.
+    """
+    height, width = obstacles.shape[-2:]
+    cells = xp.arange(height * width, dtype=np.int32)
+    xs, ys = cells % width, cells // width
+
+    def free(x, y):
+        inside = (x >= 0) & (x < width) & (y >= 0) & (y < height)
+        return inside & ~obstacles[..., xp.clip(y, 0, height - 1), xp.clip(x, 0, width - 1)]
+
+    moves = []
+    for dx, dy in MOVES[:connectivity].tolist():
+        ok = free(xs + dx, ys + dy)
+        if dx and dy:  # no corner cutting: both side cells must be free too
+            ok = ok & free(xs + dx, ys) & free(xs, ys + dy)
+        moves.append(xp.where(ok, (ys + dy) * width + xs + dx, cells))
+    moves = xp.stack(moves, axis=-1).astype(np.int32)
+
+    goal = xp.asarray(goal, dtype=np.int32)
+    # Times the f32 reciprocal, not divided: the step computed these inside jit, where XLA
+    # turns a division by a constant into that product, and every saved result used its values.
+    inverse = xp.asarray([1 / np.float32(width - 1), 1 / np.float32(height - 1)], np.float32)
+    pos = xp.stack([xs, ys], axis=-1)
+    offset = (goal[..., None, :] - pos).astype(np.float32) * inverse
+    position = xp.broadcast_to(pos.astype(np.float32) * inverse, offset.shape)
+    occupied = xp.stack([~free(xs + dx, ys + dy) for dx, dy in NEIGHBOURS.tolist()], axis=-1)
+    occupied = xp.broadcast_to(occupied, (*offset.shape[:-1], len(NEIGHBOURS)))
+    cell_obs = xp.concatenate([position, offset, occupied.astype(np.float32)], axis=-1)
+    return moves, cell_obs
 
 
 def oracles_of(world: WorldConfig, observation: str) -> tuple[str, ...]:
