@@ -27,6 +27,8 @@ SCRIPTS = (
     "suite_batching",
     "memory",
     "vector_env",
+    "dqn_breakdown",
+    "compile_time",
 )
 
 
@@ -443,3 +445,20 @@ def test_vector_env_benchmark_prints_both_modes_and_their_ratio(capsys):
         line for line in out.splitlines() if line.startswith("| 1 |") or line.startswith("| 3 |")
     ]
     assert len(rows) == 2 and all(row.rstrip(" |").endswith("x") for row in rows)
+
+
+def test_dqn_breakdown_times_the_parts_it_is_asked_for(capsys):
+    rows = load("dqn_breakdown").main(
+        ["--experiments", "2", "--trips", "2", "--repeats", "1", "--parts", "env,write,whole"]
+    )
+    names = [row[0] for row in rows]
+    assert names[0].startswith("env step") and names[1] == "replay write"
+    assert names[-1].startswith("whole iterate") and rows[-1][-1] == "100.0%"
+    assert "| part | calls / iteration |" in capsys.readouterr().out
+
+
+def test_compile_time_lists_every_program_a_study_compiles(capsys):
+    rows = load("compile_time").main(["--experiments", "2", "--episodes", "2", "--algos", "random"])
+    assert [r["program"] for r in rows] == ["init", "chunk x2", "eval"]  # 2 < COMPACT_MIN_ROWS
+    assert all(r["compile_s"] > 0 and r["warm_s"] >= 0 and r["hlo"] > 0 for r in rows)
+    assert "| random | **all** |" in capsys.readouterr().out

@@ -51,6 +51,34 @@ def test_compacting_the_stragglers_changes_no_result():
     np.testing.assert_allclose(np.asarray(a.returns), np.asarray(b.returns), atol=1e-5)
 
 
+def test_q_learning_is_not_compacted_and_would_give_the_same_results(monkeypatch):
+    """Q-learning says ``compacts = False`` (a second program would cost more than it saves);
+    its experiments share no arithmetic, so compacting would give bit-identical logs and tables
+    (checked here by turning it on)."""
+    from gridnav.agents.registry import learner_classes
+
+    grid_map = paper_map()
+    env = GridNavEnv.for_map(grid_map)
+    params = env.make_params(grid_map)
+    cls, cfg = learner_classes("qlearning")
+    learner = cls(env, cfg())
+    plain = runner.advance(learner, runner.init_states(learner, params, 64, 40, 3), params, 100)
+    assert plain.batch_sizes == (64,)
+    monkeypatch.setattr(cls, "compacts", True)
+    compacted = runner.advance(learner, runner.init_states(learner, params, 64, 40, 3), params, 100)
+    assert len(compacted.batch_sizes) > 1
+    # the table and the episode log; a finished experiment's walker state goes on moving in
+    # the full batch, unlogged, and is not a result
+    for name in ("table", "log"):
+        pairs = zip(
+            jax.tree.leaves(getattr(plain.state, name)),
+            jax.tree.leaves(getattr(compacted.state, name)),
+            strict=True,
+        )
+        for a, b in pairs:
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(tmp_path, monkeypatch):
     import threading
 
@@ -61,6 +89,7 @@ def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(tmp_path, monkey
     env = GridNavEnv.for_map(grid_map)
     params = env.make_params(grid_map)
     cls, cfg = learner_classes("qlearning")
+    monkeypatch.setattr(cls, "compacts", True)  # off by default for Q-learning (below)
     learner = cls(env, cfg())
     fresh = lambda: runner.init_states(learner, params, 64, 40, seed=3)  # noqa: E731
     reference = runner.advance(learner, fresh(), params, chunk_steps=100)

@@ -61,6 +61,11 @@ class QLearning:
 
     name = "qlearning"
     steps_per_iteration = 8
+    compacts = False
+    """The runner does not compact this learner's stragglers (``runner._Compacting``): a table
+    update costs so little that the second compiled program (seconds, on a cold XLA cache)
+    would cost more than the steps it saves. Each experiment's updates are its own, so the
+    results are the same either way."""
 
     def __init__(self, env: GridNavEnv, config: QLearningConfig | None = None):
         self.env = env

@@ -165,7 +165,8 @@ def advance(
     duration; 0 = every chunk) and a run finding one
     resumes from it. Results do not depend on where a run was interrupted: every chunk is the
     same deterministic program. ``params_axis`` is :func:`make_chunk`'s. ``compact`` lets the
-    last stragglers run without the finished experiments (:class:`_Compacting`). ``stop`` (a
+    last stragglers run without the finished experiments (:class:`_Compacting`) unless the
+    learner says ``compacts = False``. ``stop`` (a
     ``threading.Event``) ends the run at the next chunk
     boundary with a checkpoint saved, raising :class:`Interrupted`. ``state`` is consumed (its
     buffers are donated): pass a copy to keep it. ``on_chunk(names, records, done_episodes,
@@ -250,7 +251,7 @@ class _Compacting:
         self.env_params = env_params
         self.programs: dict = {}
         self.compile_s = 0.0
-        self.enabled = compact
+        self.enabled = compact and getattr(learner, "compacts", True)
         self.names = tuple(getattr(learner, "diagnostics", ()))
 
     def start(self, state, rows=None, extra=None):

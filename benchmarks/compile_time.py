@@ -1,0 +1,167 @@
+"""What XLA compiles for each learner of the paper's study, and how long it takes.
+
+    python benchmarks/compile_time.py [--experiments 100] [--algos dqn,ppo,qlearning,random]
+                                      [--stragglers 8] [--write]
+
+A study compiles, per learner: ``init`` (the batched fresh states), the training ``chunk``
+(``runner.make_chunk``, the while loop around the vmapped ``iterate``) for the N experiments,
+the same chunk for the compacted stragglers (``runner._Compacting``, for the learners that
+compact; the paper study's last batch had 8 rows, and random's episodes all end by the time
+limit together, so it never gets there) and the greedy ``eval`` rollout. For each program the
+table gives its size (StableHLO lines as lowered, instructions of the optimized HLO), the
+seconds of lowering and of its first compile into an empty persistent cache (``cold``, what a
+first study pays), then of loading it from that cache once the in-memory caches are cleared
+(``warm``, what a later study pays). The paper map and every default; the programs compile one
+after another, so each number is one core's work.
+``--write`` puts the table into BENCHMARKS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+_HERE = Path(__file__).resolve().parent
+if str(_HERE) not in sys.path:
+    sys.path.insert(0, str(_HERE))
+
+from common import (  # noqa: E402  (the benchmarks' shared module)
+    load_average,
+    machine_line,
+    md_table,
+    require_positive,
+    update_section,
+    versions_line,
+)
+
+
+def programs(algo: str, experiments: int, episodes: int, stragglers: int) -> list[dict]:
+    """What a study compiles for ``algo``: per program its sizes, the seconds of lowering and
+    of a first compile (into an empty persistent cache), and of loading it back (in-memory
+    caches cleared, the persistent one warm)."""
+    import jax
+
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments import runner
+    from gridnav.world.env import GridNavEnv, WorldConfig
+    from gridnav.world.mapfiles import load_map
+
+    grid_map = load_map("paper")
+    env = GridNavEnv.for_map(grid_map)
+    cls, cfg = learner_classes(algo)
+    learner = cls(env, cfg())
+    gamma = getattr(learner.config, "gamma", None)
+    params = env.make_params(grid_map, WorldConfig(), discount=gamma)
+    keys = runner.experiment_keys(0, experiments)
+    init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, None)), static_argnums=2)
+    rows = [measure("init", init, (keys, params, episodes))]
+    state = init(keys, params, episodes)
+    chunk = runner.make_chunk(learner, max(1, 2000 // learner.steps_per_iteration))
+    rows.append(measure(f"chunk x{experiments}", chunk, (state, params)))
+    if experiments >= runner.COMPACT_MIN_ROWS and getattr(learner, "compacts", True):
+        small = jax.tree.map(lambda x: x[:stragglers], state)
+        rows.append(measure(f"chunk x{stragglers}", chunk, (small, params)))
+    rollouts = runner._rollouts(learner, int(params.max_steps))
+    rows.append(measure("eval", rollouts, (state, params, runner.evaluation_keys(0, experiments))))
+    jax.clear_caches()  # the in-memory ones; the persistent cache now holds every program
+    for row in rows:
+        fn, fargs = row.pop("call")
+        lowered = fn.lower(*fargs)
+        t0 = time.perf_counter()
+        lowered.compile()
+        row["warm_s"] = time.perf_counter() - t0
+    return rows
+
+
+def measure(name, fn, args) -> dict:
+    """Sizes and lower/compile seconds of one program, compiled for the first time."""
+    t0 = time.perf_counter()
+    lowered = fn.lower(*args)
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    t2 = time.perf_counter()
+    return {
+        "program": name,
+        "stablehlo": lowered.as_text().count("\n"),
+        "hlo": sum(1 for line in compiled.as_text().splitlines() if " = " in line),
+        "lower_s": t1 - t0,
+        "compile_s": t2 - t1,
+        "call": (fn, args),
+    }
+
+
+def main(argv=None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--experiments", type=int, default=100)
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--algos", default="dqn,ppo,qlearning,random")
+    parser.add_argument(
+        "--stragglers", type=int, default=8, help="rows of the compacted chunk (the paper's: 8)"
+    )
+    parser.add_argument("--write", action="store_true")
+    args = parser.parse_args(argv)
+    require_positive(parser, args, ("experiments", "episodes", "stragglers"))
+
+    import warnings
+
+    import jax
+
+    warnings.filterwarnings("ignore", message="Some donated buffers were not usable")
+    rows = []
+    with tempfile.TemporaryDirectory() as cache:  # empty: every first compile is cold
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        for algo in args.algos.split(","):
+            for row in programs(algo, args.experiments, args.episodes, args.stragglers):
+                rows.append({"learner": algo, **row})
+
+    table = []
+    for algo in dict.fromkeys(r["learner"] for r in rows):
+        mine = [r for r in rows if r["learner"] == algo]
+        for r in mine:
+            table.append(
+                [
+                    algo,
+                    r["program"],
+                    f"{r['stablehlo']:,}",
+                    f"{r['hlo']:,}",
+                    f"{r['lower_s']:.2f}",
+                    f"{r['compile_s']:.2f}",
+                    f"{r['warm_s']:.2f}",
+                ]
+            )
+        cold = sum(r["lower_s"] + r["compile_s"] for r in mine)
+        warm = sum(r["lower_s"] + r["warm_s"] for r in mine)
+        table.append(
+            [algo, "**all**", "", "", "", f"**{cold:.2f}** (lower incl.)", f"**{warm:.2f}**"]
+        )
+    headers = [
+        "learner",
+        "program",
+        "StableHLO lines",
+        "HLO instructions",
+        "lower s",
+        "compile s (cold)",
+        "compile s (warm cache)",
+    ]
+    text = md_table(headers, table)
+    print(text)
+    print(f"\nload average {load_average()}")
+    if args.write:
+        body = (
+            "## Compile time per learner\n\n"
+            f"`python benchmarks/compile_time.py --experiments {args.experiments} --write` "
+            "(the paper map, every default; each program lowered and compiled with the XLA "
+            "cache off, then loaded from a warm persistent cache). Rows are the programs a "
+            "study compiles per learner; `all` is their sum with lowering.\n\n"
+            f"{text}\n\n{machine_line()}; load average {load_average()}.\n{versions_line()}\n"
+        )
+        print("wrote", update_section(_HERE.parent / "BENCHMARKS.md", "compile-time", body))
+    return rows
+
+
+if __name__ == "__main__":
+    main()
