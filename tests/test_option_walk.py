@@ -20,6 +20,7 @@ RUN_CONTROLS = {
     "debug",
     "config",
     "tensorboard",  # where live curves go, like --out (tests/test_diagnostics.py checks it)
+    "turn_aware",  # a companion study with its own recorded config (tests/test_turn_aware.py)
 }
 # Values for fields whose generic non-default would be invalid or need a partner.
 SPECIAL = {

@@ -193,14 +193,21 @@ def _run(config, out, args):
 
 def _cmd_reproduce(args):
     from gridnav.analysis.report import build_report, format_summary_table
+    from gridnav.analysis.stats import TURN_AWARE
     from gridnav.experiments.animate import animate_learners
+    from gridnav.experiments.study import turn_aware_config
 
     methods = (
         None if args.algos is None else [m.strip() for m in args.algos.split(",") if m.strip()]
     )
     config = _study_config(args, methods)
     out = _out_dir(args, Path(config.map).stem.split(":")[0])
+    # Checked before anything trains, so a refused cost loses no time.
+    companion = None if args.turn_aware is None else turn_aware_config(config, args.turn_aware)
     _run(config, out, args)
+    if companion is not None:  # its own study (resumable, locked) inside the run folder
+        _info(f"turn-aware companion: {', '.join(companion.learners)} in {out / TURN_AWARE}")
+        _run(companion, out / TURN_AWARE, args)
     animate_learners(out)
     html = build_report(out)
     print(format_summary_table(out))
@@ -481,6 +488,14 @@ def build_parser() -> argparse.ArgumentParser:
         f"(default: {','.join(DEFAULT_METHODS)})",
     )
     _add_tensorboard_option(p)
+    p.add_argument(
+        "--turn-aware",
+        type=float,
+        default=None,
+        metavar="C",
+        help="also train DQN and PPO with the heading observed and turn cost C per right angle "
+        "(a companion study in RUN/turn-aware) and set them beside the plain ones in Figure 4",
+    )
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("train", help="one learner's N x M protocol into a run folder")

@@ -15,12 +15,15 @@ from pathlib import Path
 import numpy as np
 
 from gridnav.analysis.stats import (
+    TURN_AWARE_SUFFIX,
     Run,
     load_run,
     method_label,
     metric_values,
     normal_band,
     summarise,
+    turn_aware_run,
+    with_turn_aware,
 )
 
 # Okabe & Ito (2008) palette, with its grey for the random baseline.
@@ -96,6 +99,9 @@ def method_color(method: str) -> str:
     """The fixed colour of a method (unknown methods get a spare palette colour, stably)."""
     if method in METHOD_COLORS:
         return METHOD_COLORS[method]
+    if method.endswith(TURN_AWARE_SUFFIX):  # the plain learner's hue, darker
+        base = method_color(method[: -len(TURN_AWARE_SUFFIX)]).lstrip("#")
+        return "#" + "".join(f"{int(int(base[i : i + 2], 16) * 0.6):02x}" for i in (0, 2, 4))
     return _SPARE_COLORS[sum(method.encode()) % len(_SPARE_COLORS)]
 
 
@@ -650,8 +656,12 @@ def render_all(run_dir, out_dir, summary=None) -> dict[str, list[Path]]:
     if summary is None:
         summary = summarise(run)
     out_dir = Path(out_dir)
+    companion = turn_aware_run(run)
     with matplotlib.rc_context(STYLE):
         drawn = {name: _DRAWERS[name](run, out_dir, summary) for name in FIGURES}
+        if companion is not None:  # Figure 4 with the turn-aware learners beside the plain
+            merged = with_turn_aware(run, companion)
+            drawn["fig4_smoothness"] = fig4_smoothness(merged, out_dir, summarise(merged))
         training = fig7_training(run, out_dir, summary)  # only where the run recorded them
     if training is not None:
         drawn["fig7_training"] = training

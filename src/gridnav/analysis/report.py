@@ -33,6 +33,8 @@ from gridnav.analysis.stats import (
     METRIC_BY_NAME,
     METRICS,
     SUMMARY_COLUMNS,
+    TURN_AWARE,
+    TURN_AWARE_SUFFIX,
     Run,
     compare_learners,
     describe,
@@ -40,6 +42,8 @@ from gridnav.analysis.stats import (
     method_label,
     read_summary_csv,
     summarise,
+    turn_aware_run,
+    with_turn_aware,
     write_csv,
 )
 
@@ -814,6 +818,12 @@ def _document(run: Run, summary, comparisons, stamp: str, training: bool = False
 
     facts = _Facts(run, summary, comparisons)
     caps = captions(run, facts)
+    companion = turn_aware_run(run)
+    if companion is not None:
+        caps["fig4_smoothness"] += (
+            f" Beside each learner: the same learner in the turn-aware world (heading observed, "
+            f"turn cost {companion.world.turn_cost:g}; {TURN_AWARE}/, see Smooth paths, learned)."
+        )
     first = ("fig3_collisions", "fig2_paths")  # the paper's two figures open the report
     rest = [name for name in FIGURES if name not in first]
     if training:
@@ -832,10 +842,82 @@ def _document(run: Run, summary, comparisons, stamp: str, training: bool = False
         *_reward_blocks(run),
         Heading(2, "More figures"),
         *_figure_blocks(rest, caps),
+        *_turn_aware_blocks(run),
         *_statistics_blocks(summary),
         *_comparison_blocks(comparisons),
         _IQM_NOTE,
         *_provenance_blocks(run, caps),
+    ]
+
+
+def _turn_aware_blocks(run: Run) -> list[Block]:
+    """What the turn-aware companion (``gridnav reproduce --turn-aware C``) bought and cost:
+    greedy turns, optimal-length paths, training collisions and the first successful episode
+    of each of its learners against the same learner in the plain world."""
+    companion = turn_aware_run(run)
+    if companion is None:
+        return []
+    merged = with_turn_aware(run, companion)
+    facts = _Facts(merged, summarise(merged), [])
+    cost = companion.world.turn_cost
+    rows, sentences = [], []
+    for m in (x for x in companion.learners if x in run.learners):
+        t = m + TURN_AWARE_SUFFIX
+
+        def optimal(method):
+            ratio = merged.eval_column(method, "length_ratio")
+            ok = merged.eval_column(method, "success").astype(bool)
+            return f"{int((ok & (ratio == 1.0)).sum())}/{ok.size}"
+
+        plain, aware = facts.row(m, "train_collisions"), facts.row(t, "train_collisions")
+        change = (
+            f"{100 * (aware['mean'] / plain['mean'] - 1):+.0f} %"
+            if plain and aware and plain["mean"] > 0
+            else "n/a"
+        )
+        rows.append(
+            (
+                method_label(m),
+                f"{facts.ci(m, 'turns')} → {facts.ci(t, 'turns')}",
+                f"{optimal(m)} → {optimal(t)}",
+                f"{facts.ci(m, 'train_collisions')} → {facts.ci(t, 'train_collisions')}",
+                change,
+                f"{facts.ci(m, 'first_success_episode')} → {facts.ci(t, 'first_success_episode')}",
+            )
+        )
+        more = (
+            f"collides {abs(aware['mean'] / plain['mean'] - 1):.0%} "
+            f"{'more' if aware['mean'] > plain['mean'] else 'less'} often while training"
+            if plain and aware and plain["mean"] > 0
+            else "has no training collisions to compare"
+        )
+        sentences.append(
+            f"{method_label(m)} turns {facts.ci(t, 'turns')} times on its greedy paths with the "
+            f"turn cost against {facts.ci(m, 'turns')} without, {more}, and first reaches the "
+            f"goal in training at episode {facts.ci(t, 'first_success_episode')} against "
+            f"{facts.ci(m, 'first_success_episode')}"
+        )
+    ref = facts.row("fewest_turns", "turns")
+    optimum = f" (the fewest-turns optimum: {ref['mean']:.0f})" if ref else ""
+    return [
+        Heading(2, "Smooth paths, learned"),
+        Paragraph(
+            f"The same protocol and seeds in the turn-aware world ({TURN_AWARE}/, its own run "
+            f"folder): the heading observed and a turn cost of {cost:g} per right angle turned "
+            f"(a reversal pays twice). " + "; ".join(sentences) + f"{optimum}. Figure 4 shows "
+            "both beside each other."
+        ),
+        Table(
+            (
+                "learner",
+                "greedy turns (plain → turn-aware)",
+                "optimal-length paths",
+                "training collisions",
+                "change",
+                "first successful episode",
+            ),
+            rows,
+        ),
     ]
 
 

@@ -39,14 +39,26 @@ METHOD_LABELS = {
 }
 
 
+TURN_AWARE = "turn-aware"
+"""The folder, inside a run folder, of its turn-aware companion study (``gridnav reproduce
+--turn-aware C``): the same protocol and seeds with the heading observed and a turn cost."""
+TURN_AWARE_SUFFIX = "+turns"
+"""What a companion learner's name gets in a merged run (``dqn`` -> ``dqn+turns``)."""
+
+
 def method_label(method: str) -> str:
     """The display name of a method ("dqn" -> "DQN"); unknown methods are shown as given."""
+    if method.endswith(TURN_AWARE_SUFFIX):
+        return method_label(method[: -len(TURN_AWARE_SUFFIX)]) + " turn-aware"
     return METHOD_LABELS.get(method, method)
 
 
 def order_methods(methods) -> list[str]:
-    """``methods`` in the house order: learners, then planners, then any others sorted."""
-    known = [m for m in LEARNERS + PLANNERS if m in methods]
+    """``methods`` in the house order: learners (each followed by its turn-aware companion),
+    then planners, then any others sorted."""
+    known = []
+    for m in LEARNERS + PLANNERS:
+        known += [x for x in (m, m + TURN_AWARE_SUFFIX) if x in methods]
     return known + sorted(m for m in set(methods) if m not in known)
 
 
@@ -400,6 +412,42 @@ def load_run(run_dir) -> Run:
     if not isinstance(manifest, dict):
         raise ValueError(f"{path / 'manifest.json'}: allowed a JSON object")
     return Run(path, config, grid_map, episodes, evaluation, paths, manifest)
+
+
+def turn_aware_run(run: Run) -> Run | None:
+    """The turn-aware companion study inside ``run`` (its :data:`TURN_AWARE` folder), or None
+    when there is none; a companion with a different protocol is refused."""
+    folder = run.path / TURN_AWARE
+    if not (folder / "evaluation.parquet").is_file():
+        return None
+    companion = load_run(folder)
+    mine, theirs = run.config.get("protocol"), companion.config.get("protocol")
+    if mine != theirs or run.config.get("map") != companion.config.get("map"):
+        raise ValueError(
+            f"{folder}: its map or protocol ({companion.config.get('map')}, {theirs}) differs "
+            f"from the run's ({run.config.get('map')}, {mine}); allowed a companion of the "
+            "same study (remove the folder or rerun it)"
+        )
+    return companion
+
+
+def with_turn_aware(run: Run, companion: Run) -> Run:
+    """``run`` with the learners of ``companion`` added under the names ``<learner>+turns``
+    (episodes, greedy evaluations and paths), so figures and summaries treat them as methods
+    of their own. The companion's planner rows are left out (the run has them)."""
+    learners = set(companion.learners)
+
+    def joined(mine: dict, theirs: dict) -> dict:
+        keep = np.array([a in learners for a in theirs["algorithm"]], bool)
+        added = {c: theirs[c][keep] for c in mine}
+        added["algorithm"] = np.array([a + TURN_AWARE_SUFFIX for a in added["algorithm"]], object)
+        return {c: np.concatenate([mine[c], added[c]]) for c in mine}
+
+    episodes = joined(run.episodes, companion.episodes)
+    evaluation = joined(run.evaluation, companion.evaluation)
+    paths = dict(run.paths)
+    paths.update({m + TURN_AWARE_SUFFIX: p for m, p in companion.paths.items() if m in learners})
+    return Run(run.path, run.config, run.grid_map, episodes, evaluation, paths, run.manifest)
 
 
 # ---------------------------------------------------------------------------------------------

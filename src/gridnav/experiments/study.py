@@ -10,6 +10,7 @@ beside ``out`` and moved into place at the end, so an interrupted run leaves no 
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import shutil
@@ -318,6 +319,45 @@ class finishing:
         if self.caught and exc[0] is None:
             self.log("interrupt received after the last chunk: the run is finished and written")
         return False
+
+
+TURN_AWARE_LEARNERS = ("dqn", "ppo")
+"""The learners a turn-aware companion trains (network learners: the heading is an input)."""
+
+
+def turn_aware_config(config: StudyConfig, turn_cost) -> StudyConfig:
+    """The companion study of ``gridnav reproduce --turn-aware C``: ``config``'s DQN and PPO
+    with the same map, protocol, seeds and settings, in its world with the heading observed
+    and ``turn_cost`` charged per right angle turned. Checked like any study (the exact check
+    refuses a cost above the map's bound) before the main study trains."""
+    import dataclasses
+
+    from gridnav.world.env import GridNavEnv
+
+    if isinstance(turn_cost, bool) or not isinstance(turn_cost, int | float):
+        raise ValueError(f"turn_aware: got {turn_cost!r}, allowed a turn cost > 0")
+    if not math.isfinite(turn_cost) or turn_cost <= 0:
+        raise ValueError(f"turn_aware: got {turn_cost!r}, allowed a finite turn cost > 0")
+    if config.world.heading:
+        raise ValueError(
+            "turn_aware: the study's world already has heading true; allowed with a world "
+            "without heading (the companion adds it, and the study is the plain reference)"
+        )
+    learners = tuple(m for m in TURN_AWARE_LEARNERS if m in config.learners)
+    if not learners:
+        raise ValueError(
+            f"turn_aware: the methods {', '.join(config.methods)} have no "
+            f"{' or '.join(TURN_AWARE_LEARNERS)}, allowed only with one of them"
+        )
+    world = dataclasses.replace(config.world, heading=True, turn_cost=float(turn_cost))
+    companion = dataclasses.replace(config, world=world, methods=learners)
+    grid_map = study_map(companion)
+    env = GridNavEnv.for_map(grid_map, companion.observation, True)
+    try:
+        check_before_training(companion, grid_map, env, log=lambda *_: None)
+    except ValueError as err:  # name the option the cost came from
+        raise ValueError(str(err).replace("turn_cost:", "turn_aware:", 1)) from None
+    return companion
 
 
 def check_before_training(config: StudyConfig, grid_map, env, log, batch: int = 1) -> None:
