@@ -314,3 +314,15 @@ def test_sigkill_during_a_suite_then_resume_gives_byte_identical_results(tmp_pat
             files.append(f"maps/{folder.name}/{name}")
     for name in files:
         assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+
+
+def test_the_reading_names_the_potential_only_where_the_reward_uses_it():
+    from gridnav.analysis.suite_report import _why
+
+    trap = {"family": "trap", "potential_minima": 3, "detour": 1.6}
+    shaped = _why(trap, 2, 10)
+    assert shaped.startswith("2 of 10 experiments never reached the goal while training")
+    assert "the potential leads into the U" in shaped and "3 potential dead ends" in shaped
+    sparse = _why(trap, 0, 10, shaped=False)
+    assert "potential" not in sparse and "the greedy policy failed" in sparse
+    assert "shortest path 1.6x the free distance" in sparse

@@ -65,6 +65,12 @@ class Suite:
         self.learners = [m for m in methods if m in learners]
         self.methods = self.learners + [m for m in methods if m not in learners]
 
+    @property
+    def shaped(self) -> bool:
+        """The reward has a distance potential (the maps' potential traits then matter)."""
+        world = self.config.get("world") or {}
+        return world.get("potential", "manhattan") != "none" and world.get("shaping", 0.5) > 0
+
     def rows(self, map_folder: str, method: str) -> np.ndarray:
         return (self.table["map"] == map_folder) & (self.table["method"] == method)
 
@@ -328,13 +334,16 @@ def _success_matrix(suite: Suite, stats: dict):
     return Table(["map", *(method_label(x) for x in suite.methods)], rows)
 
 
-def _why(m: dict, never: int, n: int) -> str:
+def _why(m: dict, never: int, n: int, shaped: bool = True) -> str:
     """Why a map was hard for a learner, from the numbers: how many experiments never reached
-    the goal while training (exploration failed) and the map's traits (``maps.json``)."""
+    the goal while training (exploration failed; none: the greedy policy failed) and the map's
+    traits (``maps.json``; those of the potential only where the reward is ``shaped`` by it)."""
     reasons = [f"{never} of {n} experiments never reached the goal while training"]
-    if m["family"] == "trap":
+    if never == 0:
+        reasons = ["every experiment reached the goal while training: the greedy policy failed"]
+    if shaped and m["family"] == "trap":
         reasons.append("a concave trap: the potential leads into the U facing the start")
-    if m["potential_minima"]:
+    if shaped and m["potential_minima"]:
         reasons.append(f"{m['potential_minima']} potential dead ends")
     if m["detour"] >= 1.2:
         reasons.append(f"shortest path {m['detour']:.1f}x the free distance")
@@ -365,7 +374,7 @@ def reading(suite: Suite, stats: dict) -> list[str]:
             for f in sorted(failing, key=lambda f: stats[(f, method)]["k"]):
                 first = suite.column(f, method, "first_success_episode")
                 s = stats[(f, method)]
-                why = _why(by_folder[f], int((first < 0).sum()), s["n"])
+                why = _why(by_folder[f], int((first < 0).sum()), s["n"], suite.shaped)
                 shown.append(f"{f} ({s['k']}/{s['n']}: {why})")
             text += ". It falls short on " + "; ".join(shown)
         items.append(text + ".")
