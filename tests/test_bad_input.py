@@ -298,7 +298,7 @@ CASES = [
     (
         "unknown potential",
         lambda T: base + ["--world.potential", "octile", "--out", str(T / "o")],
-        "gridnav: error: potential: got 'octile', allowed one of manhattan, bfs, none",
+        "gridnav: error: potential: got 'octile', allowed one of manhattan, bfs, none, belief",
     ),
     (
         "negative step cost",

@@ -72,7 +72,8 @@ worlds = (
             "step_cost": st.sampled_from((0.0, 0.001, 0.01, 0.1)),
             "collision_penalty": st.sampled_from((0.0, 0.1, 0.5, 2.0)),
             "shaping": st.sampled_from((0.0, 0.05, 0.2, 1.0, 5.0)),
-            "potential": st.sampled_from(POTENTIALS),
+            # belief: not one MDP (the map is in the state); checked by its ends (below)
+            "potential": st.sampled_from(tuple(p for p in POTENTIALS if p != "belief")),
             "max_steps": st.sampled_from((None, 60, 1000)),
         }
     )
@@ -191,3 +192,23 @@ def test_a_time_limit_shorter_than_the_path_is_refused():
     grid_map = load_map("paper")
     result = check_world(grid_map, WorldConfig(max_steps=10), 0.95)
     assert not result.ok and "max_steps 10 is shorter than the shortest path (18" in result.problem
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(
+    grid_map=maps,
+    shaping=st.sampled_from((0.0, 0.5, 2.0, 5.0)),
+    fixed=st.sampled_from((None, 1.0)),
+    gamma=gammas,
+)
+def test_the_belief_potential_is_checked_at_both_of_its_ends(grid_map, shaping, fixed, gamma):
+    """The belief distance starts as the Manhattan distance (nothing sensed) and ends as the
+    shortest-path one (everything reachable sensed): the check passes exactly when both do."""
+    import dataclasses
+
+    world = WorldConfig(potential="belief", shaping=shaping, gamma=fixed)
+    ends = [
+        check_world(grid_map, dataclasses.replace(world, potential=p), gamma).ok
+        for p in ("manhattan", "bfs")
+    ]
+    assert check_world(grid_map, world, gamma).ok == all(ends)

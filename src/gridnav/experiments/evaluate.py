@@ -73,7 +73,7 @@ def evaluate_run(run_dir, map_spec: str | None = None, episodes: int = 1, seed: 
     except (OSError, ValueError, json.JSONDecodeError) as e:
         raise ValueError(f"run_dir: {cfg_file} is not a valid gridnav config ({e})") from None
     grid_map = load_map(map_spec or config.map, connectivity=config.connectivity)
-    env = GridNavEnv.for_map(grid_map, config.observation, config.world.heading)
+    env = GridNavEnv.for_world(grid_map, config.world, config.observation)
     env_params = env.make_params(grid_map, config.world)
     n = config.protocol.experiments
     keys = runner.experiment_keys(config.protocol.seed, n)

@@ -48,9 +48,7 @@ class Run:
             self.grid_map = read_ascii(self.path / "map.txt", self.config.connectivity)
         except FileNotFoundError:
             raise ValueError(f"run_dir: {self.path / 'map.txt'} is missing") from None
-        self.env = GridNavEnv.for_map(
-            self.grid_map, self.config.observation, self.config.world.heading
-        )
+        self.env = GridNavEnv.for_world(self.grid_map, self.config.world, self.config.observation)
 
     @property
     def methods(self) -> tuple[str, ...]:

@@ -321,7 +321,7 @@ def dynamic(
     from gridnav.world.env import WorldConfig
 
     world = world or WorldConfig()  # the run's world, its (map-free by default) potential too
-    env = GridNavEnv.for_map(map_a, heading=world.heading)
+    env = GridNavEnv.for_world(map_a, world)
     learner = _dqn(env, config)
     gamma = learner.config.gamma  # the shaping is potential-based for the learner's discount
     params_a = env.make_params(map_a, world, discount=gamma)

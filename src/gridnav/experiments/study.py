@@ -265,7 +265,7 @@ def _run_study_locked(
 
     t_start = time.perf_counter()
     grid_map = study_map(config)
-    env = GridNavEnv.for_map(grid_map, config.observation, config.world.heading)
+    env = GridNavEnv.for_world(grid_map, config.world, config.observation)
     check_before_training(config, grid_map, env, log)
     work = work_dir(out)
     if prepare_work(work, config):
@@ -352,7 +352,7 @@ def turn_aware_config(config: StudyConfig, turn_cost) -> StudyConfig:
     world = dataclasses.replace(config.world, heading=True, turn_cost=float(turn_cost))
     companion = dataclasses.replace(config, world=world, methods=learners)
     grid_map = study_map(companion)
-    env = GridNavEnv.for_map(grid_map, companion.observation, True)
+    env = GridNavEnv.for_world(grid_map, companion.world, companion.observation)
     try:
         check_before_training(companion, grid_map, env, log=lambda *_: None)
     except ValueError as err:  # name the option the cost came from

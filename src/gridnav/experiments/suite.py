@@ -531,9 +531,7 @@ def _check_suite(config: SuiteConfig, groups, log) -> None:
     quiet = config.study.oracles  # said once below, not once per map
     for group in groups:
         for m in group:
-            env = GridNavEnv.for_map(
-                m.grid_map, config.study.observation, config.study.world.heading
-            )
+            env = GridNavEnv.for_world(m.grid_map, config.study.world, config.study.observation)
             try:
                 check_before_training(
                     config.map_config(m.spec), m.grid_map, env, lambda _: None, len(group)
@@ -558,8 +556,8 @@ def _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -
 
     def train_one(position, job):
         cls, _ = learner_classes(job.learner)
-        env = GridNavEnv.for_map(
-            job.maps[0].grid_map, config.study.observation, config.study.world.heading
+        env = GridNavEnv.for_world(
+            job.maps[0].grid_map, config.study.world, config.study.observation
         )
         learner = cls(env, config.study.algos[job.learner])
         w, h, _ = job.maps[0].shape

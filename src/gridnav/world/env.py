@@ -26,9 +26,12 @@ from gridnav.world.actions import MOVES, NEIGHBOURS, TURN_UNITS, num_actions
 from gridnav.world.maps import MAX_SIZE, MIN_SIZE, GridMap
 
 OBSERVATION_MODES = ("local", "onehot", "grid")
-POTENTIALS = ("manhattan", "bfs", "none")
+POTENTIALS = ("manhattan", "bfs", "none", "belief")
 """Shaping potentials. ``manhattan`` and ``none`` use only the robot's and the goal's positions;
-``bfs`` is an oracle: it is computed from the whole obstacle map."""
+``belief`` the obstacles the robot itself has sensed; ``bfs`` is an oracle: it is computed from
+the whole obstacle map."""
+BELIEF_SWEEPS = 4
+"""Relaxation sweeps of the belief distance per env step (``potential = "belief"``)."""
 ORACLE_POTENTIALS = ("bfs",)
 DEFAULT_DISCOUNT = 0.99
 """The shaping's gamma when neither the world nor a learner gives one (the Gymnasium adapter,
@@ -63,6 +66,10 @@ class EnvState(NamedTuple):
     pos: jax.Array  # i32[2], (x, y)
     t: jax.Array  # i32[], steps taken this episode
     heading: jax.Array  # i32[], the action of the last move made (-1: none yet this episode)
+    # With the belief potential (GridNavEnv.belief) the robot's memory of the map, kept across
+    # the episodes of one experiment (auto_reset); None otherwise.
+    known: jax.Array | None = None  # bool[H, W], the obstacles the robot has sensed so far
+    belief: jax.Array | None = None  # f32[H, W], its distance to the goal on that map (below)
 
 
 @dataclass(frozen=True)
@@ -78,8 +85,11 @@ class WorldConfig:
     potential: str = "manhattan"
     """Shaping potential phi = -h(cell): `manhattan` (h = moves to the goal on an empty grid:
     |dx| + |dy| when 4-connected, max(|dx|, |dy|) when 8-connected; map-free, it uses only the
-    robot's and the goal's positions), `bfs` (ORACLE: h = shortest-path moves to the goal, which
-    uses the whole map) or `none` (no shaping: the paper's sparse reward)."""
+    robot's and the goal's positions), `belief` (h = shortest-path moves to the goal on the map
+    the robot has sensed so far, unknown cells taken as free: map-free, it tightens from the
+    Manhattan distance towards the true one as the robot explores; the heuristic of D* Lite),
+    `bfs` (ORACLE: h = shortest-path moves to the goal, which uses the whole map) or `none` (no
+    shaping: the paper's sparse reward)."""
     shaping: float = 0.5
     """Weight w of potential-based shaping F = w * (gamma * phi(s') - phi(s)), with phi(goal) = 0
     once reached; 0 turns it off (Ng et al. 1999; see the README's ablation)."""
@@ -124,6 +134,9 @@ class WorldConfig:
         potentials = {
             "manhattan": f"phi(s) = -h(s), h = {h} to the goal (moves on an empty grid)",
             "bfs": "phi(s) = -h(s), h = shortest-path moves to the goal on the true map",
+            "belief": "phi(s) = -h(s), h = shortest-path moves to the goal on the map the robot "
+            f"has sensed so far, unknown cells free ({h} before anything is sensed; "
+            f"{BELIEF_SWEEPS} relaxation sweeps per step, remembered across episodes)",
             "none": "none (the paper's sparse reward)",
         }
         information = (
@@ -228,6 +241,9 @@ class GridNavEnv:
     """`local` (position, goal offset, 8 neighbours), `onehot` (cell index) or `grid` (image)."""
     heading: bool = False
     """Append the robot's heading (one-hot over the moves) to the `local` observation."""
+    belief: bool = False
+    """The state keeps the robot's sensed map and its belief distance (``potential =
+    "belief"``); build it with :meth:`for_world`."""
 
     def __post_init__(self):
         for name in ("width", "height"):
@@ -258,6 +274,19 @@ class GridNavEnv:
     ) -> GridNavEnv:
         """The env whose shape and moves fit ``grid_map`` (``heading``: the world's)."""
         return cls(grid_map.width, grid_map.height, grid_map.connectivity, observation, heading)
+
+    @classmethod
+    def for_world(cls, grid_map: GridMap, world: WorldConfig, observation: str = "local"):
+        """The env for ``grid_map`` and everything of ``world`` that shapes the state (the
+        heading, the belief potential's memory)."""
+        return cls(
+            grid_map.width,
+            grid_map.height,
+            grid_map.connectivity,
+            observation,
+            world.heading,
+            world.potential == "belief",
+        )
 
     # ------------------------------------------------------------------ shapes
     @property
@@ -290,6 +319,11 @@ class GridNavEnv:
         """
         world = world or WorldConfig()
         gamma = world.shaping_gamma(discount)
+        if (world.potential == "belief") != self.belief:
+            raise ValueError(
+                f"potential: got {world.potential!r} for an env with belief={self.belief}; "
+                "allowed only together (build the env with GridNavEnv.for_world)"
+            )
         if (grid_map.width, grid_map.height) != (self.width, self.height):
             raise ValueError(
                 f"map: got a {grid_map.width}x{grid_map.height} map, allowed the env's "
@@ -329,7 +363,42 @@ class GridNavEnv:
         """Start an episode at ``params.start``. ``key`` is unused today (fixed start)."""
         del key
         state = EnvState(pos=params.start, t=jnp.zeros((), jnp.int32), heading=jnp.int32(-1))
+        if self.belief:  # nothing known yet: the free-space distance (params.shaping_distance)
+            known = self._sense(jnp.zeros_like(params.obstacles), params, params.start)
+            belief = self._sweeps(params.shaping_distance, known, params.goal)
+            state = state._replace(known=known, belief=belief)
         return self.observe(state, params), state
+
+    def _sense(self, known, params: EnvParams, pos):
+        """``known`` with the obstacles among the 8 neighbours of ``pos`` added (what the
+        `local` observation reports)."""
+        ys, xs = jnp.mgrid[0 : self.height, 0 : self.width]
+        near = (jnp.abs(xs - pos[0]) <= 1) & (jnp.abs(ys - pos[1]) <= 1)
+        return known | (near & params.obstacles)
+
+    def _sweeps(self, belief, known, goal):
+        """``BELIEF_SWEEPS`` Bellman relaxations ``h(c) = 1 + min h(neighbour)`` on the sensed
+        map (unknown cells free, no corner cutting), h = 0 at the goal and H*W at known
+        obstacles and unreachable cells. From a lower bound of the true belief distance (the
+        last one: sensing more obstacles only lengthens paths) they rise towards it and never
+        pass it, so h stays a lower bound and reaches the exact value as steps go on."""
+        height, width = belief.shape
+        big = float(height * width)
+        blocked = jnp.pad(known, 1, constant_values=True)
+
+        def sweep(h, _):
+            padded = jnp.pad(h, 1, constant_values=big)
+            best = jnp.full_like(h, big)
+            for dx, dy in MOVES[: self.connectivity].tolist():
+                rows, cols = slice(1 + dy, 1 + dy + height), slice(1 + dx, 1 + dx + width)
+                ok = ~blocked[rows, cols]
+                if dx and dy:
+                    ok &= ~blocked[1 : 1 + height, cols] & ~blocked[rows, 1 : 1 + width]
+                best = jnp.minimum(best, jnp.where(ok, padded[rows, cols], big))
+            h = jnp.where(known, big, jnp.minimum(best + 1.0, big))
+            return h.at[goal[1], goal[0]].set(0.0), None
+
+        return jax.lax.scan(sweep, belief, None, length=BELIEF_SWEEPS)[0]
 
     def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
         """One move. Returns ``(obs, state, reward, terminated, truncated, info)``.
@@ -347,8 +416,10 @@ class GridNavEnv:
         terminated = reached | (blocked & params.collision_terminal)
         truncated = (t >= params.max_steps) & ~terminated
 
-        phi_old = -params.shaping_distance[state.pos[1], state.pos[0]]
-        phi_new = -params.shaping_distance[pos[1], pos[0]]
+        # The belief potential is the robot's map as it stood before this move, for both cells.
+        dist = state.belief if self.belief else params.shaping_distance
+        phi_old = -dist[state.pos[1], state.pos[0]]
+        phi_new = -dist[pos[1], pos[0]]
         # phi = 0 at the goal keeps the shaping potential-based. A terminal collision keeps the
         # potential of the cell the robot stays in: giving it phi = 0 too would pay w * h(s) for
         # crashing far from the goal, which beats the whole path when gamma < 1 (found by the
@@ -367,6 +438,10 @@ class GridNavEnv:
 
         heading = jnp.where(blocked, state.heading, action).astype(jnp.int32)
         new_state = EnvState(pos=pos, t=t, heading=heading)
+        if self.belief:
+            known = self._sense(state.known, params, pos)
+            belief = self._sweeps(state.belief, known, params.goal)
+            new_state = new_state._replace(known=known, belief=belief)
         info = {"collided": blocked, "reached_goal": reached, "position": pos}
         return self.observe(new_state, params), new_state, reward, terminated, truncated, info
 
@@ -449,7 +524,7 @@ def potential_table(potential: str, obstacles, goal, connectivity: int) -> jax.A
     height, width = obstacles.shape
     if potential == "none":
         return jnp.zeros((height, width), jnp.float32)
-    if potential == "manhattan":
+    if potential in ("manhattan", "belief"):  # belief: where it starts, nothing sensed
         ys, xs = jnp.mgrid[0:height, 0:width]
         dx, dy = jnp.abs(xs - goal[0]), jnp.abs(ys - goal[1])
         h = dx + dy if connectivity == 4 else jnp.maximum(dx, dy)
@@ -463,8 +538,13 @@ def potential_table(potential: str, obstacles, goal, connectivity: int) -> jax.A
 
 
 def auto_reset(env: GridNavEnv, key, params, obs, state, done):
-    """Begin a new episode where ``done``; else keep ``(obs, state)``. Works unbatched."""
+    """Begin a new episode where ``done``; else keep ``(obs, state)``. Works unbatched. The
+    robot keeps its memory of the map (``known``, ``belief``) into the next episode: the map
+    is the same, and the robot is."""
     obs_reset, state_reset = env.reset(key, params)
+    kept = state
     state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_reset, state)
+    if env.belief:
+        state = state._replace(known=kept.known, belief=kept.belief)
     obs = jnp.where(done, obs_reset, obs)
     return obs, state

@@ -138,6 +138,14 @@ def check_world(grid_map: GridMap, world=None, gamma: float = 0.95) -> WorldChec
     from gridnav.world.env import WorldConfig
 
     world = world or WorldConfig()
+    if world.potential == "belief":  # its two ends (see require_safe_world)
+        import dataclasses
+
+        for ends in ("manhattan", "bfs"):
+            result = check_world(grid_map, dataclasses.replace(world, potential=ends), gamma)
+            if not result.ok:
+                return result
+        return result
     max_steps = world.max_steps or 2 * grid_map.width * grid_map.height
     if max_steps < grid_map.optimal_length:
         return WorldCheck(
@@ -217,6 +225,16 @@ def require_safe_world(grid_map: GridMap, world, gammas: dict) -> None:
     ``gammas`` maps a learner's name to its discount. A turn cost that fails is refused with the
     largest one that passes on this map (:func:`turn_bound`).
     """
+    if world is not None and world.potential == "belief":
+        # The belief potential starts as the Manhattan one and ends, once the robot has sensed
+        # every obstacle it can reach, as the shortest-path one: both must be safe. (In between
+        # it is a lower bound that tightens; the MDP of the states in between, with the map in
+        # them, is too large to solve here.)
+        import dataclasses
+
+        for ends in ("manhattan", "bfs"):
+            require_safe_world(grid_map, dataclasses.replace(world, potential=ends), gammas)
+        return
     for name, gamma in gammas.items():
         result = check_world(grid_map, world, gamma)
         if result.ok:
