@@ -119,3 +119,13 @@ def test_the_belief_potential_needs_an_env_that_keeps_the_map():
         GridNavEnv.for_map(grid_map).make_params(grid_map, BELIEF)
     assert not BELIEF.oracle and BELIEF.shaped
     assert "sensed so far" in BELIEF.describe()["potential"]
+
+
+def test_the_adapters_refuse_the_belief_potential_by_name():
+    import gridnav
+    from gridnav.world.gym_env import GridNavGymEnv
+
+    with pytest.raises(ValueError, match="potential: got 'belief', allowed in gridnav's own"):
+        GridNavGymEnv(potential="belief")
+    with pytest.raises(ValueError, match="potential: got 'belief', allowed in gridnav's own"):
+        gridnav.make("GridNav-v0", potential="belief")

@@ -267,7 +267,13 @@ def build_world(map_spec, connectivity, world, **fields_given) -> tuple[GridMap,
         raise ValueError(f"world: got {world!r}, allowed a WorldConfig or None")
     settings = {f.name: getattr(world, f.name) for f in fields(WorldConfig)} if world else {}
     settings.update({k: v for k, v in fields_given.items() if v is not None})
-    return resolve_map(map_spec, connectivity), WorldConfig(**settings)
+    world = WorldConfig(**settings)
+    if world.potential == "belief":
+        raise ValueError(
+            "potential: got 'belief', allowed in gridnav's own studies and suites only for now "
+            "(the adapters' state does not carry the robot's map); use manhattan or none"
+        )
+    return resolve_map(map_spec, connectivity), world
 
 
 def render_rgb(
