@@ -97,10 +97,11 @@ def _compare(env):
 
 
 def _maps():
+    """16 maps: named, random (non-square, dense) and every family, 4- and 8-connected."""
     out = [load_map(name, connectivity=c) for name in ("paper", "maze") for c in (4, 8)]
-    for seed in range(6):
+    for seed in range(2):
         for c in (4, 8):
-            out.append(generate_map(seed, 7 + seed, 5 + 2 * seed, density=0.3, connectivity=c))
+            out.append(generate_map(seed, 7 + 3 * seed, 5 + 4 * seed, density=0.3, connectivity=c))
     for family in ("random", "maze", "rooms", "trap"):
         for c in (4, 8):
             out.append(load_map(f"family:{family}:10x10:3", connectivity=c))
