@@ -120,6 +120,9 @@ def _save(fig, out_dir: Path, name: str, run: Run | None = None) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     if run is not None and run.learners:  # every learner figure says what its reward knew
         oracle = run.reward_note.startswith("ORACLE")
+        engine = fig.get_layout_engine()
+        if hasattr(engine, "set") and "rect" in engine.get():  # keep the note off tick labels
+            engine.set(rect=(0, 0.025, 1, 0.975))
         fig.text(
             0.995,
             0.002,
