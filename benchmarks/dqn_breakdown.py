@@ -181,21 +181,6 @@ class _Kit:
         return jnp.asarray(self.rng.random(shape) < p)
 
 
-def _sample(b, bits):
-    """The minibatch gathers of ``DQN._update`` (``bits`` u32[batch] pick the rows)."""
-    import jax.numpy as jnp
-
-    size = jnp.maximum(b.size, 1).astype(jnp.uint32)
-    idx = (bits % size).astype(jnp.int32)
-    return (
-        b.obs[idx],
-        b.action[idx],
-        b.reward[idx],
-        b.next_obs[idx],
-        b.terminated[idx].astype(jnp.float32),
-    )
-
-
 def _acting_parts(learner, env_params, state, kit: _Kit) -> list[Part]:
     """The PRNG draws of ``iterate`` and the pieces of ``_env_step`` (no mask: not safe)."""
     import jax
@@ -241,17 +226,7 @@ def _acting_parts(learner, env_params, state, kit: _Kit) -> list[Part]:
         carry = (kit.copy(state.env_state), *kit.zeros_of(env_all, *args)[1:])
         return carry, (env_params, state.key, kit.ints(a, BANK, n))
 
-    def write(b, obs, action, reward, next_obs, term):  # the Buffer of DQN._env_step
-        return Buffer(
-            obs=b.obs.at[b.ptr].set(obs),
-            action=b.action.at[b.ptr].set(action),
-            reward=b.reward.at[b.ptr].set(reward),
-            next_obs=b.next_obs.at[b.ptr].set(next_obs),
-            terminated=b.terminated.at[b.ptr].set(term),
-            ptr=(b.ptr + 1) % c.buffer_size,
-            size=jnp.minimum(b.size + 1, c.buffer_size),
-            next_allowed=None,
-        )
+    write = Buffer.push  # DQN._env_step's replay write
 
     def write_bank():
         return (
@@ -315,16 +290,18 @@ def _update_parts(learner, state, kit: _Kit) -> list[Part]:
     import jax
     import optax
 
+    from gridnav.agents.dqn import Buffer
+
     c, n, vmap = learner.config, kit.n, jax.vmap
     grad = vmap(jax.value_and_grad(learner._loss_and_max_q, has_aux=True))
 
     def batches():  # BANK minibatches per experiment, gathered as _update gathers them
         bits = kit.words(BANK, n, c.batch_size)
-        return jax.jit(vmap(vmap(_sample), in_axes=(None, 0)))(state.buffer, bits)
+        return jax.jit(vmap(vmap(Buffer.sample), in_axes=(None, 0)))(state.buffer, bits)
 
     def sample_setup():
         bits = kit.words(kit.trips, n, c.batch_size)  # fresh rows every trip
-        return kit.zeros_of(vmap(_sample), state.buffer, bits[0]), (state.buffer, bits)
+        return kit.zeros_of(vmap(Buffer.sample), state.buffer, bits[0]), (state.buffer, bits)
 
     def grad_setup():
         bank = batches()
@@ -344,7 +321,7 @@ def _update_parts(learner, state, kit: _Kit) -> list[Part]:
             "sample",
             f"replay sample ({c.batch_size} rows)",
             1,
-            kit.looped(lambda i, s, buffer, bits: vmap(_sample)(buffer, kit.row(bits, i))),
+            kit.looped(lambda i, s, buffer, bits: vmap(Buffer.sample)(buffer, kit.row(bits, i))),
             sample_setup,
         ),
         Part(

@@ -137,6 +137,38 @@ class Buffer(NamedTuple):
     size: jax.Array  # i32[], filled slots
     next_allowed: jax.Array | None = None  # bool[C, A], moves allowed in s' (only when safe)
 
+    def push(self, obs, action, reward, next_obs, terminated, next_allowed=None) -> Buffer:
+        """The buffer with one transition written at ``ptr`` (the oldest one replaced once
+        full); ``next_allowed`` only in a safe learner's buffer."""
+        capacity = self.action.shape[0]
+        return Buffer(
+            obs=self.obs.at[self.ptr].set(obs),
+            action=self.action.at[self.ptr].set(action),
+            reward=self.reward.at[self.ptr].set(reward),
+            next_obs=self.next_obs.at[self.ptr].set(next_obs),
+            terminated=self.terminated.at[self.ptr].set(terminated),
+            ptr=(self.ptr + 1) % capacity,
+            size=jnp.minimum(self.size + 1, capacity),
+            next_allowed=(
+                None if next_allowed is None else self.next_allowed.at[self.ptr].set(next_allowed)
+            ),
+        )
+
+    def sample(self, bits) -> tuple:
+        """A uniform minibatch ``(obs, action, reward, next_obs, terminated as f32[,
+        next_allowed])``: ``bits`` u32[B] pick the rows by modulo (the bias is below
+        size / 2**32 < 3e-6)."""
+        size = jnp.maximum(self.size, 1).astype(jnp.uint32)
+        idx = (bits % size).astype(jnp.int32)
+        batch = (
+            self.obs[idx],
+            self.action[idx],
+            self.reward[idx],
+            self.next_obs[idx],
+            self.terminated[idx].astype(jnp.float32),
+        )
+        return batch if self.next_allowed is None else (*batch, self.next_allowed[idx])
+
 
 class DQNState(NamedTuple):
     """Training state of one experiment."""
@@ -348,22 +380,10 @@ class DQN:
         if c.count_bonus > 0:
             visits, bonus = count_and_bonus(visits, info["position"], c.count_bonus)
             learned = reward + bonus
-        b = s.buffer
         next_allowed = None
         if c.safe:  # the moves allowed in the true next state, before any reset
-            next_allowed = b.next_allowed.at[b.ptr].set(
-                allowed_actions(self.env, next_obs, env_state, env_params)
-            )
-        buffer = Buffer(
-            obs=b.obs.at[b.ptr].set(s.obs),
-            action=b.action.at[b.ptr].set(action),
-            reward=b.reward.at[b.ptr].set(learned),
-            next_obs=b.next_obs.at[b.ptr].set(next_obs),
-            terminated=b.terminated.at[b.ptr].set(term),
-            ptr=(b.ptr + 1) % c.buffer_size,
-            size=jnp.minimum(b.size + 1, c.buffer_size),
-            next_allowed=next_allowed,
-        )
+            next_allowed = allowed_actions(self.env, next_obs, env_state, env_params)
+        buffer = s.buffer.push(s.obs, action, learned, next_obs, term, next_allowed)
         done = term | trunc
         log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
         obs, env_state = auto_reset(self.env, k_env, env_params, next_obs, env_state, done)
@@ -380,18 +400,7 @@ class DQN:
         """One Adam step on a uniform batch (``bits`` u32[batch] pick it) and the target copy."""
         c = self.config
         b = new.buffer
-        # Uniform indices by modulo: the bias is below size / 2**32 < 3e-6.
-        size = jnp.maximum(b.size, 1).astype(jnp.uint32)
-        idx = (bits % size).astype(jnp.int32)
-        batch = (
-            b.obs[idx],
-            b.action[idx],
-            b.reward[idx],
-            b.next_obs[idx],
-            b.terminated[idx].astype(jnp.float32),
-        )
-        if c.safe:
-            batch = (*batch, b.next_allowed[idx])
+        batch = b.sample(bits)
         (loss, max_q), grads = jax.value_and_grad(self._loss_and_max_q, has_aux=True)(
             new.params, new.target, batch
         )

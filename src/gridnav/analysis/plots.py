@@ -22,8 +22,7 @@ from gridnav.analysis.stats import (
     metric_values,
     normal_band,
     summarise,
-    turn_aware_run,
-    with_turn_aware,
+    turn_aware_view,
 )
 
 # Okabe & Ito (2008) palette, with its grey for the random baseline.
@@ -651,20 +650,21 @@ _DRAWERS = {
 }
 
 
-def render_all(run_dir, out_dir, summary=None) -> dict[str, list[Path]]:
-    """Draw every figure of ``FIGURES`` into ``out_dir``; returns name -> [png, svg]."""
+def render_all(run_dir, out_dir, summary=None, aware=None) -> dict[str, list[Path]]:
+    """Draw every figure of ``FIGURES`` into ``out_dir``; returns name -> [png, svg].
+    ``aware`` is :func:`turn_aware_view`'s (looked up when not given)."""
     import matplotlib
 
     run = load_run(run_dir)
     if summary is None:
         summary = summarise(run)
     out_dir = Path(out_dir)
-    companion = turn_aware_run(run)
+    aware = aware or turn_aware_view(run)
     with matplotlib.rc_context(STYLE):
         drawn = {name: _DRAWERS[name](run, out_dir, summary) for name in FIGURES}
-        if companion is not None:  # Figure 4 with the turn-aware learners beside the plain
-            merged = with_turn_aware(run, companion)
-            drawn["fig4_smoothness"] = fig4_smoothness(merged, out_dir, summarise(merged))
+        if aware is not None:  # Figure 4 with the turn-aware learners beside the plain
+            _, merged, merged_summary = aware
+            drawn["fig4_smoothness"] = fig4_smoothness(merged, out_dir, merged_summary)
         training = fig7_training(run, out_dir, summary)  # only where the run recorded them
     if training is not None:
         drawn["fig7_training"] = training

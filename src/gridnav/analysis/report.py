@@ -42,8 +42,7 @@ from gridnav.analysis.stats import (
     method_label,
     read_summary_csv,
     summarise,
-    turn_aware_run,
-    with_turn_aware,
+    turn_aware_view,
     write_csv,
 )
 
@@ -812,14 +811,18 @@ _IQM_NOTE = Paragraph(
 )
 
 
-def _document(run: Run, summary, comparisons, stamp: str, training: bool = False) -> list[Block]:
-    """The whole report, in reading order (``training``: the diagnostics figure was drawn)."""
+def _document(
+    run: Run, summary, comparisons, stamp: str, training: bool = False, aware=None
+) -> list[Block]:
+    """The whole report, in reading order (``training``: the diagnostics figure was drawn;
+    ``aware``: :func:`turn_aware_view`'s, looked up when not given)."""
     from gridnav.analysis.plots import FIGURES
 
     facts = _Facts(run, summary, comparisons)
     caps = captions(run, facts)
-    companion = turn_aware_run(run)
-    if companion is not None:
+    aware = aware or turn_aware_view(run)
+    if aware is not None:
+        companion = aware[0]
         caps["fig4_smoothness"] += (
             f" Beside each learner: the same learner in the turn-aware world (heading observed, "
             f"turn cost {companion.world.turn_cost:g}; {TURN_AWARE}/, see Smooth paths, learned)."
@@ -842,7 +845,7 @@ def _document(run: Run, summary, comparisons, stamp: str, training: bool = False
         *_reward_blocks(run),
         Heading(2, "More figures"),
         *_figure_blocks(rest, caps),
-        *_turn_aware_blocks(run),
+        *_turn_aware_blocks(run, aware),
         *_statistics_blocks(summary),
         *_comparison_blocks(comparisons),
         _IQM_NOTE,
@@ -850,15 +853,15 @@ def _document(run: Run, summary, comparisons, stamp: str, training: bool = False
     ]
 
 
-def _turn_aware_blocks(run: Run) -> list[Block]:
+def _turn_aware_blocks(run: Run, aware) -> list[Block]:
     """What the turn-aware companion (``gridnav reproduce --turn-aware C``) bought and cost:
     greedy turns, optimal-length paths, training collisions and the first successful episode
-    of each of its learners against the same learner in the plain world."""
-    companion = turn_aware_run(run)
-    if companion is None:
+    of each of its learners against the same learner in the plain world (``aware``:
+    :func:`turn_aware_view`'s)."""
+    if aware is None:
         return []
-    merged = with_turn_aware(run, companion)
-    facts = _Facts(merged, summarise(merged), [])
+    companion, merged, merged_summary = aware
+    facts = _Facts(merged, merged_summary, [])
     cost = companion.world.turn_cost
     rows, sentences = [], []
     for m in (x for x in companion.learners if x in run.learners):
@@ -869,12 +872,9 @@ def _turn_aware_blocks(run: Run) -> list[Block]:
             ok = merged.eval_column(method, "success").astype(bool)
             return f"{int((ok & (ratio == 1.0)).sum())}/{ok.size}"
 
-        plain, aware = facts.row(m, "train_collisions"), facts.row(t, "train_collisions")
-        change = (
-            f"{100 * (aware['mean'] / plain['mean'] - 1):+.0f} %"
-            if plain and aware and plain["mean"] > 0
-            else "n/a"
-        )
+        plain, turned = facts.row(m, "train_collisions"), facts.row(t, "train_collisions")
+        ratio = turned["mean"] / plain["mean"] if plain and turned and plain["mean"] > 0 else None
+        change = "n/a" if ratio is None else f"{100 * (ratio - 1):+.0f} %"
         rows.append(
             (
                 method_label(m),
@@ -886,10 +886,10 @@ def _turn_aware_blocks(run: Run) -> list[Block]:
             )
         )
         more = (
-            f"collides {abs(aware['mean'] / plain['mean'] - 1):.0%} "
-            f"{'more' if aware['mean'] > plain['mean'] else 'less'} often while training"
-            if plain and aware and plain["mean"] > 0
-            else "has no training collisions to compare"
+            "has no training collisions to compare"
+            if ratio is None
+            else f"collides {abs(ratio - 1):.0%} {'more' if ratio > 1 else 'less'} often while "
+            "training"
         )
         sentences.append(
             f"{method_label(m)} turns {facts.ci(t, 'turns')} times on its greedy paths with the "
@@ -1025,8 +1025,9 @@ def build_report(run_dir, *, now: datetime | None = None) -> Path:
         comparisons = compare_learners(run)
         write_csv(summary, tmp / "summary.csv", SUMMARY_COLUMNS)
         write_csv(comparisons, tmp / "comparisons.csv", COMPARISON_COLUMNS)
-        drawn = render_all(run, tmp / "figures", summary=summary)
-        blocks = _document(run, summary, comparisons, stamp, "fig7_training" in drawn)
+        aware = turn_aware_view(run)  # the companion, read and summarised once
+        drawn = render_all(run, tmp / "figures", summary=summary, aware=aware)
+        blocks = _document(run, summary, comparisons, stamp, "fig7_training" in drawn, aware)
         (tmp / "report.md").write_text(render_markdown(blocks), encoding="utf-8")
         title = next(b.text for b in blocks if isinstance(b, Heading) and b.level == 1)
         (tmp / "report.html").write_text(

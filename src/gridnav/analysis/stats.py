@@ -450,6 +450,17 @@ def with_turn_aware(run: Run, companion: Run) -> Run:
     return Run(run.path, run.config, run.grid_map, episodes, evaluation, paths, run.manifest)
 
 
+def turn_aware_view(run: Run):
+    """``(companion, merged run, merged summary)`` of ``run``'s turn-aware companion
+    (:func:`turn_aware_run`, :func:`with_turn_aware`, :func:`summarise`), or None without one:
+    what Figure 4 and the report's section read, computed once per report."""
+    companion = turn_aware_run(run)
+    if companion is None:
+        return None
+    merged = with_turn_aware(run, companion)
+    return companion, merged, summarise(merged)
+
+
 # ---------------------------------------------------------------------------------------------
 # Per-experiment values, the summary and the comparisons
 # ---------------------------------------------------------------------------------------------

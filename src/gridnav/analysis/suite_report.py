@@ -68,8 +68,10 @@ class Suite:
     @property
     def shaped(self) -> bool:
         """The reward has a distance potential (the maps' potential traits then matter)."""
-        world = self.config.get("world") or {}
-        return world.get("potential", "manhattan") != "none" and world.get("shaping", 0.5) > 0
+        from gridnav.validation import from_dict
+        from gridnav.world.env import WorldConfig
+
+        return from_dict(WorldConfig, dict(self.config.get("world") or {}), "world").shaped
 
     def rows(self, map_folder: str, method: str) -> np.ndarray:
         return (self.table["map"] == map_folder) & (self.table["method"] == method)

@@ -544,7 +544,7 @@ def auto_reset(env: GridNavEnv, key, params, obs, state, done):
     obs_reset, state_reset = env.reset(key, params)
     kept = state
     state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_reset, state)
-    if getattr(env, "belief", False):  # other envs of the contract (MultiMapEnv) have none
+    if getattr(kept, "known", None) is not None:  # a robot with a memory of the map
         state = state._replace(known=kept.known, belief=kept.belief)
     obs = jnp.where(done, obs_reset, obs)
     return obs, state

@@ -138,11 +138,9 @@ def check_world(grid_map: GridMap, world=None, gamma: float = 0.95) -> WorldChec
     from gridnav.world.env import WorldConfig
 
     world = world or WorldConfig()
-    if world.potential == "belief":  # its two ends (see require_safe_world)
-        import dataclasses
-
-        for ends in ("manhattan", "bfs"):
-            result = check_world(grid_map, dataclasses.replace(world, potential=ends), gamma)
+    if world.potential == "belief":
+        for end in belief_ends(world):
+            result = check_world(grid_map, end, gamma)
             if not result.ok:
                 return result
         return result
@@ -219,6 +217,16 @@ def _on_path(grid_map: GridMap, t: Tables, cell_dist: np.ndarray) -> np.ndarray:
     return keep.reshape(-1)
 
 
+def belief_ends(world) -> tuple:
+    """The two worlds a belief-potential ``world`` is checked as. The belief starts as the
+    Manhattan potential and ends, once the robot has sensed every obstacle it can reach, as the
+    shortest-path one; in between it is a lower bound that tightens, and the MDP with the
+    sensed map in its states is too large to solve here."""
+    import dataclasses
+
+    return tuple(dataclasses.replace(world, potential=p) for p in ("manhattan", "bfs"))
+
+
 def require_safe_world(grid_map: GridMap, world, gammas: dict) -> None:
     """Raise ``ValueError`` (one line) unless :func:`check_world` passes for every learner.
 
@@ -226,14 +234,8 @@ def require_safe_world(grid_map: GridMap, world, gammas: dict) -> None:
     largest one that passes on this map (:func:`turn_bound`).
     """
     if world is not None and world.potential == "belief":
-        # The belief potential starts as the Manhattan one and ends, once the robot has sensed
-        # every obstacle it can reach, as the shortest-path one: both must be safe. (In between
-        # it is a lower bound that tightens; the MDP of the states in between, with the map in
-        # them, is too large to solve here.)
-        import dataclasses
-
-        for ends in ("manhattan", "bfs"):
-            require_safe_world(grid_map, dataclasses.replace(world, potential=ends), gammas)
+        for end in belief_ends(world):
+            require_safe_world(grid_map, end, gammas)
         return
     for name, gamma in gammas.items():
         result = check_world(grid_map, world, gamma)
