@@ -208,3 +208,104 @@ def test_the_heading_needs_the_local_observation(tmp_path):
         tmp_path / "run",
     )
     assert_one_error_line(result, "heading", "local observation")
+
+
+# --- the turn cost's warm-up ------------------------------------------------------------------
+
+
+def test_for_episode_ramps_the_turn_cost_and_leaves_it_alone_without_a_warm_up():
+    from gridnav.world.env import for_episode
+
+    env = GridNavEnv.for_map(OPEN, heading=True)
+    ramped = env.make_params(OPEN, WorldConfig(heading=True, turn_cost=0.2, turn_warmup=4))
+    costs = [float(for_episode(ramped, jnp.int32(k)).turn_cost) for k in (0, 1, 2, 4, 9)]
+    np.testing.assert_allclose(costs, [0.0, 0.05, 0.1, 0.2, 0.2], rtol=1e-6)
+    plain = env.make_params(OPEN, WorldConfig(heading=True, turn_cost=0.2))
+    same = for_episode(plain, jnp.int32(0))
+    for name, value in plain._asdict().items():  # bit for bit: the scale is exactly 1
+        np.testing.assert_array_equal(np.asarray(getattr(same, name)), np.asarray(value))
+
+
+def test_the_warm_up_ramps_the_cost_over_each_experiments_episodes():
+    """The random policy's moves do not depend on its rewards, so three runs with the same seed
+    walk the same paths and differ only in what the turns cost: the warm-up's episode 0 pays
+    nothing, its episodes from the warm-up's end pay the full cost, the ones between pay less."""
+    from gridnav.agents.random_policy import RandomPolicy
+    from gridnav.experiments.runner import train
+
+    env = GridNavEnv.for_map(OPEN, heading=True)
+    warmup, cost = 4, 0.1
+
+    def returns(**turns):
+        params = env.make_params(OPEN, WorldConfig(potential="none", heading=True, **turns))
+        r = train(RandomPolicy(env), params, 6, 10, seed=3, chunk_steps=64)
+        return np.asarray(r.returns), np.asarray(r.lengths)
+
+    (free, len_free), (full, len_full), (ramp, len_ramp) = (
+        returns(),
+        returns(turn_cost=cost),
+        returns(turn_cost=cost, turn_warmup=warmup),
+    )
+    np.testing.assert_array_equal(len_free, len_full)
+    np.testing.assert_array_equal(len_free, len_ramp)
+    assert (full < free).any()  # the walks turn, so the cost shows
+    np.testing.assert_array_equal(ramp[:, 0], free[:, 0])
+    np.testing.assert_array_equal(ramp[:, warmup:], full[:, warmup:])
+    between = ramp[:, 1:warmup]
+    assert (between <= free[:, 1:warmup] + 1e-6).all()
+    assert (between >= full[:, 1:warmup] - 1e-6).all()
+    assert (between < free[:, 1:warmup] - 1e-6).any()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        (dict(heading=True, turn_cost=0.1, turn_warmup=-1), "turn_warmup: got -1, allowed an"),
+        (dict(heading=True, turn_cost=0.1, turn_warmup=2.5), "turn_warmup: got 2.5, allowed an"),
+        (dict(heading=True, turn_warmup=10), "turn_warmup: got 10 with turn_cost 0, allowed"),
+    ],
+)
+def test_bad_warm_ups_name_the_field(kwargs, needle):
+    with pytest.raises(ValueError, match=needle):
+        WorldConfig(**kwargs)
+
+
+def test_the_adapters_refuse_the_warm_up_by_name():
+    import gridnav
+    from gridnav.world.gym_env import GridNavGymEnv
+
+    world = WorldConfig(heading=True, turn_cost=0.1, turn_warmup=5)
+    with pytest.raises(ValueError, match="turn_warmup: got 5, allowed 0 in the adapters"):
+        GridNavGymEnv(world=world)
+    with pytest.raises(ValueError, match="turn_warmup: got 5, allowed 0 in the adapters"):
+        gridnav.make("GridNav-v0", world=world)
+
+
+def test_a_study_with_the_warm_up_and_the_belief_is_animated_and_reported(tmp_path):
+    """The animation replays a greedy policy through the Gymnasium adapter, which refuses the
+    warm-up and the belief: it replays in the world less them (rewards the policy never sees)."""
+    out = tmp_path / "run"
+    result = run_cli(
+        "reproduce",
+        "--algos",
+        "qlearning",
+        "--experiments",
+        "2",
+        "--episodes",
+        "6",
+        "--no-progress",
+        "--world.heading",
+        "true",
+        "--world.turn_cost",
+        "0.05",
+        "--world.turn_warmup",
+        "3",
+        "--world.potential",
+        "belief",
+        "--out",
+        out,
+    )
+    assert result.code == 0, result.err
+    assert list((out / "animations").glob("*.gif"))
+    md = (out / "report.md").read_text()
+    assert "ramped in over the first 3 episodes" in md and "turn_warmup 3 episodes" in md

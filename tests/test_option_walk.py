@@ -21,6 +21,7 @@ RUN_CONTROLS = {
     "config",
     "tensorboard",  # where live curves go, like --out (tests/test_diagnostics.py checks it)
     "turn_aware",  # a companion study with its own recorded config (tests/test_turn_aware.py)
+    "turn_warmup",  # the companion's warm-up (tests/test_turn_aware.py)
 }
 # Values for fields whose generic non-default would be invalid or need a partner.
 SPECIAL = {
@@ -31,8 +32,16 @@ SPECIAL = {
     "methods": "dqn,astar",
     "world.potential": "bfs",
     "world.turn_cost": None,  # needs --world.heading true: walked as a pair below
+    "world.turn_warmup": None,  # needs a turn cost: walked with one below
 }
-PAIRS = {"world.turn_cost": ["--world.heading", "true", "--world.turn_cost", "0.05"]}
+# dest -> (the partner options it needs, the option walked): compared against the partner alone
+PAIRS = {
+    "world.turn_cost": (["--world.heading", "true"], ["--world.turn_cost", "0.05"]),
+    "world.turn_warmup": (
+        ["--world.heading", "true", "--world.turn_cost", "0.05"],
+        ["--world.turn_warmup", "20"],
+    ),
+}
 
 
 def _options(sub: str) -> list:
@@ -83,9 +92,10 @@ def test_every_listed_option_changes_the_recorded_config(sub):
         if dest in RUN_CONTROLS or dest == "algo" or dest == "suite":
             continue
         flag = action.option_strings[0]
-        argv = PAIRS.get(dest) or [flag, _value(dest, default)]
-        changed = _resolved(sub, base_argv + argv)
-        differing = {k for k in default.keys() | changed.keys() if default.get(k) != changed.get(k)}
+        partner, argv = PAIRS.get(dest) or ([], [flag, _value(dest, default)])
+        before = _resolved(sub, base_argv + partner) if partner else default
+        changed = _resolved(sub, base_argv + partner + argv)
+        differing = {k for k in before.keys() | changed.keys() if before.get(k) != changed.get(k)}
         assert differing, f"{sub} {' '.join(argv)} changed nothing in the recorded config"
         walked += 1
     assert walked > 80  # every learner's and the world's fields, and the protocol

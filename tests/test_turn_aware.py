@@ -116,8 +116,22 @@ def test_a_companion_of_another_protocol_is_refused(run_dir, tmp_path):
             "without heading (the companion adds it, and the study is the plain reference)",
         ),
         (["--turn-aware", "5"], "turn_aware: got 5, allowed at most 0.408 on this map for dqn"),
+        (["--turn-warmup", "10"], "turn_warmup: got 10, allowed only with --turn-aware"),
+        (
+            ["--turn-aware", "0.05", "--turn-warmup", "-1"],
+            "turn_warmup: got -1, allowed an integer >= 0 (episodes)",
+        ),
     ],
-    ids=["negative", "infinite", "zero", "no network learner", "heading already", "above bound"],
+    ids=[
+        "negative",
+        "infinite",
+        "zero",
+        "no network learner",
+        "heading already",
+        "above bound",
+        "warm-up alone",
+        "negative warm-up",
+    ],
 )
 def test_bad_turn_aware_values_are_refused_before_anything_trains(tmp_path, extra, message):
     out = tmp_path / "o"
@@ -126,3 +140,14 @@ def test_bad_turn_aware_values_are_refused_before_anything_trains(tmp_path, extr
     )
     assert line.startswith("gridnav: error: " + message)
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_the_warm_up_goes_into_the_companions_world_and_its_words():
+    from gridnav.analysis.report import _warmup_words
+    from gridnav.experiments.study import StudyConfig, turn_aware_config
+
+    plain = turn_aware_config(StudyConfig(methods=("dqn",)), 0.05)
+    ramped = turn_aware_config(StudyConfig(methods=("dqn",)), 0.05, 40)
+    assert plain.world.turn_warmup == 0 and _warmup_words(plain.world) == ""
+    assert ramped.world.turn_warmup == 40 and ramped.world.turn_cost == 0.05
+    assert _warmup_words(ramped.world) == ", ramped in linearly over the first 40 episodes"

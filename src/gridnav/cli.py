@@ -203,7 +203,14 @@ def _cmd_reproduce(args):
     config = _study_config(args, methods)
     out = _out_dir(args, Path(config.map).stem.split(":")[0])
     # Checked before anything trains, so a refused cost loses no time.
-    companion = None if args.turn_aware is None else turn_aware_config(config, args.turn_aware)
+    if args.turn_warmup is not None and args.turn_aware is None:
+        raise ValueError(
+            f"turn_warmup: got {args.turn_warmup}, allowed only with --turn-aware (it ramps in "
+            "the companion's turn cost)"
+        )
+    companion = None
+    if args.turn_aware is not None:
+        companion = turn_aware_config(config, args.turn_aware, args.turn_warmup or 0)
     _run(config, out, args)
     if companion is not None:  # its own study (resumable, locked) inside the run folder
         _info(f"turn-aware companion: {', '.join(companion.learners)} in {out / TURN_AWARE}")
@@ -495,6 +502,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="C",
         help="also train DQN and PPO with the heading observed and turn cost C per right angle "
         "(a companion study in RUN/turn-aware) and set them beside the plain ones in Figure 4",
+    )
+    p.add_argument(
+        "--turn-warmup",
+        type=int,
+        default=None,
+        metavar="K",
+        help="with --turn-aware: ramp the turn cost in linearly over each experiment's first K "
+        "episodes (world.turn_warmup; default 0, the full cost from the first episode)",
     )
     p.set_defaults(func=_cmd_reproduce)
 

@@ -34,7 +34,7 @@ from gridnav.agents.episodes import (
 )
 from gridnav.agents.exploration import count_and_bonus, empty_counts
 from gridnav.agents.networks import count_macs, mlp_apply, mlp_init
-from gridnav.world.env import GridNavEnv, auto_reset
+from gridnav.world.env import GridNavEnv, auto_reset, for_episode
 from gridnav.world.masks import allowed_actions, allowed_at, mask_logits
 
 
@@ -336,7 +336,7 @@ class PPO:
         action = jax.random.categorical(k_act, logits)
         logp = jax.nn.log_softmax(logits)[action]
         next_obs, env_state, reward, term, trunc, info = self.env.step(
-            k_env, s.env_state, action, env_params
+            k_env, s.env_state, action, for_episode(env_params, s.log.count)
         )
         next_obs = next_obs.reshape(-1)
         done = term | trunc

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 
 from gridnav import validation as v
 from gridnav.agents.episodes import EpisodeLog, active, empty_log, record_step
-from gridnav.world.env import GridNavEnv, auto_reset
+from gridnav.world.env import GridNavEnv, auto_reset, for_episode
 
 
 @dataclass(frozen=True)
@@ -120,7 +120,7 @@ class QLearning:
             s = self._cell(st.env_state)
             action = jnp.where(u < self.epsilon(st.step), rand, jnp.argmax(st.table[s]))
             obs, env_state, reward, term, trunc, info = self.env.step(
-                k_env, st.env_state, action, env_params
+                k_env, st.env_state, action, for_episode(env_params, st.log.count)
             )
             s_next = self._cell(env_state)
             target = reward + c.gamma * (1.0 - term) * st.table[s_next].max()

@@ -8,7 +8,7 @@ from typing import NamedTuple
 import jax
 
 from gridnav.agents.episodes import EpisodeLog, empty_log, record_step
-from gridnav.world.env import GridNavEnv, auto_reset
+from gridnav.world.env import GridNavEnv, auto_reset, for_episode
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,7 @@ class RandomPolicy:
 
         def one(s: RandomState, action):
             obs, env_state, reward, term, trunc, info = self.env.step(
-                k_env, s.env_state, action, env_params
+                k_env, s.env_state, action, for_episode(env_params, s.log.count)
             )
             done = term | trunc
             log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)

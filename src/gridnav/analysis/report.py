@@ -825,7 +825,8 @@ def _document(
         companion = aware[0]
         caps["fig4_smoothness"] += (
             f" Beside each learner: the same learner in the turn-aware world (heading observed, "
-            f"turn cost {companion.world.turn_cost:g}; {TURN_AWARE}/, see Smooth paths, learned)."
+            f"turn cost {companion.world.turn_cost:g}{_warmup_words(companion.world)}; "
+            f"{TURN_AWARE}/, see Smooth paths, learned)."
         )
     first = ("fig3_collisions", "fig2_paths")  # the paper's two figures open the report
     rest = [name for name in FIGURES if name not in first]
@@ -851,6 +852,13 @@ def _document(
         _IQM_NOTE,
         *_provenance_blocks(run, caps),
     ]
+
+
+def _warmup_words(world) -> str:
+    """How the turn cost came in, where it was ramped (``WorldConfig.turn_warmup``)."""
+    if not world.turn_warmup:
+        return ""
+    return f", ramped in linearly over the first {world.turn_warmup} episodes"
 
 
 def _turn_aware_blocks(run: Run, aware) -> list[Block]:
@@ -904,7 +912,9 @@ def _turn_aware_blocks(run: Run, aware) -> list[Block]:
         Paragraph(
             f"The same protocol and seeds in the turn-aware world ({TURN_AWARE}/, its own run "
             f"folder): the heading observed and a turn cost of {cost:g} per right angle turned "
-            f"(a reversal pays twice). " + "; ".join(sentences) + f"{optimum}. Figure 4 shows "
+            f"(a reversal pays twice){_warmup_words(companion.world)}. "
+            + "; ".join(sentences)
+            + f"{optimum}. Figure 4 shows "
             "both beside each other."
         ),
         Table(

@@ -19,6 +19,17 @@ FPS = 4
 CELL_PIXELS = 24
 
 
+def replay_world(world):
+    """The world a trained policy is replayed in: the study's own, less what only shapes the
+    rewards of training and that the Gymnasium adapter cannot carry (the turn cost's warm-up;
+    the belief potential, whose map memory the adapter's state lacks). The policy never sees a
+    reward, so its moves and the frames are the same."""
+    import dataclasses
+
+    potential = "manhattan" if world.potential == "belief" else world.potential
+    return dataclasses.replace(world, turn_warmup=0, potential=potential)
+
+
 def episode_frames(run, method: str, experiment: int = 0, cell_pixels: int = CELL_PIXELS):
     """``(frames, cells, collisions)`` of the greedy episode of ``method``'s policy in
     ``experiment`` of ``run`` (a :class:`gridnav.experiments.policies.Run`)."""
@@ -28,7 +39,7 @@ def episode_frames(run, method: str, experiment: int = 0, cell_pixels: int = CEL
     env = GridNavGymEnv(
         run.grid_map,
         run.config.observation,
-        world=run.config.world,
+        world=replay_world(run.config.world),
         render_mode="rgb_array",
         cell_pixels=cell_pixels,
     )

@@ -325,11 +325,12 @@ TURN_AWARE_LEARNERS = ("dqn", "ppo")
 """The learners a turn-aware companion trains (network learners: the heading is an input)."""
 
 
-def turn_aware_config(config: StudyConfig, turn_cost) -> StudyConfig:
-    """The companion study of ``gridnav reproduce --turn-aware C``: ``config``'s DQN and PPO
-    with the same map, protocol, seeds and settings, in its world with the heading observed
-    and ``turn_cost`` charged per right angle turned. Checked like any study (the exact check
-    refuses a cost above the map's bound) before the main study trains."""
+def turn_aware_config(config: StudyConfig, turn_cost, turn_warmup=0) -> StudyConfig:
+    """The companion study of ``gridnav reproduce --turn-aware C [--turn-warmup K]``:
+    ``config``'s DQN and PPO with the same map, protocol, seeds and settings, in its world with
+    the heading observed and ``turn_cost`` charged per right angle turned (ramped in over the
+    first ``turn_warmup`` episodes, ``WorldConfig.turn_warmup``). Checked like any study (the
+    exact check refuses a cost above the map's bound) before the main study trains."""
     import dataclasses
 
     from gridnav.world.env import GridNavEnv
@@ -349,7 +350,9 @@ def turn_aware_config(config: StudyConfig, turn_cost) -> StudyConfig:
             f"turn_aware: the methods {', '.join(config.methods)} have no "
             f"{' or '.join(TURN_AWARE_LEARNERS)}, allowed only with one of them"
         )
-    world = dataclasses.replace(config.world, heading=True, turn_cost=float(turn_cost))
+    world = dataclasses.replace(
+        config.world, heading=True, turn_cost=float(turn_cost), turn_warmup=turn_warmup
+    )
     companion = dataclasses.replace(config, world=world, methods=learners)
     grid_map = study_map(companion)
     env = GridNavEnv.for_world(grid_map, companion.world, companion.observation)

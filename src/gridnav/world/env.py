@@ -55,6 +55,7 @@ class EnvParams(NamedTuple):
     collision_terminal: jax.Array  # bool[], a collision ends the episode
     max_steps: jax.Array  # i32[], time limit (truncation)
     turn_cost: jax.Array  # f32[], paid per right angle of heading change between moves
+    turn_warmup: jax.Array  # f32[], episodes over which the turn cost ramps in (0: none)
     # Per-cell tables (:func:`cell_tables`), so a step is a few gathers; cell index y * W + x.
     moves: jax.Array  # i32[H*W, A], the cell each move leads to (the same cell when blocked)
     cell_obs: jax.Array  # f32[H*W, 12], the `local` observation of each cell, heading apart
@@ -110,6 +111,11 @@ class WorldConfig:
     pays half, a reversal twice; a blocked move keeps the heading and pays no turn). Needs
     heading (without it the cost would not be Markov); every study checks it exactly against
     the bound of gridnav.world.exact."""
+    turn_warmup: int = 0
+    """A curriculum for the turn cost: episode k of an experiment pays turn_cost * min(1,
+    k / turn_warmup), so a learner first learns to reach the goal without hitting obstacles and
+    only then to turn less (:func:`for_episode`). 0 (default) charges the full cost from the
+    first episode. Every cost on the way is below the checked one, which bounds them all."""
 
     def shaping_gamma(self, discount: float | None = None) -> float:
         """The shaping's gamma for a learner of discount ``discount``."""
@@ -159,6 +165,8 @@ class WorldConfig:
             formula += " + w * (gamma_s * phi(s') - phi(s)), phi = 0 once the goal is reached"
         if self.turn_cost:
             formula += " - turn_cost * (right angles turned since the last move)"
+            if self.turn_warmup:
+                formula += f" (ramped in over the first {self.turn_warmup} episodes)"
         values = (
             f"goal_reward {self.goal_reward:g}, step_cost {self.step_cost:g}, "
             f"collision_penalty {self.collision_penalty:g}"
@@ -167,6 +175,8 @@ class WorldConfig:
             values += f", w {self.shaping:g}, gamma_s {gamma}"
         if self.turn_cost:
             values += f", turn_cost {self.turn_cost:g}"
+            if self.turn_warmup:
+                values += f", turn_warmup {self.turn_warmup} episodes"
         if self.heading:
             values += "; the observation shows the robot's heading"
         limit = "2 x cells" if self.max_steps is None else str(self.max_steps)
@@ -213,6 +223,11 @@ class WorldConfig:
             or self.max_steps <= 0
         ):
             raise ValueError(f"max_steps: got {self.max_steps!r}, allowed an integer >= 1")
+        self._check_turns()
+
+    def _check_turns(self):
+        """The heading, the turn cost and its warm-up (their own rules: the cost needs the
+        heading, the warm-up needs the cost)."""
         if not isinstance(self.heading, bool):
             raise ValueError(f"heading: got {self.heading!r}, allowed true or false")
         cost = self.turn_cost
@@ -224,6 +239,14 @@ class WorldConfig:
             raise ValueError(
                 f"turn_cost: got {cost!r} with heading false, allowed only with heading true "
                 "(the cost depends on the last move, which the observation must then show)"
+            )
+        warmup = self.turn_warmup
+        if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
+            raise ValueError(f"turn_warmup: got {warmup!r}, allowed an integer >= 0 (episodes)")
+        if warmup > 0 and not cost:
+            raise ValueError(
+                f"turn_warmup: got {warmup!r} with turn_cost 0, allowed only with a turn cost "
+                "> 0 (it ramps that cost in)"
             )
 
 
@@ -347,6 +370,7 @@ class GridNavEnv:
             collision_terminal=jnp.asarray(world.collision_terminal),
             max_steps=jnp.asarray(max_steps, jnp.int32),
             turn_cost=jnp.asarray(world.turn_cost, f32),
+            turn_warmup=jnp.asarray(world.turn_warmup, f32),
             moves=jnp.asarray(moves),
             cell_obs=jnp.asarray(cell_obs),
         )
@@ -535,6 +559,16 @@ def potential_table(potential: str, obstacles, goal, connectivity: int) -> jax.A
         dist = distance_field(obstacles, goal, connectivity)
         return jnp.where(dist < 0, float(height * width), dist).astype(jnp.float32)
     raise ValueError(f"potential: got {potential!r}, allowed one of " + ", ".join(POTENTIALS))
+
+
+def for_episode(params: EnvParams, episodes) -> EnvParams:
+    """``params`` as episode ``episodes`` (i32[], the experiment's episodes finished) sees them:
+    the turn cost scaled by min(1, episodes / turn_warmup), the warm-up's curriculum. Without
+    a warm-up the scale is exactly 1, so the params and every result stay bit for bit the same.
+    """
+    warmup = params.turn_warmup
+    ramp = jnp.minimum(1.0, episodes.astype(jnp.float32) / jnp.maximum(warmup, 1.0))
+    return params._replace(turn_cost=params.turn_cost * jnp.where(warmup > 0, ramp, 1.0))
 
 
 def auto_reset(env: GridNavEnv, key, params, obs, state, done):

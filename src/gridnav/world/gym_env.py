@@ -104,8 +104,9 @@ class GridNavGymEnv(gym.Env):
         observation: ``"local"``, ``"onehot"`` or ``"grid"`` (see ``GridNavEnv``).
         connectivity: 4 or 8 moves; None keeps the map's.
         goal_reward, step_cost, collision_penalty, potential, shaping, gamma,
-        collision_terminal, max_steps, heading, turn_cost: the
-        :class:`~gridnav.world.env.WorldConfig` fields; None
+        collision_terminal, max_steps, heading, turn_cost, turn_warmup: the
+        :class:`~gridnav.world.env.WorldConfig` fields (``turn_warmup`` only 0: the warm-up
+        counts an experiment's episodes, which is the learner's business); None
         keeps its default (``potential="bfs"`` is the oracle; ``gamma=None`` shapes for gamma
         0.99: set it to your learner's discount).
         world: a whole ``WorldConfig``; the single fields above override it.
@@ -131,6 +132,7 @@ class GridNavGymEnv(gym.Env):
         max_steps: int | None = None,
         heading: bool | None = None,
         turn_cost: float | None = None,
+        turn_warmup: int | None = None,
         world: WorldConfig | None = None,
         render_mode: str | None = None,
         cell_pixels: int = CELL_PIXELS,
@@ -150,6 +152,7 @@ class GridNavGymEnv(gym.Env):
             max_steps=max_steps,
             heading=heading,
             turn_cost=turn_cost,
+            turn_warmup=turn_warmup,
         )
         self.core = GridNavEnv.for_map(self.grid_map, observation, self.world.heading)
         self.params = self.core.make_params(self.grid_map, self.world)
@@ -272,6 +275,11 @@ def build_world(map_spec, connectivity, world, **fields_given) -> tuple[GridMap,
         raise ValueError(
             "potential: got 'belief', allowed in gridnav's own studies and suites only for now "
             "(the adapters' state does not carry the robot's map); use manhattan or none"
+        )
+    if world.turn_warmup:
+        raise ValueError(
+            f"turn_warmup: got {world.turn_warmup!r}, allowed 0 in the adapters (the warm-up "
+            "is a curriculum over an experiment's episodes, which gridnav's learners count)"
         )
     return resolve_map(map_spec, connectivity), world
 
