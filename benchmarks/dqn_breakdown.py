@@ -366,7 +366,7 @@ def _whole_parts(learner, env_params, state, kit: _Kit) -> list[Part]:
         return kit.copy(state), (env_params, keys, bank)
 
     def update(s, bits):
-        return learner._update(s, s._replace(step=s.step + tf), bits)
+        return learner._update(s, s._replace(step=s.step + tf), bits, env_params)
 
     return [
         Part(

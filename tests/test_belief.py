@@ -129,3 +129,65 @@ def test_the_adapters_refuse_the_belief_potential_by_name():
         GridNavGymEnv(potential="belief")
     with pytest.raises(ValueError, match="potential: got 'belief', allowed in gridnav's own"):
         gridnav.make("GridNav-v0", potential="belief")
+
+
+# --- DQN's relabelled shaping (--dqn.relabel true) ---------------------------------------------
+
+
+def _relabelling_dqn(spec="maze", iterations=300):
+    from gridnav.agents.dqn import DQN, DQNConfig
+    from gridnav.experiments.runner import experiment_keys
+
+    grid_map = load_map(spec)
+    env = GridNavEnv.for_world(grid_map, BELIEF)
+    learner = DQN(env, DQNConfig(relabel=True, buffer_size=1024, learning_starts=32))
+    params = env.make_params(grid_map, BELIEF, discount=learner.config.gamma)
+    state = learner.init(experiment_keys(0, 1)[0], params, 50)
+    run = jax.jit(
+        lambda s: jax.lax.fori_loop(0, iterations, lambda i, s: learner.iterate(s, params), s)
+    )
+    return learner, params, run(state)
+
+
+def test_relabelling_stores_each_reward_without_its_shaping_term():
+    """What is left in the buffer is the unshaped reward: the step cost, the collision penalty
+    and the goal reward, computed here from the stored move alone."""
+    learner, params, state = _relabelling_dqn()
+    b = state.buffer
+    n = int(b.size)
+    assert n == 600  # 300 iterations of 2 env steps each
+    pos, nxt, reached = (np.asarray(x)[:n] for x in (b.pos, b.next_pos, b.reached))
+    blocked = (pos == nxt).all(axis=1)
+    expected = -0.01 - 0.5 * blocked + 1.0 * reached
+    np.testing.assert_allclose(np.asarray(b.reward)[:n], expected, atol=1e-5)
+    assert blocked.any() and (~blocked).any()
+
+
+def test_a_sampled_transition_is_shaped_by_the_belief_as_it_stands_now():
+    from gridnav.world.env import shaping_reward
+
+    learner, params, state = _relabelling_dqn()
+    b = state.buffer
+    n = int(b.size)
+    bits = jnp.arange(n, dtype=jnp.uint32)  # every stored row, in order
+    now = state.env_state.belief
+    batch = b.sample(bits, lambda p, n, r: shaping_reward(params, now, p, n, r))
+    h = np.asarray(now)
+    pos, nxt, reached = (np.asarray(x)[:n] for x in (b.pos, b.next_pos, b.reached))
+    phi_old = -h[pos[:, 1], pos[:, 0]]
+    phi_new = np.where(reached, 0.0, -h[nxt[:, 1], nxt[:, 0]])
+    gamma = learner.config.gamma
+    expected = np.asarray(b.reward)[:n] + 0.5 * (gamma * phi_new - phi_old)
+    np.testing.assert_allclose(np.asarray(batch[2]), expected, rtol=1e-5, atol=1e-5)
+    # the robot has sensed obstacles, so today's field differs from the Manhattan start
+    assert (h != np.asarray(potential_table("manhattan", params.obstacles, params.goal, 4))).any()
+
+
+def test_relabelling_needs_the_belief_potential():
+    from gridnav.agents.dqn import DQN, DQNConfig
+
+    env = GridNavEnv.for_map(load_map("maze"))
+    with pytest.raises(ValueError, match="relabel: got true in a world without the belief"):
+        DQN(env, DQNConfig(relabel=True))
+    with pytest.raises(ValueError, match="relabel: got 'yes', allowed true or false"):
+        DQNConfig(relabel="yes")

@@ -22,6 +22,7 @@ REQUIRED = {
     "docs/measured/suite-large-maps/suite_summary.csv",
     "docs/measured/suite-large-maps/manifest.json",
     "docs/measured/smoothness/sweep_cells.csv",
+    "docs/measured/smoothness-warmup/sweep_cells.csv",
     "docs/measured/suite-small-maps-bonus/suite_summary.csv",
 }
 

@@ -34,7 +34,7 @@ from gridnav.agents.episodes import (
 )
 from gridnav.agents.exploration import count_and_bonus, empty_counts
 from gridnav.agents.networks import count_macs, mlp_apply, mlp_init
-from gridnav.world.env import GridNavEnv, auto_reset, for_episode
+from gridnav.world.env import GridNavEnv, auto_reset, for_episode, shaping_reward
 from gridnav.world.masks import allowed_actions, allowed_at, masked_argmax, random_allowed
 
 
@@ -88,6 +88,12 @@ class DQNConfig:
     """Map-free exploration aid: add b / sqrt(n) to the learned reward of a step into a cell the
     robot has now entered n times in this experiment (its own odometry; gridnav.agents.exploration);
     0 = off. Stored rewards include it; episode records do not."""
+    relabel: bool = False
+    """With the belief potential (world.potential belief): store each transition's reward
+    without its shaping term and recompute the term from the robot's current belief whenever
+    the transition is sampled, so one minibatch is shaped by one potential. A stored term was
+    computed from the belief of its time, which the robot has corrected since (map-free: the
+    belief is the robot's own)."""
 
     def __post_init__(self):
         object.__setattr__(self, "hidden", v.layer_widths("hidden", self.hidden))
@@ -107,7 +113,7 @@ class DQNConfig:
         v.finite("eps_end", self.eps_end, 0, 1)
         v.positive_int("eps_decay_steps", self.eps_decay_steps)
         v.choice("loss", self.loss, ("mse", "huber"))
-        for name in ("double", "dueling", "safe"):
+        for name in ("double", "dueling", "safe", "relabel"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
         v.finite("max_grad_norm", self.max_grad_norm, 0)
@@ -136,11 +142,27 @@ class Buffer(NamedTuple):
     ptr: jax.Array  # i32[], next slot to write
     size: jax.Array  # i32[], filled slots
     next_allowed: jax.Array | None = None  # bool[C, A], moves allowed in s' (only when safe)
+    # The move's cells and whether it reached the goal (only when relabelling the shaping).
+    pos: jax.Array | None = None  # i32[C, 2]
+    next_pos: jax.Array | None = None  # i32[C, 2]
+    reached: jax.Array | None = None  # bool[C]
 
-    def push(self, obs, action, reward, next_obs, terminated, next_allowed=None) -> Buffer:
+    def push(
+        self, obs, action, reward, next_obs, terminated, next_allowed=None, move=None
+    ) -> Buffer:
         """The buffer with one transition written at ``ptr`` (the oldest one replaced once
-        full); ``next_allowed`` only in a safe learner's buffer."""
+        full); ``next_allowed`` only in a safe learner's buffer, ``move`` = ``(pos, next_pos,
+        reached)`` only in a relabelling one."""
         capacity = self.action.shape[0]
+        if move is not None:
+            pos, next_pos, reached = move
+            moved = dict(
+                pos=self.pos.at[self.ptr].set(pos),
+                next_pos=self.next_pos.at[self.ptr].set(next_pos),
+                reached=self.reached.at[self.ptr].set(reached),
+            )
+        else:
+            moved = {}
         return Buffer(
             obs=self.obs.at[self.ptr].set(obs),
             action=self.action.at[self.ptr].set(action),
@@ -152,18 +174,23 @@ class Buffer(NamedTuple):
             next_allowed=(
                 None if next_allowed is None else self.next_allowed.at[self.ptr].set(next_allowed)
             ),
+            **moved,
         )
 
-    def sample(self, bits) -> tuple:
+    def sample(self, bits, shaping=None) -> tuple:
         """A uniform minibatch ``(obs, action, reward, next_obs, terminated as f32[,
         next_allowed])``: ``bits`` u32[B] pick the rows by modulo (the bias is below
-        size / 2**32 < 3e-6)."""
+        size / 2**32 < 3e-6). ``shaping(pos, next_pos, reached)``, given in a relabelling
+        learner, adds each row's shaping term as it stands now to its stored reward."""
         size = jnp.maximum(self.size, 1).astype(jnp.uint32)
         idx = (bits % size).astype(jnp.int32)
+        reward = self.reward[idx]
+        if shaping is not None:
+            reward = reward + shaping(self.pos[idx], self.next_pos[idx], self.reached[idx])
         batch = (
             self.obs[idx],
             self.action[idx],
-            self.reward[idx],
+            reward,
             self.next_obs[idx],
             self.terminated[idx].astype(jnp.float32),
         )
@@ -198,6 +225,11 @@ class DQN:
         self.env = env
         self.config = config or DQNConfig()
         c = self.config
+        if c.relabel and not env.belief:
+            raise ValueError(
+                "relabel: got true in a world without the belief potential, allowed only with "
+                "world.potential belief (a fixed potential's stored terms never go stale)"
+            )
         chain = [optax.clip_by_global_norm(c.max_grad_norm)] if c.max_grad_norm > 0 else []
         lr = optax.linear_schedule(
             c.lr, c.lr * c.lr_final_fraction, max(1, c.lr_decay_steps // c.train_freq)
@@ -260,6 +292,11 @@ class DQN:
             size=jnp.zeros((), jnp.int32),
             next_allowed=jnp.zeros((c.buffer_size, self.env.num_actions), bool) if c.safe else None,
         )
+        if c.relabel:
+            cells = jnp.zeros((c.buffer_size, 2), jnp.int32)
+            buffer = buffer._replace(
+                pos=cells, next_pos=cells, reached=jnp.zeros(c.buffer_size, bool)
+            )
         return DQNState(
             params=params,
             target=params,
@@ -359,7 +396,7 @@ class DQN:
         new, _ = jax.lax.scan(env_step, state, (uniforms, randoms, env_keys))
 
         # UPDATE NETWORK
-        new = self._update(state, new, bits[2 * c.train_freq :])
+        new = self._update(state, new, bits[2 * c.train_freq :], env_params)
         return new._replace(key=key)
 
     def _env_step(self, s: DQNState, env_params, u, rand, k_env) -> DQNState:
@@ -383,7 +420,13 @@ class DQN:
         next_allowed = None
         if c.safe:  # the moves allowed in the true next state, before any reset
             next_allowed = allowed_actions(self.env, next_obs, env_state, env_params)
-        buffer = s.buffer.push(s.obs, action, learned, next_obs, term, next_allowed)
+        move = None
+        if c.relabel:  # stored without the shaping term of the belief of this moment
+            pos, reached = info["position"], info["reached_goal"]
+            belief = s.env_state.belief  # the field the env's reward used: before the move
+            learned = learned - shaping_reward(env_params, belief, s.env_state.pos, pos, reached)
+            move = (s.env_state.pos, pos, reached)
+        buffer = s.buffer.push(s.obs, action, learned, next_obs, term, next_allowed, move)
         done = term | trunc
         log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
         obs, env_state = auto_reset(self.env, k_env, env_params, next_obs, env_state, done)
@@ -396,11 +439,17 @@ class DQN:
             visits=visits,
         )
 
-    def _update(self, before: DQNState, new: DQNState, bits) -> DQNState:
+    def _update(self, before: DQNState, new: DQNState, bits, env_params) -> DQNState:
         """One Adam step on a uniform batch (``bits`` u32[batch] pick it) and the target copy."""
         c = self.config
         b = new.buffer
-        batch = b.sample(bits)
+        shaping = None
+        if c.relabel:  # each sampled move shaped by the robot's belief as it stands now
+
+            def shaping(pos, next_pos, reached):
+                return shaping_reward(env_params, new.env_state.belief, pos, next_pos, reached)
+
+        batch = b.sample(bits, shaping)
         (loss, max_q), grads = jax.value_and_grad(self._loss_and_max_q, has_aux=True)(
             new.params, new.target, batch
         )

@@ -442,13 +442,6 @@ class GridNavEnv:
 
         # The belief potential is the robot's map as it stood before this move, for both cells.
         dist = state.belief if self.belief else params.shaping_distance
-        phi_old = -dist[state.pos[1], state.pos[0]]
-        phi_new = -dist[pos[1], pos[0]]
-        # phi = 0 at the goal keeps the shaping potential-based. A terminal collision keeps the
-        # potential of the cell the robot stays in: giving it phi = 0 too would pay w * h(s) for
-        # crashing far from the goal, which beats the whole path when gamma < 1 (found by the
-        # exact check in gridnav.world.exact).
-        phi_new = jnp.where(reached, 0.0, phi_new)
         # A move made from a heading pays for the angle turned; a blocked move turns nothing.
         units = jnp.asarray(TURN_UNITS[: self.connectivity, : self.connectivity])
         turned = jnp.where(blocked | (state.heading < 0), 0.0, units[state.heading, action])
@@ -456,7 +449,7 @@ class GridNavEnv:
             -params.step_cost
             - blocked * params.collision_penalty
             + reached * params.goal_reward
-            + params.shaping * (params.gamma * phi_new - phi_old)
+            + shaping_reward(params, dist, state.pos, pos, reached)
             - params.turn_cost * turned
         ).astype(jnp.float32)
 
@@ -559,6 +552,19 @@ def potential_table(potential: str, obstacles, goal, connectivity: int) -> jax.A
         dist = distance_field(obstacles, goal, connectivity)
         return jnp.where(dist < 0, float(height * width), dist).astype(jnp.float32)
     raise ValueError(f"potential: got {potential!r}, allowed one of " + ", ".join(POTENTIALS))
+
+
+def shaping_reward(params: EnvParams, dist, pos, next_pos, reached):
+    """The shaping term w * (gamma * phi(s') - phi(s)) of a move from cell ``pos`` to
+    ``next_pos`` (i32[..., 2], (x, y)), with phi = -``dist`` (f32[H, W]): the potential's table,
+    or the robot's belief. Broadcasts over leading axes (DQN relabels a minibatch with it)."""
+    phi_old = -dist[pos[..., 1], pos[..., 0]]
+    # phi = 0 at the goal keeps the shaping potential-based. A terminal collision keeps the
+    # potential of the cell the robot stays in: giving it phi = 0 too would pay w * h(s) for
+    # crashing far from the goal, which beats the whole path when gamma < 1 (found by the
+    # exact check in gridnav.world.exact).
+    phi_new = jnp.where(reached, 0.0, -dist[next_pos[..., 1], next_pos[..., 0]])
+    return params.shaping * (params.gamma * phi_new - phi_old)
 
 
 def for_episode(params: EnvParams, episodes) -> EnvParams:
