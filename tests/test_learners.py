@@ -512,3 +512,44 @@ def test_ppo_smallest_clip_bounds_the_ratio_and_gamma_one_is_allowed():
     smallest, default = (float(g) for g in gaps())
     assert smallest == pytest.approx(-1e-3 * 2.0, abs=2e-6)
     assert default == pytest.approx(-0.2 * 2.0, abs=2e-6)
+
+
+# ---------------------------------------------------------------------------------------------
+# Network init: one normal sampler, the numbers of a draw per layer
+# ---------------------------------------------------------------------------------------------
+
+
+def _init_per_layer(key, sizes, last_scale=1.0):
+    """The reference: each layer drawn on its own key, then scaled (He; 1/sqrt(m) last)."""
+    params = []
+    keys = jax.random.split(key, len(sizes) - 1)
+    for i, (k, m, n) in enumerate(zip(keys, sizes[:-1], sizes[1:], strict=True)):
+        last = i == len(sizes) - 2
+        scale = (1.0 / m) ** 0.5 * last_scale if last else (2.0 / m) ** 0.5
+        params.append({"w": jax.random.normal(k, (m, n)) * scale, "b": jnp.zeros(n)})
+    return params
+
+
+@pytest.mark.parametrize(
+    "nets",
+    [
+        [((12, 32, 32, 4), 1.0)],  # DQN's Q-network
+        [((12, 64, 64, 4), 0.01), ((12, 64, 64, 1), 1.0)],  # PPO's actor and critic
+        [((12, 32, 32), 1.0), ((32, 1), 1.0), ((32, 4), 1.0)],  # the dueling head's three
+    ],
+    ids=["one", "same depth", "mixed depths"],
+)
+def test_one_sampler_draws_the_bits_of_a_sampler_per_layer(nets):
+    """Compiled and vmapped over experiments, as a study runs it: bit for bit."""
+    from gridnav.agents.networks import mlp_inits
+
+    def reference(key):
+        keys = [key] if len(nets) == 1 else jax.random.split(key, len(nets))
+        return [_init_per_layer(k, sizes, s) for k, (sizes, s) in zip(keys, nets, strict=True)]
+
+    keys = experiment_keys(0, 20)
+    want = jax.jit(jax.vmap(reference))(keys)
+    got = jax.jit(jax.vmap(lambda k: mlp_inits(k, nets)))(keys)
+    assert jax.tree.structure(got) == jax.tree.structure(want)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

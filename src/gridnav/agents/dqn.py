@@ -33,7 +33,7 @@ from gridnav.agents.episodes import (
     record_step,
 )
 from gridnav.agents.exploration import count_and_bonus, empty_counts
-from gridnav.agents.networks import count_macs, mlp_apply, mlp_init
+from gridnav.agents.networks import count_macs, mlp_apply, mlp_init, mlp_inits
 from gridnav.world.env import GridNavEnv, auto_reset, for_episode, shaping_reward
 from gridnav.world.masks import allowed_actions, allowed_at, masked_argmax, random_allowed
 
@@ -250,14 +250,10 @@ class DQN:
             q = mlp_init(key, (d, *c.hidden, a))
             q[-1]["b"] = q[-1]["b"] + c.q_init
             return {"q": q}
-        k1, k2, k3 = jax.random.split(key, 3)
-        value = mlp_init(k2, (c.hidden[-1], 1))
+        nets = [((d, *c.hidden), 1.0), ((c.hidden[-1], 1), 1.0), ((c.hidden[-1], a), 1.0)]
+        trunk, value, advantage = mlp_inits(key, nets)  # one sampler for the three
         value[-1]["b"] = value[-1]["b"] + c.q_init
-        return {
-            "trunk": mlp_init(k1, (d, *c.hidden)),
-            "value": value,
-            "advantage": mlp_init(k3, (c.hidden[-1], a)),
-        }
+        return {"trunk": trunk, "value": value, "advantage": advantage}
 
     def q_values(self, params, obs):
         """f32[..., D] -> f32[..., A]."""

@@ -12,15 +12,45 @@ import jax.numpy as jnp
 
 def mlp_init(key, sizes: tuple[int, ...], last_scale: float = 1.0) -> list[dict]:
     """Parameters for an MLP with layer widths ``sizes`` (input first, output last)."""
-    params = []
-    keys = jax.random.split(key, len(sizes) - 1)
-    for i, (k, m, n) in enumerate(zip(keys, sizes[:-1], sizes[1:], strict=True)):
-        last = i == len(sizes) - 2
-        scale = (1.0 / m) ** 0.5 * last_scale if last else (2.0 / m) ** 0.5
-        params.append(
-            {"w": jax.random.normal(k, (m, n), jnp.float32) * scale, "b": jnp.zeros(n, jnp.float32)}
-        )
-    return params
+    return mlp_inits(key, [(sizes, last_scale)])[0]
+
+
+def mlp_inits(key, nets: list[tuple[tuple[int, ...], float]]) -> list[list[dict]]:
+    """Parameters for several MLPs, ``nets`` = ``[(sizes, last_scale), ...]``: the same numbers
+    as ``mlp_init`` on each of ``jax.random.split(key, len(nets))`` (one net: ``key`` itself).
+
+    One normal sampler draws every layer of every net, each layer's weights the first m * n
+    draws of its own key, scaled inside the sampler: bit for bit what a scaled draw per layer
+    gives (threefry is partitionable, so draw i depends on i alone, and XLA folds the scale into
+    the sampler either way), but XLA compiles one sampler, not one per layer (about 0.6 s each
+    on this CPU; tests/test_learners.py checks the bits)."""
+    net_keys = [key] if len(nets) == 1 else list(jax.random.split(key, len(nets)))
+    layers = [len(sizes) - 1 for sizes, _ in nets]
+    if len(set(layers)) == 1:  # nets of one depth: one split for all of them
+        keys = jax.vmap(lambda k: jax.random.split(k, layers[0]))(jnp.stack(net_keys))
+        keys = keys.reshape(-1, *keys.shape[2:])
+    else:
+        split = [jax.random.split(k, n) for k, n in zip(net_keys, layers, strict=True)]
+        keys = jnp.concatenate(split)
+    shapes, scales = [], []
+    for sizes, last_scale in nets:
+        pairs = list(zip(sizes[:-1], sizes[1:], strict=True))
+        shapes += pairs
+        scales += [(2.0 / m) ** 0.5 for m, _ in pairs[:-1]]
+        scales.append((1.0 / pairs[-1][0]) ** 0.5 * last_scale)
+    longest = max(m * n for m, n in shapes)
+    draws = jax.vmap(lambda k, scale: jax.random.normal(k, (longest,), jnp.float32) * scale)(
+        keys, jnp.asarray(scales, jnp.float32)
+    )
+    params = [
+        {"w": draws[i, : m * n].reshape(m, n), "b": jnp.zeros(n, jnp.float32)}
+        for i, (m, n) in enumerate(shapes)
+    ]
+    out, first = [], 0
+    for n in layers:
+        out.append(params[first : first + n])
+        first += n
+    return out
 
 
 def mlp_apply(params: list[dict], x: jax.Array) -> jax.Array:

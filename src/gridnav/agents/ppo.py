@@ -33,7 +33,7 @@ from gridnav.agents.episodes import (
     record_step,
 )
 from gridnav.agents.exploration import count_and_bonus, empty_counts
-from gridnav.agents.networks import count_macs, mlp_apply, mlp_init
+from gridnav.agents.networks import count_macs, mlp_apply, mlp_inits
 from gridnav.world.env import GridNavEnv, auto_reset, for_episode
 from gridnav.world.masks import allowed_actions, allowed_at, mask_logits
 
@@ -197,11 +197,9 @@ class PPO:
     def init_params(self, key):
         """Actor (small last layer: a near-uniform first policy) and critic parameters."""
         c, d, a = self.config, self.env.observation_size, self.env.num_actions
-        k_actor, k_critic = jax.random.split(key)
-        return {
-            "actor": mlp_init(k_actor, (d, *c.hidden, a), last_scale=0.01),
-            "critic": mlp_init(k_critic, (d, *c.hidden, 1)),
-        }
+        # one sampler for both (mlp_inits): the numbers of an init per network
+        actor, critic = mlp_inits(key, [((d, *c.hidden, a), 0.01), ((d, *c.hidden, 1), 1.0)])
+        return {"actor": actor, "critic": critic}
 
     def logits(self, params, obs):
         """f32[..., D] -> f32[..., A]."""
