@@ -168,13 +168,15 @@ def test_bad_turn_settings_name_the_field(kwargs, needle):
         WorldConfig(**kwargs)
 
 
-def test_a_turn_cost_above_the_bound_is_refused_naming_the_bound(tmp_path):
+@pytest.mark.parametrize("warmup", [[], ["--world.turn_warmup", "5"]], ids=["", "warm-up"])
+def test_a_turn_cost_above_the_bound_is_refused_naming_the_bound(tmp_path, warmup):
     result = run_cli(
         "train",
         "--algo",
         "dqn",
         "--map",
         "random:3:7x7",
+        *warmup,
         "--world.heading",
         "true",
         "--world.turn_cost",

@@ -244,7 +244,7 @@ def require_safe_world(grid_map: GridMap, world, gammas: dict) -> None:
         if world is not None and world.turn_cost > 0:
             import dataclasses
 
-            base = dataclasses.replace(world, turn_cost=0.0)
+            base = dataclasses.replace(world, turn_cost=0.0, turn_warmup=0)
             if check_world(grid_map, base, gamma).ok:
                 bound = turn_bound(grid_map, base, gamma)
                 raise ValueError(
