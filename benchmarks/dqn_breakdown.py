@@ -209,7 +209,8 @@ def _acting_parts(learner, env_params, state, kit: _Kit) -> list[Part]:
         step, _ = s
         return step + 1, vmap(act)(params, step, *kit.row(bank, i))
 
-    def env_step(env_state, action, key, env_params):  # as DQN._env_step calls them
+    # as DQN._env_step calls them (its for_episode is the identity without a turn warm-up)
+    def env_step(env_state, action, key, env_params):
         next_obs, env_state, reward, term, trunc, info = env.step(
             key, env_state, action, env_params
         )

@@ -191,3 +191,38 @@ def test_relabelling_needs_the_belief_potential():
         DQN(env, DQNConfig(relabel=True))
     with pytest.raises(ValueError, match="relabel: got 'yes', allowed true or false"):
         DQNConfig(relabel="yes")
+
+
+def test_dqns_update_shapes_its_minibatch_with_the_belief_it_has_now(monkeypatch):
+    """The shaping ``DQN._update`` hands to ``Buffer.sample`` is the env's term on the
+    experiment's current belief and the world's weight and gamma."""
+    from gridnav.agents.dqn import Buffer
+    from gridnav.world.env import shaping_reward
+
+    learner, params, state = _relabelling_dqn(iterations=100)
+    seen = {}
+    sample = Buffer.sample
+
+    def spy(self, bits, shaping=None):
+        seen["shaping"] = shaping
+        return sample(self, bits, shaping)
+
+    monkeypatch.setattr(Buffer, "sample", spy)
+    bits = jnp.arange(32, dtype=jnp.uint32)
+    learner._update(state, state, bits, params)  # eagerly: the closure sees concrete arrays
+    b = state.buffer
+    got = seen["shaping"](b.pos[:32], b.next_pos[:32], b.reached[:32])
+    want = shaping_reward(
+        params, state.env_state.belief, b.pos[:32], b.next_pos[:32], b.reached[:32]
+    )
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
+def test_relabelling_without_the_belief_is_refused_before_anything_trains(tmp_path):
+    from conftest import assert_one_error_line, run_cli
+
+    out = tmp_path / "run"
+    args = ["--algos", "dqn", "--dqn.relabel", "true", "--experiments", "2", "--episodes", "2"]
+    line = assert_one_error_line(run_cli("reproduce", *args, "--out", out))
+    assert "dqn.relabel: got true with potential 'manhattan'" in line
+    assert not out.exists() and list(tmp_path.iterdir()) == []

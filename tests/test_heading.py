@@ -168,7 +168,7 @@ def test_bad_turn_settings_name_the_field(kwargs, needle):
         WorldConfig(**kwargs)
 
 
-@pytest.mark.parametrize("warmup", [[], ["--world.turn_warmup", "5"]], ids=["", "warm-up"])
+@pytest.mark.parametrize("warmup", [[], ["--world.turn_warmup", "1"]], ids=["", "warm-up"])
 def test_a_turn_cost_above_the_bound_is_refused_naming_the_bound(tmp_path, warmup):
     result = run_cli(
         "train",
@@ -272,6 +272,15 @@ def test_bad_warm_ups_name_the_field(kwargs, needle):
         WorldConfig(**kwargs)
 
 
+def test_a_warm_up_as_long_as_the_protocol_is_refused():
+    from gridnav.experiments.config import ProtocolConfig, StudyConfig
+
+    world = WorldConfig(heading=True, turn_cost=0.1, turn_warmup=40)
+    StudyConfig(methods=("dqn",), world=world, protocol=ProtocolConfig(episodes=41))
+    with pytest.raises(ValueError, match="turn_warmup: got 40, allowed fewer than the protoco"):
+        StudyConfig(methods=("dqn",), world=world, protocol=ProtocolConfig(episodes=40))
+
+
 def test_the_adapters_refuse_the_warm_up_by_name():
     import gridnav
     from gridnav.world.gym_env import GridNavGymEnv
@@ -281,6 +290,13 @@ def test_the_adapters_refuse_the_warm_up_by_name():
         GridNavGymEnv(world=world)
     with pytest.raises(ValueError, match="turn_warmup: got 5, allowed 0 in the adapters"):
         gridnav.make("GridNav-v0", world=world)
+    pytest.importorskip("gymnax")
+    from gridnav.world.gymnax_env import GridNavGymnax
+
+    with pytest.raises(ValueError, match="turn_warmup: got 5, allowed 0 in the adapters"):
+        GridNavGymnax(world=world)
+    with pytest.raises(ValueError, match="turn_warmup: got 5, allowed 0 in the adapters"):
+        GridNavGymnax().make_params(world=world)
 
 
 def test_a_study_with_the_warm_up_and_the_belief_is_animated_and_reported(tmp_path):

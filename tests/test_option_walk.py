@@ -41,6 +41,8 @@ PAIRS = {
         ["--world.heading", "true", "--world.turn_cost", "0.05"],
         ["--world.turn_warmup", "20"],
     ),
+    "dqn.relabel": (["--world.potential", "belief"], ["--dqn.relabel", "true"]),
+    "dqn_safe.relabel": (["--world.potential", "belief"], ["--dqn_safe.relabel", "true"]),
 }
 
 

@@ -225,7 +225,7 @@ class DQN:
         self.env = env
         self.config = config or DQNConfig()
         c = self.config
-        if c.relabel and not env.belief:
+        if c.relabel and not getattr(env, "belief", False):  # a MultiMapEnv has none
             raise ValueError(
                 "relabel: got true in a world without the belief potential, allowed only with "
                 "world.potential belief (a fixed potential's stored terms never go stale)"

@@ -23,7 +23,9 @@ def mlp_inits(key, nets: list[tuple[tuple[int, ...], float]]) -> list[list[dict]
     draws of its own key, scaled inside the sampler: bit for bit what a scaled draw per layer
     gives (threefry is partitionable, so draw i depends on i alone, and XLA folds the scale into
     the sampler either way), but XLA compiles one sampler, not one per layer (about 0.6 s each
-    on this CPU; tests/test_learners.py checks the bits)."""
+    on this CPU; tests/test_learners.py checks the bits). Where threefry is not partitionable
+    (``jax_threefry_partitionable`` off, the default before JAX 0.5) a draw depends on how many
+    are drawn, so each layer gets its own sampler there, as before."""
     net_keys = [key] if len(nets) == 1 else list(jax.random.split(key, len(nets)))
     layers = [len(sizes) - 1 for sizes, _ in nets]
     if len(set(layers)) == 1:  # nets of one depth: one split for all of them
@@ -38,13 +40,19 @@ def mlp_inits(key, nets: list[tuple[tuple[int, ...], float]]) -> list[list[dict]
         shapes += pairs
         scales += [(2.0 / m) ** 0.5 for m, _ in pairs[:-1]]
         scales.append((1.0 / pairs[-1][0]) ** 0.5 * last_scale)
-    longest = max(m * n for m, n in shapes)
-    draws = jax.vmap(lambda k, scale: jax.random.normal(k, (longest,), jnp.float32) * scale)(
-        keys, jnp.asarray(scales, jnp.float32)
-    )
+    if jax.config.jax_threefry_partitionable:
+        longest = max(m * n for m, n in shapes)
+        draws = jax.vmap(lambda k, scale: jax.random.normal(k, (longest,), jnp.float32) * scale)(
+            keys, jnp.asarray(scales, jnp.float32)
+        )
+        weights = [draws[i, : m * n].reshape(m, n) for i, (m, n) in enumerate(shapes)]
+    else:
+        weights = [
+            jax.random.normal(k, shape, jnp.float32) * scale
+            for k, shape, scale in zip(keys, shapes, scales, strict=True)
+        ]
     params = [
-        {"w": draws[i, : m * n].reshape(m, n), "b": jnp.zeros(n, jnp.float32)}
-        for i, (m, n) in enumerate(shapes)
+        {"w": w, "b": jnp.zeros(n, jnp.float32)} for w, (_, n) in zip(weights, shapes, strict=True)
     ]
     out, first = [], 0
     for n in layers:

@@ -92,6 +92,19 @@ class StudyConfig:
                 raise ValueError(f"algos.{name}: got {cfg!r}, allowed a {cls.__name__}")
             algos[name] = cfg
         object.__setattr__(self, "algos", algos)
+        for name in self.learners:  # checked here, so a refusal comes before any training
+            if getattr(algos[name], "relabel", False) and self.world.potential != "belief":
+                raise ValueError(
+                    f"{name}.relabel: got true with potential {self.world.potential!r}, allowed "
+                    "only with the belief potential (a fixed potential's stored terms never go "
+                    "stale)"
+                )
+        warmup, episodes = self.world.turn_warmup, self.protocol.episodes
+        if warmup and warmup >= episodes:
+            raise ValueError(
+                f"turn_warmup: got {warmup}, allowed fewer than the protocol's {episodes} "
+                "episodes (otherwise no episode pays the full turn cost)"
+            )
 
     @property
     def oracles(self) -> tuple[str, ...]:

@@ -72,7 +72,8 @@ def estimate_state_bytes(config: StudyConfig, obs_size: int) -> int:
         mask = 8 if getattr(algo, "safe", False) else 0  # bool[A] per transition, A <= 8
         hidden = tuple(getattr(algo, "hidden", ()))
         if hasattr(algo, "buffer_size"):  # DQN: obs and next obs, action, reward, flag
-            per = algo.buffer_size * ((2 * obs_size + 3) * 4 + mask)
+            moves = 17 if getattr(algo, "relabel", False) else 0  # two cells and a flag
+            per = algo.buffer_size * ((2 * obs_size + 3) * 4 + mask + moves)
             # online and target networks, Adam's two moments, the gradient
             per += 5 * 4 * _mlp_params((obs_size, *hidden, actions))
         elif hasattr(algo, "n_steps"):  # PPO: the rollout and its copies in the update

@@ -115,7 +115,9 @@ class WorldConfig:
     """A curriculum for the turn cost: episode k of an experiment pays turn_cost * min(1,
     k / turn_warmup), so a learner first learns to reach the goal without hitting obstacles and
     only then to turn less (:func:`for_episode`). 0 (default) charges the full cost from the
-    first episode. Every cost on the way is below the checked one, which bounds them all."""
+    first episode; fewer than the protocol's episodes. The exact check runs at the full cost
+    and on the turn-free world of the first episodes; the costs between lie below the full
+    one, and passing is taken to hold from 0 up to the bound, as the bound's search assumes."""
 
     def shaping_gamma(self, discount: float | None = None) -> float:
         """The shaping's gamma for a learner of discount ``discount``."""

@@ -237,6 +237,12 @@ def require_safe_world(grid_map: GridMap, world, gammas: dict) -> None:
         for end in belief_ends(world):
             require_safe_world(grid_map, end, gammas)
         return
+    if world is not None and world.turn_warmup:  # episode 0 trains without the turn cost
+        import dataclasses
+
+        require_safe_world(
+            grid_map, dataclasses.replace(world, turn_cost=0.0, turn_warmup=0), gammas
+        )
     for name, gamma in gammas.items():
         result = check_world(grid_map, world, gamma)
         if result.ok:

@@ -270,7 +270,13 @@ def build_world(map_spec, connectivity, world, **fields_given) -> tuple[GridMap,
         raise ValueError(f"world: got {world!r}, allowed a WorldConfig or None")
     settings = {f.name: getattr(world, f.name) for f in fields(WorldConfig)} if world else {}
     settings.update({k: v for k, v in fields_given.items() if v is not None})
-    world = WorldConfig(**settings)
+    world = adapter_world(WorldConfig(**settings))
+    return resolve_map(map_spec, connectivity), world
+
+
+def adapter_world(world: WorldConfig) -> WorldConfig:
+    """``world``, unless it needs what the Gymnasium and gymnax adapters lack (then one
+    ``ValueError`` naming the field)."""
     if world.potential == "belief":
         raise ValueError(
             "potential: got 'belief', allowed in gridnav's own studies and suites only for now "
@@ -281,7 +287,7 @@ def build_world(map_spec, connectivity, world, **fields_given) -> tuple[GridMap,
             f"turn_warmup: got {world.turn_warmup!r}, allowed 0 in the adapters (the warm-up "
             "is a curriculum over an experiment's episodes, which gridnav's learners count)"
         )
-    return resolve_map(map_spec, connectivity), world
+    return world
 
 
 def render_rgb(

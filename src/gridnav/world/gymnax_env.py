@@ -68,7 +68,9 @@ class GridNavGymnax(environment.Environment[GymnaxState, GymnaxParams]):
         from gridnav.world.maps import paper_map
 
         self.grid_map = grid_map if grid_map is not None else paper_map()
-        self.world = world or WorldConfig()
+        from gridnav.world.gym_env import adapter_world
+
+        self.world = adapter_world(world or WorldConfig())
         self.core = GridNavEnv.for_map(self.grid_map, observation, self.world.heading)
 
     # ------------------------------------------------------------------ params
@@ -80,7 +82,9 @@ class GridNavGymnax(environment.Environment[GymnaxState, GymnaxParams]):
     ) -> GymnaxParams:
         """Params for ``grid_map`` (default: this env's) and ``world``; ``discount`` is the
         learner's gamma, used by the shaping when ``world.gamma`` is None."""
-        world = world or self.world
+        from gridnav.world.gym_env import adapter_world
+
+        world = adapter_world(world or self.world)
         core = self.core.make_params(grid_map or self.grid_map, world, discount)
         return GymnaxParams(world=core, max_steps_in_episode=int(core.max_steps))
 
