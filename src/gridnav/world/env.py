@@ -115,7 +115,9 @@ class WorldConfig:
     """A curriculum for the turn cost: episode k of an experiment pays turn_cost * min(1,
     k / turn_warmup), so a learner first learns to reach the goal without hitting obstacles and
     only then to turn less (:func:`for_episode`). 0 (default) charges the full cost from the
-    first episode; fewer than the protocol's episodes. The exact check runs at the full cost
+    first episode; fewer than the protocol's episodes. The count is the learner's episode log,
+    so in the dynamic scenario, whose second phase starts a fresh log on the changed map, the
+    cost ramps in again there. The exact check runs at the full cost
     and on the turn-free world of the first episodes; the costs between lie below the full
     one, and passing is taken to hold from 0 up to the bound, as the bound's search assumes."""
 
