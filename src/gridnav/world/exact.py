@@ -237,27 +237,24 @@ def require_safe_world(grid_map: GridMap, world, gammas: dict) -> None:
         for end in belief_ends(world):
             require_safe_world(grid_map, end, gammas)
         return
-    if world is not None and world.turn_warmup:  # episode 0 trains without the turn cost
+    turn_free = None  # the world without its turn cost (and so without a warm-up)
+    if world is not None and world.turn_cost > 0:
         import dataclasses
 
-        require_safe_world(
-            grid_map, dataclasses.replace(world, turn_cost=0.0, turn_warmup=0), gammas
-        )
+        turn_free = dataclasses.replace(world, turn_cost=0.0, turn_warmup=0)
+    if turn_free is not None and world.turn_warmup:  # the first episodes train turn-free
+        require_safe_world(grid_map, turn_free, gammas)
     for name, gamma in gammas.items():
         result = check_world(grid_map, world, gamma)
         if result.ok:
             continue
-        if world is not None and world.turn_cost > 0:
-            import dataclasses
-
-            base = dataclasses.replace(world, turn_cost=0.0, turn_warmup=0)
-            if check_world(grid_map, base, gamma).ok:
-                bound = turn_bound(grid_map, base, gamma)
-                raise ValueError(
-                    f"turn_cost: got {world.turn_cost:g}, allowed at most {bound:.3g} on this map "
-                    f"for {name} (gamma {gamma}): above it {result.problem} (the exact check, "
-                    "gridnav.world.exact)"
-                )
+        if turn_free is not None and check_world(grid_map, turn_free, gamma).ok:
+            bound = turn_bound(grid_map, turn_free, gamma)
+            raise ValueError(
+                f"turn_cost: got {world.turn_cost:g}, allowed at most {bound:.3g} on this map "
+                f"for {name} (gamma {gamma}): above it {result.problem} (the exact check, "
+                "gridnav.world.exact)"
+            )
         raise ValueError(
             f"world: refused for {name} (gamma {gamma}) on this map: {result.problem}; "
             "the exact check (gridnav.world.exact) requires that only shortest-path moves are "
