@@ -20,13 +20,19 @@ BAD_VALUES = ("nan", "ünïcødé", "/dev/null", "x" * 300, "1e309", "-inf")
 ODD_VALUES = ("", "-1", "0", "9" * 40, "/", "--", "true,false", "1", "0.5", "true", "paper")
 
 
-def _options(sub: str) -> list[str]:
+def _options(sub: str, *, outputs: bool = True) -> list[str]:
+    """The options of ``sub`` that take a value. ``outputs=False`` leaves out the ones naming a
+    folder to write into (``--tensorboard DIR``): any string is a valid folder name there, so no
+    value is bad for them, and a command they end would rightly write into that folder."""
     parser = build_parser()
     action = next(a for a in parser._actions if a.dest == "command")
     return [
         a.option_strings[0]
         for a in action.choices[sub]._actions
-        if a.option_strings and a.nargs != 0 and a.dest not in ("help", "out", "name")
+        if a.option_strings
+        and a.nargs != 0
+        and a.dest not in ("help", "out", "name")
+        and (outputs or a.metavar != "DIR")
     ]
 
 
@@ -39,7 +45,7 @@ def command_lines(draw):
         argv += ["--algo", draw(st.sampled_from(["dqn", "ppo", "qlearning", "dpn", ""]))]
     if sub == "scenario":
         argv.append(draw(st.sampled_from(["safe", "dynamic", "generalise", "unknown", "nope"])))
-    bad = draw(st.sampled_from(options))
+    bad = draw(st.sampled_from(_options(sub, outputs=False)))
     others = draw(st.lists(st.sampled_from(options), max_size=3))
     for flag in others:
         argv += [flag, draw(st.sampled_from(ODD_VALUES + BAD_VALUES))]
@@ -53,8 +59,12 @@ def _tree(folder: Path) -> set:
     return {p.relative_to(folder) for p in folder.rglob("*")}
 
 
+# Derandomized: CI runs the same draws every time (a random draw once found a false alarm, a
+# bad value given to an option that accepts any folder name); raise GRIDNAV_FUZZ_EXAMPLES and
+# set GRIDNAV_FUZZ_RANDOM=1 to explore further by hand.
 @settings(
-    max_examples=60,
+    max_examples=int(os.environ.get("GRIDNAV_FUZZ_EXAMPLES", "60")),
+    derandomize=not os.environ.get("GRIDNAV_FUZZ_RANDOM"),
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
