@@ -5,7 +5,14 @@ The runner vmaps :meth:`DQN.init` and :meth:`DQN.iterate` over experiments. One 
 followed by one Adam step on the squared TD error
 ``(r + gamma * (1 - terminated) * max_a' Q(s', a'; theta') - Q(s, a; theta))^2``.
 A time-out is not terminal: the target bootstraps through truncation. ``theta'`` is a hard copy of
-``theta`` every ``target_update`` env steps. Double DQN and a dueling head are options.
+``theta`` every ``target_update`` env steps. Double DQN, a dueling head and n-step targets are
+options.
+
+With ``n_step = n > 1`` a sampled row i is the start of up to n consecutive transitions of its
+episode, ``sum_k gamma^k r_(i+k) + gamma^m (1 - terminated) max_a' Q'(s_(i+m), a')``, cut at
+the episode's end (terminal or time-out, where it bootstraps) and at the newest transition
+stored. The returns are those of the behaviour policy, uncorrected, as in Rainbow (Hessel et
+al. 2018): a bias that shrinks with epsilon.
 
 With ``safe`` the robot never tries a move its own sensing reports as blocked
 (:mod:`gridnav.world.masks`): greedy and exploratory actions are drawn from the allowed moves only,
@@ -88,6 +95,9 @@ class DQNConfig:
     """Map-free exploration aid: add b / sqrt(n) to the learned reward of a step into a cell the
     robot has now entered n times in this experiment (its own odometry; gridnav.agents.exploration);
     0 = off. Stored rewards include it; episode records do not."""
+    n_step: int = 1
+    """Transitions per TD target (1 = the paper's one-step target). n > 1 carries a reward, a
+    collision penalty or a turn cost n steps back per update instead of one."""
     relabel: bool = False
     """With the belief potential (world.potential belief): store each transition's reward
     without its shaping term and recompute the term from the robot's current belief whenever
@@ -121,6 +131,7 @@ class DQNConfig:
         v.positive_int("lr_decay_steps", self.lr_decay_steps)
         v.finite("q_init", self.q_init)
         v.finite("count_bonus", self.count_bonus, 0, 10)
+        v.positive_int("n_step", self.n_step, 100)
 
 
 @dataclass(frozen=True)
@@ -146,23 +157,24 @@ class Buffer(NamedTuple):
     pos: jax.Array | None = None  # i32[C, 2]
     next_pos: jax.Array | None = None  # i32[C, 2]
     reached: jax.Array | None = None  # bool[C]
+    done: jax.Array | None = None  # bool[C], the episode ended here (only with n-step targets)
 
     def push(
-        self, obs, action, reward, next_obs, terminated, next_allowed=None, move=None
+        self, obs, action, reward, next_obs, terminated, next_allowed=None, move=None, done=None
     ) -> Buffer:
         """The buffer with one transition written at ``ptr`` (the oldest one replaced once
         full); ``next_allowed`` only in a safe learner's buffer, ``move`` = ``(pos, next_pos,
-        reached)`` only in a relabelling one."""
+        reached)`` only in a relabelling one, ``done`` (terminated or truncated) only in an
+        n-step one."""
         capacity = self.action.shape[0]
+        moved = {} if done is None else dict(done=self.done.at[self.ptr].set(done))
         if move is not None:
             pos, next_pos, reached = move
-            moved = dict(
+            moved |= dict(
                 pos=self.pos.at[self.ptr].set(pos),
                 next_pos=self.next_pos.at[self.ptr].set(next_pos),
                 reached=self.reached.at[self.ptr].set(reached),
             )
-        else:
-            moved = {}
         return Buffer(
             obs=self.obs.at[self.ptr].set(obs),
             action=self.action.at[self.ptr].set(action),
@@ -195,6 +207,42 @@ class Buffer(NamedTuple):
             self.terminated[idx].astype(jnp.float32),
         )
         return batch if self.next_allowed is None else (*batch, self.next_allowed[idx])
+
+    def sample_n_step(self, bits, n: int, gamma: float, shaping=None) -> tuple:
+        """A uniform minibatch of n-step rows ``(obs, action, return, next_obs, terminated as
+        f32, next_allowed or None, discount)``: row i sums ``gamma^k r`` over the transitions
+        i, i+1, ... of its episode, at most ``n`` and none newer than the newest stored; the
+        bootstrap (``next_obs``, ``terminated``, ``next_allowed``) is that of the last one
+        summed, m of them, with ``discount = gamma^m``. ``bits`` and ``shaping`` as in
+        :meth:`sample`."""
+        capacity = self.action.shape[0]
+        size = jnp.maximum(self.size, 1).astype(jnp.uint32)
+        idx = (bits % size).astype(jnp.int32)  # [B]
+        # Transitions stored from row i on, i included: the newest one sits at ptr - 1.
+        stored = (self.ptr - idx - 1) % capacity + 1
+        k = jnp.arange(n, dtype=jnp.int32)
+        rows = (idx[:, None] + k) % capacity  # [B, n]
+        ended = self.done[rows]
+        # Step k counts while it is stored and no earlier step of the row ended the episode.
+        earlier_end = jnp.cumsum(ended, axis=1) - ended > 0
+        counts = (k < stored[:, None]) & ~earlier_end
+        reward = self.reward[rows]
+        if shaping is not None:
+            reward = reward + shaping(self.pos[rows], self.next_pos[rows], self.reached[rows])
+        powers = jnp.asarray(gamma, jnp.float32) ** k.astype(jnp.float32)
+        returns = jnp.sum(jnp.where(counts, powers * reward, 0.0), axis=1)
+        m = counts.sum(axis=1)  # >= 1: row i itself always counts
+        last = rows[jnp.arange(rows.shape[0]), m - 1]
+        discount = jnp.asarray(gamma, jnp.float32) ** m.astype(jnp.float32)
+        return (
+            self.obs[idx],
+            self.action[idx],
+            returns,
+            self.next_obs[last],
+            self.terminated[last].astype(jnp.float32),
+            None if self.next_allowed is None else self.next_allowed[last],
+            discount,
+        )
 
 
 class DQNState(NamedTuple):
@@ -293,6 +341,8 @@ class DQN:
             buffer = buffer._replace(
                 pos=cells, next_pos=cells, reached=jnp.zeros(c.buffer_size, bool)
             )
+        if c.n_step > 1:
+            buffer = buffer._replace(done=jnp.zeros(c.buffer_size, bool))
         return DQNState(
             params=params,
             target=params,
@@ -332,11 +382,19 @@ class DQN:
 
     # ------------------------------------------------------------------ loss
     def td_target(
-        self, target_params, online_params, reward, next_obs, terminated, next_allowed=None
+        self,
+        target_params,
+        online_params,
+        reward,
+        next_obs,
+        terminated,
+        next_allowed=None,
+        discount=None,
     ):
         """r + gamma * (1 - terminated) * Q'(s', a*), a* = argmax Q' (or argmax Q if double).
 
-        With ``next_allowed`` bool[..., A] the argmax runs over the moves allowed in s' only.
+        With ``next_allowed`` bool[..., A] the argmax runs over the moves allowed in s' only; an
+        n-step row gives its own ``discount`` (gamma^m) in place of gamma.
         """
         q_next = self.q_values(target_params, next_obs)
         q_pick = self.q_values(online_params, next_obs) if self.config.double else q_next
@@ -345,13 +403,14 @@ class DQN:
         else:
             a_star = masked_argmax(q_pick, next_allowed)
         best = jnp.take_along_axis(q_next, a_star[..., None], axis=-1)[..., 0]
-        return reward + self.config.gamma * (1.0 - terminated) * best
+        gamma = self.config.gamma if discount is None else discount
+        return reward + gamma * (1.0 - terminated) * best
 
     def loss(self, params, target_params, batch):
         """Mean squared (or Huber) TD error over a batch of transitions.
 
         ``batch`` is ``(obs, action, reward, next_obs, terminated)``, with ``next_allowed`` as a
-        sixth entry when safe.
+        sixth entry when safe (None otherwise) and an n-step row's discount as a seventh.
         """
         return self._loss_and_max_q(params, target_params, batch)[0]
 
@@ -359,8 +418,11 @@ class DQN:
         """(the loss, the batch's mean max_a Q(s, a)): one forward pass gives both."""
         obs, action, reward, next_obs, terminated = batch[:5]
         next_allowed = batch[5] if len(batch) > 5 else None
+        discount = batch[6] if len(batch) > 6 else None
         y = jax.lax.stop_gradient(
-            self.td_target(target_params, params, reward, next_obs, terminated, next_allowed)
+            self.td_target(
+                target_params, params, reward, next_obs, terminated, next_allowed, discount
+            )
         )
         q = self.q_values(params, obs)
         q_sa = jnp.take_along_axis(q, action[:, None], axis=-1)[:, 0]
@@ -422,8 +484,9 @@ class DQN:
             belief = s.env_state.belief  # the field the env's reward used: before the move
             learned = learned - shaping_reward(env_params, belief, s.env_state.pos, pos, reached)
             move = (s.env_state.pos, pos, reached)
-        buffer = s.buffer.push(s.obs, action, learned, next_obs, term, next_allowed, move)
         done = term | trunc
+        ended = done if c.n_step > 1 else None
+        buffer = s.buffer.push(s.obs, action, learned, next_obs, term, next_allowed, move, ended)
         log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
         obs, env_state = auto_reset(self.env, k_env, env_params, next_obs, env_state, done)
         return s._replace(
@@ -445,7 +508,10 @@ class DQN:
             def shaping(pos, next_pos, reached):
                 return shaping_reward(env_params, new.env_state.belief, pos, next_pos, reached)
 
-        batch = b.sample(bits, shaping)
+        if c.n_step > 1:
+            batch = b.sample_n_step(bits, c.n_step, c.gamma, shaping)
+        else:
+            batch = b.sample(bits, shaping)
         (loss, max_q), grads = jax.value_and_grad(self._loss_and_max_q, has_aux=True)(
             new.params, new.target, batch
         )

@@ -73,6 +73,7 @@ def estimate_state_bytes(config: StudyConfig, obs_size: int) -> int:
         hidden = tuple(getattr(algo, "hidden", ()))
         if hasattr(algo, "buffer_size"):  # DQN: obs and next obs, action, reward, flag
             moves = 17 if getattr(algo, "relabel", False) else 0  # two cells and a flag
+            moves += 1 if getattr(algo, "n_step", 1) > 1 else 0  # the episode-end flag
             per = algo.buffer_size * ((2 * obs_size + 3) * 4 + mask + moves)
             # online and target networks, Adam's two moments, the gradient
             per += 5 * 4 * _mlp_params((obs_size, *hidden, actions))
