@@ -84,6 +84,43 @@ def test_one_step_rows_equal_the_plain_sample():
     np.testing.assert_allclose(ones[6], np.full(40, 0.95), rtol=1e-7)
 
 
+def test_a_limit_of_one_gives_the_one_step_rows():
+    b = _buffer(16, 16, 5, seed=3)
+    bits = jnp.arange(40, dtype=jnp.uint32) * jnp.uint32(104729)
+    limited = b.sample_n_step(bits, 4, 0.95, limit=jnp.int32(1))
+    for got, want in zip(limited, b.sample_n_step(bits, 1, 0.95), strict=True):
+        np.testing.assert_array_equal(got, want)
+    full = b.sample_n_step(bits, 4, 0.95, limit=jnp.int32(4))
+    for got, want in zip(full, b.sample_n_step(bits, 4, 0.95), strict=True):
+        np.testing.assert_array_equal(got, want)
+
+
+def test_n_step_after_goal_starts_with_one_step_targets():
+    """Before the experiment's first goal the learner's update equals the one-step learner's,
+    bit for bit; after it, the plain n-step learner's."""
+    env = GridNavEnv.for_map(OPEN)
+    params = env.make_params(OPEN, WorldConfig())
+    after, one, three = (
+        DQN(env, DQNConfig(learning_starts=8, **kw))
+        for kw in ({"n_step": 3, "n_step_after_goal": True}, {"n_step": 1}, {"n_step": 3})
+    )
+    state = after.init(jax.random.key(0), params, 5)
+    for _ in range(20):  # well past learning_starts
+        state = after.iterate(state, params)
+    bits = jnp.arange(32, dtype=jnp.uint32)
+
+    def update(learner, reached):
+        s = state._replace(log=state.log._replace(success=jnp.zeros(5, bool).at[0].set(reached)))
+        return jax.tree.leaves(learner._update(s, s, bits, params).params)
+
+    for got, want in zip(update(after, False), update(one, False), strict=True):
+        np.testing.assert_array_equal(got, want)
+    for got, want in zip(update(after, True), update(three, True), strict=True):
+        np.testing.assert_array_equal(got, want)
+    pairs = zip(update(one, False), update(three, False), strict=True)
+    assert not all(np.array_equal(a, b) for a, b in pairs)  # the targets differ on this buffer
+
+
 def test_n_step_rows_stop_at_an_episode_end_by_hand():
     # Slots 0..5 hold: episode A = 0, 1 (time-out at 1); episode B = 2, 3, 4 (goal at 4); 5 is
     # the newest, of an episode still running. Rewards 1, 2, 3, 4, 5, 6.
@@ -144,6 +181,11 @@ def test_n_step_dqn_learns_the_open_grid():
     lengths = result.lengths[:, -20:]
     # Manhattan distance corner to corner on 5x5 is 8; random walks take far longer.
     assert np.median(lengths) <= 10, np.median(lengths)
+
+
+def test_n_step_after_goal_needs_n_step():
+    with pytest.raises(ValueError, match="n_step_after_goal: got true with n_step 1"):
+        DQNConfig(n_step_after_goal=True)
 
 
 @pytest.mark.parametrize("bad", [0, 101, True, 2.0])

@@ -43,6 +43,11 @@ PAIRS = {
     ),
     "dqn.relabel": (["--world.potential", "belief"], ["--dqn.relabel", "true"]),
     "dqn_safe.relabel": (["--world.potential", "belief"], ["--dqn_safe.relabel", "true"]),
+    "dqn.n_step_after_goal": (["--dqn.n_step", "3"], ["--dqn.n_step_after_goal", "true"]),
+    "dqn_safe.n_step_after_goal": (
+        ["--dqn_safe.n_step", "3"],
+        ["--dqn_safe.n_step_after_goal", "true"],
+    ),
 }
 
 

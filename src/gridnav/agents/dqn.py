@@ -98,6 +98,11 @@ class DQNConfig:
     n_step: int = 1
     """Transitions per TD target (1 = the paper's one-step target). n > 1 carries a reward, a
     collision penalty or a turn cost n steps back per update instead of one."""
+    n_step_after_goal: bool = False
+    """With n_step > 1: one-step targets until the experiment first reaches the goal, n-step
+    ones from then on (the robot knows when it got there). n-step targets lean less on the
+    bootstrapped values, so they wash out the optimistic start (q_init, and the shaping, which
+    acts like a start value) that drives the search for the goal."""
     relabel: bool = False
     """With the belief potential (world.potential belief): store each transition's reward
     without its shaping term and recompute the term from the robot's current belief whenever
@@ -123,7 +128,7 @@ class DQNConfig:
         v.finite("eps_end", self.eps_end, 0, 1)
         v.positive_int("eps_decay_steps", self.eps_decay_steps)
         v.choice("loss", self.loss, ("mse", "huber"))
-        for name in ("double", "dueling", "safe", "relabel"):
+        for name in ("double", "dueling", "safe", "relabel", "n_step_after_goal"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
         v.finite("max_grad_norm", self.max_grad_norm, 0)
@@ -132,6 +137,10 @@ class DQNConfig:
         v.finite("q_init", self.q_init)
         v.finite("count_bonus", self.count_bonus, 0, 10)
         v.positive_int("n_step", self.n_step, 100)
+        if self.n_step_after_goal and self.n_step == 1:
+            raise ValueError(
+                "n_step_after_goal: got true with n_step 1, allowed only with n_step > 1"
+            )
 
 
 @dataclass(frozen=True)
@@ -208,13 +217,13 @@ class Buffer(NamedTuple):
         )
         return batch if self.next_allowed is None else (*batch, self.next_allowed[idx])
 
-    def sample_n_step(self, bits, n: int, gamma: float, shaping=None) -> tuple:
+    def sample_n_step(self, bits, n: int, gamma: float, shaping=None, limit=None) -> tuple:
         """A uniform minibatch of n-step rows ``(obs, action, return, next_obs, terminated as
         f32, next_allowed or None, discount)``: row i sums ``gamma^k r`` over the transitions
-        i, i+1, ... of its episode, at most ``n`` and none newer than the newest stored; the
-        bootstrap (``next_obs``, ``terminated``, ``next_allowed``) is that of the last one
-        summed, m of them, with ``discount = gamma^m``. ``bits`` and ``shaping`` as in
-        :meth:`sample`."""
+        i, i+1, ... of its episode, at most ``n`` (and at most ``limit``, i32[], if given) and
+        none newer than the newest stored; the bootstrap (``next_obs``, ``terminated``,
+        ``next_allowed``) is that of the last one summed, m of them, with ``discount =
+        gamma^m``. ``bits`` and ``shaping`` as in :meth:`sample`."""
         capacity = self.action.shape[0]
         size = jnp.maximum(self.size, 1).astype(jnp.uint32)
         idx = (bits % size).astype(jnp.int32)  # [B]
@@ -226,6 +235,8 @@ class Buffer(NamedTuple):
         # Step k counts while it is stored and no earlier step of the row ended the episode.
         earlier_end = jnp.cumsum(ended, axis=1) - ended > 0
         counts = (k < stored[:, None]) & ~earlier_end
+        if limit is not None:
+            counts &= k < limit
         reward = self.reward[rows]
         if shaping is not None:
             reward = reward + shaping(self.pos[rows], self.next_pos[rows], self.reached[rows])
@@ -509,7 +520,10 @@ class DQN:
                 return shaping_reward(env_params, new.env_state.belief, pos, next_pos, reached)
 
         if c.n_step > 1:
-            batch = b.sample_n_step(bits, c.n_step, c.gamma, shaping)
+            limit = None
+            if c.n_step_after_goal:  # one-step rows until the first goal of the experiment
+                limit = jnp.where(new.log.success.any(), c.n_step, 1)
+            batch = b.sample_n_step(bits, c.n_step, c.gamma, shaping, limit)
         else:
             batch = b.sample(bits, shaping)
         (loss, max_q), grads = jax.value_and_grad(self._loss_and_max_q, has_aux=True)(
