@@ -278,6 +278,36 @@ def test_next_phase_resets_log_and_buffer_but_keeps_the_networks():
     assert (np.asarray(state.buffer.size) == 5).all()
 
 
+def test_next_phase_ends_the_newest_stored_episode_of_an_n_step_replay():
+    """A kept n-step replay must not sum map A's last moves with map B's first: the newest
+    stored move ends its episode, and its n-step row bootstraps from its own next obs."""
+    import jax
+    import jax.numpy as jnp
+
+    from gridnav.agents.dqn import DQN, DQNConfig
+    from gridnav.world.env import GridNavEnv
+
+    env = GridNavEnv(4, 4)
+    learner = DQN(env, DQNConfig(hidden=(4,), buffer_size=16, batch_size=4, n_step=3))
+    pa, pb = env.make_params(MAP_A), env.make_params(MAP_B)
+    state = sc.init_states(learner, pa, 3, 3, 0)
+    # Three experiments: 5 moves stored mid-episode, a wrapped full buffer (newest at slot 15
+    # when ptr = 0), and an empty buffer (nothing to end).
+    done = jnp.zeros((3, 16), bool)
+    buffer = state.buffer._replace(
+        done=done, ptr=jnp.array([5, 0, 0], jnp.int32), size=jnp.array([5, 16, 0], jnp.int32)
+    )
+    new = sc.next_phase(learner, state._replace(buffer=buffer), pb, 7)
+    got = np.asarray(new.buffer.done)
+    assert got[0, 4] and got[1, 15] and got.sum() == 2
+    # Map B's first move is stored after it; the row of A's last move still sums that move alone.
+    row = jax.tree.map(lambda x: x[0], new.buffer)
+    obs = jnp.zeros(env.observation_size)
+    row = row.push(obs, 0, 1.0, obs, False, done=False)
+    *_, discount = row.sample_n_step(jnp.array([4], jnp.uint32), 3, 0.9)
+    np.testing.assert_allclose(discount, [0.9], rtol=1e-6)
+
+
 def test_recovery_episodes_finds_the_first_optimal_success():
     lengths = np.array([[9, 8, 8], [8, 9, 9], [9, 9, 9]])
     success = np.array([[True, False, True], [True, True, True], [True, True, True]])

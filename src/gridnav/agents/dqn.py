@@ -102,7 +102,9 @@ class DQNConfig:
     """With n_step > 1: one-step targets until the experiment first reaches the goal, n-step
     ones from then on (the robot knows when it got there). n-step targets lean less on the
     bootstrapped values, so they wash out the optimistic start (q_init, and the shaping, which
-    acts like a start value) that drives the search for the goal."""
+    acts like a start value) that drives the search for the goal. The dynamic scenario's
+    second phase starts a fresh episode log, so there the switch waits for that phase's first
+    goal."""
     relabel: bool = False
     """With the belief potential (world.potential belief): store each transition's reward
     without its shaping term and recompute the term from the robot's current belief whenever

@@ -221,7 +221,8 @@ def next_phase(learner, state, env_params, episodes: int, reset_buffer: bool = F
 
     The episode log is fresh, every robot starts an episode on the new map, and the networks,
     the optimiser and the step counter are kept; so is the replay buffer unless ``reset_buffer``
-    (then every slot is zeroed and ``size = ptr = 0``).
+    (then every slot is zeroed and ``size = ptr = 0``). A kept n-step replay marks its newest
+    move as an episode's end, so no n-step row sums across the switch.
     """
     import jax
     import jax.numpy as jnp
@@ -242,6 +243,13 @@ def next_phase(learner, state, env_params, episodes: int, reset_buffer: bool = F
         if not hasattr(state, "buffer"):
             raise ValueError(f"reset_buffer: got True for {learner.name}, which has no buffer")
         state = state._replace(buffer=jax.tree.map(jnp.zeros_like, state.buffer))
+    elif getattr(getattr(state, "buffer", None), "done", None) is not None:
+        # An n-step replay must not sum across the switch: the episode of the newest stored
+        # move ends here (a finished experiment idles mid-episode until its phase is over).
+        b = state.buffer
+        newest = (b.ptr - 1) % b.done.shape[-1]
+        ends = jax.vmap(lambda d, i, k: d.at[i].set(d[i] | (k > 0)))(b.done, newest, b.size)
+        state = state._replace(buffer=b._replace(done=ends))
     return state
 
 
