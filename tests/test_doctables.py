@@ -27,6 +27,10 @@ REQUIRED = {
     "docs/measured/suite-small-maps-belief-relabel/suite_summary.csv",
     "docs/measured/suite-large-maps-belief-relabel/suite_summary.csv",
     "docs/measured/suite-small-maps-bonus/suite_summary.csv",
+    "docs/measured/nstep/sweep_cells.csv",
+    "docs/measured/nstep-after-goal/sweep_cells.csv",
+    "docs/measured/suite-small-maps-nstep/suite_summary.csv",
+    "docs/measured/suite-small-maps-nstep-after-goal/suite_summary.csv",
 }
 
 

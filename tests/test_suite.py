@@ -42,6 +42,20 @@ def small_suite(tmp_path_factory) -> Path:
     return out
 
 
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+SUITE_EXAMPLES = sorted(p.stem for p in EXAMPLES.glob("suite*.toml"))
+
+
+@pytest.mark.parametrize("name", SUITE_EXAMPLES)
+def test_example_suite_files_are_valid(name):
+    config = load_suite(str(EXAMPLES / f"{name}.toml"))
+    assert resolve_maps(config)  # every map resolved, the study config validated
+
+
+def test_the_example_suites_are_found():
+    assert {"suite", "suite-small-maps", "suite-small-maps-nstep"} <= set(SUITE_EXAMPLES)
+
+
 def test_the_default_suite_has_the_families_at_both_sizes_and_the_bundled_maps():
     config = load_suite("default")
     assert config.maps == DEFAULT_MAPS and len(config.maps) >= 12

@@ -349,14 +349,20 @@ def test_a_sweep_folder_of_another_base_is_refused(tmp_path):
         run_sweep(path, tmp_path / "junk", progress=False, log=quiet)
 
 
-@pytest.mark.parametrize("name", ["sweep", "ablation", "exploration", "defaults"])
-def test_example_sweep_files_are_valid(name):
-    from pathlib import Path
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+SWEEP_EXAMPLES = sorted(p.stem for p in EXAMPLES.glob("*.toml") if "[axes]" in p.read_text())
 
+
+@pytest.mark.parametrize("name", SWEEP_EXAMPLES)
+def test_example_sweep_files_are_valid(name):
     from gridnav.experiments.sweep import load_sweep
 
-    sweep = load_sweep(Path(__file__).resolve().parents[1] / "examples" / f"{name}.toml")
+    sweep = load_sweep(EXAMPLES / f"{name}.toml")
     assert sweep.cells  # every cell's config was built and validated
+
+
+def test_the_example_sweeps_are_found():
+    assert {"sweep", "ablation", "nstep", "smoothness-warmup"} <= set(SWEEP_EXAMPLES)
 
 
 @pytest.mark.slow
