@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -327,3 +328,20 @@ def test_a_study_with_the_warm_up_and_the_belief_is_animated_and_reported(tmp_pa
     assert list((out / "animations").glob("*.gif"))
     md = (out / "report.md").read_text()
     assert "ramped in over the first 3 episodes" in md and "turn_warmup 3 episodes" in md
+
+
+def test_the_ppo_heading_diagnostic_prints_its_three_rows(capsys):
+    """examples/ppo_heading_collisions.py (the note's PPO table) on a tiny protocol: one row per
+    observation, the zeroed one as wide as the heading one."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "ppo_heading_collisions.py"
+    spec = importlib.util.spec_from_file_location("ppo_heading_collisions", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    script.STEPS = 30
+    script.main(["--experiments", "2", "--episodes", "3"])
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
+    kinds = [row.split("|")[1].strip() for row in rows[2:]]
+    assert kinds == ["plain", "heading", "zeroed"]
+    assert [row.split("|")[2].strip() for row in rows[2:]] == ["12", "16", "16"]
