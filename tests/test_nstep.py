@@ -105,13 +105,15 @@ def test_n_step_after_goal_starts_with_one_step_targets():
         for kw in ({"n_step": 3, "n_step_after_goal": True}, {"n_step": 1}, {"n_step": 3})
     )
     state = after.init(jax.random.key(0), params, 5)
+    iterate = jax.jit(after.iterate)
     for _ in range(20):  # well past learning_starts
-        state = after.iterate(state, params)
+        state = iterate(state, params)
     bits = jnp.arange(32, dtype=jnp.uint32)
 
     def update(learner, reached):
         s = state._replace(log=state.log._replace(success=jnp.zeros(5, bool).at[0].set(reached)))
-        return jax.tree.leaves(learner._update(s, s, bits, params).params)
+        step = jax.jit(lambda s: learner._update(s, s, bits, params).params)
+        return jax.tree.leaves(step(s))
 
     for got, want in zip(update(after, False), update(one, False), strict=True):
         np.testing.assert_array_equal(got, want)
