@@ -61,11 +61,36 @@ def mlp_inits(key, nets: list[tuple[tuple[int, ...], float]]) -> list[list[dict]
     return out
 
 
+@jax.custom_vjp
+def dense(x: jax.Array, w: jax.Array) -> jax.Array:
+    """``x @ w`` whose weight gradient contracts a transposed copy of ``x``.
+
+    Autodiff's weight gradient ``x.T @ g`` contracts the batch rows, which are ``x``'s middle
+    axis once the learners vmap over experiments; XLA's CPU backend runs such a batched dot
+    through a slow general contraction. Transposing ``x`` first (behind an optimization
+    barrier, so XLA does not fold the transpose back into the dot) makes it a plain batched
+    matmul. The values are the same up to float summation order."""
+    return x @ w
+
+
+def _dense_fwd(x, w):
+    return x @ w, (x, w)
+
+
+def _dense_bwd(res, g):
+    x, w = res
+    xt = jax.lax.optimization_barrier(jnp.swapaxes(x, -1, -2))
+    return g @ jnp.swapaxes(w, -1, -2), xt @ g
+
+
+dense.defvjp(_dense_fwd, _dense_bwd)
+
+
 def mlp_apply(params: list[dict], x: jax.Array) -> jax.Array:
     """``x``: f32[..., in] -> f32[..., out]; ReLU between layers, linear output."""
     for layer in params[:-1]:
-        x = jax.nn.relu(x @ layer["w"] + layer["b"])
-    return x @ params[-1]["w"] + params[-1]["b"]
+        x = jax.nn.relu(dense(x, layer["w"]) + layer["b"])
+    return dense(x, params[-1]["w"]) + params[-1]["b"]
 
 
 def count_macs(sizes: tuple[int, ...]) -> int:
