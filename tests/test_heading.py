@@ -345,3 +345,27 @@ def test_the_ppo_heading_diagnostic_prints_its_three_rows(capsys):
     kinds = [row.split("|")[1].strip() for row in rows[2:]]
     assert kinds == ["plain", "heading", "zeroed"]
     assert [row.split("|")[2].strip() for row in rows[2:]] == ["12", "16", "16"]
+
+
+def test_the_turn_collisions_diagnostic_reads_a_sweeps_cells(tmp_path, capsys):
+    """examples/turn_collisions.py on a synthetic cell: one row per learner, the episode bins sum
+    to the total, and the blocked share by hand on a 3x1 corridor."""
+    import importlib.util
+
+    from fake_run import write_fake_run
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "turn_collisions.py"
+    spec = importlib.util.spec_from_file_location("turn_collisions", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    write_fake_run(tmp_path / "cells" / "a", experiments=3, episodes=20)
+    rows = script.cell_row(tmp_path / "cells" / "a")
+    assert [r["learner"] for r in rows] == ["dqn", "ppo", "qlearning", "random"]
+    for r in rows:
+        assert abs(sum(r["bins"]) - r["total"]) < 1e-9
+    # a 3x1 corridor: the left cell has 3 of 4 moves blocked, the middle 2; the goal is not counted
+    corridor = np.zeros((1, 3), bool)
+    assert script._blocked_share([[(0, 0), (1, 0), (2, 0)]], corridor) == (0.75 + 0.5) / 2
+    script.main([str(tmp_path)])
+    printed = capsys.readouterr().out.splitlines()
+    assert len([line for line in printed if line.startswith("| ")]) == 6  # header + 4 learners
