@@ -23,6 +23,8 @@ REQUIRED = {
     "docs/measured/suite-large-maps/manifest.json",
     "docs/measured/smoothness/sweep_cells.csv",
     "docs/measured/smoothness-warmup/sweep_cells.csv",
+    "docs/measured/smoothness-strong/sweep_cells.csv",
+    "docs/measured/smoothness-double/sweep_cells.csv",
     "docs/measured/smoothness-suite-warmup/sweep_cells.csv",
     "docs/measured/suite-small-maps-belief-relabel/suite_summary.csv",
     "docs/measured/suite-large-maps-belief-relabel/suite_summary.csv",
