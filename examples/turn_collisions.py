@@ -11,7 +11,9 @@ For each cell (one learner, one world) it prints:
   one: collisions come in runs, the same move into the same wall again);
 - along the final greedy paths, the share of the four moves from each cell that are blocked
   (what an exploring move beside the path risks: a smoother path on the paper map runs
-  along walls).
+  along walls);
+- then, per map, how many shortest paths make each number of turns (the few smoothest paths
+  are what a turn-aware learner has to single out).
 
     python examples/turn_collisions.py RUN_DIR [RUN_DIR ...]
 """
@@ -47,6 +49,48 @@ def _blocked_share(paths: list, obstacles) -> float:
         if len(path) > 1
     ]
     return float(np.mean(shares)) if shares else float("nan")
+
+
+def shortest_paths_by_turns(grid) -> dict[int, int]:
+    """How many shortest paths from start to goal make each number of turns (4-connected):
+    a count over the graph of moves that lie on some shortest path, per (cell, heading)."""
+    from collections import Counter, deque
+
+    from gridnav.world.maps import neighbours
+
+    def bfs(source):
+        dist, queue = {source: 0}, deque([source])
+        while queue:
+            cell = queue.popleft()
+            for nxt in neighbours(grid.obstacles, *cell, 4):
+                if nxt not in dist:
+                    dist[nxt] = dist[cell] + 1
+                    queue.append(nxt)
+        return dist
+
+    start, goal = tuple(grid.start), tuple(grid.goal)
+    from_start, to_goal = bfs(start), bfs(goal)
+    length = from_start[goal]
+    on_path = sorted(
+        (d, c) for c, d in from_start.items() if d + to_goal.get(c, length + 1) == length
+    )
+    counts = {(start, None): Counter({0: 1})}  # (cell, heading) -> turns -> paths
+    for _, cell in on_path:
+        for (here, heading), turns in [(k, v) for k, v in counts.items() if k[0] == cell]:
+            for nxt in neighbours(grid.obstacles, *cell, 4):
+                step = from_start.get(nxt) == from_start[cell] + 1
+                if not step or from_start[nxt] + to_goal[nxt] != length:
+                    continue
+                move = (nxt[0] - here[0], nxt[1] - here[1])
+                extra = int(heading is not None and move != heading)
+                target = counts.setdefault((nxt, move), Counter())
+                for t, n in turns.items():
+                    target[t + extra] += n
+    total = Counter()
+    for (cell, _), turns in counts.items():
+        if cell == goal:
+            total.update(turns)
+    return dict(sorted(total.items()))
 
 
 def cell_row(cell: Path) -> dict:
@@ -108,6 +152,21 @@ def main(argv=None) -> int:
                 + f" | {r['total']:.1f} | {r['late_p90']:.0f} | {r['per_colliding_episode']:.2f}"
                 f" | {r['blocked_share']:.3f} |"
             )
+    from gridnav.world.mapfiles import read_ascii
+
+    maps = {(c / "map.txt").read_text() for run in args.runs for c in (run / "cells").iterdir()}
+    for text in sorted(maps):
+        first = next(
+            c
+            for run in args.runs
+            for c in (run / "cells").iterdir()
+            if (c / "map.txt").read_text() == text
+        )
+        by_turns = shortest_paths_by_turns(read_ascii(first / "map.txt"))
+        print(
+            f"\nshortest paths by turns on {first.name}'s map: "
+            + ", ".join(f"{t} turns: {n}" for t, n in by_turns.items())
+        )
     return 0
 
 

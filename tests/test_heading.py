@@ -366,6 +366,11 @@ def test_the_turn_collisions_diagnostic_reads_a_sweeps_cells(tmp_path, capsys):
     # a 3x1 corridor: the left cell has 3 of 4 moves blocked, the middle 2; the goal is not counted
     corridor = np.zeros((1, 3), bool)
     assert script._blocked_share([[(0, 0), (1, 0), (2, 0)]], corridor) == (0.75 + 0.5) / 2
+    # a 3x3 open grid, (0, 0) to (2, 2): RRUU and UURR turn once, RUUR and URRU twice,
+    # RURU and URUR three times
+    open_grid = GridMap(np.zeros((3, 3), bool), (0, 0), (2, 2))
+    assert script.shortest_paths_by_turns(open_grid) == {1: 2, 2: 2, 3: 2}
     script.main([str(tmp_path)])
     printed = capsys.readouterr().out.splitlines()
     assert len([line for line in printed if line.startswith("| ")]) == 6  # header + 4 learners
+    assert any(line.startswith("shortest paths by turns") for line in printed)
