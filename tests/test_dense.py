@@ -49,6 +49,10 @@ def test_dense_is_a_matmul_forward_and_its_gradients_match_autodiff():
     # the input's gradient too (the dueling head's trunk and PPO's shared input need it)
     gx = jax.grad(lambda x: (dense(x, params[0]["w"][0]) ** 2).sum())(x[0])
     np.testing.assert_allclose(gx, jax.grad(lambda x: ((x @ params[0]["w"][0]) ** 2).sum())(x[0]))
+    # inputs with more than one leading axis: the weight gradient sums over all of them
+    w0 = params[0]["w"][0]
+    gw = jax.grad(lambda w: (dense(x[:2], w) ** 2).sum())(w0)
+    np.testing.assert_allclose(gw, jax.grad(lambda w: ((x[:2] @ w) ** 2).sum())(w0), rtol=1e-5)
 
 
 @pytest.mark.parametrize("algo", ["dqn", "ppo"])

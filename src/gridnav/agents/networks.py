@@ -79,8 +79,10 @@ def _dense_fwd(x, w):
 
 def _dense_bwd(res, g):
     x, w = res
-    xt = jax.lax.optimization_barrier(jnp.swapaxes(x, -1, -2))
-    return g @ jnp.swapaxes(w, -1, -2), xt @ g
+    # rows over every leading axis, so an x of any rank gets a weight gradient of w's shape
+    rows, grads = x.reshape(-1, x.shape[-1]), g.reshape(-1, g.shape[-1])
+    xt = jax.lax.optimization_barrier(rows.T)
+    return g @ jnp.swapaxes(w, -1, -2), xt @ grads
 
 
 dense.defvjp(_dense_fwd, _dense_bwd)
