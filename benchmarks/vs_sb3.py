@@ -190,6 +190,12 @@ def dqn_rows(c, total_steps: int) -> list[list[str]]:
 
 def dqn_kwargs(c, total_steps: int, activation) -> dict:
     """SB3 ``DQN`` keyword arguments for ``DQNConfig`` ``c``."""
+    for name in ("eps_decay_fraction", "lr_decay_fraction"):
+        if getattr(c, name) > 0:  # SB3's schedules run over total_timesteps, not episodes
+            raise ValueError(
+                f"{name}: got {getattr(c, name)}, allowed only 0 here (SB3 has no schedule "
+                "counted in episodes; use the env-step schedules)"
+            )
     return {
         "learning_rate": dqn_lr_schedule(c, total_steps),
         "gamma": c.gamma,

@@ -234,6 +234,16 @@ def test_translation_tables_name_every_row():
     assert vs.sb3_settings("ppo", "default", 500 * 200) == ({}, list(ppo.values()))
 
 
+@pytest.mark.parametrize("field", ["eps_decay_fraction", "lr_decay_fraction"])
+def test_a_schedule_in_episodes_is_not_translated(field):
+    """SB3 counts its schedules in env steps: a run-fraction schedule is refused, not guessed."""
+    from gridnav.agents.dqn import DQNConfig
+
+    vs = load("vs_sb3")
+    with pytest.raises(ValueError, match=f"{field}: got 0.5, allowed only 0 here"):
+        vs.dqn_kwargs(DQNConfig(**{field: 0.5}), 500 * 200, None)
+
+
 @pytest.mark.slow
 def test_translated_settings_reach_the_sb3_models():
     pytest.importorskip("stable_baselines3")

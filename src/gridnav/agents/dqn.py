@@ -84,6 +84,18 @@ class DQNConfig:
     1 keeps it constant). A smaller final step steadies the greedy policy the run ends with."""
     lr_decay_steps: int = 10_000
     """Env steps of the linear learning-rate decay."""
+    eps_decay_fraction: float = 0.0
+    """When > 0, epsilon decays over this fraction of the experiment's M episodes (counted in
+    the episodes it has finished) instead of over ``eps_decay_steps`` env steps. An episode's
+    cost in steps depends on the map (a 20x20 map's first episodes run to the time limit), so
+    a schedule in env steps ends at a different point of every map's run; one in episodes ends
+    at the same point of each."""
+    lr_decay_fraction: float = 0.0
+    """When > 0, the learning rate decays linearly to ``lr * lr_final_fraction`` over this
+    fraction of the experiment's M episodes instead of over ``lr_decay_steps`` env steps, so
+    with 1 every run ends on its smallest step whatever the map. A large last step lets the
+    final updates flip near-tied action values, and the greedy snapshot can then loop where
+    the policy it trained with did not."""
     q_init: float = 2.0
     """Initial bias of the Q outputs: a value above the true ones is optimistic and drives
     exploration towards untried moves (Sutton & Barto, sec. 2.6)."""
@@ -136,6 +148,8 @@ class DQNConfig:
         v.finite("max_grad_norm", self.max_grad_norm, 0)
         v.finite("lr_final_fraction", self.lr_final_fraction, 0, 1, low_open=True)
         v.positive_int("lr_decay_steps", self.lr_decay_steps)
+        v.finite("eps_decay_fraction", self.eps_decay_fraction, 0, 1)
+        v.finite("lr_decay_fraction", self.lr_decay_fraction, 0, 1)
         v.finite("q_init", self.q_init)
         v.finite("count_bonus", self.count_bonus, 0, 10)
         v.positive_int("n_step", self.n_step, 100)
@@ -292,11 +306,17 @@ class DQN:
                 "world.potential belief (a fixed potential's stored terms never go stale)"
             )
         chain = [optax.clip_by_global_norm(c.max_grad_norm)] if c.max_grad_norm > 0 else []
-        lr = optax.linear_schedule(
-            c.lr, c.lr * c.lr_final_fraction, max(1, c.lr_decay_steps // c.train_freq)
-        )
-        self.lr_schedule = lr
-        self.optimizer = optax.chain(*chain, optax.adam(lr))
+        if c.lr_decay_fraction > 0:
+            # The step size follows the run's progress in episodes, which the optimiser's
+            # update count cannot give: _update scales Adam's direction by it (adam is exactly
+            # scale_by_adam followed by that scaling).
+            self.lr_schedule = None
+            self.optimizer = optax.chain(*chain, optax.scale_by_adam())
+        else:
+            self.lr_schedule = optax.linear_schedule(
+                c.lr, c.lr * c.lr_final_fraction, max(1, c.lr_decay_steps // c.train_freq)
+            )
+            self.optimizer = optax.chain(*chain, optax.adam(self.lr_schedule))
 
     @property
     def steps_per_iteration(self) -> int:
@@ -371,11 +391,24 @@ class DQN:
             diag=empty_diag(self.diagnostics),
         )
 
-    def epsilon(self, step):
-        """Linear decay from eps_start to eps_end over eps_decay_steps, then constant."""
+    def epsilon(self, step, progress=None):
+        """Linear decay from eps_start to eps_end over eps_decay_steps env steps (or over
+        eps_decay_fraction of the run, ``progress`` being the share of episodes finished),
+        then constant."""
         c = self.config
-        frac = jnp.clip(step / c.eps_decay_steps, 0.0, 1.0)
+        if c.eps_decay_fraction > 0:
+            frac = jnp.clip(progress / c.eps_decay_fraction, 0.0, 1.0)
+        else:
+            frac = jnp.clip(step / c.eps_decay_steps, 0.0, 1.0)
         return c.eps_start + frac * (c.eps_end - c.eps_start)
+
+    def step_size(self, state: DQNState):
+        """The learning rate of the next update."""
+        c = self.config
+        if c.lr_decay_fraction > 0:
+            frac = jnp.clip(_progress(state.log) / c.lr_decay_fraction, 0.0, 1.0)
+            return c.lr + frac * (c.lr * c.lr_final_fraction - c.lr)
+        return self.lr_schedule(_update_count(state.opt_state))
 
     def greedy_action(self, state: DQNState, obs, env_state, key):
         """argmax_a Q(obs, a) under the online network (over the allowed moves when safe)."""
@@ -474,7 +507,7 @@ class DQN:
         """One epsilon-greedy step (``u`` uniform, ``rand`` random bits), stored in the buffer."""
         c = self.config
         q = self.q_values(s.params, s.obs)
-        explore = u < self.epsilon(s.step)
+        explore = u < self.epsilon(s.step, _progress(s.log))
         if c.safe:
             allowed = allowed_actions(self.env, s.obs, s.env_state, env_params)
             action = jnp.where(explore, random_allowed(rand, allowed), masked_argmax(q, allowed))
@@ -532,6 +565,9 @@ class DQN:
             new.params, new.target, batch
         )
         updates, opt_state = self.optimizer.update(grads, new.opt_state, new.params)
+        if c.lr_decay_fraction > 0:
+            step_size = self.step_size(new)
+            updates = jax.tree.map(lambda u: -step_size * u, updates)
         params = optax.apply_updates(new.params, updates)
         learn = (b.size >= c.learning_starts) & active(new.log)
         params = freeze(learn, params, new.params)
@@ -540,10 +576,14 @@ class DQN:
         target = freeze(crossed & active(new.log), params, new.target)
         diag = new.diag
         if diag is not None:
-            step_size = self.lr_schedule(_update_count(new.opt_state))
-            values = (loss, max_q, self.epsilon(new.step), step_size)
+            values = (loss, max_q, self.epsilon(new.step, _progress(new.log)), self.step_size(new))
             diag = add_diag(diag, values, learn, active(before.log))
         return new._replace(params=params, target=target, opt_state=opt_state, diag=diag)
+
+
+def _progress(log):
+    """The share of the experiment's episodes finished, in [0, 1]."""
+    return log.count.astype(jnp.float32) / log.num_episodes
 
 
 def _update_count(opt_state):
