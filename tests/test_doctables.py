@@ -32,6 +32,8 @@ REQUIRED = {
     "docs/measured/suite-large-maps-dqn-lrfinal-sched/suite_summary.csv",
     "docs/measured/suite-large-maps-dqn-double/suite_summary.csv",
     "docs/measured/suite-small-maps-dqn-lrfinal-sched/suite_summary.csv",
+    "docs/measured/suite-small-maps-dqn-run-lr/suite_summary.csv",
+    "docs/measured/suite-large-maps-dqn-run-lr/suite_summary.csv",
     "docs/measured/smoothness-suite-warmup/sweep_cells.csv",
     "docs/measured/suite-small-maps-belief-relabel/suite_summary.csv",
     "docs/measured/suite-large-maps-belief-relabel/suite_summary.csv",

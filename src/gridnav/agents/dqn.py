@@ -95,7 +95,8 @@ class DQNConfig:
     fraction of the experiment's M episodes instead of over ``lr_decay_steps`` env steps, so
     with 1 every run ends on its smallest step whatever the map. A large last step lets the
     final updates flip near-tied action values, and the greedy snapshot can then loop where
-    the policy it trained with did not."""
+    the policy it trained with did not. The dynamic scenario's second phase starts a fresh
+    episode log, so both run-fraction schedules start again there."""
     q_init: float = 2.0
     """Initial bias of the Q outputs: a value above the true ones is optimistic and drives
     exploration towards untried moves (Sutton & Barto, sec. 2.6)."""
