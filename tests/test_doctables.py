@@ -35,6 +35,8 @@ REQUIRED = {
     "docs/measured/suite-small-maps-dqn-lrfinal-sched/suite_summary.csv",
     "docs/measured/suite-small-maps-dqn-run-lr/suite_summary.csv",
     "docs/measured/suite-large-maps-dqn-run-lr/suite_summary.csv",
+    "docs/measured/suite-large-maps-dqn-run-both/suite_summary.csv",
+    "docs/measured/suite-small-maps-dqn-run-both/suite_summary.csv",
     "docs/measured/smoothness-suite-warmup/sweep_cells.csv",
     "docs/measured/suite-small-maps-belief-relabel/suite_summary.csv",
     "docs/measured/suite-large-maps-belief-relabel/suite_summary.csv",
