@@ -37,6 +37,8 @@ REQUIRED = {
     "docs/measured/suite-large-maps-dqn-run-lr/suite_summary.csv",
     "docs/measured/suite-large-maps-dqn-run-both/suite_summary.csv",
     "docs/measured/suite-small-maps-dqn-run-both/suite_summary.csv",
+    "docs/measured/suite-small-maps-ppo-30/suite_summary.csv",
+    "docs/measured/suite-small-maps-ppo-lr-anneal/suite_summary.csv",
     "docs/measured/smoothness-suite-warmup/sweep_cells.csv",
     "docs/measured/suite-small-maps-belief-relabel/suite_summary.csv",
     "docs/measured/suite-large-maps-belief-relabel/suite_summary.csv",
