@@ -26,6 +26,7 @@ REQUIRED = {
     "docs/measured/smoothness-strong/sweep_cells.csv",
     "docs/measured/smoothness-double/sweep_cells.csv",
     "docs/measured/smoothness-run-lr/sweep_cells.csv",
+    "docs/measured/smoothness-ppo-anneal/sweep_cells.csv",
     "docs/measured/smoothness-gamma/sweep_cells.csv",
     "docs/measured/suite-large-maps-dqn-base/suite_summary.csv",
     "docs/measured/suite-large-maps-dqn-sched/suite_summary.csv",
