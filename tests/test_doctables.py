@@ -40,6 +40,7 @@ REQUIRED = {
     "docs/measured/suite-small-maps-dqn-run-both/suite_summary.csv",
     "docs/measured/suite-small-maps-ppo-30/suite_summary.csv",
     "docs/measured/suite-small-maps-ppo-lr-anneal/suite_summary.csv",
+    "docs/measured/suite-small-maps-ppo-lr-anneal-100/suite_summary.csv",
     "docs/measured/smoothness-suite-warmup/sweep_cells.csv",
     "docs/measured/suite-small-maps-belief-relabel/suite_summary.csv",
     "docs/measured/suite-large-maps-belief-relabel/suite_summary.csv",
