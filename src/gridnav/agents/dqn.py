@@ -566,8 +566,8 @@ class DQN:
             new.params, new.target, batch
         )
         updates, opt_state = self.optimizer.update(grads, new.opt_state, new.params)
+        step_size = self.step_size(new)  # this update's rate: applied here when run-counted
         if c.lr_decay_fraction > 0:
-            step_size = self.step_size(new)
             updates = jax.tree.map(lambda u: -step_size * u, updates)
         params = optax.apply_updates(new.params, updates)
         learn = (b.size >= c.learning_starts) & active(new.log)
@@ -577,7 +577,7 @@ class DQN:
         target = freeze(crossed & active(new.log), params, new.target)
         diag = new.diag
         if diag is not None:
-            values = (loss, max_q, self.epsilon(new.step, _progress(new.log)), self.step_size(new))
+            values = (loss, max_q, self.epsilon(new.step, _progress(new.log)), step_size)
             diag = add_diag(diag, values, learn, active(before.log))
         return new._replace(params=params, target=target, opt_state=opt_state, diag=diag)
 
