@@ -29,6 +29,7 @@ SCRIPTS = (
     "vector_env",
     "dqn_breakdown",
     "compile_time",
+    "report_time",
 )
 
 
@@ -472,3 +473,16 @@ def test_compile_time_lists_every_program_a_study_compiles(capsys):
     assert [r["program"] for r in rows] == ["init", "chunk x2", "eval"]  # 2 < COMPACT_MIN_ROWS
     assert all(r["compile_s"] > 0 and r["warm_s"] >= 0 and r["hlo"] > 0 for r in rows)
     assert "| random | **all** |" in capsys.readouterr().out
+
+
+def test_report_time_times_both_modes_and_checks_their_figures(tmp_path, capsys):
+    from fake_run import write_fake_run
+
+    run = write_fake_run(tmp_path / "run", experiments=2, episodes=5)
+    rows = load("report_time").main(["--run", str(run), "--repeats", "1"])
+    assert [r[0] for r in rows] == list(load("report_time").MODES)
+    assert rows[1][-1] == "1.00x" and all(float(r[1]) > 0 for r in rows)
+    out = capsys.readouterr().out
+    assert "| report phase | median wall (s) |" in out and "PNG figures equal" in out
+    with pytest.raises(SystemExit):
+        load("report_time").main(["--run", str(tmp_path / "none")])

@@ -1,6 +1,6 @@
 """The package's layers: a module imports only its own layer or the layers below it.
 
-    validation  <  world  <  agents  <  runfolder  <  analysis  <  experiments  <  cli
+    validation  <  parallel  <  world  <  agents  <  runfolder  <  analysis  <  experiments  <  cli
 
 ``world`` is the pure environment and its planners; ``agents`` the learners on it;
 ``runfolder`` the one schema of a run folder; ``analysis`` turns run folders into numbers,
@@ -16,7 +16,16 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "gridnav"
-LAYERS = ("validation", "world", "agents", "runfolder", "analysis", "experiments", "cli")
+LAYERS = (
+    "validation",
+    "parallel",
+    "world",
+    "agents",
+    "runfolder",
+    "analysis",
+    "experiments",
+    "cli",
+)
 
 
 def _layer(module: str) -> str:

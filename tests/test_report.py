@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import base64
+import re
 import shutil
 from datetime import UTC, datetime
 from html.parser import HTMLParser
+from pathlib import Path
 
+import numpy as np
 import pytest
 from fake_run import write_fake_run
 
@@ -112,18 +115,15 @@ def test_rebuild_is_identical_apart_from_timestamp(built, tmp_path):
     copy = tmp_path / "copy"
     shutil.copytree(run_dir, copy)
     before = {p: (copy / p).read_bytes() for p in ("summary.csv", "comparisons.csv")}
-    figures = {
-        f"{n}.{ext}": (copy / "figures" / f"{n}.{ext}").read_bytes()
-        for n in plots.FIGURES
-        for ext in ("png", "svg")
-    }
+    old = tmp_path / "old"
+    shutil.copytree(copy / "figures", old)
     md1 = (copy / "report.md").read_text().splitlines()
     html1 = (copy / "report.html").read_text().splitlines()
     report.build_report(copy, now=T2)
     for p, data in before.items():
         assert (copy / p).read_bytes() == data, p
-    for n, data in figures.items():
-        assert (copy / "figures" / n).read_bytes() == data, n
+    for n in plots.FIGURES:
+        _same_figure(old / n, copy / "figures" / n)
     md2 = (copy / "report.md").read_text().splitlines()
     html2 = (copy / "report.html").read_text().splitlines()
     for a, b in ((md1, md2), (html1, html2)):
@@ -131,6 +131,64 @@ def test_rebuild_is_identical_apart_from_timestamp(built, tmp_path):
         diff = [(x, y) for x, y in zip(a, b, strict=True) if x != y]
         assert len(diff) == 1
         assert T1.isoformat() in diff[0][0] and T2.isoformat() in diff[0][1]
+
+
+_NUMBER = re.compile(r"-?\d+\.\d+")
+
+
+def _same_figure(a: Path, b: Path) -> None:
+    """The PNGs byte for byte, the SVGs apart from a coordinate's last printed digit (see
+    :class:`gridnav.analysis.plots.Renderer` for why two processes may differ there)."""
+    assert a.with_suffix(".png").read_bytes() == b.with_suffix(".png").read_bytes(), a.name
+    sa, sb = (p.with_suffix(".svg").read_text(encoding="utf-8") for p in (a, b))
+    assert _NUMBER.split(sa) == _NUMBER.split(sb), f"{a.name}.svg: the text differs"
+    xa, xb = (np.array(_NUMBER.findall(s), dtype=float) for s in (sa, sb))
+    assert xa.shape == xb.shape and np.all(np.abs(xa - xb) <= 1.5e-6), f"{a.name}.svg"
+
+
+def test_worker_figures_equal_those_drawn_in_one_process(built, tmp_path):
+    run_dir, _ = built
+    one = plots.render_all(run_dir, tmp_path / "one", jobs=1)
+    two = plots.render_all(run_dir, tmp_path / "two", jobs=2)
+    assert sorted(one) == sorted(two) == sorted(plots.FIGURES)
+    for name in plots.FIGURES:
+        _same_figure(tmp_path / "one" / name, tmp_path / "two" / name)
+        assert two[name] == [tmp_path / "two" / f"{name}.{ext}" for ext in ("png", "svg")]
+
+
+def test_svg_clip_paths_are_numbered_not_hashed(built):
+    svg = (built[0] / "figures" / "fig2_paths.svg").read_text(encoding="utf-8")
+    ids = re.findall(r'<clipPath id="([^"]+)">', svg)
+    assert ids == [f"clip{i}" for i in range(len(ids))] and ids
+    assert set(re.findall(r"url\(#(clip\d+)\)", svg)) == set(ids)
+
+
+def test_worker_problem_with_the_run_folder_is_one_line(built, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(built[0], copy)
+    renderer = plots.Renderer(copy, tmp_path / "figs", jobs=2)
+    (copy / "map.txt").write_bytes(b"\x00garbage")  # the worker reads the folder after this
+    renderer.start()
+    with pytest.raises(ValueError) as err:
+        renderer.finish()
+    assert "map.txt" in str(err.value) and "\n" not in str(err.value)
+    assert renderer.worker is None
+
+
+def test_worker_crash_is_a_runtime_error_naming_its_status(built, tmp_path, monkeypatch):
+    renderer = plots.Renderer(built[0], tmp_path / "figs", jobs=2)
+    monkeypatch.setattr(plots, "_WORKER_FIGURES", ("no_such_figure",))
+    renderer.start()
+    with pytest.raises(RuntimeError, match=r"figure worker: exited with status 1 \(KeyError"):
+        renderer.finish()
+
+
+def test_close_stops_a_running_worker(built, tmp_path):
+    renderer = plots.Renderer(built[0], tmp_path / "figs", jobs=2).start()
+    worker = renderer.worker
+    renderer.close()
+    assert worker.returncode is not None and renderer.worker is None
+    renderer.close()  # twice is harmless
 
 
 # --- bad input ------------------------------------------------------------------------------------
@@ -169,7 +227,7 @@ def test_failure_while_drawing_leaves_the_old_report_untouched(built, tmp_path, 
     def broken(*args, **kwargs):
         raise RuntimeError("drawing failed")
 
-    monkeypatch.setitem(plots._DRAWERS, "fig2_paths", broken)
+    monkeypatch.setitem(plots._DRAWERS, "fig5_success_length", broken)  # drawn here
     with pytest.raises(RuntimeError, match="drawing failed"):
         report.build_report(copy, now=T2)
     after = {p: (copy / p).read_bytes() for p in _listing(copy) if (copy / p).is_file()}

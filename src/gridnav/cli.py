@@ -215,8 +215,7 @@ def _cmd_reproduce(args):
     if companion is not None:  # its own study (resumable, locked) inside the run folder
         _info(f"turn-aware companion: {', '.join(companion.learners)} in {out / TURN_AWARE}")
         _run(companion, out / TURN_AWARE, args)
-    animate_learners(out)
-    html = build_report(out)
+    html = build_report(out, meanwhile=lambda: animate_learners(out))
     print(format_summary_table(out))
     print(f"report: {html}")
     print(f"        {out / 'report.md'}")
@@ -236,8 +235,7 @@ def _cmd_report(args):
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise ValueError(f"run_dir: {run_dir} is not a folder")
-    animate_learners(run_dir)
-    html = build_report(run_dir)
+    html = build_report(run_dir, meanwhile=lambda: animate_learners(run_dir))
     print(format_summary_table(run_dir))
     print(f"report: {html}")
 

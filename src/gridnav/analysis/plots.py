@@ -9,6 +9,7 @@ origin at the lower-left cell, as everywhere in gridnav.
 from __future__ import annotations
 
 import math
+import re
 from collections import Counter
 from pathlib import Path
 
@@ -136,7 +137,21 @@ def _save(fig, out_dir: Path, name: str, run: Run | None = None) -> list[Path]:
     fig.savefig(png, dpi=DPI, metadata={"Software": None})
     fig.set_layout_engine("none")  # keep the layout just computed: the SVG reuses it
     fig.savefig(svg, metadata={"Date": None, "Creator": None})
+    _number_clip_paths(svg)
     return [png, svg]
+
+
+def _number_clip_paths(svg: Path) -> None:
+    """Rename the SVG's clip paths ``clip0``, ``clip1``, ... in the order they are defined.
+
+    matplotlib names each one by a hash of its rectangle's floats, and their last bits can
+    differ from one process to another (measured: the same training figure drawn here and in
+    the figure worker had equal rectangles to six decimals but other names), so the name would
+    make the file's bytes depend on which process drew it."""
+    text = svg.read_text(encoding="utf-8")
+    names = {old: f"clip{i}" for i, old in enumerate(re.findall(r'<clipPath id="([^"]+)">', text))}
+    pattern = r'(?<=<clipPath id=")[^"]+(?=">)|(?<=url\(#)[^)]+(?=\))'
+    svg.write_text(re.sub(pattern, lambda m: names.get(m[0], m[0]), text), encoding="utf-8")
 
 
 def _lookup(summary) -> dict:
@@ -650,25 +665,118 @@ _DRAWERS = {
 }
 
 
-def render_all(run_dir, out_dir, summary=None, aware=None) -> dict[str, list[Path]]:
-    """Draw every figure of ``FIGURES`` into ``out_dir``; returns name -> [png, svg].
-    ``aware`` is :func:`turn_aware_view`'s (looked up when not given)."""
+_WORKER_FIGURES = (
+    "fig7_training",
+    "fig1_environment",
+    "fig2b_visitation",
+    "fig2_paths",
+    "fig3b_learning_curve",
+)
+"""The figures :class:`Renderer`'s second process draws: they read no summary, and take about
+as long as the others plus the summary and the CLI's animations, which run here meanwhile."""
+
+
+def _draw(name: str, out_dir: Path, summary, run: Run):
+    """One figure (``name`` of ``FIGURES`` or ``fig7_training``) in the house style."""
     import matplotlib
 
-    run = load_run(run_dir)
-    if summary is None:
-        summary = summarise(run)
-    out_dir = Path(out_dir)
-    aware = aware or turn_aware_view(run)
+    drawer = fig7_training if name == "fig7_training" else _DRAWERS[name]
     with matplotlib.rc_context(STYLE):
-        drawn = {name: _DRAWERS[name](run, out_dir, summary) for name in FIGURES}
-        if aware is not None:  # Figure 4 with the turn-aware learners beside the plain
-            _, merged, merged_summary = aware
-            drawn["fig4_smoothness"] = fig4_smoothness(merged, out_dir, merged_summary)
-        training = fig7_training(run, out_dir, summary)  # only where the run recorded them
-    if training is not None:
-        drawn["fig7_training"] = training
-    return drawn
+        return drawer(run, out_dir, summary)
+
+
+class Renderer:
+    """Draws a run's figures, some of the summary-free ones in a second process where there is a
+    core for it (``gridnav.parallel.workers``).
+
+    The files are those drawn here: PNGs byte for byte, SVGs to their last printed digit.
+    (matplotlib's transforms can round a coordinate's last bit one way or the other depending
+    on where the process's arrays lie in memory, so two processes, whichever draws, may write
+    ``283.641062`` and ``283.641063``; measured in 2 of 6 fresh processes drawing Figure 2.)
+
+    :meth:`start` launches that process (``gridnav.analysis.figure_worker``, a fresh
+    interpreter that reads the run folder itself, so nothing of this process, XLA's threads
+    included, is copied into it), so its figures draw while the caller computes the summary;
+    :meth:`finish` draws the rest here and collects them. With one worker every figure draws
+    here, in :meth:`finish`."""
+
+    def __init__(self, run_dir, out_dir, jobs: int | None = None):
+        from gridnav.parallel import workers
+
+        self.run, self.out_dir = load_run(run_dir), Path(out_dir)
+        self.split = workers(2 if jobs is None else jobs) > 1
+        self.worker = None
+
+    def start(self) -> Renderer:
+        if self.split:
+            import os
+            import subprocess
+            import sys
+
+            import gridnav
+
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            env = dict(os.environ)  # the same gridnav, however this process found it
+            root = str(Path(gridnav.__file__).resolve().parents[1])
+            env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+            command = [sys.executable, "-m", "gridnav.analysis.figure_worker"]
+            self.worker = subprocess.Popen(
+                [*command, str(self.run.path), str(self.out_dir), *_WORKER_FIGURES],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,  # kept from the terminal: errors come back as one line
+                text=True,
+                env=env,
+            )
+        return self
+
+    def finish(self, summary=None, aware=None) -> dict[str, list[Path]]:
+        """Every figure of ``FIGURES`` (and the training one where the run recorded it) drawn
+        into ``out_dir``: name -> [png, svg]. ``aware`` is :func:`turn_aware_view`'s (looked up
+        when not given): Figure 4 then shows the turn-aware learners beside the plain ones."""
+        try:
+            if summary is None:
+                summary = summarise(self.run)
+            aware = aware or turn_aware_view(self.run)
+            runs = {name: (self.run, summary) for name in (*FIGURES, "fig7_training")}
+            if aware is not None:
+                runs["fig4_smoothness"] = (aware[1], aware[2])
+            theirs = _WORKER_FIGURES if self.worker is not None else ()
+            drawn = {
+                n: _draw(n, self.out_dir, s, r) for n, (r, s) in runs.items() if n not in theirs
+            }
+            if self.worker is not None:
+                drawn.update(self._collect())
+        finally:
+            self.close()
+        return {name: drawn[name] for name in runs if drawn[name] is not None}
+
+    def _collect(self) -> dict:
+        import json
+
+        out, err = self.worker.communicate()
+        status, self.worker = self.worker.returncode, None
+        if status == 2:  # a problem with the run folder, said in one line
+            raise ValueError(err.strip())
+        if status != 0:
+            last = err.strip().splitlines()[-1] if err.strip() else "no message"
+            raise RuntimeError(f"figure worker: exited with status {status} ({last})")
+        return {n: None if p is None else [Path(x) for x in p] for n, p in json.loads(out).items()}
+
+    def close(self) -> None:
+        """Stop the second process if it still runs (its figures are then not collected)."""
+        if self.worker is not None:
+            if self.worker.poll() is None:
+                self.worker.kill()
+            self.worker.communicate()
+            self.worker = None
+
+
+def render_all(run_dir, out_dir, summary=None, aware=None, jobs=None) -> dict[str, list[Path]]:
+    """Draw every figure of ``FIGURES`` into ``out_dir``; returns name -> [png, svg].
+    ``aware`` is :func:`turn_aware_view`'s (looked up when not given); ``jobs`` caps the worker
+    processes (:class:`Renderer`)."""
+    return Renderer(run_dir, out_dir, jobs).start().finish(summary, aware)
 
 
 __all__ = [
@@ -684,6 +792,7 @@ __all__ = [
     "fig6_returns",
     "method_color",
     "most_common_path",
+    "Renderer",
     "render_all",
     "visitation",
 ]

@@ -1012,16 +1012,18 @@ REPORT_FILES = ("summary.csv", "comparisons.csv", "report.md", "report.html")
 """Files ``build_report`` writes into the run folder (besides ``figures/``)."""
 
 
-def build_report(run_dir, *, now: datetime | None = None) -> Path:
+def build_report(run_dir, *, now: datetime | None = None, meanwhile=None) -> Path:
     """Write the report of ``run_dir`` into it and return the path of ``report.html``.
 
     Writes ``summary.csv``, ``comparisons.csv``, ``figures/`` (PNG and SVG), ``report.md`` and
     ``report.html``, replacing earlier ones only once everything has been built. A missing
     folder, a folder without results or a missing or corrupt file is a ``ValueError`` naming the
     file, and leaves the folder as it was. ``now`` fixes the timestamp line (the only line that
-    differs between two builds of the same folder).
+    differs between two builds of the same folder). ``meanwhile()``, if given, runs in this
+    process while the figures draw in worker processes, before the report is written (the
+    CLI's animations, which the report embeds).
     """
-    from gridnav.analysis.plots import render_all
+    from gridnav.analysis.plots import Renderer
 
     run = load_run(run_dir)
     stamp_time = (now or datetime.now(UTC)).isoformat(timespec="seconds")
@@ -1030,13 +1032,17 @@ def build_report(run_dir, *, now: datetime | None = None) -> Path:
         tmp = runfolder.build_folder(run.path)
     except OSError as err:
         raise ValueError(f"{run.path}: cannot write the report here ({err.strerror})") from None
+    renderer = None
     try:
+        renderer = Renderer(run, tmp / "figures").start()
+        if meanwhile is not None:
+            meanwhile()
         summary = summarise(run)
         comparisons = compare_learners(run)
         write_csv(summary, tmp / "summary.csv", SUMMARY_COLUMNS)
         write_csv(comparisons, tmp / "comparisons.csv", COMPARISON_COLUMNS)
         aware = turn_aware_view(run)  # the companion, read and summarised once
-        drawn = render_all(run, tmp / "figures", summary=summary, aware=aware)
+        drawn = renderer.finish(summary, aware)
         blocks = _document(run, summary, comparisons, stamp, "fig7_training" in drawn, aware)
         (tmp / "report.md").write_text(render_markdown(blocks), encoding="utf-8")
         title = next(b.text for b in blocks if isinstance(b, Heading) and b.level == 1)
@@ -1045,6 +1051,8 @@ def build_report(run_dir, *, now: datetime | None = None) -> Path:
         )
         runfolder.publish(tmp, run.path, REPORT_FILES)  # figures first, report.html last
     finally:
+        if renderer is not None:
+            renderer.close()
         shutil.rmtree(tmp, ignore_errors=True)
     return run.path / "report.html"
 

@@ -392,6 +392,7 @@ def _train_learners(
 
     from gridnav.agents.registry import learner_classes
     from gridnav.experiments import runner
+    from gridnav.parallel import workers
 
     n, m, seed = (config.protocol.experiments, config.protocol.episodes, config.protocol.seed)
     stop = threading.Event()
@@ -457,14 +458,6 @@ def results_of(futures) -> list:
             if f.exception() is not None:
                 raise f.exception()
     return [f.result() for f in futures]
-
-
-def workers(jobs: int) -> int:
-    """Learners trained at once: one per CPU core, at most ``jobs`` (``GRIDNAV_WORKERS`` sets
-    it)."""
-    given = os.environ.get("GRIDNAV_WORKERS", "")
-    count = int(given) if given.isdigit() and int(given) > 0 else (os.cpu_count() or 1)
-    return max(1, min(jobs, count))
 
 
 class Results:

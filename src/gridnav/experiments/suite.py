@@ -548,7 +548,8 @@ def _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -
 
     from gridnav.agents.registry import learner_classes
     from gridnav.experiments import runner
-    from gridnav.experiments.study import StudyInterrupted, progress_bar, results_of, workers
+    from gridnav.experiments.study import StudyInterrupted, progress_bar, results_of
+    from gridnav.parallel import workers
     from gridnav.world.env import GridNavEnv
 
     n, m, seed = config.protocol.experiments, config.protocol.episodes, config.protocol.seed
