@@ -30,6 +30,7 @@ SCRIPTS = (
     "dqn_breakdown",
     "compile_time",
     "report_time",
+    "compaction",
 )
 
 
@@ -486,3 +487,26 @@ def test_report_time_times_both_modes_and_checks_their_figures(tmp_path, capsys)
     assert "| report phase | median wall (s) |" in out and "PNG figures equal" in out
     with pytest.raises(SystemExit):
         load("report_time").main(["--run", str(tmp_path / "none")])
+
+
+def test_compaction_benchmark_times_each_size_and_both_rules(capsys):
+    cost, whole = load("compaction").main(
+        [
+            "--algos",
+            "random",
+            "--rows",
+            "1,4",
+            "--experiments",
+            "64",
+            "--episodes",
+            "2",
+            "--repeats",
+            "1",
+        ]
+    )
+    assert [(r[0], r[1]) for r in cost] == [("random", 1), ("random", 4)]
+    assert cost[0][-1] == "1.0x" and all(float(r[2]) > 0 for r in cost)
+    assert [r[1] for r in whole] == ["once (the runner's)", "down to one row"]
+    assert all(r[-1] == "64 of 64" for r in whole)  # random walks share no arithmetic
+    out = capsys.readouterr().out
+    assert "| learner | rows | ms / iteration |" in out and "| learner | compaction |" in out

@@ -28,9 +28,10 @@ def test_experiment_in_a_batch_equals_it_alone(name):
     assert not np.array_equal(batch.lengths[0], batch.lengths[1])  # and experiments differ
 
 
-def test_compacting_the_stragglers_changes_no_result():
+def test_compacting_the_stragglers_changes_no_result(monkeypatch):
     """With 64 experiments the runner goes on with the unfinished few alone (a second, smaller
-    compiled program); episode logs equal the uncompacted run's."""
+    compiled program), and with ``floor`` 1 again each time they thin out to an eighth, down to
+    one row (what benchmarks/compaction.py measures); episode logs equal the uncompacted run's."""
     from gridnav.agents.registry import learner_classes
 
     grid_map = paper_map()
@@ -39,16 +40,20 @@ def test_compacting_the_stragglers_changes_no_result():
     cls, cfg = learner_classes("dqn")
     learner = cls(env, cfg())
     runs = {}
-    for compact in (True, False):
+    for name, compact, floor in (("down", True, 1), ("once", True, 64), ("none", False, 1)):
+        monkeypatch.setattr(runner._Compacting, "floor", floor)
         state = runner.init_states(learner, params, 64, 25, seed=1)
-        runs[compact] = runner.advance(learner, state, params, chunk_steps=200, compact=compact)
-    assert len(runs[True].batch_sizes) > 1 and runs[True].batch_sizes[0] == 64
-    assert runs[False].batch_sizes == (64,)
-    assert runs[True].iterations == runs[False].iterations
-    a, b = (runs[c].state.log for c in (True, False))
-    np.testing.assert_array_equal(np.asarray(a.lengths), np.asarray(b.lengths))
-    np.testing.assert_array_equal(np.asarray(a.collisions), np.asarray(b.collisions))
-    np.testing.assert_allclose(np.asarray(a.returns), np.asarray(b.returns), atol=1e-5)
+        runs[name] = runner.advance(learner, state, params, chunk_steps=40, compact=compact)
+    down, once = runs["down"].batch_sizes, runs["once"].batch_sizes
+    assert len(down) > 2 and down[:2] == once and down[-1] <= 2  # 64, 8, 1 here
+    assert all(b < a for a, b in zip(down, down[1:], strict=False))
+    assert runs["none"].batch_sizes == (64,)
+    assert len({r.iterations for r in runs.values()}) == 1
+    b = runs["none"].state.log
+    for a in (runs["down"].state.log, runs["once"].state.log):
+        np.testing.assert_array_equal(np.asarray(a.lengths), np.asarray(b.lengths))
+        np.testing.assert_array_equal(np.asarray(a.collisions), np.asarray(b.collisions))
+        np.testing.assert_allclose(np.asarray(a.returns), np.asarray(b.returns), atol=1e-5)
 
 
 def test_q_learning_is_not_compacted_and_would_give_the_same_results(monkeypatch):

@@ -229,22 +229,30 @@ COMPACT_FRACTION = 8
 """When at most 1/8 of the experiments being advanced are still active, the runner goes on with
 those alone (:class:`_Compacting`)."""
 COMPACT_MIN_ROWS = 64
-"""Batches smaller than this are not compacted: below it a step costs mostly its fixed overhead,
-and one more compiled program (seconds) would cost more than it saves."""
+"""Batches smaller than this are not compacted (runs of fewer experiments never are): one more
+compiled program (seconds when the XLA cache is cold) costs more than the short tail it would
+shorten. Measured on the paper's protocol by ``benchmarks/compaction.py``: an iteration of 8 PPO
+rows costs several times one row's, yet compacting the last 8 down to one saved PPO about a
+second of its run and DQN nothing, for one more program each (BENCHMARKS.md)."""
 
 
 class _Compacting:
     """The experiments :func:`advance` runs: all of them, then only the unfinished ones.
 
     Every experiment advances in lockstep with its batch, so one slow experiment (a policy that
-    wanders for 70,000 steps) would keep all N computing. Once at most ``1/COMPACT_FRACTION``
-    of the rows being run (at least ``COMPACT_MIN_ROWS``) are active, the active ones are
-    gathered into a batch of the next power of two (padded with a finished experiment, which
-    ``iterate`` leaves unchanged), with one compiled program per batch size, and written back
+    wanders for 70,000 steps) would keep all N computing. In a run of at least
+    ``COMPACT_MIN_ROWS``, once at most ``1/COMPACT_FRACTION`` of the rows being run are
+    active, the active ones are gathered into a batch of the next power of two (padded with a
+    finished experiment, which ``iterate`` leaves unchanged), with one compiled program per
+    batch size (once, see ``floor``), and written back
     into the full state when it is needed. Which rows run is a function of the state at chunk
     boundaries, and checkpoints store it (``rows``), so a resumed run advances exactly the same
     batches.
     """
+
+    floor = COMPACT_MIN_ROWS
+    """Batches of fewer rows are not compacted further, so a run compacts once at most; 1 would
+    go on down to a single row (``benchmarks/compaction.py`` compares the two)."""
 
     def __init__(self, learner, chunk: int, params_axis, env_params, compact: bool = True):
         self.learner, self.chunk, self.params_axis = learner, chunk, params_axis
@@ -360,9 +368,9 @@ class _Compacting:
         """Go on with the active rows alone once they are few enough."""
         running = int(self.sub.log.count.shape[0])
         live = np.asarray(active(self.sub.log))
-        if not self.enabled or running < COMPACT_MIN_ROWS or not live.any():
+        if not self.enabled or self.size < COMPACT_MIN_ROWS or running < self.floor:
             return
-        if live.sum() * COMPACT_FRACTION > running:
+        if not live.any() or live.sum() * COMPACT_FRACTION > running:
             return
         whole, rows = self.full()
         alive = np.asarray(active(whole.log))

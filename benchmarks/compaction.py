@@ -1,0 +1,173 @@
+"""The stragglers' tail: what an iteration costs per batch size, and compacting down to one row.
+
+    python benchmarks/compaction.py [--algos dqn,ppo] [--rows 1,2,8,16,100] [--experiments 100]
+                                    [--episodes 500] [--repeats 5] [--protocol-repeats 2]
+                                    [--write]
+
+Part 1, the cost of one iteration against the rows it advances: one compiled chunk of
+``ITERATIONS`` iterations from fresh states (no experiment finishes within it), median of
+``--repeats`` timed calls after a warm-up, per batch size of ``--rows``.
+
+Part 2, the paper's protocol (``--experiments`` x ``--episodes``, paper map, default world and
+learner, seed 0) advanced by ``runner.train`` under two rules, ``--protocol-repeats`` times each,
+alternating which goes first: the runner's, one compaction at most (``_Compacting.floor =
+COMPACT_MIN_ROWS``), and compacting each time the active rows thin out to an eighth, down to
+one row (``floor = 1``). Prints compile and run seconds, the batch sizes run, and how many
+experiments' episode logs (lengths and collisions) are equal in both. With ``--write`` both
+tables go into BENCHMARKS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+_HERE = Path(__file__).resolve().parent
+if str(_HERE) not in sys.path:
+    sys.path.insert(0, str(_HERE))
+
+from common import (  # noqa: E402
+    machine_line,
+    md_table,
+    require_positive,
+    train_gridnav,
+    update_section,
+    versions_line,
+)
+
+ITERATIONS = 20
+"""Iterations per timed chunk in part 1."""
+
+
+def iteration_ms(algo: str, rows: int, repeats: int) -> float:
+    """Median milliseconds of one iteration of ``algo`` advancing ``rows`` experiments."""
+    import jax
+
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments import runner
+    from gridnav.world.env import GridNavEnv, WorldConfig
+    from gridnav.world.maps import paper_map
+
+    grid_map = paper_map()
+    env = GridNavEnv.for_map(grid_map)
+    cls, cfg = learner_classes(algo)
+    config = cfg()
+    params = env.make_params(grid_map, WorldConfig(), discount=getattr(config, "gamma", None))
+    learner = cls(env, config)
+    chunk = runner.make_chunk(learner, ITERATIONS)
+    fresh = lambda: runner.init_states(learner, params, rows, 10_000, seed=0)  # noqa: E731
+    jax.block_until_ready(chunk(fresh(), params))  # compile and warm up
+    times = []
+    for _ in range(repeats):
+        state = fresh()
+        jax.block_until_ready(state)
+        start = time.perf_counter()
+        ran, _ = jax.block_until_ready(chunk(state, params))
+        times.append((time.perf_counter() - start) / int(ran) * 1e3)
+    return statistics.median(times)
+
+
+def protocol(algo: str, floor: int, experiments: int, episodes: int):
+    from gridnav.experiments import runner
+    from gridnav.world.maps import paper_map
+
+    runner._Compacting.floor = floor
+    try:
+        return train_gridnav(algo, paper_map(), experiments, episodes, seed=0)
+    finally:
+        runner._Compacting.floor = runner.COMPACT_MIN_ROWS
+
+
+def main(argv=None) -> tuple[list, list]:
+    from gridnav.experiments import runner
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--algos", default="dqn,ppo")
+    parser.add_argument("--rows", default="1,2,8,16,100")
+    parser.add_argument("--experiments", type=int, default=100)
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--protocol-repeats", type=int, default=2)
+    parser.add_argument("--write", action="store_true", help="update BENCHMARKS.md")
+    args = parser.parse_args(argv)
+    require_positive(parser, args, ["experiments", "episodes", "repeats", "protocol_repeats"])
+    algos = [a for a in args.algos.split(",") if a]
+    sizes = [int(r) for r in args.rows.split(",") if r]
+    if not sizes or min(sizes) < 1:
+        parser.error(f"--rows: got {args.rows!r}, allowed a comma-separated list of sizes >= 1")
+
+    cost = []
+    for algo in algos:
+        ms = {r: iteration_ms(algo, r, args.repeats) for r in sizes}
+        one = ms[min(sizes)]
+        for r in sizes:
+            cost.append([algo, r, f"{ms[r]:.3f}", f"{ms[r] / r:.3f}", f"{ms[r] / one:.1f}x"])
+            print(cost[-1], flush=True)
+    cost_table = md_table(
+        ["learner", "rows", "ms / iteration", "ms / row-iteration", f"of {min(sizes)} row(s)"],
+        cost,
+    )
+
+    rules = {"once (the runner's)": runner.COMPACT_MIN_ROWS, "down to one row": 1}
+    whole = []
+    for algo in algos:
+        runs = {name: [] for name in rules}
+        for r in range(args.protocol_repeats):  # alternated: the first run pays no more
+            order = list(rules) if r % 2 == 0 else list(rules)[::-1]
+            for name in order:
+                runs[name].append(protocol(algo, rules[name], args.experiments, args.episodes))
+                print(algo, name, f"run {runs[name][-1].run_s:.1f} s", flush=True)
+        a, b = (runs[name][0] for name in rules)
+        same = (a.lengths == b.lengths).all(axis=1) & (a.collisions == b.collisions).all(axis=1)
+        for name, results in runs.items():
+            sizes_run = " → ".join(str(s) for s in results[0].extra.get("batch_sizes", ()))
+            whole.append(
+                [
+                    algo,
+                    name,
+                    f"{statistics.median(x.compile_s for x in results):.1f}",
+                    f"{statistics.median(x.run_s for x in results):.1f}",
+                    ", ".join(f"{x.run_s:.1f}" for x in results),
+                    sizes_run,
+                    f"{int(same.sum())} of {len(same)}",
+                ]
+            )
+    headers = ["learner", "compaction", "compile s", "run s", "runs (s)", "batch sizes"]
+    whole_table = md_table([*headers, "same episode logs"], whole)
+    print()
+    print(cost_table)
+    print()
+    print(whole_table)
+    if args.write:
+        body = "\n".join(
+            [
+                "## The stragglers' tail: compacting down to one row",
+                "",
+                f"`python benchmarks/compaction.py --algos {args.algos} --rows {args.rows} "
+                f"--experiments {args.experiments} --episodes {args.episodes} "
+                f"--repeats {args.repeats} --protocol-repeats {args.protocol_repeats} "
+                "--write`. One iteration's cost per batch size (one compiled chunk of "
+                f"{ITERATIONS} iterations from fresh states, paper map, median of "
+                f"{args.repeats}):",
+                "",
+                cost_table,
+                "",
+                f"The protocol ({args.experiments} x {args.episodes}, paper map, seed 0) with "
+                f"each compaction rule, {args.protocol_repeats} runs each, alternated, in the "
+                'same run (compile and run s: medians); "same episode logs" counts the '
+                "experiments whose episode lengths and collisions are equal under both:",
+                "",
+                whole_table,
+                "",
+                f"{machine_line()}. {versions_line()}.",
+            ]
+        )
+        update_section(_HERE.parent / "BENCHMARKS.md", "compaction", body)
+    return cost, whole
+
+
+if __name__ == "__main__":
+    main()
