@@ -17,6 +17,7 @@ REQUIRED = {
     "docs/measured/exploration/sweep_cells.csv",
     "docs/measured/defaults/sweep_cells.csv",
     "docs/measured/paper/manifest.json",
+    "docs/measured/paper-cold/manifest.json",
     "docs/measured/suite-small-maps/suite_summary.csv",
     "docs/measured/suite-small-maps/manifest.json",
     "docs/measured/suite-large-maps/suite_summary.csv",
