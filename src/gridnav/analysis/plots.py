@@ -717,8 +717,11 @@ class Renderer:
 
             self.out_dir.mkdir(parents=True, exist_ok=True)
             env = dict(os.environ)  # the same gridnav, however this process found it
-            root = str(Path(gridnav.__file__).resolve().parents[1])
-            env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+            root = Path(gridnav.__file__).resolve().parents[1]
+            if root not in _site_folders():  # ahead of the standard library it could shadow it
+                env["PYTHONPATH"] = os.pathsep.join(
+                    p for p in (str(root), env.get("PYTHONPATH")) if p
+                )
             command = [sys.executable, "-m", "gridnav.analysis.figure_worker"]
             self.worker = subprocess.Popen(
                 [*command, str(self.run.path), str(self.out_dir), *_WORKER_FIGURES],
@@ -770,6 +773,14 @@ class Renderer:
                 self.worker.kill()
             self.worker.communicate()
             self.worker = None
+
+
+def _site_folders() -> set[Path]:
+    """The folders installed packages live in (``site``), which a fresh interpreter searches."""
+    import site
+
+    folders = [*site.getsitepackages(), site.getusersitepackages()]
+    return {Path(f).resolve() for f in folders}
 
 
 def render_all(run_dir, out_dir, summary=None, aware=None, jobs=None) -> dict[str, list[Path]]:
