@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import functools
 import inspect
 import sys
 import textwrap
@@ -18,8 +19,11 @@ from pathlib import Path
 from gridnav.agents.registry import DEFAULT_METHODS, LEARNERS, METHODS
 
 
+@functools.cache
 def _field_docs(cls) -> dict:
-    """The docstring written under each field of a dataclass."""
+    """The docstring written under each field of a dataclass (read from its source once per
+    class: every subcommand's parser lists the same classes, and parsing their source was
+    most of the time ``build_parser`` took)."""
     try:
         tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     except (OSError, TypeError):
