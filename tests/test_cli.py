@@ -166,3 +166,22 @@ def test_scenario_refuses_zero_experiments(tmp_path):
     result = run_cli("scenario", "dynamic", "--experiments", "0", "--out", str(tmp_path / "o"))
     assert "experiments: got 0" in assert_one_error_line(result)
     assert not (tmp_path / "o").exists()
+
+
+def test_the_parser_and_its_errors_import_no_jax():
+    """``gridnav --help`` and a refused command line answer at once: building the parser lists
+    every config field, and those dataclasses live in JAX-free modules."""
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    code = (
+        "import sys\n"
+        "from gridnav.cli import build_parser, main\n"
+        "build_parser()\n"
+        "assert main(['train', '--experiments', 'x']) == 2\n"
+        "heavy = sorted(m for m in ('jax', 'numpy', 'matplotlib') if m in sys.modules)\n"
+        "print(heavy)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env={"PYTHONPATH": src}
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"

@@ -90,8 +90,8 @@ def _overrides(args, prefix: str, cls) -> dict:
 def _add_run_options(p, out_help: str, per: str = ""):
     """The options a study and a suite share: protocol, moves, observation, where the results
     go, run controls, and every world and learner setting."""
-    from gridnav.agents.registry import learner_classes
-    from gridnav.world.env import WorldConfig
+    from gridnav.agents.registry import config_class
+    from gridnav.world.config import WorldConfig
 
     p.add_argument(
         "--experiments",
@@ -124,7 +124,7 @@ def _add_run_options(p, out_help: str, per: str = ""):
     )
     _add_config_options(p, "world", WorldConfig)
     for name in LEARNERS:
-        _add_config_options(p, name, learner_classes(name)[1])
+        _add_config_options(p, name, config_class(name))
 
 
 def _add_study_options(p, algos_default: str):
@@ -409,7 +409,7 @@ def _cmd_suite(args):
 
 
 def _add_suite_options(p):
-    from gridnav.experiments.suite import SUITE_METHODS
+    from gridnav.agents.registry import SUITE_METHODS
 
     p.add_argument(
         "--suite",

@@ -22,14 +22,13 @@ the target's ``max_a'`` runs over the moves allowed in ``s'`` (a mask stored per
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
-from gridnav import validation as v
+from gridnav.agents.configs import DQNConfig, SafeDQNConfig  # noqa: F401  (re-exported)
 from gridnav.agents.episodes import (
     EpisodeLog,
     active,
@@ -43,129 +42,6 @@ from gridnav.agents.exploration import count_and_bonus, empty_counts
 from gridnav.agents.networks import count_macs, mlp_apply, mlp_init, mlp_inits
 from gridnav.world.env import GridNavEnv, auto_reset, for_episode, shaping_reward
 from gridnav.world.masks import allowed_actions, allowed_at, masked_argmax, random_allowed
-
-
-@dataclass(frozen=True)
-class DQNConfig:
-    """Hyper-parameters of DQN (defaults tuned for the paper's protocol; see the README)."""
-
-    hidden: tuple[int, ...] = (32, 32)
-    """Widths of the Q-network's hidden layers."""
-    lr: float = 5e-3
-    """Adam learning rate."""
-    gamma: float = 0.95
-    """Discount factor, in (0, 1]."""
-    buffer_size: int = 10_000
-    """Replay capacity in transitions."""
-    batch_size: int = 32
-    """Transitions per gradient step (<= buffer_size)."""
-    train_freq: int = 2
-    """Env steps per gradient step."""
-    learning_starts: int = 64
-    """Transitions stored before the first gradient step."""
-    target_update: int = 50
-    """Env steps between hard copies of the online network into the target network."""
-    eps_start: float = 1.0
-    """Initial exploration rate."""
-    eps_end: float = 0.02
-    """Final exploration rate."""
-    eps_decay_steps: int = 1_000
-    """Env steps of the linear decay from eps_start to eps_end."""
-    loss: str = "mse"
-    """`mse` (the paper's squared TD error) or `huber`."""
-    double: bool = False
-    """Double DQN: the online network picks a', the target network values it."""
-    dueling: bool = False
-    """Dueling head: Q = V + A - mean(A)."""
-    max_grad_norm: float = 10.0
-    """Global gradient-norm clip (0 = off)."""
-    lr_final_fraction: float = 0.1
-    """Learning rate at the end of ``lr_decay_steps`` as a fraction of ``lr`` (linear decay;
-    1 keeps it constant). A smaller final step steadies the greedy policy the run ends with."""
-    lr_decay_steps: int = 10_000
-    """Env steps of the linear learning-rate decay."""
-    eps_decay_fraction: float = 0.0
-    """When > 0, epsilon decays over this fraction of the experiment's M episodes (counted in
-    the episodes it has finished) instead of over ``eps_decay_steps`` env steps. An episode's
-    cost in steps depends on the map (a 20x20 map's first episodes run to the time limit), so
-    a schedule in env steps ends at a different point of every map's run; one in episodes ends
-    at the same point of each."""
-    lr_decay_fraction: float = 0.0
-    """When > 0, the learning rate decays linearly to ``lr * lr_final_fraction`` over this
-    fraction of the experiment's M episodes instead of over ``lr_decay_steps`` env steps, so
-    with 1 every run ends on its smallest step whatever the map. A large last step lets the
-    final updates flip near-tied action values, and the greedy snapshot can then loop where
-    the policy it trained with did not. The dynamic scenario's second phase starts a fresh
-    episode log, so both run-fraction schedules start again there."""
-    q_init: float = 2.0
-    """Initial bias of the Q outputs: a value above the true ones is optimistic and drives
-    exploration towards untried moves (Sutton & Barto, sec. 2.6)."""
-    safe: bool = False
-    """Mask moves the robot senses as blocked: act (greedy and exploring) only among the moves its
-    8 neighbour sensors allow and bootstrap from the best allowed move in s', so no training or
-    evaluation move collides (see ``gridnav.world.masks``)."""
-    count_bonus: float = 0.0
-    """Map-free exploration aid: add b / sqrt(n) to the learned reward of a step into a cell the
-    robot has now entered n times in this experiment (its own odometry; gridnav.agents.exploration);
-    0 = off. Stored rewards include it; episode records do not."""
-    n_step: int = 1
-    """Transitions per TD target (1 = the paper's one-step target). n > 1 carries a reward, a
-    collision penalty or a turn cost n steps back per update instead of one."""
-    n_step_after_goal: bool = False
-    """With n_step > 1: one-step targets until the experiment first reaches the goal, n-step
-    ones from then on (the robot knows when it got there). n-step targets lean less on the
-    bootstrapped values, so they wash out the optimistic start (q_init, and the shaping, which
-    acts like a start value) that drives the search for the goal. The dynamic scenario's
-    second phase starts a fresh episode log, so there the switch waits for that phase's first
-    goal."""
-    relabel: bool = False
-    """With the belief potential (world.potential belief): store each transition's reward
-    without its shaping term and recompute the term from the robot's current belief whenever
-    the transition is sampled, so one minibatch is shaped by one potential. A stored term was
-    computed from the belief of its time, which the robot has corrected since (map-free: the
-    belief is the robot's own)."""
-
-    def __post_init__(self):
-        object.__setattr__(self, "hidden", v.layer_widths("hidden", self.hidden))
-        v.finite("lr", self.lr, 0, 1, low_open=True)
-        v.finite("gamma", self.gamma, 0, 1, low_open=True)
-        v.positive_int("buffer_size", self.buffer_size, 10_000_000)
-        v.positive_int("batch_size", self.batch_size)
-        if self.batch_size > self.buffer_size:
-            raise ValueError(
-                f"batch_size: got {self.batch_size}, allowed at most buffer_size "
-                f"({self.buffer_size})"
-            )
-        v.positive_int("train_freq", self.train_freq)
-        v.nonnegative_int("learning_starts", self.learning_starts)
-        v.positive_int("target_update", self.target_update)
-        v.finite("eps_start", self.eps_start, 0, 1)
-        v.finite("eps_end", self.eps_end, 0, 1)
-        v.positive_int("eps_decay_steps", self.eps_decay_steps)
-        v.choice("loss", self.loss, ("mse", "huber"))
-        for name in ("double", "dueling", "safe", "relabel", "n_step_after_goal"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
-        v.finite("max_grad_norm", self.max_grad_norm, 0)
-        v.finite("lr_final_fraction", self.lr_final_fraction, 0, 1, low_open=True)
-        v.positive_int("lr_decay_steps", self.lr_decay_steps)
-        v.finite("eps_decay_fraction", self.eps_decay_fraction, 0, 1)
-        v.finite("lr_decay_fraction", self.lr_decay_fraction, 0, 1)
-        v.finite("q_init", self.q_init)
-        v.finite("count_bonus", self.count_bonus, 0, 10)
-        v.positive_int("n_step", self.n_step, 100)
-        if self.n_step_after_goal and self.n_step == 1:
-            raise ValueError(
-                "n_step_after_goal: got true with n_step 1, allowed only with n_step > 1"
-            )
-
-
-@dataclass(frozen=True)
-class SafeDQNConfig(DQNConfig):
-    """DQNConfig with the sensing mask on: the "DQN+mask" method."""
-
-    safe: bool = True
-    """Mask moves the robot senses as blocked (on for this method)."""
 
 
 class Buffer(NamedTuple):

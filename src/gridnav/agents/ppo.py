@@ -15,14 +15,13 @@ rollout step), and the greedy action is the most probable allowed move.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
-from gridnav import validation as v
+from gridnav.agents.configs import PPOConfig, SafePPOConfig  # noqa: F401  (re-exported)
 from gridnav.agents.episodes import (
     EpisodeLog,
     active,
@@ -36,79 +35,6 @@ from gridnav.agents.exploration import count_and_bonus, empty_counts
 from gridnav.agents.networks import count_macs, mlp_apply, mlp_inits
 from gridnav.world.env import GridNavEnv, auto_reset, for_episode
 from gridnav.world.masks import allowed_actions, allowed_at, mask_logits
-
-
-@dataclass(frozen=True)
-class PPOConfig:
-    """Hyper-parameters of PPO (defaults tuned for the paper's protocol; see the README)."""
-
-    hidden: tuple[int, ...] = (64, 64)
-    """Widths of the hidden layers of the actor and of the critic (separate networks)."""
-    lr: float = 2e-3
-    """Adam learning rate."""
-    gamma: float = 0.99
-    """Discount factor, in (0, 1]."""
-    gae_lambda: float = 0.9
-    """GAE(lambda) trace parameter, in [0, 1]."""
-    n_steps: int = 128
-    """Env steps per rollout."""
-    epochs: int = 8
-    """Passes over each rollout."""
-    minibatches: int = 2
-    """Minibatches per pass (must divide n_steps)."""
-    clip_eps: float = 0.2
-    """Clip threshold epsilon of the surrogate, > 0."""
-    vf_coef: float = 0.5
-    """Weight of the value loss."""
-    ent_coef: float = 0.01
-    """Weight of the entropy bonus."""
-    max_grad_norm: float = 0.5
-    """Global gradient-norm clip (0 = off)."""
-    normalize_advantages: bool = False
-    """Normalise advantages to zero mean, unit variance per minibatch."""
-    safe: bool = False
-    """Mask moves the robot senses as blocked: the policy gives probability 0 to every move its
-    8 neighbour sensors report as blocked, so no training or evaluation move collides (see
-    ``gridnav.world.masks``)."""
-    lr_final_fraction: float = 1.0
-    """Step size at the last episode as a fraction of ``lr``: the Adam step is scaled linearly
-    from 1 to this fraction as the experiment's episodes finish (1 keeps it constant; PPO's
-    usual annealing, by episodes since the protocol fixes episodes, not steps)."""
-    count_bonus: float = 0.0
-    """Map-free exploration aid: add b / sqrt(n) to the learned reward of a step into a cell the
-    robot has now entered n times in this experiment (its own odometry; gridnav.agents.exploration);
-    0 = off. Episode records report the world's reward alone."""
-
-    def __post_init__(self):
-        object.__setattr__(self, "hidden", v.layer_widths("hidden", self.hidden))
-        v.finite("lr", self.lr, 0, 1, low_open=True)
-        v.finite("gamma", self.gamma, 0, 1, low_open=True)
-        v.finite("gae_lambda", self.gae_lambda, 0, 1)
-        v.positive_int("n_steps", self.n_steps, 1_000_000)
-        v.positive_int("epochs", self.epochs, 1000)
-        v.positive_int("minibatches", self.minibatches)
-        if self.n_steps % self.minibatches:
-            raise ValueError(
-                f"minibatches: got {self.minibatches}, allowed a divisor of n_steps "
-                f"({self.n_steps})"
-            )
-        v.finite("clip_eps", self.clip_eps, 0, low_open=True)
-        v.finite("vf_coef", self.vf_coef, 0)
-        v.finite("ent_coef", self.ent_coef, 0)
-        v.finite("max_grad_norm", self.max_grad_norm, 0)
-        v.finite("count_bonus", self.count_bonus, 0, 10)
-        v.finite("lr_final_fraction", self.lr_final_fraction, 0, 1)
-        for name in ("normalize_advantages", "safe"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
-
-
-@dataclass(frozen=True)
-class SafePPOConfig(PPOConfig):
-    """PPOConfig with the sensing mask on: the "PPO+mask" method."""
-
-    safe: bool = True
-    """Mask moves the robot senses as blocked (on for this method)."""
 
 
 class PPOState(NamedTuple):

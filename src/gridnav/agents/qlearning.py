@@ -8,41 +8,14 @@ true value: optimistic, so untried moves get tried.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from gridnav import validation as v
+from gridnav.agents.configs import QLearningConfig  # noqa: F401  (re-exported)
 from gridnav.agents.episodes import EpisodeLog, active, empty_log, record_step
 from gridnav.world.env import GridNavEnv, auto_reset, for_episode
-
-
-@dataclass(frozen=True)
-class QLearningConfig:
-    """Hyper-parameters of tabular Q-learning."""
-
-    alpha: float = 0.5
-    """Step size, in (0, 1]."""
-    gamma: float = 0.95
-    """Discount factor, in (0, 1]."""
-    eps_start: float = 1.0
-    """Initial exploration rate."""
-    eps_end: float = 0.05
-    """Final exploration rate."""
-    eps_decay_steps: int = 3_000
-    """Env steps of the linear decay from eps_start to eps_end."""
-    q_init: float = 5.0
-    """Initial value of every table entry."""
-
-    def __post_init__(self):
-        v.finite("alpha", self.alpha, 0, 1, low_open=True)
-        v.finite("gamma", self.gamma, 0, 1, low_open=True)
-        v.finite("eps_start", self.eps_start, 0, 1)
-        v.finite("eps_end", self.eps_end, 0, 1)
-        v.positive_int("eps_decay_steps", self.eps_decay_steps)
-        v.finite("q_init", self.q_init)
 
 
 class QLearningState(NamedTuple):

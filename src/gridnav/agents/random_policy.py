@@ -2,18 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
 
+from gridnav.agents.configs import RandomConfig  # noqa: F401  (re-exported)
 from gridnav.agents.episodes import EpisodeLog, empty_log, record_step
 from gridnav.world.env import GridNavEnv, auto_reset, for_episode
-
-
-@dataclass(frozen=True)
-class RandomConfig:
-    """The random policy has no settings."""
 
 
 class RandomState(NamedTuple):

@@ -8,6 +8,9 @@ METHODS = LEARNERS + PLANNERS
 # The paper's study: its two learners, the two references and the classic planners. The masked
 # learners ("DQN+mask", "PPO+mask") double the training bill, so they are asked for by name.
 DEFAULT_METHODS = ("dqn", "ppo", "qlearning", "random", "astar", "fewest_turns", "sensing")
+SUITE_METHODS = ("dqn", "ppo", "qlearning", "sensing", "astar")
+"""The suite's default methods: the three learners, Sensing A* (it knows only what it sensed)
+and A* (it knows the map)."""
 
 
 def learner_classes(name: str):
@@ -40,3 +43,23 @@ def learner_classes(name: str):
 
     choice("algo", name, LEARNERS)
     raise AssertionError("unreachable")
+
+
+def config_class(name: str):
+    """The config dataclass of a learner name, without importing JAX (the command line lists
+    its fields as options)."""
+    from gridnav.agents import configs
+
+    classes = {
+        "dqn": configs.DQNConfig,
+        "ppo": configs.PPOConfig,
+        "qlearning": configs.QLearningConfig,
+        "random": configs.RandomConfig,
+        "dqn_safe": configs.SafeDQNConfig,
+        "ppo_safe": configs.SafePPOConfig,
+    }
+    if name not in classes:
+        from gridnav.validation import choice
+
+        choice("algo", name, LEARNERS)
+    return classes[name]

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from gridnav import runfolder
+from gridnav.agents.registry import SUITE_METHODS
 from gridnav.experiments.config import StudyConfig, flatten, read_config_file
 
 SIZES = ("10x10", "20x20")
@@ -56,9 +57,6 @@ DEFAULT_MAPS = (
 """The default suite: the procedural families at 10x10 and 20x20 (random obstacles at three
 densities, a maze, rooms with doors, a concave trap), the paper's map and the bundled maze,
 rooms and trap."""
-SUITE_METHODS = ("dqn", "ppo", "qlearning", "sensing", "astar")
-"""The suite's default methods: the three learners, Sensing A* (it knows only what it sensed)
-and A* (it knows the map)."""
 MAX_MAPS = 256
 
 
