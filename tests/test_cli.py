@@ -169,19 +169,22 @@ def test_scenario_refuses_zero_experiments(tmp_path):
 
 
 def test_the_parser_and_its_errors_import_no_jax():
-    """``gridnav --help`` and a refused command line answer at once: building the parser lists
-    every config field, and those dataclasses live in JAX-free modules."""
+    """``gridnav --help`` and a refused command line or study config answer at once: building
+    the parser lists every config field, and those dataclasses, like the study config that
+    validates them, live in JAX-free modules."""
     src = str(Path(__file__).resolve().parents[1] / "src")
     code = (
         "import sys\n"
         "from gridnav.cli import build_parser, main\n"
         "build_parser()\n"
         "assert main(['train', '--experiments', 'x']) == 2\n"
-        "heavy = sorted(m for m in ('jax', 'numpy', 'matplotlib') if m in sys.modules)\n"
-        "print(heavy)\n"
+        "print(sorted(m for m in ('jax', 'numpy', 'matplotlib') if m in sys.modules))\n"
+        "assert main(['train', '--algo', 'dqn', '--world.step_cost', 'nan']) == 2\n"
+        "assert main(['reproduce', '--experiments', '0']) == 2\n"
+        "print(sorted(m for m in ('jax', 'matplotlib') if m in sys.modules))\n"
     )
     done = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, env={"PYTHONPATH": src}
     )
     assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == "[]"
+    assert done.stdout.split() == ["[]", "[]"]  # the config's checks may use NumPy

@@ -145,9 +145,9 @@ def _add_study_options(p, algos_default: str):
 
 def _study_config(args, methods):
     """The study's config: ``--config FILE`` as the base, explicit options on top."""
-    from gridnav.agents.registry import learner_classes
+    from gridnav.agents.registry import config_class
     from gridnav.experiments.config import StudyConfig, read_config_file
-    from gridnav.world.env import WorldConfig
+    from gridnav.world.config import WorldConfig
 
     data = read_config_file(args.config) if args.config else {}
     for key in ("map", "connectivity", "observation"):
@@ -165,7 +165,7 @@ def _study_config(args, methods):
     data["world"] = world
     algos = {k: dict(v) for k, v in dict(data.get("algos") or {}).items()}
     for name in LEARNERS:
-        given = _overrides(args, name, learner_classes(name)[1])
+        given = _overrides(args, name, config_class(name))
         if given:
             algos.setdefault(name, {}).update(given)
     data["algos"] = algos
@@ -318,11 +318,11 @@ def _cmd_scenario(args):
 def _refuse_unused_scenario_options(args, name: str) -> None:
     """dynamic and generalise train DQN on their own generated maps: an option they would
     ignore is refused by name rather than silently dropped."""
-    from gridnav.agents.registry import learner_classes
+    from gridnav.agents.registry import config_class
 
     unused = [k for k in ("map", "connectivity", "observation") if getattr(args, k) is not None]
     for learner in LEARNERS:
-        if learner != "dqn" and _overrides(args, learner, learner_classes(learner)[1]):
+        if learner != "dqn" and _overrides(args, learner, config_class(learner)):
             unused.append(f"{learner}.*")
     if args.config:
         from gridnav.experiments.config import read_config_file
@@ -365,9 +365,9 @@ def _cmd_sweep(args):
 
 def _suite_config(args):
     """The suite's config: ``--suite`` (default or a file), explicit options on top."""
-    from gridnav.agents.registry import learner_classes
+    from gridnav.agents.registry import config_class
     from gridnav.experiments.suite import SuiteConfig, load_suite
-    from gridnav.world.env import WorldConfig
+    from gridnav.world.config import WorldConfig
 
     base = load_suite(args.suite)
     data = base.to_dict()
@@ -381,7 +381,7 @@ def _suite_config(args):
         data["methods"] = [m.strip() for m in args.methods.split(",") if m.strip()]
     data["world"].update(_overrides(args, "world", WorldConfig))
     for name in LEARNERS:
-        data["algos"][name].update(_overrides(args, name, learner_classes(name)[1]))
+        data["algos"][name].update(_overrides(args, name, config_class(name)))
     return SuiteConfig.from_dict(data)
 
 
@@ -454,10 +454,14 @@ def _enable_compilation_cache() -> None:
         Path(folder).mkdir(parents=True, exist_ok=True)
     except OSError:
         return  # an unwritable cache only costs compile time
-    import jax
+    if "jax" in sys.modules:
+        import jax
 
-    jax.config.update("jax_compilation_cache_dir", folder)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+        jax.config.update("jax_compilation_cache_dir", folder)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+    else:  # JAX reads these when first imported: a config refused before then never waits for it
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = folder
+        os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.1"
 
 
 def _info(msg):

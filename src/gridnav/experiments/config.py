@@ -12,8 +12,8 @@ import json
 from dataclasses import dataclass, field
 
 from gridnav import validation as v
-from gridnav.agents.registry import DEFAULT_METHODS, LEARNERS, METHODS, learner_classes
-from gridnav.world.env import OBSERVATION_MODES, WorldConfig, oracles_of
+from gridnav.agents.registry import DEFAULT_METHODS, LEARNERS, METHODS, config_class
+from gridnav.world.config import OBSERVATION_MODES, WorldConfig, oracles_of
 
 # Above this estimated training-state size a run is refused before it starts.
 MAX_STATE_BYTES = 8 * 1024**3
@@ -39,7 +39,7 @@ class ProtocolConfig:
 
 
 def _default_algo_configs():
-    return {name: learner_classes(name)[1]() for name in LEARNERS}
+    return {name: config_class(name)() for name in LEARNERS}
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,7 @@ class StudyConfig:
         algos = _default_algo_configs()
         for name, cfg in dict(self.algos).items():
             v.choice("algos", name, LEARNERS)
-            cls = learner_classes(name)[1]
+            cls = config_class(name)
             if isinstance(cfg, dict):
                 cfg = v.from_dict(cls, cfg, where=name)
             if not isinstance(cfg, cls):
@@ -156,7 +156,7 @@ class StudyConfig:
                 cfg = dict(cfg)
                 if isinstance(cfg.get("hidden"), list):  # TOML and JSON have no tuples
                     cfg["hidden"] = tuple(cfg["hidden"])
-                algos[name] = v.from_dict(learner_classes(name)[1], cfg, name)
+                algos[name] = v.from_dict(config_class(name), cfg, name)
             data["algos"] = algos
         if "methods" in data:
             methods = data["methods"]

@@ -12,6 +12,9 @@ from dataclasses import dataclass
 
 from gridnav.validation import choice
 
+OBSERVATION_MODES = ("local", "onehot", "grid")
+"""The observation encodings: ``local`` (what the robot knows: its position, the goal's, its 8
+range sensors), ``onehot`` (its cell) and ``grid`` (the whole map: an oracle)."""
 POTENTIALS = ("manhattan", "bfs", "none", "belief")
 """Shaping potentials. ``manhattan`` and ``none`` use only the robot's and the goal's positions;
 ``belief`` the obstacles the robot itself has sensed; ``bfs`` is an oracle: it is computed from
@@ -205,3 +208,14 @@ class WorldConfig:
                 f"turn_warmup: got {warmup!r} with turn_cost 0, allowed only with a turn cost "
                 "> 0 (it ramps that cost in)"
             )
+
+
+def oracles_of(world: WorldConfig, observation: str) -> tuple[str, ...]:
+    """The oracle information of a world and an observation encoding, in words (empty when the
+    learners get only what a robot could know)."""
+    out = []
+    if world.oracle:
+        out.append(f"the reward's {world.potential.upper()} potential uses the whole map")
+    if observation == "grid":
+        out.append("the grid observation shows the whole obstacle map")
+    return tuple(out)

@@ -24,13 +24,13 @@ from gridnav.world.actions import MOVES, NEIGHBOURS, TURN_UNITS, num_actions
 from gridnav.world.config import (  # noqa: F401  (re-exported)
     BELIEF_SWEEPS,
     DEFAULT_DISCOUNT,
+    OBSERVATION_MODES,
     ORACLE_POTENTIALS,
     POTENTIALS,
     WorldConfig,
+    oracles_of,
 )
 from gridnav.world.maps import MAX_SIZE, MIN_SIZE, GridMap
-
-OBSERVATION_MODES = ("local", "onehot", "grid")
 
 
 class EnvParams(NamedTuple):
@@ -335,17 +335,6 @@ def cell_tables(obstacles, goal, connectivity: int, xp=np):
     occupied = xp.broadcast_to(occupied, (*offset.shape[:-1], len(NEIGHBOURS)))
     cell_obs = xp.concatenate([position, offset, occupied.astype(np.float32)], axis=-1)
     return moves, cell_obs
-
-
-def oracles_of(world: WorldConfig, observation: str) -> tuple[str, ...]:
-    """The oracle information of a world and an observation encoding, in words (empty when the
-    learners get only what a robot could know)."""
-    out = []
-    if world.oracle:
-        out.append(f"the reward's {world.potential.upper()} potential uses the whole map")
-    if observation == "grid":
-        out.append("the grid observation shows the whole obstacle map")
-    return tuple(out)
 
 
 def potential_table(potential: str, obstacles, goal, connectivity: int) -> jax.Array:
