@@ -260,11 +260,10 @@ def jax_batched_matmul_gflops(batch: int, m: int, k: int, n: int, repeats: int =
 # ---------------------------------------------------------------------------------------------
 
 
-def train_gridnav(algo: str, grid_map, experiments: int, episodes: int, seed: int = 0):
-    """One batched gridnav run with the learner's default config and the default ``WorldConfig``:
-    ``runner.train``'s ``TrainResult`` (experiment i keyed ``fold_in(key(seed), i)``)."""
+def default_learner(algo: str, grid_map):
+    """``(learner, env_params)``: the learner's default config on ``grid_map`` in the default
+    ``WorldConfig``, as a study builds them."""
     from gridnav.agents.registry import learner_classes
-    from gridnav.experiments import runner
     from gridnav.world.env import GridNavEnv, WorldConfig
 
     env = GridNavEnv.for_map(grid_map)
@@ -272,7 +271,16 @@ def train_gridnav(algo: str, grid_map, experiments: int, episodes: int, seed: in
     config = cfg()
     # As in a study: the shaping's gamma is the learner's own discount.
     params = env.make_params(grid_map, WorldConfig(), discount=getattr(config, "gamma", None))
-    return runner.train(cls(env, config), params, experiments, episodes, seed)
+    return cls(env, config), params
+
+
+def train_gridnav(algo: str, grid_map, experiments: int, episodes: int, seed: int = 0):
+    """One batched gridnav run with the learner's default config and the default ``WorldConfig``:
+    ``runner.train``'s ``TrainResult`` (experiment i keyed ``fold_in(key(seed), i)``)."""
+    from gridnav.experiments import runner
+
+    learner, params = default_learner(algo, grid_map)
+    return runner.train(learner, params, experiments, episodes, seed)
 
 
 def require_positive(parser, args, names) -> None:

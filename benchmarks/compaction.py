@@ -30,6 +30,7 @@ if str(_HERE) not in sys.path:
     sys.path.insert(0, str(_HERE))
 
 from common import (  # noqa: E402
+    default_learner,
     machine_line,
     md_table,
     require_positive,
@@ -46,17 +47,10 @@ def iteration_ms(algo: str, rows: int, repeats: int) -> float:
     """Median milliseconds of one iteration of ``algo`` advancing ``rows`` experiments."""
     import jax
 
-    from gridnav.agents.registry import learner_classes
     from gridnav.experiments import runner
-    from gridnav.world.env import GridNavEnv, WorldConfig
     from gridnav.world.maps import paper_map
 
-    grid_map = paper_map()
-    env = GridNavEnv.for_map(grid_map)
-    cls, cfg = learner_classes(algo)
-    config = cfg()
-    params = env.make_params(grid_map, WorldConfig(), discount=getattr(config, "gamma", None))
-    learner = cls(env, config)
+    learner, params = default_learner(algo, paper_map())
     chunk = runner.make_chunk(learner, ITERATIONS)
     fresh = lambda: runner.init_states(learner, params, rows, 10_000, seed=0)  # noqa: E731
     jax.block_until_ready(chunk(fresh(), params))  # compile and warm up
@@ -74,11 +68,11 @@ def protocol(algo: str, floor: int, experiments: int, episodes: int):
     from gridnav.experiments import runner
     from gridnav.world.maps import paper_map
 
-    runner._Compacting.floor = floor
+    before, runner._Compacting.floor = runner._Compacting.floor, floor
     try:
         return train_gridnav(algo, paper_map(), experiments, episodes, seed=0)
     finally:
-        runner._Compacting.floor = runner.COMPACT_MIN_ROWS
+        runner._Compacting.floor = before
 
 
 def main(argv=None) -> tuple[list, list]:

@@ -14,35 +14,18 @@ and A* (it knows the map)."""
 
 
 def learner_classes(name: str):
-    """``(LearnerClass, ConfigClass)`` of a learner name (imports JAX)."""
-    if name == "dqn":
-        from gridnav.agents.dqn import DQN, DQNConfig
-
-        return DQN, DQNConfig
-    if name == "ppo":
-        from gridnav.agents.ppo import PPO, PPOConfig
-
-        return PPO, PPOConfig
-    if name == "qlearning":
-        from gridnav.agents.qlearning import QLearning, QLearningConfig
-
-        return QLearning, QLearningConfig
-    if name == "dqn_safe":
-        from gridnav.agents.dqn import DQN, SafeDQNConfig
-
-        return DQN, SafeDQNConfig
-    if name == "ppo_safe":
-        from gridnav.agents.ppo import PPO, SafePPOConfig
-
-        return PPO, SafePPOConfig
-    if name == "random":
-        from gridnav.agents.random_policy import RandomConfig, RandomPolicy
-
-        return RandomPolicy, RandomConfig
-    from gridnav.validation import choice
-
-    choice("algo", name, LEARNERS)
-    raise AssertionError("unreachable")
+    """``(LearnerClass, ConfigClass)`` of a learner name (imports JAX; the config alone is
+    :func:`config_class`'s)."""
+    config = config_class(name)  # refuses an unknown name
+    if name in ("dqn", "dqn_safe"):
+        from gridnav.agents.dqn import DQN as cls
+    elif name in ("ppo", "ppo_safe"):
+        from gridnav.agents.ppo import PPO as cls
+    elif name == "qlearning":
+        from gridnav.agents.qlearning import QLearning as cls
+    else:
+        from gridnav.agents.random_policy import RandomPolicy as cls
+    return cls, config
 
 
 def config_class(name: str):

@@ -692,7 +692,8 @@ class Renderer:
     The files are those drawn here: PNGs byte for byte, SVGs to their last printed digit.
     (matplotlib's transforms can round a coordinate's last bit one way or the other depending
     on where the process's arrays lie in memory, so two processes, whichever draws, may write
-    ``283.641062`` and ``283.641063``; measured in 2 of 6 fresh processes drawing Figure 2.)
+    ``283.641062`` and ``283.641063``; seen drawing Figure 2 in fresh processes, and gone with
+    address randomisation off.)
 
     :meth:`start` launches that process (``gridnav.analysis.figure_worker``, a fresh
     interpreter that reads the run folder itself, so nothing of this process, XLA's threads

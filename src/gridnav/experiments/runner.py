@@ -367,9 +367,9 @@ class _Compacting:
     def compact(self) -> None:
         """Go on with the active rows alone once they are few enough."""
         running = int(self.sub.log.count.shape[0])
-        live = np.asarray(active(self.sub.log))
         if not self.enabled or self.size < COMPACT_MIN_ROWS or running < self.floor:
             return
+        live = np.asarray(active(self.sub.log))
         if not live.any() or live.sum() * COMPACT_FRACTION > running:
             return
         whole, rows = self.full()
