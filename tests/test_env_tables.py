@@ -159,3 +159,34 @@ def test_with_obstacles_rebuilds_the_tables_inside_jit():
     expected = cell_tables(other.obstacles, grid_map.goal, 4)
     np.testing.assert_array_equal(np.asarray(rebuilt.moves), expected[0])
     np.testing.assert_array_equal(np.asarray(rebuilt.cell_obs), expected[1])
+
+
+@pytest.mark.parametrize("observation", ["onehot", "grid"])
+def test_cell_index_observations_equal_the_reference(observation):
+    """The step observes the cell index it already has; ``onehot`` and ``grid`` must equal
+    their encodings built from (x, y) as before, after every move from every cell."""
+    grid_map = load_map("family:rooms:10x10:3")
+    env = GridNavEnv.for_map(grid_map, observation)
+    params = env.make_params(grid_map)
+
+    def reference(pos):
+        x, y = pos[0], pos[1]
+        if observation == "onehot":
+            return jax.nn.one_hot(y * env.width + x, env.width * env.height)
+        here = jnp.zeros((env.height, env.width), jnp.float32).at[y, x].set(1.0)
+        goal = jnp.zeros((env.height, env.width), jnp.float32)
+        goal = goal.at[params.goal[1], params.goal[0]].set(1.0)
+        return jnp.stack([params.obstacles.astype(jnp.float32), here, goal])
+
+    def both(cell, action):
+        pos = jnp.stack([cell % env.width, cell // env.width]).astype(jnp.int32)
+        state = EnvState(pos=pos, t=jnp.int32(0), heading=jnp.int32(-1))
+        obs, new = env.step(jax.random.key(0), state, action, params)[:2]
+        return obs, reference(new.pos), env.observe(state, params), reference(pos)
+
+    over = jax.vmap(jax.vmap(both, in_axes=(None, 0)), in_axes=(0, None))
+    cells, actions = jnp.arange(env.width * env.height), jnp.arange(env.num_actions)
+    stepped, stepped_ref, observed, observed_ref = jax.jit(over)(cells, actions)
+    np.testing.assert_array_equal(stepped, stepped_ref)
+    np.testing.assert_array_equal(observed, observed_ref)
+    assert float(stepped.sum()) > 0  # the encodings are not empty

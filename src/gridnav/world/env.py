@@ -247,17 +247,19 @@ class GridNavEnv:
         limit, and never together with ``terminated``. ``info`` always has the same keys.
         """
         del key
+        # Cells are indices y * W + x into the per-cell tables: a step is a few 1-D gathers
+        # (2-D gathers and comparing (x, y) pairs were measured 1.2x slower at 10,000 envs).
         here = state.pos[1] * self.width + state.pos[0]
         there = params.moves[here, action]
         blocked = there == here  # every move changes the cell unless it is blocked
         pos = jnp.stack([there % self.width, there // self.width]).astype(jnp.int32)
         t = state.t + 1
-        reached = jnp.all(pos == params.goal)
+        reached = there == params.goal[1] * self.width + params.goal[0]
         terminated = reached | (blocked & params.collision_terminal)
         truncated = (t >= params.max_steps) & ~terminated
 
         # The belief potential is the robot's map as it stood before this move, for both cells.
-        dist = state.belief if self.belief else params.shaping_distance
+        dist = (state.belief if self.belief else params.shaping_distance).reshape(-1)
         # A move made from a heading pays for the angle turned; a blocked move turns nothing.
         units = jnp.asarray(TURN_UNITS[: self.connectivity, : self.connectivity])
         turned = jnp.where(blocked | (state.heading < 0), 0.0, units[state.heading, action])
@@ -265,7 +267,7 @@ class GridNavEnv:
             -params.step_cost
             - blocked * params.collision_penalty
             + reached * params.goal_reward
-            + shaping_reward(params, dist, state.pos, pos, reached)
+            + shaping_term(params, dist[here], dist[there], reached)
             - params.turn_cost * turned
         ).astype(jnp.float32)
 
@@ -276,21 +278,26 @@ class GridNavEnv:
             belief = self._sweeps(state.belief, known, params.goal)
             new_state = new_state._replace(known=known, belief=belief)
         info = {"collided": blocked, "reached_goal": reached, "position": pos}
-        return self.observe(new_state, params), new_state, reward, terminated, truncated, info
+        obs = self._observe_cell(there, new_state, params)
+        return obs, new_state, reward, terminated, truncated, info
 
     # ------------------------------------------------------------------ observations
     def observe(self, state: EnvState, params: EnvParams) -> jax.Array:
         """The observation of ``state`` in this env's encoding (f32, ``observation_shape``)."""
-        x, y = state.pos[0], state.pos[1]
+        return self._observe_cell(state.pos[1] * self.width + state.pos[0], state, params)
+
+    def _observe_cell(self, cell: jax.Array, state: EnvState, params: EnvParams) -> jax.Array:
+        """:meth:`observe` with the robot's cell index ``cell`` (y * W + x) already known."""
         if self.observation == "local":
-            cell = params.cell_obs[y * self.width + x]
+            local = params.cell_obs[cell]
             if not self.heading:
-                return cell
+                return local
             # one-hot of the last move; all zeros before the first
-            return jnp.concatenate([cell, jax.nn.one_hot(state.heading, self.num_actions)])
+            return jnp.concatenate([local, jax.nn.one_hot(state.heading, self.num_actions)])
         if self.observation == "onehot":
-            return jax.nn.one_hot(y * self.width + x, self.width * self.height)
-        here = jnp.zeros((self.height, self.width), jnp.float32).at[y, x].set(1.0)
+            return jax.nn.one_hot(cell, self.width * self.height)
+        here = jnp.zeros(self.width * self.height, jnp.float32).at[cell].set(1.0)
+        here = here.reshape(self.height, self.width)
         goal = jnp.zeros((self.height, self.width), jnp.float32)
         goal = goal.at[params.goal[1], params.goal[0]].set(1.0)
         return jnp.stack([params.obstacles.astype(jnp.float32), here, goal])
@@ -363,12 +370,18 @@ def shaping_reward(params: EnvParams, dist, pos, next_pos, reached):
     """The shaping term w * (gamma * phi(s') - phi(s)) of a move from cell ``pos`` to
     ``next_pos`` (i32[..., 2], (x, y)), with phi = -``dist`` (f32[H, W]): the potential's table,
     or the robot's belief. Broadcasts over leading axes (DQN relabels a minibatch with it)."""
-    phi_old = -dist[pos[..., 1], pos[..., 0]]
+    h_old = dist[pos[..., 1], pos[..., 0]]
+    return shaping_term(params, h_old, dist[next_pos[..., 1], next_pos[..., 0]], reached)
+
+
+def shaping_term(params: EnvParams, h_old, h_new, reached):
+    """w * (gamma * phi(s') - phi(s)) from the distances ``h_old`` of the cell left and
+    ``h_new`` of the cell reached (phi = -h)."""
     # phi = 0 at the goal keeps the shaping potential-based. A terminal collision keeps the
     # potential of the cell the robot stays in: giving it phi = 0 too would pay w * h(s) for
     # crashing far from the goal, which beats the whole path when gamma < 1 (found by the
     # exact check in gridnav.world.exact).
-    phi_new = jnp.where(reached, 0.0, -dist[next_pos[..., 1], next_pos[..., 0]])
+    phi_old, phi_new = -h_old, jnp.where(reached, 0.0, -h_new)
     return params.shaping * (params.gamma * phi_new - phi_old)
 
 
