@@ -3,15 +3,23 @@
     python benchmarks/train_speed.py [--experiments 100] [--episodes 500] [--algos dqn,ppo]
                                      [--diagnostics-cost REPEATS] [--write]
 
-Prints, per learner: compile time, run time, env steps of the slowest experiment (all N
-advance in lockstep, so it sets the cost), FLOPs per experiment counted from the network shapes
-and the iterations actually run, and the achieved rate against float32 matmul measured here.
+Prints, per learner: compile time, run time, env steps of the slowest experiment, and FLOPs
+counted from the network shapes (``flops_per_iteration``) two ways:
+
+- **done**: what the batch computed, the rows each chunk ran times its iterations
+  (``TrainResult.flops_done``). All N rows advance in lockstep until the runner compacts to
+  the stragglers, so finished rows still compute. GFLOP/s is this over the run time, and
+  "x done" the run time over this work at the matmul rate measured here (NumPy 1024x1024):
+  how close the arithmetic runs to the machine's rate.
+- **needed**: each experiment's own iterations (its env steps over the iteration's), the work
+  of the protocol itself. "x bound" is the run time over this work at the matmul rate: the
+  FLOP bound, which lockstep waste counts against as well.
 
 ``--diagnostics-cost R`` then measures what the training diagnostics cost (``training.parquet``):
 one compiled chunk of ``DIAGNOSTICS_STEPS`` env steps per experiment runs R times with them and
 R times without (the state's ``diag`` set to None, which every learner skips), alternating,
 from fresh states (no experiment finishes, so both do exactly the same steps); the table shows
-the medians and their ratio. ``--write`` puts that table into BENCHMARKS.md.
+the medians and their ratio. ``--write`` puts both tables into BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -24,7 +32,9 @@ _HERE = Path(__file__).resolve().parent
 if str(_HERE) not in sys.path:
     sys.path.insert(0, str(_HERE))
 
+import numpy as np  # noqa: E402
 from common import (  # noqa: E402  (the benchmarks' shared module)
+    default_learner,
     load_average,
     machine_line,
     matmul_gflops,
@@ -88,26 +98,64 @@ def main():
     peak = matmul_gflops(1024)
     print(f"float32 matmul, NumPy 1024x1024: {peak:.1f} GFLOP/s")
     print(f"protocol: {args.experiments} experiments x {args.episodes} episodes, paper map\n")
-    header = (
-        f"{'learner':<10} {'compile s':>9} {'run s':>7} {'total s':>8} {'max steps':>9} "
-        f"{'GFLOP/exp':>9} {'GFLOP/s':>8} {'x FLOP bound':>12}"
-    )
-    print(header)
-    print("-" * len(header))
-    total = 0.0
+    columns = [
+        "learner",
+        "compile s",
+        "run s",
+        "max steps",
+        "GFLOP done",
+        "GFLOP needed",
+        "GFLOP/s",
+        "x done",
+        "x bound",
+    ]
+    rows, total = [], 0.0
     for name in args.algos.split(","):
+        learner, _ = default_learner(name, grid_map)
         r = train_gridnav(name, grid_map, args.experiments, args.episodes, args.seed)
-        flops = r.flops_per_experiment * args.experiments
-        rate = flops / r.run_s / 1e9 if r.run_s else 0.0
-        bound = flops / (peak * 1e9)
-        ratio = f"{r.run_s / bound:.1f}" if bound > 0 else "-"
+        per_iteration = learner.flops_per_iteration()
+        own = -(-np.asarray(r.env_steps, np.int64) // learner.steps_per_iteration)
+        needed = float(per_iteration * own.sum())
+        done = r.flops_done
+        rate = done / r.run_s / 1e9 if r.run_s else 0.0
+        ratios = [f"{r.run_s / (f / (peak * 1e9)):.1f}" if f > 0 else "-" for f in (done, needed)]
         total += r.compile_s + r.run_s
-        print(
-            f"{name:<10} {r.compile_s:9.1f} {r.run_s:7.1f} {r.compile_s + r.run_s:8.1f} "
-            f"{int(r.env_steps.max()):9d} {r.flops_per_experiment / 1e9:9.2f} {rate:8.1f} "
-            f"{ratio:>12}"
+        rows.append(
+            [
+                name,
+                f"{r.compile_s:.1f}",
+                f"{r.run_s:.1f}",
+                f"{int(r.env_steps.max()):,}",
+                f"{done / 1e9:.1f}",
+                f"{needed / 1e9:.1f}",
+                f"{rate:.1f}",
+                *ratios,
+            ]
         )
+    speed = md_table(columns, rows)
+    print(speed)
     print(f"\nall learners, compile included: {total:.1f} s")
+    if args.write:
+        body = "\n".join(
+            [
+                "## Training speed against the FLOP bound",
+                "",
+                f"`python benchmarks/train_speed.py --experiments {args.experiments} "
+                f"--episodes {args.episodes} --algos {args.algos} --write`: the paper's protocol "
+                f"on the paper map, each learner alone, every default. FLOPs are counted from "
+                "the network shapes: **done** is what the batch computed (the rows each chunk "
+                "ran times its iterations; finished rows compute until the runner compacts), "
+                "**needed** is each experiment's own iterations. `x done` is the run time over "
+                "the work done at the matmul rate measured in this run "
+                f"(NumPy 1024x1024, {peak:.1f} GFLOP/s); `x bound` is the run time over the "
+                "work needed at that rate, the FLOP bound.",
+                "",
+                speed,
+                "",
+                f"{machine_line()}. Load average at the end: {load_average()}. {versions_line()}.",
+            ]
+        )
+        update_section(_HERE.parent / "BENCHMARKS.md", "train-speed", body)
     if args.diagnostics_cost > 0:
         rows = []
         for name in [a for a in args.algos.split(",") if a in ("dqn", "ppo")]:

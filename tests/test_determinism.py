@@ -49,6 +49,11 @@ def test_compacting_the_stragglers_changes_no_result(monkeypatch):
     assert all(b < a for a, b in zip(down, down[1:], strict=False))
     assert runs["none"].batch_sizes == (64,)
     assert len({r.iterations for r in runs.values()}) == 1
+    # the work done (the FLOP count of benchmarks/train_speed.py): every row of every chunk
+    # without compaction, less with it, and least when compacting down to one row
+    work = {name: r.row_iterations for name, r in runs.items()}
+    assert work["none"] == 64 * runs["none"].iterations
+    assert work["down"] < work["once"] < work["none"]
     b = runs["none"].state.log
     for a in (runs["down"].state.log, runs["once"].state.log):
         np.testing.assert_array_equal(np.asarray(a.lengths), np.asarray(b.lengths))

@@ -54,7 +54,8 @@ class TrainResult:
     compile_s: float = 0.0
     run_s: float = 0.0
     iterations: int = 0
-    flops_per_experiment: float = 0.0
+    flops_per_experiment: float = 0.0  # one iteration's FLOPs times ``iterations`` (lockstep)
+    flops_done: float = 0.0  # FLOPs computed: the rows each chunk ran times its iterations
     state: object = None  # the final batched learner state (device arrays)
     extra: dict = field(default_factory=dict)
 
@@ -137,6 +138,7 @@ class Advanced:
     run_s: float
     batch_sizes: tuple = ()  # the rows each compiled program advanced (all, then fewer)
     diagnostics: dict | None = None  # {"names": (K,), "records": f64[R, 2 + K]} (Diagnostics)
+    row_iterations: int = 0  # sum over chunks of the rows run times the iterations they ran
 
 
 def advance(
@@ -221,7 +223,13 @@ def advance(
     jax.block_until_ready(state)
     run_s = time.perf_counter() - t1 - batch.compile_s
     return Advanced(
-        state, iterations, batch.compile_s, run_s, tuple(batch.programs), batch.diagnostics()
+        state,
+        iterations,
+        batch.compile_s,
+        run_s,
+        tuple(batch.programs),
+        batch.diagnostics(),
+        batch.row_iterations,
     )
 
 
@@ -259,6 +267,7 @@ class _Compacting:
         self.env_params = env_params
         self.programs: dict = {}
         self.compile_s = 0.0
+        self.row_iterations = 0
         self.enabled = compact and getattr(learner, "compacts", True)
         self.names = tuple(getattr(learner, "diagnostics", ()))
 
@@ -342,6 +351,7 @@ class _Compacting:
         rows = int(self.sub.log.count.shape[0])
         ran, self.sub = self._program(rows)(self.sub, self.params)
         self._record()
+        self.row_iterations += rows * int(ran)  # finished and padding rows compute too
         return int(ran)
 
     def progress(self) -> tuple[int, int, int]:
@@ -489,6 +499,7 @@ def train(
         run_s=done.run_s,
         iterations=done.iterations,
         flops_per_experiment=float(learner.flops_per_iteration()) * done.iterations,
+        flops_done=float(learner.flops_per_iteration()) * done.row_iterations,
         state=done.state,
         extra={"batch_sizes": list(done.batch_sizes), "diagnostics": done.diagnostics},
     )
