@@ -56,7 +56,11 @@ def programs(algo: str, experiments: int, episodes: int, stragglers: int) -> lis
     gamma = getattr(learner.config, "gamma", None)
     params = env.make_params(grid_map, WorldConfig(), discount=gamma)
     keys = runner.experiment_keys(0, experiments)
-    init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, None)), static_argnums=2)
+    init = jax.jit(
+        jax.vmap(learner.init, in_axes=(0, None, None)),
+        static_argnums=2,
+        compiler_options=runner.ONE_SHOT,  # as runner.init_states compiles it
+    )
     rows = [measure("init", init, (keys, params, episodes))]
     state = init(keys, params, episodes)
     chunk = runner.make_chunk(learner, max(1, 2000 // learner.steps_per_iteration))

@@ -133,3 +133,38 @@ def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(tmp_path, monkey
     )
     for a, b in pairs:
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.parametrize("name", ["dqn", "ppo", "qlearning", "random"])
+def test_one_shot_programs_give_the_default_levels_bits(name):
+    """``runner.ONE_SHOT`` compiles the fresh states and the greedy evaluation at a cheaper
+    LLVM level; both must equal what XLA's default level computes, bit for bit (the keys'
+    data included), or every saved result would move."""
+    from gridnav.agents.registry import learner_classes
+
+    grid_map = paper_map()
+    env = GridNavEnv.for_map(grid_map)
+    params = env.make_params(grid_map)
+    cls, cfg = learner_classes(name)
+    learner = cls(env, cfg())
+    keys = runner.experiment_keys(3, 6)
+
+    def bits(tree):
+        leaves = jax.tree.leaves(tree)
+        is_key = [jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) for x in leaves]
+        return [
+            np.asarray(jax.random.key_data(x) if k else x)
+            for x, k in zip(leaves, is_key, strict=True)
+        ]
+
+    cheap = runner.init_states(learner, params, 6, 20, keys=keys)
+    init = jax.vmap(learner.init, in_axes=(0, None, None))
+    default = jax.jit(init, static_argnums=2)(keys, params, 20)
+    for a, b in zip(bits(cheap), bits(default), strict=True):
+        np.testing.assert_array_equal(a, b)
+    state = cheap  # the untrained networks: the same forward passes as trained ones
+    eval_keys = runner.evaluation_keys(3, 6)
+    fast = runner._rollouts(learner, 40)(state, params, eval_keys)
+    one = jax.vmap(lambda s, k: runner.greedy_rollout(learner, s, params, k, 40))
+    for a, b in zip(bits(fast), bits(jax.jit(one)(state, eval_keys)), strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -110,6 +110,13 @@ def greedy_rollout(learner, state, env_params, key, max_steps: int):
     return pos, collided, reached
 
 
+ONE_SHOT = {"xla_backend_optimization_level": 1}
+"""XLA options of the programs a run calls once (the fresh states, the greedy evaluation):
+LLVM's cheaper optimisation level halves their compile time (``benchmarks/compile_time.py``),
+and their run time hardly counts. Their results are the same bits as at the default level
+(tested); level 0 is not (it changed the initial weights when measured)."""
+
+
 def init_states(
     learner,
     env_params,
@@ -122,7 +129,11 @@ def init_states(
     """Batched fresh states of ``experiments`` experiments; experiment i from
     ``fold_in(key(seed), i)``, so it is the same whatever the batch size (``keys``, key[N],
     overrides them; ``params_axis`` as in :func:`make_chunk`)."""
-    init = jax.jit(jax.vmap(learner.init, in_axes=(0, params_axis, None)), static_argnums=2)
+    init = jax.jit(
+        jax.vmap(learner.init, in_axes=(0, params_axis, None)),
+        static_argnums=2,
+        compiler_options=ONE_SHOT,
+    )
     if keys is None:
         keys = experiment_keys(seed, experiments)
     return init(keys, env_params, episodes)
@@ -422,7 +433,7 @@ def _rollouts(learner, max_steps: int, params_axis: int | None = None):
     def one(state, env_params, key):
         return greedy_rollout(learner, state, env_params, key, max_steps)
 
-    return jax.jit(jax.vmap(one, in_axes=(0, params_axis, 0)))
+    return jax.jit(jax.vmap(one, in_axes=(0, params_axis, 0)), compiler_options=ONE_SHOT)
 
 
 def evaluate_greedy(
