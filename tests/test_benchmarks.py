@@ -31,6 +31,7 @@ SCRIPTS = (
     "compile_time",
     "report_time",
     "compaction",
+    "suite_bound",
 )
 
 
@@ -510,3 +511,60 @@ def test_compaction_benchmark_times_each_size_and_both_rules(capsys):
     assert all(r[-1] == "64 of 64" for r in whole)  # random walks share no arithmetic
     out = capsys.readouterr().out
     assert "| learner | rows | ms / iteration |" in out and "| learner | compaction |" in out
+
+
+def test_suite_bound_counts_each_experiments_own_iterations(tmp_path, capsys):
+    """Two maps of a stand-in suite folder with hand-made episode lengths: the work needed is
+    each experiment's own env steps in whole iterations times the learner's FLOPs per
+    iteration, scaled to the requested experiments; Q-learning needs no FLOPs."""
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments.config import StudyConfig
+    from gridnav.world.env import GridNavEnv
+    from gridnav.world.mapfiles import load_map
+
+    config = StudyConfig()
+    lengths = {"dqn": [[10, 11], [30, 3]], "ppo": [[100, 29], [200, 57]], "qlearning": [[5], [7]]}
+    for name in ("paper", "maze"):
+        folder = tmp_path / "suite" / "maps" / name
+        folder.mkdir(parents=True)
+        data = config.to_dict()
+        data["map"] = name
+        (folder / "config.json").write_text(json.dumps(data))
+        rows = {"algorithm": [], "experiment": [], "episode": [], "length": []}
+        for algo, per_experiment in lengths.items():
+            for i, episode_lengths in enumerate(per_experiment):
+                for j, length in enumerate(episode_lengths):
+                    for key, value in zip(rows, (algo, i, j, length), strict=True):
+                        rows[key].append(value)
+        pq.write_table(pa.table(rows), folder / "episodes.parquet")
+
+    out = load("suite_bound").main([str(tmp_path / "suite"), "--experiments", "10"])
+
+    expected = {}
+    for name in ("paper", "maze"):
+        grid_map = load_map(name)
+        env = GridNavEnv.for_world(grid_map, config.world, config.observation)
+        for algo, per_experiment in lengths.items():
+            cls, _ = learner_classes(algo)
+            learner = cls(env, config.algos[algo])
+            own = [math.ceil(sum(e) / learner.steps_per_iteration) for e in per_experiment]
+            flops = np.mean(own) * learner.flops_per_iteration() * 10 / 1e12
+            expected[algo] = expected.get(algo, 0.0) + flops
+    assert expected["dqn"] > 0 and expected["ppo"] > 0 and expected["qlearning"] == 0
+    for algo, tflop in expected.items():
+        assert out["totals"][algo][0] == pytest.approx(tflop, rel=1e-12)
+    assert out["seconds"][0] == pytest.approx(sum(expected.values()) * 1e3 / out["peak"])
+    printed = capsys.readouterr().out
+    assert "| maze | 11x11 | dqn | 2 |" in printed and "**all maps**" in printed
+
+
+def test_suite_bound_refuses_a_folder_without_maps(tmp_path, capsys):
+    with pytest.raises(SystemExit) as err:
+        load("suite_bound").main([str(tmp_path)])
+    assert err.value.code == 2
+    assert "has no maps/<map>/episodes.parquet" in capsys.readouterr().err
