@@ -10,12 +10,12 @@ as the run's ``config.json`` builds it) is the work that experiment needs. Its m
 run's experiments, with a 95 % bootstrap interval, times ``--experiments`` is what a suite of
 that many experiments a map needs on that map (runs of fewer experiments estimate it).
 
-Their sum over the maps, divided by NumPy's float32 1024x1024 matmul rate measured in this run,
-is a lower bound of that suite's training time on this machine by any implementation of the
-same learners and settings: it counts no lockstep, no compile, no env step, no evaluation and
-no report, and every FLOP at the machine's best rate. Q-learning and the random policy have no
-networks (0 FLOPs): their rows give their env steps only. ``--write`` puts the table into
-BENCHMARKS.md.
+Their sum over the maps, divided by the best float32 matmul rate NumPy reaches in this run
+(``PEAK_SIZES``), is a lower bound of that suite's training time on this machine by any
+implementation of the same learners and settings: it counts no lockstep, no compile, no env
+step, no evaluation and no report, and every FLOP at the machine's best rate. Q-learning and
+the random policy have no networks (0 FLOPs): their rows give their env steps only.
+``--write`` puts the table into BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -73,11 +73,35 @@ def map_work(run_dir: Path) -> list[dict]:
     return rows
 
 
-def mean_interval(values: np.ndarray, draws: int = 2000, seed: int = 0) -> tuple[float, ...]:
-    """(mean, lo, hi): the mean and its 95 % percentile-bootstrap interval."""
+PEAK_SIZES = (1024, 2048, 4096)
+"""The machine's rate is the best of three medians of NumPy's float32 n x n matmul per size: a
+bound wants the fastest arithmetic seen, not a typical one."""
+DRAWS = 2000
+"""Bootstrap resamples per map and learner; a total resamples every map independently."""
+
+
+def bootstrap_means(values: np.ndarray, seed: int) -> np.ndarray:
+    """f64[DRAWS]: the means of ``DRAWS`` resamples of ``values`` (with replacement)."""
     rng = np.random.default_rng(seed)
-    means = rng.choice(values, (draws, len(values))).mean(axis=1)
-    return float(values.mean()), *(float(q) for q in np.percentile(means, [2.5, 97.5]))
+    return rng.choice(values, (DRAWS, len(values))).mean(axis=1)
+
+
+def interval(mean: float, draws: np.ndarray) -> tuple[float, float, float]:
+    """(mean, lo, hi): ``mean`` and the 95 % percentile interval of its bootstrap ``draws``."""
+    return mean, *(float(q) for q in np.percentile(draws, [2.5, 97.5]))
+
+
+def provenance(run: Path) -> str:
+    """One line naming what a suite run was: its name, protocol, methods and revision."""
+    suite = json.loads((run / "suite.json").read_text())
+    manifest = json.loads((run / "manifest.json").read_text())
+    protocol = suite["protocol"]
+    return (
+        f'`{run}`: suite "{suite["name"]}", {len(suite["maps"])} maps, '
+        f"{protocol['experiments']} experiments x {protocol['episodes']} episodes, seed "
+        f"{protocol['seed']}, methods {', '.join(suite['methods'])}, gridnav commit "
+        f"{manifest['git_revision'][:7]}"
+    )
 
 
 def main(argv=None) -> dict:
@@ -95,16 +119,19 @@ def main(argv=None) -> dict:
             parser.error(f"runs: {run} has no maps/<map>/episodes.parquet (a suite's --out)")
         folders += maps
 
-    peak = matmul_gflops(1024)
-    rows, totals = [], {}
+    peak = max(matmul_gflops(n, 3) for n in PEAK_SIZES for _ in range(3))
+    rows, totals = [], {}  # totals: learner -> [mean, bootstrap draws], TFLOP at N
+    scale = args.experiments / 1e12
     for folder in folders:
         for r in map_work(folder):
-            steps = mean_interval(r["steps"].astype(np.float64))
-            flops = mean_interval(r["flops"])
-            scale = args.experiments / 1e12
-            need = [f * scale for f in flops]
-            totals.setdefault(r["learner"], np.zeros(3))
-            totals[r["learner"]] += need
+            seed = len(rows)
+            steps = r["steps"].astype(np.float64)
+            steps = interval(steps.mean(), bootstrap_means(steps, seed))
+            draws = bootstrap_means(r["flops"], seed) * scale
+            need = interval(r["flops"].mean() * scale, draws)
+            total = totals.setdefault(r["learner"], [0.0, np.zeros(DRAWS)])
+            total[0] += need[0]
+            total[1] += draws
             rows.append(
                 [
                     r["map"],
@@ -116,7 +143,8 @@ def main(argv=None) -> dict:
                     f"{need[0] * 1e3 / peak:.1f}",
                 ]
             )
-    for name, t in totals.items():
+    for name, (mean, draws) in totals.items():
+        t = interval(mean, draws)
         rows.append(
             [
                 "**all maps**",
@@ -128,7 +156,9 @@ def main(argv=None) -> dict:
                 f"**{t[0] * 1e3 / peak:.1f}**",
             ]
         )
-    whole = sum(totals.values()) * 1e3 / peak
+    whole = interval(sum(m for m, _ in totals.values()), sum(d for _, d in totals.values()))
+    whole = np.asarray(whole) * 1e3 / peak
+    totals = {name: interval(mean, draws) for name, (mean, draws) in totals.items()}
     headers = [
         "map",
         "size",
@@ -139,7 +169,7 @@ def main(argv=None) -> dict:
         "s at the matmul rate",
     ]
     table = md_table(headers, rows)
-    print(f"float32 matmul, NumPy 1024x1024: {peak:.1f} GFLOP/s")
+    print(f"float32 matmul, NumPy, best of {PEAK_SIZES}: {peak:.1f} GFLOP/s")
     print(table)
     print(
         f"\nAll learners, all {len(folders)} maps at {args.experiments} experiments: at least "
@@ -154,10 +184,16 @@ def main(argv=None) -> dict:
                 f"`python benchmarks/suite_bound.py {runs} --experiments {args.experiments} "
                 "--write`: the FLOPs each experiment of those suite runs needed (its own env "
                 "steps, in whole iterations, times the learner's FLOPs per iteration), their "
-                f"mean times {args.experiments} experiments a map, and that work at NumPy's "
-                f"1024x1024 float32 matmul rate measured in the run ({peak:.1f} GFLOP/s): a "
+                f"mean times {args.experiments} experiments a map, and that work at the best "
+                f"float32 matmul rate NumPy reached in the run ({peak:.1f} GFLOP/s, sizes "
+                f"{', '.join(f'{n}²' for n in PEAK_SIZES)}): a "
                 "lower bound of the training time by any implementation of the same learners "
-                "and settings on this machine. Intervals: 95 % bootstrap of the mean.",
+                "and settings on this machine. Intervals: 95 % bootstrap of the mean; the totals "
+                "resample every map independently.",
+                "",
+                "The runs:",
+                "",
+                *(f"- {provenance(run)}." for run in args.runs),
                 "",
                 table,
                 "",

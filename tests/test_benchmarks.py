@@ -543,7 +543,9 @@ def test_suite_bound_counts_each_experiments_own_iterations(tmp_path, capsys):
                         rows[key].append(value)
         pq.write_table(pa.table(rows), folder / "episodes.parquet")
 
-    out = load("suite_bound").main([str(tmp_path / "suite"), "--experiments", "10"])
+    bound = load("suite_bound")
+    bound.PEAK_SIZES = (128,)  # the rate's value does not matter here, only its use
+    out = bound.main([str(tmp_path / "suite"), "--experiments", "10"])
 
     expected = {}
     for name in ("paper", "maze"):
