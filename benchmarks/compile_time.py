@@ -160,8 +160,10 @@ def main(argv=None) -> list[dict]:
             f"`python benchmarks/compile_time.py --experiments {args.experiments} --write` "
             "(the paper map, every default; each program lowered and compiled with the XLA "
             "cache off, then loaded from a warm persistent cache). Rows are the programs a "
-            "study compiles per learner; `all` is their sum with lowering.\n\n"
-            f"{text}\n\n{machine_line()}; load average {load_average()}.\n{versions_line()}\n"
+            "study compiles per learner; `all` is their sum with lowering. `init` and `eval` "
+            "run once, so they compile at LLVM's level 1 (`runner.ONE_SHOT`), the chunks at "
+            "XLA's default.\n\n"
+            f"{text}\n\n{machine_line()}.\n{versions_line()}\n"
         )
         print("wrote", update_section(_HERE.parent / "BENCHMARKS.md", "compile-time", body))
     return rows

@@ -13,7 +13,12 @@ that many experiments a map needs on that map (runs of fewer experiments estimat
 Their sum over the maps, divided by the best float32 matmul rate NumPy reaches in this run
 (``PEAK_SIZES``), is a lower bound of that suite's training time on this machine by any
 implementation of the same learners and settings: it counts no lockstep, no compile, no env
-step, no evaluation and no report, and every FLOP at the machine's best rate. Q-learning and
+step, no evaluation and no report, and every FLOP at the machine's best rate. The FLOPs are
+the learners' own count, which includes work a leaner implementation could skip: the first
+layer's input gradient, PPO's second critic pass per rollout step and the frozen updates
+before ``learning_starts`` and after an experiment's last episode (about 7 % of DQN's count and
+8 % of PPO's on the paper map), so the bound holds with that margin taken off; the updates'
+elementwise work (Adam, the losses) is not counted, which goes the other way. Q-learning and
 the random policy have no networks (0 FLOPs): their rows give their env steps only.
 ``--write`` puts the table into BENCHMARKS.md.
 """
@@ -31,7 +36,6 @@ if str(_HERE) not in sys.path:
 
 import numpy as np  # noqa: E402
 from common import (  # noqa: E402  (the benchmarks' shared module)
-    load_average,
     machine_line,
     matmul_gflops,
     md_table,
@@ -118,6 +122,10 @@ def main(argv=None) -> dict:
         if not maps:
             parser.error(f"runs: {run} has no maps/<map>/episodes.parquet (a suite's --out)")
         folders += maps
+    names = [folder.name for folder in folders]
+    if len(set(names)) < len(names):
+        twice = sorted({n for n in names if names.count(n) > 1})
+        parser.error(f"runs: map {twice[0]} is in more than one run; allowed each map once")
 
     peak = max(matmul_gflops(n, 3) for n in PEAK_SIZES for _ in range(3))
     rows, totals = [], {}  # totals: learner -> [mean, bootstrap draws], TFLOP at N
@@ -188,8 +196,10 @@ def main(argv=None) -> dict:
                 f"float32 matmul rate NumPy reached in the run ({peak:.1f} GFLOP/s, sizes "
                 f"{', '.join(f'{n}²' for n in PEAK_SIZES)}): a "
                 "lower bound of the training time by any implementation of the same learners "
-                "and settings on this machine. Intervals: 95 % bootstrap of the mean; the totals "
-                "resample every map independently.",
+                "and settings on this machine, less the few per cent of the learners' FLOP count "
+                "that a leaner implementation could skip (the script's docstring says which). "
+                "Intervals: 95 % bootstrap of the mean; the totals resample every map "
+                "independently.",
                 "",
                 "The runs:",
                 "",
@@ -200,7 +210,7 @@ def main(argv=None) -> dict:
                 f"All learners, all {len(folders)} maps: at least {whole[0]:.0f} s "
                 f"[{whole[1]:.0f}, {whole[2]:.0f}].",
                 "",
-                f"{machine_line()}. Load average at the end: {load_average()}. {versions_line()}.",
+                f"{machine_line()}. {versions_line()}.",
             ]
         )
         update_section(_HERE.parent / "BENCHMARKS.md", "suite-bound", body)

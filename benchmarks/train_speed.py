@@ -35,7 +35,6 @@ if str(_HERE) not in sys.path:
 import numpy as np  # noqa: E402
 from common import (  # noqa: E402  (the benchmarks' shared module)
     default_learner,
-    load_average,
     machine_line,
     matmul_gflops,
     md_table,
@@ -152,7 +151,7 @@ def main():
                 "",
                 speed,
                 "",
-                f"{machine_line()}. Load average at the end: {load_average()}. {versions_line()}.",
+                f"{machine_line()}. {versions_line()}.",
             ]
         )
         update_section(_HERE.parent / "BENCHMARKS.md", "train-speed", body)
@@ -182,8 +181,7 @@ def main():
                     "",
                     table,
                     "",
-                    f"{machine_line()}. Load average at the end: {load_average()}. "
-                    f"{versions_line()}.",
+                    f"{machine_line()}. {versions_line()}.",
                 ]
             )
             update_section(_HERE.parent / "BENCHMARKS.md", "diagnostics-cost", body)

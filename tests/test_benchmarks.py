@@ -570,3 +570,14 @@ def test_suite_bound_refuses_a_folder_without_maps(tmp_path, capsys):
         load("suite_bound").main([str(tmp_path)])
     assert err.value.code == 2
     assert "has no maps/<map>/episodes.parquet" in capsys.readouterr().err
+
+
+def test_suite_bound_refuses_a_map_in_two_runs(tmp_path, capsys):
+    for run in ("a", "b"):
+        folder = tmp_path / run / "maps" / "paper"
+        folder.mkdir(parents=True)
+        (folder / "episodes.parquet").write_bytes(b"")
+    with pytest.raises(SystemExit) as err:
+        load("suite_bound").main([str(tmp_path / "a"), str(tmp_path / "b")])
+    assert err.value.code == 2
+    assert "map paper is in more than one run" in capsys.readouterr().err

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -128,6 +129,7 @@ def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(tmp_path, monkey
     assert len(load_extra(ckpt)["rows"]) < 64  # stopped while running the stragglers alone
     resumed = runner.advance(learner, fresh(), params, chunk_steps=100, checkpoint=ckpt)
     assert resumed.iterations == reference.iterations
+    assert resumed.row_iterations == reference.row_iterations  # the work before the stop too
     pairs = zip(
         jax.tree.leaves(resumed.state.log), jax.tree.leaves(reference.state.log), strict=True
     )
@@ -135,18 +137,44 @@ def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(tmp_path, monkey
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-@pytest.mark.parametrize("name", ["dqn", "ppo", "qlearning", "random"])
-def test_one_shot_programs_give_the_default_levels_bits(name):
+ONE_SHOT_CASES = {
+    "dqn": ("dqn", {}, {}, False),
+    "ppo": ("ppo", {}, {}, False),
+    "qlearning": ("qlearning", {}, {}, False),
+    "random": ("random", {}, {}, False),
+    # a suite's shape (one world per row) on the belief world, with the variants' networks
+    "dqn-dueling-double-belief-rows": (
+        "dqn",
+        {"dueling": True, "double": True},
+        {"potential": "belief"},
+        True,
+    ),
+    "ppo-safe-heading-rows": ("ppo", {"safe": True}, {"heading": True, "turn_cost": 0.05}, True),
+}
+
+
+@pytest.mark.parametrize("case", ONE_SHOT_CASES, ids=str)
+def test_one_shot_programs_give_the_default_levels_bits(case):
     """``runner.ONE_SHOT`` compiles the fresh states and the greedy evaluation at a cheaper
     LLVM level; both must equal what XLA's default level computes, bit for bit (the keys'
     data included), or every saved result would move."""
-    from gridnav.agents.registry import learner_classes
+    import dataclasses
 
+    from gridnav.agents.registry import learner_classes
+    from gridnav.world.env import WorldConfig
+    from gridnav.world.mapfiles import load_map
+
+    name, overrides, world, per_row = ONE_SHOT_CASES[case]
+    world = WorldConfig(**world)
     grid_map = paper_map()
-    env = GridNavEnv.for_map(grid_map)
-    params = env.make_params(grid_map)
+    env = GridNavEnv.for_world(grid_map, world)
     cls, cfg = learner_classes(name)
-    learner = cls(env, cfg())
+    learner = cls(env, dataclasses.replace(cfg(), **overrides))
+    params, axis = env.make_params(grid_map, world), None
+    if per_row:  # rows 0-2 on the paper map, 3-5 on another 10x10 map, as a suite stacks them
+        other = env.make_params(load_map("family:rooms:10x10:1"), world)
+        params = jax.tree.map(lambda a, b: jnp.stack([a] * 3 + [b] * 3), params, other)
+        axis = 0
     keys = runner.experiment_keys(3, 6)
 
     def bits(tree):
@@ -157,14 +185,16 @@ def test_one_shot_programs_give_the_default_levels_bits(name):
             for x, k in zip(leaves, is_key, strict=True)
         ]
 
-    cheap = runner.init_states(learner, params, 6, 20, keys=keys)
-    init = jax.vmap(learner.init, in_axes=(0, None, None))
+    cheap = runner.init_states(learner, params, 6, 20, keys=keys, params_axis=axis)
+    init = jax.vmap(learner.init, in_axes=(0, axis, None))
     default = jax.jit(init, static_argnums=2)(keys, params, 20)
     for a, b in zip(bits(cheap), bits(default), strict=True):
         np.testing.assert_array_equal(a, b)
     state = cheap  # the untrained networks: the same forward passes as trained ones
     eval_keys = runner.evaluation_keys(3, 6)
-    fast = runner._rollouts(learner, 40)(state, params, eval_keys)
-    one = jax.vmap(lambda s, k: runner.greedy_rollout(learner, s, params, k, 40))
-    for a, b in zip(bits(fast), bits(jax.jit(one)(state, eval_keys)), strict=True):
+    fast = runner._rollouts(learner, 40, axis)(state, params, eval_keys)
+    one = jax.vmap(
+        lambda s, p, k: runner.greedy_rollout(learner, s, p, k, 40), in_axes=(0, axis, 0)
+    )
+    for a, b in zip(bits(fast), bits(jax.jit(one)(state, params, eval_keys)), strict=True):
         np.testing.assert_array_equal(a, b)

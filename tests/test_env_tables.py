@@ -161,11 +161,12 @@ def test_with_obstacles_rebuilds_the_tables_inside_jit():
     np.testing.assert_array_equal(np.asarray(rebuilt.cell_obs), expected[1])
 
 
+@pytest.mark.parametrize("connectivity", [4, 8])
 @pytest.mark.parametrize("observation", ["onehot", "grid"])
-def test_cell_index_observations_equal_the_reference(observation):
+def test_cell_index_observations_equal_the_reference(observation, connectivity):
     """The step observes the cell index it already has; ``onehot`` and ``grid`` must equal
     their encodings built from (x, y) as before, after every move from every cell."""
-    grid_map = load_map("family:rooms:10x10:3")
+    grid_map = load_map("family:rooms:10x10:3", connectivity=connectivity)
     env = GridNavEnv.for_map(grid_map, observation)
     params = env.make_params(grid_map)
 
@@ -190,3 +191,40 @@ def test_cell_index_observations_equal_the_reference(observation):
     np.testing.assert_array_equal(stepped, stepped_ref)
     np.testing.assert_array_equal(observed, observed_ref)
     assert float(stepped.sum()) > 0  # the encodings are not empty
+
+
+@pytest.mark.parametrize("connectivity", [4, 8])
+def test_belief_shaping_equals_the_two_dimensional_reference(connectivity):
+    """With the belief potential the step reads the robot's belief at the two cells by index;
+    the reward must equal the one from (x, y) lookups (``shaping_reward``, which DQN's
+    relabelling uses), bit for bit, from every cell and every move, on a belief that has
+    sensed part of the map."""
+    from gridnav.world.env import shaping_reward
+
+    grid_map = load_map("family:trap:10x10:2", connectivity=connectivity)
+    world = WorldConfig(potential="belief", shaping=0.5)
+    env = GridNavEnv.for_world(grid_map, world)
+    params = env.make_params(grid_map, world, discount=0.95)
+    _, start = env.reset(jax.random.key(0), params)
+    walked = start
+    for action in (0, 1, 0, 1, 0):  # up, right, ...: the robot senses more of the map
+        walked = env.step(jax.random.key(0), walked, jnp.int32(action), params)[1]
+
+    def both(cell, action):
+        pos = jnp.stack([cell % env.width, cell // env.width]).astype(jnp.int32)
+        state = walked._replace(pos=pos, heading=jnp.int32(-1))
+        _, new, reward, _, _, info = env.step(jax.random.key(0), state, action, params)
+        blocked, reached = info["collided"], info["reached_goal"]
+        expected = (
+            -params.step_cost
+            - blocked * params.collision_penalty
+            + reached * params.goal_reward
+            + shaping_reward(params, walked.belief, pos, new.pos, reached)
+        ).astype(jnp.float32)
+        return reward, expected
+
+    over = jax.vmap(jax.vmap(both, in_axes=(None, 0)), in_axes=(0, None))
+    cells, actions = jnp.arange(env.width * env.height), jnp.arange(env.num_actions)
+    rewards, expected = jax.jit(over)(cells, actions)
+    np.testing.assert_array_equal(rewards, expected)
+    assert not np.array_equal(np.asarray(walked.belief), np.asarray(start.belief))  # it sensed

@@ -55,7 +55,7 @@ class TrainResult:
     run_s: float = 0.0
     iterations: int = 0
     flops_per_experiment: float = 0.0  # one iteration's FLOPs times ``iterations`` (lockstep)
-    flops_done: float = 0.0  # FLOPs computed: the rows each chunk ran times its iterations
+    flops_done: float | None = None  # FLOPs computed: rows each chunk ran x its iterations
     state: object = None  # the final batched learner state (device arrays)
     extra: dict = field(default_factory=dict)
 
@@ -111,10 +111,11 @@ def greedy_rollout(learner, state, env_params, key, max_steps: int):
 
 
 ONE_SHOT = {"xla_backend_optimization_level": 1}
-"""XLA options of the programs a run calls once (the fresh states, the greedy evaluation):
-LLVM's cheaper optimisation level halves their compile time (``benchmarks/compile_time.py``),
-and their run time hardly counts. Their results are the same bits as at the default level
-(tested); level 0 is not (it changed the initial weights when measured)."""
+"""XLA options of the programs a run calls once (the fresh states, the greedy evaluation), where
+run time hardly counts: LLVM's cheaper level about halved the fresh states' compile time when
+measured (``benchmarks/compile_time.py`` before and after), the evaluation's hardly changed.
+Their results are the same bits as at the default level (tested); level 0's are not (it changed
+the initial weights), nor were level 1's for PPO's training chunk, which stays at the default."""
 
 
 def init_states(
@@ -218,7 +219,8 @@ def advance(
 
             t_save = time.perf_counter()
             full, rows = batch.full()
-            save_state(checkpoint, full, iterations, meta, {"rows": rows, **batch.diag_extra()})
+            kept = {"rows": rows, "row_iterations": batch.row_iterations, **batch.diag_extra()}
+            save_state(checkpoint, full, iterations, meta, kept)
             last_save = time.perf_counter()
             if checkpoint_every_s > 0:  # a big state (a suite's replay buffers) saves less
                 every = max(checkpoint_every_s, SAVE_SHARE * (last_save - t_save))
@@ -287,6 +289,7 @@ class _Compacting:
         self.size = int(state.log.count.shape[0])
         self.rows = None if rows is None or len(rows) == self.size else np.asarray(rows)
         extra = extra or {}
+        self.row_iterations = int(extra.get("row_iterations", 0))  # the work before a resume
         self.env_steps = np.asarray(extra.get("diag_steps", np.zeros(self.size)), np.int64)
         kept = extra.get("diag_records")
         self.records = [np.asarray(kept, np.float64)] if kept is not None else []

@@ -479,7 +479,7 @@ class Results:
             "env_steps_max": int(result.env_steps.max()),
             "env_steps_mean": float(result.env_steps.mean()),
             "gflop_per_experiment": result.flops_per_experiment / 1e9,
-            "gflop_done": result.flops_done / 1e9,
+            "gflop_done": None if result.flops_done is None else result.flops_done / 1e9,
             "batch_sizes": [int(b) for b in result.extra.get("batch_sizes", [])],
         }
         ep = self.episodes

@@ -398,6 +398,7 @@ def train_batch(
         "run_s": np.array(done.run_s),
         "iterations": np.array(done.iterations),
         "flops": np.array(float(learner.flops_per_iteration()) * done.iterations),
+        "flops_done": np.array(float(learner.flops_per_iteration()) * done.row_iterations),
         "batch_sizes": np.array(done.batch_sizes, np.int64),
     }
     for key, value in runner.policy_arrays(learner.policy_params(done.state)).items():
@@ -452,7 +453,14 @@ def _split(arrays: dict, maps: int, experiments: int, name: str) -> list:
                 run_s=float(arrays["run_s"]),
                 iterations=int(arrays["iterations"]),
                 flops_per_experiment=float(arrays["flops"]),
-                extra={"policy_arrays": policy, "batch_sizes": arrays["batch_sizes"].tolist()},
+                # the maps of a batch share its rows, so only the batch's work is known
+                extra={
+                    "policy_arrays": policy,
+                    "batch_sizes": arrays["batch_sizes"].tolist(),
+                    "batch_flops_done": float(arrays["flops_done"])
+                    if "flops_done" in arrays
+                    else None,
+                },
             )
         )
     return out
@@ -596,6 +604,7 @@ def _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -
 
 def _job_timing(job: _Job, results) -> dict:
     first = results[0]
+    done = first.extra.get("batch_flops_done")  # None: a batch finished before it was kept
     return {
         "learner": job.learner,
         "maps": [m.folder for m in job.maps],
@@ -604,6 +613,7 @@ def _job_timing(job: _Job, results) -> dict:
         "iterations": int(first.iterations),
         "batch_sizes": [int(b) for b in first.extra.get("batch_sizes", [])],
         "env_steps_max": int(max(r.env_steps.max() for r in results)),
+        "gflop_done": None if done is None else done / 1e9,
     }
 
 
