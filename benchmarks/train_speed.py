@@ -38,7 +38,6 @@ from common import (  # noqa: E402  (the benchmarks' shared module)
     machine_line,
     matmul_gflops,
     md_table,
-    train_gridnav,
     update_section,
     versions_line,
 )
@@ -91,6 +90,7 @@ def main():
     parser.add_argument("--write", action="store_true", help="update BENCHMARKS.md")
     args = parser.parse_args()
 
+    from gridnav.experiments import runner
     from gridnav.world.maps import paper_map
 
     grid_map = paper_map()
@@ -110,8 +110,8 @@ def main():
     ]
     rows, total = [], 0.0
     for name in args.algos.split(","):
-        learner, _ = default_learner(name, grid_map)
-        r = train_gridnav(name, grid_map, args.experiments, args.episodes, args.seed)
+        learner, params = default_learner(name, grid_map)
+        r = runner.train(learner, params, args.experiments, args.episodes, args.seed)
         per_iteration = learner.flops_per_iteration()
         own = -(-np.asarray(r.env_steps, np.int64) // learner.steps_per_iteration)
         needed = float(per_iteration * own.sum())
