@@ -48,6 +48,9 @@ PAIRS = {
         ["--dqn_safe.n_step", "3"],
         ["--dqn_safe.n_step_after_goal", "true"],
     ),
+    # the masked methods refuse bump_escape while their mask is on (nothing to escape)
+    "dqn_safe.bump_escape": (["--dqn_safe.safe", "false"], ["--dqn_safe.bump_escape", "true"]),
+    "ppo_safe.bump_escape": (["--ppo_safe.safe", "false"], ["--ppo_safe.bump_escape", "true"]),
 }
 
 

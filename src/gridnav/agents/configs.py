@@ -12,6 +12,14 @@ from dataclasses import dataclass
 from gridnav import validation as v
 
 
+def _escape_without_safe(bump_escape: bool, safe: bool) -> None:
+    if bump_escape and safe:
+        raise ValueError(
+            "bump_escape: got true with safe true, allowed only without safe (a safe learner "
+            "never collides, so there is no bump to escape)"
+        )
+
+
 @dataclass(frozen=True)
 class DQNConfig:
     """Hyper-parameters of DQN (defaults tuned for the paper's protocol; see the README)."""
@@ -71,6 +79,14 @@ class DQNConfig:
     """Mask moves the robot senses as blocked: act (greedy and exploring) only among the moves its
     8 neighbour sensors allow and bootstrap from the best allowed move in s', so no training or
     evaluation move collides (see ``gridnav.world.masks``)."""
+    bump_escape: bool = False
+    """Never repeat a move felt blocked: until a move goes through, pick moves (greedy or
+    exploring) among those that have not collided since the robot last moved, and bootstrap a
+    bump's target from the best of them. The robot felt the bump, and a move that collided
+    collides again while the robot stays where it is (map-free: no sensing of what lies
+    ahead, unlike ``safe``). Without it one greedy bump repeats until an exploring move breaks
+    the loop, about 1 / eps_end collisions (the README's "Smooth paths, learned"). Training
+    only: the greedy evaluation is the network's own argmax."""
     count_bonus: float = 0.0
     """Map-free exploration aid: add b / sqrt(n) to the learned reward of a step into a cell the
     robot has now entered n times in this experiment (its own odometry; gridnav.agents.exploration);
@@ -110,9 +126,10 @@ class DQNConfig:
         v.finite("eps_end", self.eps_end, 0, 1)
         v.positive_int("eps_decay_steps", self.eps_decay_steps)
         v.choice("loss", self.loss, ("mse", "huber"))
-        for name in ("double", "dueling", "safe", "relabel", "n_step_after_goal"):
+        for name in ("double", "dueling", "safe", "bump_escape", "relabel", "n_step_after_goal"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
+        _escape_without_safe(self.bump_escape, self.safe)
         v.finite("max_grad_norm", self.max_grad_norm, 0)
         v.finite("lr_final_fraction", self.lr_final_fraction, 0, 1, low_open=True)
         v.positive_int("lr_decay_steps", self.lr_decay_steps)
@@ -167,6 +184,12 @@ class PPOConfig:
     """Mask moves the robot senses as blocked: the policy gives probability 0 to every move its
     8 neighbour sensors report as blocked, so no training or evaluation move collides (see
     ``gridnav.world.masks``)."""
+    bump_escape: bool = False
+    """Never repeat a move felt blocked: until a move goes through, the moves that collided
+    since the robot last moved get probability 0 (acting and in the update's log-probabilities,
+    like ``safe``'s mask). The robot felt the bump, and a move that collided collides again
+    while the robot stays where it is (map-free: no sensing of what lies ahead). Training
+    only: the greedy evaluation is the policy's own most probable move."""
     lr_final_fraction: float = 1.0
     """Step size at the last episode as a fraction of ``lr``: the Adam step is scaled linearly
     from 1 to this fraction as the experiment's episodes finish (1 keeps it constant; PPO's
@@ -195,9 +218,10 @@ class PPOConfig:
         v.finite("max_grad_norm", self.max_grad_norm, 0)
         v.finite("count_bonus", self.count_bonus, 0, 10)
         v.finite("lr_final_fraction", self.lr_final_fraction, 0, 1)
-        for name in ("normalize_advantages", "safe"):
+        for name in ("normalize_advantages", "safe", "bump_escape"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
+        _escape_without_safe(self.bump_escape, self.safe)
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,15 @@ from gridnav.agents.episodes import (
 from gridnav.agents.exploration import count_and_bonus, empty_counts
 from gridnav.agents.networks import count_macs, mlp_apply, mlp_init, mlp_inits
 from gridnav.world.env import GridNavEnv, auto_reset, for_episode, shaping_reward
-from gridnav.world.masks import allowed_actions, allowed_at, masked_argmax, random_allowed
+from gridnav.world.masks import (
+    allowed_actions,
+    allowed_at,
+    felt_blocked,
+    masked_argmax,
+    no_bumps,
+    not_felt,
+    random_allowed,
+)
 
 
 class Buffer(NamedTuple):
@@ -54,7 +62,8 @@ class Buffer(NamedTuple):
     terminated: jax.Array  # bool[C]
     ptr: jax.Array  # i32[], next slot to write
     size: jax.Array  # i32[], filled slots
-    next_allowed: jax.Array | None = None  # bool[C, A], moves allowed in s' (only when safe)
+    # bool[C, A], the moves allowed in s' (only when safe, or with bump_escape)
+    next_allowed: jax.Array | None = None
     # The move's cells and whether it reached the goal (only when relabelling the shaping).
     pos: jax.Array | None = None  # i32[C, 2]
     next_pos: jax.Array | None = None  # i32[C, 2]
@@ -164,6 +173,7 @@ class DQNState(NamedTuple):
     obstacles: jax.Array | None = None  # bool[H, W] the sensors read (only when safe)
     visits: jax.Array | None = None  # i32[H, W] entries per cell (only with a count bonus)
     diag: jax.Array | None = None  # f32[K + 2] diagnostics since the chunk began (episodes.py)
+    felt: jax.Array | None = None  # bool[A], moves felt blocked since the last move (bump_escape)
 
 
 class DQN:
@@ -244,7 +254,11 @@ class DQN:
             terminated=jnp.zeros(c.buffer_size, bool),
             ptr=jnp.zeros((), jnp.int32),
             size=jnp.zeros((), jnp.int32),
-            next_allowed=jnp.zeros((c.buffer_size, self.env.num_actions), bool) if c.safe else None,
+            next_allowed=(
+                jnp.zeros((c.buffer_size, self.env.num_actions), bool)
+                if c.safe or c.bump_escape
+                else None
+            ),
         )
         if c.relabel:
             cells = jnp.zeros((c.buffer_size, 2), jnp.int32)
@@ -266,6 +280,7 @@ class DQN:
             obstacles=env_params.obstacles if c.safe else None,
             visits=empty_counts(self.env.height, self.env.width) if c.count_bonus > 0 else None,
             diag=empty_diag(self.diagnostics),
+            felt=no_bumps(self.env.num_actions) if c.bump_escape else None,
         )
 
     def epsilon(self, step, progress=None):
@@ -367,7 +382,7 @@ class DQN:
         bits = jax.random.bits(k_bits, (c.train_freq * 2 + c.batch_size,), jnp.uint32)
         uniforms = (bits[: c.train_freq] >> 8).astype(jnp.float32) * (2.0**-24)
         randoms = bits[c.train_freq : 2 * c.train_freq]
-        if not c.safe:  # when safe the raw bits pick among the allowed moves instead
+        if not (c.safe or c.bump_escape):  # with a mask the raw bits pick an allowed move
             randoms = (randoms % self.env.num_actions).astype(jnp.int32)
 
         # COLLECT TRANSITIONS
@@ -385,8 +400,12 @@ class DQN:
         c = self.config
         q = self.q_values(s.params, s.obs)
         explore = u < self.epsilon(s.step, _progress(s.log))
+        allowed = None
         if c.safe:
             allowed = allowed_actions(self.env, s.obs, s.env_state, env_params)
+        elif c.bump_escape:
+            allowed = not_felt(s.felt)
+        if allowed is not None:
             action = jnp.where(explore, random_allowed(rand, allowed), masked_argmax(q, allowed))
         else:
             action = jnp.where(explore, rand, jnp.argmax(q))
@@ -398,9 +417,13 @@ class DQN:
         if c.count_bonus > 0:
             visits, bonus = count_and_bonus(visits, info["position"], c.count_bonus)
             learned = reward + bonus
-        next_allowed = None
+        next_allowed, felt = None, None
         if c.safe:  # the moves allowed in the true next state, before any reset
             next_allowed = allowed_actions(self.env, next_obs, env_state, env_params)
+        elif c.bump_escape:  # s' after a bump is s: its target skips the moves felt blocked
+            felt = felt_blocked(s.felt, action, info["collided"])
+            next_allowed = not_felt(felt)
+            felt = felt & ~(term | trunc)  # a new episode starts with no bump felt
         move = None
         if c.relabel:  # stored without the shaping term of the belief of this moment
             pos, reached = info["position"], info["reached_goal"]
@@ -419,6 +442,7 @@ class DQN:
             log=log,
             step=s.step + 1,
             visits=visits,
+            felt=felt,
         )
 
     def _update(self, before: DQNState, new: DQNState, bits, env_params) -> DQNState:

@@ -34,7 +34,14 @@ from gridnav.agents.episodes import (
 from gridnav.agents.exploration import count_and_bonus, empty_counts
 from gridnav.agents.networks import count_macs, mlp_apply, mlp_inits
 from gridnav.world.env import GridNavEnv, auto_reset, for_episode
-from gridnav.world.masks import allowed_actions, allowed_at, mask_logits
+from gridnav.world.masks import (
+    allowed_actions,
+    allowed_at,
+    felt_blocked,
+    mask_logits,
+    no_bumps,
+    not_felt,
+)
 
 
 class PPOState(NamedTuple):
@@ -49,6 +56,7 @@ class PPOState(NamedTuple):
     obstacles: jax.Array | None = None  # bool[H, W] the sensors read (only when safe)
     visits: jax.Array | None = None  # i32[H, W] entries per cell (only with a count bonus)
     diag: jax.Array | None = None  # f32[K + 2] diagnostics since the chunk began (episodes.py)
+    felt: jax.Array | None = None  # bool[A], moves felt blocked since the last move (bump_escape)
 
 
 class Rollout(NamedTuple):
@@ -62,7 +70,7 @@ class Rollout(NamedTuple):
     next_value: jax.Array  # f32[T], V(s_{t+1}) of the true next state
     terminated: jax.Array  # f32[T]
     done: jax.Array  # f32[T], terminated or truncated
-    allowed: jax.Array | None = None  # bool[T, A], moves allowed in s_t (only when safe)
+    allowed: jax.Array | None = None  # bool[T, A], moves allowed in s_t (safe or bump_escape)
 
 
 def gae(reward, value, next_value, terminated, done, gamma, lam):
@@ -153,6 +161,7 @@ class PPO:
             if self.config.count_bonus > 0
             else None,
             diag=empty_diag(self.diagnostics),
+            felt=no_bumps(self.env.num_actions) if self.config.bump_escape else None,
         )
 
     def greedy_action(self, state: PPOState, obs, env_state, key):
@@ -180,7 +189,7 @@ class PPO:
         """(the loss, f32[5]: policy loss, value loss, entropy, approximate KL, clip fraction)."""
         c = self.config
         logits = self.logits(params, batch.obs)
-        if c.safe:
+        if c.safe or c.bump_escape:  # the mask the rollout acted under
             logits = mask_logits(logits, batch.allowed)
         logp_all = jax.nn.log_softmax(logits)
         logp = jnp.take_along_axis(logp_all, batch.action[:, None], axis=-1)[:, 0]
@@ -256,6 +265,9 @@ class PPO:
         allowed = None
         if c.safe:
             allowed = allowed_actions(self.env, s.obs, s.env_state, env_params)
+        elif c.bump_escape:
+            allowed = not_felt(s.felt)
+        if allowed is not None:
             logits = mask_logits(logits, allowed)
         action = jax.random.categorical(k_act, logits)
         logp = jax.nn.log_softmax(logits)[action]
@@ -272,6 +284,8 @@ class PPO:
         log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
         obs, env_state = auto_reset(self.env, k_reset, env_params, next_obs, env_state, done)
         new = s._replace(env_state=env_state, obs=obs.reshape(-1), log=log, key=key, visits=visits)
+        if c.bump_escape:  # a new episode starts with no bump felt
+            new = new._replace(felt=felt_blocked(s.felt, action, info["collided"]) & ~done)
         return new, step
 
     def _update(self, new: PPOState, rollout: Rollout, advantages, returns, ran) -> PPOState:

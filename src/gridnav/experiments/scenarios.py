@@ -239,6 +239,8 @@ def next_phase(learner, state, env_params, episodes: int, reset_buffer: bool = F
         state = state._replace(
             obstacles=jnp.broadcast_to(env_params.obstacles, state.obstacles.shape)
         )
+    if getattr(state, "felt", None) is not None:  # a new episode starts with no bump felt
+        state = state._replace(felt=jnp.zeros_like(state.felt))
     if reset_buffer:
         if not hasattr(state, "buffer"):
             raise ValueError(f"reset_buffer: got True for {learner.name}, which has no buffer")

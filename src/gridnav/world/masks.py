@@ -86,6 +86,29 @@ def allowed_at(env, pos, obstacles) -> jax.Array:
     return allowed_from_occupancy(neighbour_occupancy(env, pos, obstacles), env.connectivity)
 
 
+def no_bumps(num_actions: int) -> jax.Array:
+    """bool[A] of False: no move felt blocked yet (a new episode, or the robot just moved)."""
+    return jnp.zeros(num_actions, bool)
+
+
+def felt_blocked(felt, action, collided) -> jax.Array:
+    """bool[A]: the moves felt blocked since the robot last moved, after it tried ``action``.
+
+    A collision adds ``action`` to ``felt``; a move that went through clears it (a new cell).
+    The robot feels a collision (it did not move), and in this deterministic world a move that
+    collided collides again for as long as the robot stays where it is, facing the same way,
+    which it does until a move goes through. It needs no sensing of the map.
+    """
+    hit = jnp.arange(felt.shape[-1]) == action
+    return jnp.where(collided, felt | hit, False)
+
+
+def not_felt(felt) -> jax.Array:
+    """bool[A]: the moves a learner with ``bump_escape`` may try, those not ``felt`` blocked
+    (all of them in the impossible case that every move was felt blocked)."""
+    return ~felt | felt.all()
+
+
 def masked_argmax(values, allowed) -> jax.Array:
     """argmax of ``values`` f32[..., A] over the allowed entries of ``allowed`` bool[..., A].
 
