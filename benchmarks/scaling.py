@@ -30,6 +30,11 @@ def time_run(algo: str, grid_map, experiments: int, episodes: int, seed: int = 0
     """Compile and run seconds of one batched gridnav run, with its step counts and success."""
     r = common.train_gridnav(algo, grid_map, experiments, episodes, seed)
     steps = int(r.env_steps.sum())
+    # The steps the batch computed: every row a chunk ran, finished or not (lockstep), from the
+    # work the runner counted (rows x iterations, kept as FLOPs done).
+    per_iteration = r.flops_per_experiment / max(r.iterations, 1)
+    row_iterations = r.flops_done / per_iteration if per_iteration else 0.0
+    computed = round(row_iterations * common.default_learner(algo, grid_map)[0].steps_per_iteration)
     return {
         "algo": algo,
         "map": f"{grid_map.width}x{grid_map.height}",
@@ -42,6 +47,8 @@ def time_run(algo: str, grid_map, experiments: int, episodes: int, seed: int = 0
         "env_steps": steps,
         "max_steps": int(r.env_steps.max()),
         "steps_per_s": steps / r.run_s if r.run_s else float("nan"),
+        "computed_steps": computed,
+        "computed_per_s": computed / r.run_s if r.run_s else float("nan"),
         "success": float(r.eval_success.mean()),
         "optimal": int(grid_map.optimal_length),
         "collisions": float(r.collisions.sum(axis=1).mean()),
@@ -164,6 +171,8 @@ def _row(r: dict) -> list:
         f"{r['total_s'] / r['experiments']:.3f}",
         f"{r['env_steps']:,}",
         f"{r['steps_per_s']:,.0f}",
+        f"{r['computed_steps']:,}",
+        f"{r['computed_per_s']:,.0f}",
         f"{100 * r['success']:.0f}%",
         r["optimal"],
     ]
@@ -180,6 +189,8 @@ TABLE_HEADERS = [
     "s / experiment (incl. compile)",
     "env steps (all N)",
     "env steps / s",
+    "steps computed (all rows)",
+    "computed steps / s",
     "greedy success",
     "optimal moves",
 ]
@@ -221,7 +232,10 @@ def build_report(rows: list[dict], args, png: Path, elapsed: float) -> str:
         f"- Learners: `DQNConfig()` and `PPOConfig()`; world `{common.world_line()}` (time limit "
         "scales with the map).",
         "- All N experiments of a row advance together in one compiled program; run s excludes "
-        "compilation, env steps / s counts the steps of all N experiments.",
+        "compilation, env steps / s counts the steps of all N experiments. Steps computed "
+        "counts every row the program advanced, finished experiments included, until the runner "
+        "compacts to the stragglers (runs of fewer than 64 experiments never compact): where it "
+        "is far above the env steps, the batch waited for its slowest experiments.",
         f"- Plot: [`{png.name}`]({png.as_posix()}); the dashed line is the smallest run's time "
         "per env step times each run's env steps, the cost of running the experiments one after "
         "another at that rate.",

@@ -427,12 +427,14 @@ def test_scaling_report_and_throughput_section(monkeypatch):
     row = {"sweep": "experiments", "algo": "dqn", "map": "10x10", "cells": 100}
     row |= {"experiments": 10, "episodes": 5, "compile_s": 1.3, "run_s": 5.5, "total_s": 6.8}
     row |= {"env_steps": 123456, "steps_per_s": 22446.4, "success": 0.5, "optimal": 18}
+    row |= {"computed_steps": 200000, "computed_per_s": 36363.6}
     args = scaling.parse_args(["--experiments", "1", "1000", "--big-episodes", "50"])
     args.load_start = "1.00, 1.00, 1.00"
     text = scaling.build_report([row], args, Path("scaling.png"), 12.0)
     assert text.startswith("## Scaling: experiments and map size")
     table_row = (
-        "| experiments | DQN | 10x10 | 10 | 5 | 1.3 | 5.50 | 0.680 | 123,456 | 22,446 | 50% | 18 |"
+        "| experiments | DQN | 10x10 | 10 | 5 | 1.3 | 5.50 | 0.680 | 123,456 | 22,446 | 200,000 "
+        "| 36,364 | 50% | 18 |"
     )
     assert table_row in text
     assert "(N >= 1000: 50 episodes" in text and "![scaling](scaling.png)" in text
