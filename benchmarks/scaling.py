@@ -28,13 +28,15 @@ ALGOS = ("dqn", "ppo")
 
 def time_run(algo: str, grid_map, experiments: int, episodes: int, seed: int = 0) -> dict:
     """Compile and run seconds of one batched gridnav run, with its step counts and success."""
-    r = common.train_gridnav(algo, grid_map, experiments, episodes, seed)
+    from gridnav.experiments import runner
+
+    learner, params = common.default_learner(algo, grid_map)
+    r = runner.train(learner, params, experiments, episodes, seed)
     steps = int(r.env_steps.sum())
     # The steps the batch computed: every row a chunk ran, finished or not (lockstep), from the
-    # work the runner counted (rows x iterations, kept as FLOPs done).
-    per_iteration = r.flops_per_experiment / max(r.iterations, 1)
-    row_iterations = r.flops_done / per_iteration if per_iteration else 0.0
-    computed = round(row_iterations * common.default_learner(algo, grid_map)[0].steps_per_iteration)
+    # work the runner counted (the rows each chunk ran x its iterations, kept as FLOPs done).
+    row_iterations = r.flops_done / learner.flops_per_iteration()
+    computed = round(row_iterations * learner.steps_per_iteration)
     return {
         "algo": algo,
         "map": f"{grid_map.width}x{grid_map.height}",

@@ -417,20 +417,20 @@ class DQN:
         if c.count_bonus > 0:
             visits, bonus = count_and_bonus(visits, info["position"], c.count_bonus)
             learned = reward + bonus
+        done = term | trunc
         next_allowed, felt = None, None
         if c.safe:  # the moves allowed in the true next state, before any reset
             next_allowed = allowed_actions(self.env, next_obs, env_state, env_params)
         elif c.bump_escape:  # s' after a bump is s: its target skips the moves felt blocked
             felt = felt_blocked(s.felt, action, info["collided"])
             next_allowed = not_felt(felt)
-            felt = felt & ~(term | trunc)  # a new episode starts with no bump felt
+            felt = felt & ~done  # a new episode starts with no bump felt
         move = None
         if c.relabel:  # stored without the shaping term of the belief of this moment
             pos, reached = info["position"], info["reached_goal"]
             belief = s.env_state.belief  # the field the env's reward used: before the move
             learned = learned - shaping_reward(env_params, belief, s.env_state.pos, pos, reached)
             move = (s.env_state.pos, pos, reached)
-        done = term | trunc
         ended = done if c.n_step > 1 else None
         buffer = s.buffer.push(s.obs, action, learned, next_obs, term, next_allowed, move, ended)
         log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
