@@ -50,6 +50,14 @@ REQUIRED = {
     "docs/measured/nstep-after-goal/sweep_cells.csv",
     "docs/measured/suite-small-maps-nstep/suite_summary.csv",
     "docs/measured/suite-small-maps-nstep-after-goal/suite_summary.csv",
+    "docs/measured/smoothness-escape/sweep_cells.csv",
+    "docs/measured/smoothness-suite-escape/sweep_cells.csv",
+    "docs/measured/smoothness-escape-explore/sweep_cells.csv",
+    "docs/measured/smoothness-escape-entropy/sweep_cells.csv",
+    "docs/measured/smoothness-escape-gamma/sweep_cells.csv",
+    "docs/measured/smoothness-escape-explore/sweep_cells.csv#turn-goal",
+    "docs/measured/smoothness-escape-entropy/sweep_cells.csv#turn-goal",
+    "docs/measured/smoothness-escape-gamma/sweep_cells.csv#turn-goal",
 }
 
 
@@ -164,3 +172,40 @@ def test_a_suite_manifest_renders_its_batches(tmp_path):
     assert doctables.render("manifest.json", tmp_path).splitlines()[-1] == (
         "| this run, resumed from batches trained before (evaluation, files) |  |  | 9.0 |  |"
     )
+
+
+TURN_CELLS = (
+    "map,world.heading,world.turn_cost,world.turn_warmup,algorithm,n,greedy_optimal,success,"
+    "train_collisions,train_collisions_lo,train_collisions_hi,length_ratio,turns,turns_lo,"
+    "turns_hi\n"
+    "paper,False,0,0,dqn,100,100,1,90,85,95,1,7.5,7,8\n"
+    "paper,True,0,0,dqn,100,100,1,100,95,105,1,8,7.5,8.5\n"
+    "paper,True,0,0,ppo,100,99,1,300,290,310,1,11,10,12\n"
+    "paper,True,0.3,100,dqn,100,100,1,110,104,116,1,3,2.9,3.1\n"
+    "paper,True,0.3,100,ppo,100,98,1,331,320,342,1,3.01,2.9,3.1\n"
+)
+
+
+def test_the_turn_goal_view_pairs_each_cost_with_its_heading_alone_reference(tmp_path):
+    (tmp_path / "sweep_cells.csv").write_text(TURN_CELLS)
+    lines = doctables.render("sweep_cells.csv#turn-goal", tmp_path).splitlines()
+    # the plain world (no heading) is no reference; DQN at exactly a tenth and three turns
+    # meets the goal, PPO misses every part by the least amount
+    assert lines[2:] == [
+        "| paper | DQN | 0.3 | 100 | 100 \u2192 110 | +10 % | 3.00 [2.90, 3.10] | 100/100 | met |",
+        "| paper | PPO | 0.3 | 100 | 300 \u2192 331 | +10 % | 3.01 [2.90, 3.10] | 98/100 "
+        "| missed: length, turns, collisions |",
+    ]
+
+
+def test_the_turn_goal_view_refuses_what_it_cannot_pair(tmp_path):
+    (tmp_path / "sweep_cells.csv").write_text(
+        TURN_CELLS.replace("paper,True,0,0,ppo", "maze,True,0,0,ppo")
+    )
+    with pytest.raises(ValueError, match="map=paper, ppo with turn cost 0.3 has no reference"):
+        doctables.render("sweep_cells.csv#turn-goal", tmp_path)
+    (tmp_path / "sweep_cells.csv").write_text(CELLS)
+    with pytest.raises(ValueError, match="has no world.turn_cost axis"):
+        doctables.render("sweep_cells.csv#turn-goal", tmp_path)
+    with pytest.raises(ValueError, match="allowed views of a sweep_cells.csv: turn-goal"):
+        doctables.render("sweep_cells.csv#other", tmp_path)

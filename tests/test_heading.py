@@ -374,3 +374,37 @@ def test_the_turn_collisions_diagnostic_reads_a_sweeps_cells(tmp_path, capsys):
     printed = capsys.readouterr().out.splitlines()
     assert len([line for line in printed if line.startswith("| ")]) == 6  # header + 4 learners
     assert any(line.startswith("shortest paths by turns") for line in printed)
+
+
+def test_the_turn_paths_diagnostic_counts_first_moves_and_turns(tmp_path, capsys):
+    """examples/turn_paths.py on a hand-made cell of a 3x3 open grid, (0, 0) to (2, 2): up
+    then right turns once, right-up-right-up three times, and a path that stops short of the
+    goal is counted in neither."""
+    import importlib.util
+    import json
+
+    from gridnav.world.mapfiles import format_ascii
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "turn_paths.py"
+    spec = importlib.util.spec_from_file_location("turn_paths", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    cell = tmp_path / "cells" / "a"
+    cell.mkdir(parents=True)
+    (cell / "map.txt").write_text(format_ascii(GridMap(np.zeros((3, 3), bool), (0, 0), (2, 2))))
+    config = {"protocol": {"seed": 3}, "world": {"turn_cost": 0.2}, "algos": {"dqn": {}}}
+    (cell / "config.json").write_text(json.dumps(config))
+    up_right = [[0, 0], [0, 1], [0, 2], [1, 2], [2, 2]]
+    zigzag = [[0, 0], [1, 0], [1, 1], [2, 1], [2, 2]]
+    short = [[0, 0], [1, 0], [1, 1]]
+    (cell / "paths.json").write_text(json.dumps({"dqn": [up_right, zigzag, zigzag, short]}))
+    (row,) = script.cell_rows(cell)
+    assert (row["paths"], row["reached"]) == (4, 3)
+    assert row["first"] == {"up": 1, "right": 2}
+    assert row["turns"] == {1: 1, 3: 2}
+    assert row["setting"] == "seed 3, turn cost 0.2, warm-up 0"
+    script.main([str(tmp_path)])
+    printed = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
+    assert printed[2] == (
+        "| dqn | seed 3, turn cost 0.2, warm-up 0 | 3/4 | 1 | 2 | 0 | 1 | 0 | 2 | 0 | 0 |"
+    )

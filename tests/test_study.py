@@ -132,6 +132,23 @@ def test_manifest_json(study):
     assert manifest["seeds"]["dqn"]["base_seed"] == 0
     assert set(manifest["timings"]) == {"dqn", "random"}
     assert manifest["timings"]["dqn"]["env_steps_max"] >= M
+    # the CPU kind: XLA compiles for the host's vector extensions, so bits may differ by it
+    assert set(manifest["machine"]["cpu"]) == {"model", "simd"}
+
+
+def test_the_cpu_record_reads_the_first_processor_and_keeps_only_vector_extensions():
+    from gridnav.experiments.study import _cpu
+
+    text = (
+        "processor\t: 0\nmodel name\t: Some CPU 9000\n"
+        "flags\t\t: fpu sse2 sse4_1 sse4_2 avx avx2 fma avx512f avx512_bf16 pni\n\n"
+        "processor\t: 1\nmodel name\t: Another\nflags\t\t: avx\n"
+    )
+    assert _cpu(text) == {
+        "model": "Some CPU 9000",
+        "simd": "avx avx2 avx512_bf16 avx512f fma sse4_1 sse4_2",
+    }
+    assert _cpu("")["simd"] == ""
 
 
 def test_policy_npz_loads_without_pickle(study):

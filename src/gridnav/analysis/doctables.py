@@ -12,7 +12,9 @@ table and ``--write`` rewrites them from their files; the test suite runs the ch
 
 Four kinds of file are understood: a sweep's ``sweep_cells.csv`` (one row per cell and
 method), a run's ``summary.csv`` (one row per method and metric), a run's ``manifest.json``
-(its timings) and a suite's ``suite_summary.csv`` (one row per map, method and metric).
+(its timings) and a suite's ``suite_summary.csv`` (one row per map, method and metric). A
+source may name a view of its file after ``#``: ``sweep_cells.csv#turn-goal`` checks a sweep
+over turn costs against issue 17's goal (:func:`render_turn_goal`).
 """
 
 from __future__ import annotations
@@ -87,6 +89,104 @@ def render_cells(path: Path) -> str:
             line.append("–" if math.isnan(t[0]) else f"{t[0]:.2f} [{t[1]:.2f}, {t[2]:.2f}]")
         out.append(line)
     return _markdown(headers, out)
+
+
+TURN_GOAL_OPTIMAL = 0.99
+"""Issue 17's goal, on the paper map with the heading and a turn cost: greedy paths of optimal
+length in at least this share of the experiments, ..."""
+TURN_GOAL_TURNS = 3.0
+"""... a mean of at most this many greedy turns (the map's fewest-turns optimum is 2), ..."""
+TURN_GOAL_COLLISIONS = 0.10
+"""... and training collisions at most this share above the same learner's with the heading
+and no turn cost (its reference: the cell that differs only in the world's turn cost)."""
+
+_TURN_FIELDS = ("world.heading", "world.turn_cost", "world.turn_warmup")
+
+
+def _signed_percent(x: float) -> str:
+    return f"{100 * x:+.0f} %".replace("-", "\u2212")
+
+
+def render_turn_goal(path: Path) -> str:
+    """A sweep over turn costs checked against issue 17's goal: one line per turn-aware cell and
+    method, beside its reference (the same cell and method with the heading and a turn cost of
+    0), saying which parts of the goal it misses."""
+    from gridnav.runfolder import CELL_COLUMNS
+
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    if not rows or "world.turn_cost" not in rows[0]:
+        raise ValueError(
+            f"table: {path.name}#turn-goal: the sweep has no world.turn_cost axis; allowed only "
+            "for a sweep over turn costs"
+        )
+    fields = [k for k in rows[0] if k not in CELL_COLUMNS and k not in _TURN_FIELDS]
+    warmup = "world.turn_warmup" in rows[0]
+
+    def key(r):
+        return (*(r[f] for f in fields), r["algorithm"])
+
+    def sees_heading(r):  # a sweep without a heading axis has it in its base (costs need it)
+        return r.get("world.heading", "True") == "True"
+
+    refs = {key(r): r for r in rows if _num(r["world.turn_cost"]) == 0 and sees_heading(r)}
+    headers = [
+        *(_field_label(f) for f in fields),
+        "learner",
+        "turn cost",
+        *(["turn warmup"] if warmup else []),
+        "train collisions: heading alone \u2192 turn cost",
+        "change",
+        "greedy turns [95% CI]",
+        "greedy optimal",
+        "issue 17's goal",
+    ]
+    out = []
+    for r in rows:
+        if _num(r["world.turn_cost"]) == 0:
+            continue
+        ref = refs.get(key(r))
+        if ref is None:
+            cell = ", ".join(f"{f}={r[f]}" for f in fields) or "the cell"
+            raise ValueError(
+                f"table: {path.name}#turn-goal: {cell}, {r['algorithm']} with turn cost "
+                f"{r['world.turn_cost']} has no reference (the same cell with turn cost 0)"
+            )
+        collisions, reference = _num(r["train_collisions"]), _num(ref["train_collisions"])
+        change = collisions / reference - 1
+        turns = [_num(r[k]) for k in ("turns", "turns_lo", "turns_hi")]
+        n, optimal = int(r["n"]), int(r["greedy_optimal"])
+        missed = [
+            part
+            for part, ok in (
+                ("length", optimal >= TURN_GOAL_OPTIMAL * n),
+                ("turns", turns[0] <= TURN_GOAL_TURNS),
+                # as a product: 110 / 100 - 1 lies above 0.1 in floating point
+                ("collisions", collisions <= (1 + TURN_GOAL_COLLISIONS) * reference),
+            )
+            if not ok
+        ]
+        out.append(
+            [
+                *(r[f] for f in fields),
+                _label(r["algorithm"]),
+                r["world.turn_cost"],
+                *([r["world.turn_warmup"]] if warmup else []),
+                f"{_count(_num(ref['train_collisions']))} \u2192 "
+                f"{_count(_num(r['train_collisions']))}",
+                _signed_percent(change),
+                "\u2013"
+                if math.isnan(turns[0])
+                else f"{turns[0]:.2f} [{turns[1]:.2f}, {turns[2]:.2f}]",
+                f"{optimal}/{n}",
+                "met" if not missed else "missed: " + ", ".join(missed),
+            ]
+        )
+    return _markdown(headers, out)
+
+
+VIEWS = {"turn-goal": render_turn_goal}
+"""Views of a ``sweep_cells.csv``, named after ``#`` in a table's source."""
 
 
 SUMMARY_COLUMNS = (
@@ -203,9 +303,16 @@ def _suite_timings(manifest: dict) -> str:
 
 def render(source, root: Path | None = None) -> str:
     """The Markdown table of a saved output file (path relative to ``root``)."""
+    source, _, view = str(source).partition("#")
     path = (root or Path.cwd()) / source
     if not path.is_file():
         raise ValueError(f"table: {source} does not exist")
+    if view:
+        if path.name != "sweep_cells.csv" or view not in VIEWS:
+            raise ValueError(
+                f"table: {source}#{view}: allowed views of a sweep_cells.csv: {', '.join(VIEWS)}"
+            )
+        return VIEWS[view](path)
     if path.name == "sweep_cells.csv":
         return render_cells(path)
     if path.name == "summary.csv":

@@ -13,6 +13,7 @@ import json
 import math
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
@@ -158,6 +159,32 @@ def _packages() -> dict:
         except PackageNotFoundError:
             out[name] = None
     return out
+
+
+SIMD_FLAG = re.compile(r"^(sse4_[12]|avx\w*|fma|amx\w*|f16c)$")
+"""The CPU's vector extensions a manifest records: XLA compiles for the host's, so two hosts
+with the same platform string but different extensions (AVX-512 or not) can round differently
+and give other bits (README, "Determinism")."""
+
+
+def _cpu(cpuinfo: str | None = None) -> dict:
+    """The CPU's model name and vector extensions, read from ``/proc/cpuinfo`` on Linux (or
+    ``cpuinfo`` text); elsewhere the model as ``platform`` gives it and no extensions."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            cpuinfo = ""
+    fields = {}
+    for line in cpuinfo.splitlines():
+        name, sep, value = line.partition(":")
+        if sep and name.strip() not in fields:  # the first processor's
+            fields[name.strip()] = value.strip()
+    flags = fields.get("flags", "").split()
+    return {
+        "model": fields.get("model name") or platform.processor() or "unknown",
+        "simd": " ".join(sorted(f for f in flags if SIMD_FLAG.match(f))),
+    }
 
 
 def evaluation_rows(name, paths, grid_map, eval_collisions, train, first_success):
@@ -569,6 +596,7 @@ def manifest(config, timings: dict, t_start: float) -> dict:
             "processor": platform.machine(),
             "cpus": os.cpu_count(),
             "jax_backend": jax.default_backend(),
+            "cpu": _cpu(),
         },
         "seeds": {
             name: {
