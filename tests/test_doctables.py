@@ -58,6 +58,8 @@ REQUIRED = {
     "docs/measured/smoothness-escape-explore/sweep_cells.csv#turn-goal",
     "docs/measured/smoothness-escape-entropy/sweep_cells.csv#turn-goal",
     "docs/measured/smoothness-escape-gamma/sweep_cells.csv#turn-goal",
+    "docs/measured/smoothness-escape-bonus/sweep_cells.csv",
+    "docs/measured/smoothness-escape-bonus/sweep_cells.csv#turn-goal",
 }
 
 
