@@ -52,7 +52,11 @@ def test_dense_is_a_matmul_forward_and_its_gradients_match_autodiff():
     # inputs with more than one leading axis: the weight gradient sums over all of them
     w0 = params[0]["w"][0]
     gw = jax.grad(lambda w: (dense(x[:2], w) ** 2).sum())(w0)
-    np.testing.assert_allclose(gw, jax.grad(lambda w: ((x[:2] @ w) ** 2).sum())(w0), rtol=1e-5)
+    want = jax.grad(lambda w: ((x[:2] @ w) ** 2).sum())(w0)
+    # a float32 sum's rounding error scales with its largest terms, not with an element whose
+    # terms cancel to near zero (how far it rounds depends on the host: on one
+    # AVX-512 host such an element was off by 6e-5 of itself, 5e-8 of the largest term)
+    np.testing.assert_allclose(gw, want, rtol=1e-5, atol=1e-6 * float(np.abs(want).max()))
 
 
 @pytest.mark.parametrize("algo", ["dqn", "ppo"])
