@@ -29,6 +29,8 @@ SCRIPTS = (
     "vector_env",
     "dqn_breakdown",
     "compile_time",
+    "xla_profile",
+    "threefry_lowering",
     "report_time",
     "compaction",
     "suite_bound",
@@ -477,6 +479,43 @@ def test_compile_time_lists_every_program_a_study_compiles(capsys):
     assert [r["program"] for r in rows] == ["init", "chunk x2", "eval"]  # 2 < COMPACT_MIN_ROWS
     assert all(r["compile_s"] > 0 and r["warm_s"] >= 0 and r["hlo"] > 0 for r in rows)
     assert "| random | **all** |" in capsys.readouterr().out
+
+
+def test_xla_profile_splits_a_chunk_into_compile_phases_and_kinds(capsys):
+    bench = load("xla_profile")
+    (row,) = bench.main(
+        ["--experiments", "2", "--algos", "random", "--iterations", "random=5", "--top", "3"]
+    )
+    phases = {p["phase"]: p for p in row["phases"]}
+    assert phases["whole compile"]["s"] > 0 and phases["whole compile"]["count"] == 1
+    assert phases["fused kernels generated"]["count"] > 0
+    assert row["iterations"] == 5 and row["untraced_ms"] > 0 and row["shape"] is None
+    shares = [k["share"] for k in row["kinds"]]
+    assert shares == sorted(shares, reverse=True) and abs(sum(shares) - 1) < 1e-9
+    assert not any(k["kind"].startswith(bench.CONTAINERS) for k in row["kinds"])
+    assert "| learner | phase | s | events |" in capsys.readouterr().out
+
+
+def test_xla_profile_names_kinds_and_refuses_bad_iterations():
+    bench = load("xla_profile")
+    assert bench.kind_of("ynn_fusion.16") == "ynn_fusion"
+    assert bench.kind_of("end: copy.3") == "copy"
+    assert bench.kind_of("broadcast_add_fusion") == "broadcast_add_fusion"
+    assert bench.parse_iterations("ppo=3")["ppo"] == 3
+    with pytest.raises(ValueError, match="--iterations: got 'ppo=0'"):
+        bench.parse_iterations("ppo=0")
+
+
+def test_threefry_lowering_compares_both_and_leaves_gridnavs_in_place(capsys):
+    from gridnav.world import threefry
+
+    (row,) = load("threefry_lowering").main(
+        ["--experiments", "2", "--algos", "qlearning", "--repeats", "1", "--run-pairs", "1"]
+    )
+    assert row["same"] and row["loop_wall"] > 0 and row["written out_cpu"] > 0
+    assert row["loop_fusions"] > 0 and row["written out_loops"] <= row["loop_loops"]
+    assert threefry.UNROLLED
+    assert "| learner | compile wall s, loop |" in capsys.readouterr().out
 
 
 def test_report_time_times_both_modes_and_checks_their_figures(tmp_path, capsys):

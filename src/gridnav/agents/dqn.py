@@ -375,8 +375,8 @@ class DQN:
         """``train_freq`` env steps, then one gradient step (skipped before learning_starts)."""
         c = self.config
 
-        # One PRNG call per iteration: threefry runs as a loop on the CPU, and a handful of
-        # separate draws per env step cost more than the env itself at N = 100.
+        # One PRNG call per iteration: every call is a threefry hash of its own, and a handful
+        # of separate draws per env step cost more than the env itself at N = 100.
         keys = jax.random.split(state.key, 2 + c.train_freq)
         key, k_bits, env_keys = keys[0], keys[1], keys[2:]
         bits = jax.random.bits(k_bits, (c.train_freq * 2 + c.batch_size,), jnp.uint32)

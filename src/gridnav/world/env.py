@@ -31,6 +31,9 @@ from gridnav.world.config import (  # noqa: F401  (re-exported)
     oracles_of,
 )
 from gridnav.world.maps import MAX_SIZE, MIN_SIZE, GridMap
+from gridnav.world.threefry import unroll_on_cpu
+
+unroll_on_cpu()  # the same random bits, fewer kernels to compile (gridnav.world.threefry)
 
 
 class EnvParams(NamedTuple):
