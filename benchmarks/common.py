@@ -283,6 +283,25 @@ def train_gridnav(algo: str, grid_map, experiments: int, episodes: int, seed: in
     return runner.train(learner, params, experiments, episodes, seed)
 
 
+def key_words(tree):
+    """``tree`` with its PRNG keys as their raw uint32 words, so states compare as arrays."""
+    import jax
+
+    def raw(x):
+        return jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
+
+    return jax.tree.map(raw, tree)
+
+
+def same_leaves(a, b) -> bool:
+    """Whether two pytrees hold equal arrays, bit for bit (PRNG keys by their words)."""
+    import jax
+    import numpy as np
+
+    pairs = zip(jax.tree.leaves(key_words(a)), jax.tree.leaves(key_words(b)), strict=True)
+    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in pairs)
+
+
 def require_positive(parser, args, names) -> None:
     """``parser.error`` for the first of ``names`` (attributes of ``args``) below 1."""
     for name in names:

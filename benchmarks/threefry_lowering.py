@@ -33,6 +33,7 @@ from common import (  # noqa: E402  (the benchmarks' shared module)
     machine_line,
     md_table,
     require_positive,
+    same_leaves,
     update_section,
     versions_line,
 )
@@ -102,14 +103,7 @@ def measure(algo: str, experiments: int, repeats: int, pairs: int) -> dict:
             seconds[name] = time.perf_counter() - t0
             finals[name] = out
         ratios.append(seconds["written out"] / seconds["loop"])
-    same = all(
-        np.array_equal(np.asarray(a), np.asarray(b))
-        for a, b in zip(
-            jax.tree.leaves(_plain(finals["loop"])),
-            jax.tree.leaves(_plain(finals["written out"])),
-            strict=True,
-        )
-    )
+    same = same_leaves(finals["loop"], finals["written out"])
     use("written out")  # gridnav's default again
     return {
         "algo": algo,
@@ -123,16 +117,6 @@ def measure(algo: str, experiments: int, repeats: int, pairs: int) -> dict:
         "run_ratio": float(np.median(ratios)),
         "same": same,
     }
-
-
-def _plain(state):
-    """``state`` with its PRNG keys as their raw words (comparable as arrays)."""
-    import jax
-
-    def raw(x):
-        return jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
-
-    return jax.tree.map(raw, state)
 
 
 def main(argv=None) -> list[dict]:
