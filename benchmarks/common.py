@@ -283,23 +283,16 @@ def train_gridnav(algo: str, grid_map, experiments: int, episodes: int, seed: in
     return runner.train(learner, params, experiments, episodes, seed)
 
 
-def key_words(tree):
-    """``tree`` with its PRNG keys as their raw uint32 words, so states compare as arrays."""
-    import jax
-
-    def raw(x):
-        return jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
-
-    return jax.tree.map(raw, tree)
-
-
 def same_leaves(a, b) -> bool:
-    """Whether two pytrees hold equal arrays, bit for bit (PRNG keys by their words)."""
+    """Whether two pytrees hold equal arrays, bit for bit (PRNG keys by their raw words)."""
     import jax
     import numpy as np
 
-    pairs = zip(jax.tree.leaves(key_words(a)), jax.tree.leaves(key_words(b)), strict=True)
-    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in pairs)
+    def words(x):
+        return jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
+
+    pairs = zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    return all(np.array_equal(np.asarray(words(x)), np.asarray(words(y))) for x, y in pairs)
 
 
 def require_positive(parser, args, names) -> None:

@@ -139,45 +139,36 @@ def profile(algo: str, experiments: int, iterations: int, folder: Path) -> dict:
         return jax.block_until_ready(runner.init_states(learner, params, experiments, 500, seed=0))
 
     lowered = chunk.lower(fresh(), params)
-    compiled = {}
-    t0 = time.perf_counter()
-    compile_events = trace(
-        lambda: compiled.setdefault("c", lowered.compile()), folder / f"{algo}-compile"
-    )
-    compile_wall = time.perf_counter() - t0
-    program = compiled["c"]
-
-    def run():
-        ran, state = program(fresh(), params)
-        jax.block_until_ready(state)
-        return int(ran)
-
-    run()  # warm-up
-    state = fresh()
-    t0 = time.perf_counter()
-    ran, out = program(state, params)
-    jax.block_until_ready(out)
-    untraced = time.perf_counter() - t0
-    state = fresh()
     box = {}
 
-    def traced_call():
+    def timed(name, call):
+        """``call()`` into ``box[name]`` with its seconds (inside a trace: the trace's own start
+        and stop not counted)."""
         t0 = time.perf_counter()
-        box["out"] = jax.block_until_ready(program(state, params))
-        box["s"] = time.perf_counter() - t0
+        box[name] = call()
+        box[name + "_s"] = time.perf_counter() - t0
 
-    run_events = trace(traced_call, folder / f"{algo}-run")
-    traced, ran = box["s"], int(box["out"][0])
+    compile_events = trace(lambda: timed("program", lowered.compile), folder / f"{algo}-compile")
+    program = box["program"]
+    jax.block_until_ready(program(fresh(), params))  # warm-up
+    state = fresh()
+    timed("untraced", lambda: jax.block_until_ready(program(state, params)))
+    state = fresh()
+    run_events = trace(
+        lambda: timed("traced", lambda: jax.block_until_ready(program(state, params))),
+        folder / f"{algo}-run",
+    )
+    ran = int(box["traced"][0])
     if ran < 1:
         raise RuntimeError(f"{algo}: the traced chunk ran no iteration")
     shape = layer_shape(learner.config, experiments)
     return {
         "algo": algo,
         "iterations": ran,
-        "compile_wall": compile_wall,
+        "compile_wall": box["program_s"],
         "phases": compile_phases(compile_events),
-        "untraced_ms": untraced / ran * 1e3,
-        "traced_ms": traced / ran * 1e3,
+        "untraced_ms": box["untraced_s"] / ran * 1e3,
+        "traced_ms": box["traced_s"] / ran * 1e3,
         "kinds": run_kinds(run_events, ran),
         "shape": shape,
         "dot_gflops": None if shape is None else jax_batched_matmul_gflops(*shape, shape[-1]),

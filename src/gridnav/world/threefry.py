@@ -6,7 +6,7 @@ other backends it writes them out. The arithmetic is the same either way, so the
 On XLA's CPU backend each such loop is a few kernels of its own to compile and, per pass, a
 few thunks and buffer copies to run. PPO's training chunk has eleven loops, six of them
 threefry's; written out, its passes fuse into the kernels around them.
-``benchmarks/compile_time.py`` measures what that changes.
+``benchmarks/threefry_lowering.py`` counts the loops and kernels and times both lowerings.
 
 Importing :mod:`gridnav.world.env` calls :func:`unroll_on_cpu`, which registers JAX's own
 written-out lowering for the CPU as well, for the whole process (JAX code outside gridnav hashes
@@ -34,6 +34,16 @@ def _implementation():
     return module
 
 
+def _register(rolled: bool) -> None:
+    """Register JAX's threefry2x32 lowering for the CPU, passes in a loop or written out."""
+    from jax._src.interpreters import mlir
+
+    module = _implementation()
+    hash_passes = functools.partial(module._threefry2x32_lowering, use_rolled_loops=rolled)
+    rule = mlir.lower_fun(hash_passes, multiple_results=True)
+    mlir.register_lowering(module.threefry2x32_p, rule, platform="cpu")
+
+
 def unroll_on_cpu() -> bool:
     """Lower threefry2x32 on the CPU as on the other backends, passes written out; True once
     registered (idempotent)."""
@@ -41,16 +51,10 @@ def unroll_on_cpu() -> bool:
     if UNROLLED:
         return True
     try:
-        from jax._src.interpreters import mlir
-
-        module = _implementation()
-        hash_passes = module._threefry2x32_lowering
-        if "use_rolled_loops" not in inspect.signature(hash_passes).parameters:
+        parameters = inspect.signature(_implementation()._threefry2x32_lowering).parameters
+        if "use_rolled_loops" not in parameters:
             return False
-        rule = mlir.lower_fun(
-            functools.partial(hash_passes, use_rolled_loops=False), multiple_results=True
-        )
-        mlir.register_lowering(module.threefry2x32_p, rule, platform="cpu")
+        _register(rolled=False)
     except (ImportError, AttributeError, TypeError, ValueError):
         return False
     UNROLLED = True
@@ -60,12 +64,5 @@ def unroll_on_cpu() -> bool:
 def roll_on_cpu() -> None:
     """Put JAX's loop lowering back for the CPU (the tests compare the two)."""
     global UNROLLED
-    from jax._src.interpreters import mlir
-
-    module = _implementation()
-    rule = mlir.lower_fun(
-        functools.partial(module._threefry2x32_lowering, use_rolled_loops=True),
-        multiple_results=True,
-    )
-    mlir.register_lowering(module.threefry2x32_p, rule, platform="cpu")
+    _register(rolled=True)
     UNROLLED = False
