@@ -32,6 +32,7 @@ SCRIPTS = (
     "xla_profile",
     "threefry_lowering",
     "report_time",
+    "reproduce_time",
     "compaction",
     "suite_bound",
 )
@@ -529,6 +530,21 @@ def test_report_time_times_both_modes_and_checks_their_figures(tmp_path, capsys)
     assert "| report phase | median wall (s) |" in out and "PNG figures equal" in out
     with pytest.raises(SystemExit):
         load("report_time").main(["--run", str(tmp_path / "none")])
+
+
+def test_reproduce_time_runs_cold_then_warm_and_refuses_an_unknown_revision(capsys):
+    bench = load("reproduce_time")
+    protocol = ["--experiments", "2", "--episodes", "3", "--algos", "random", "--rounds", "1"]
+    rows = bench.main(protocol)
+    assert [(r["source"], r["mode"]) for r in rows] == [
+        ("this checkout", "cold"),
+        ("this checkout", "warm"),
+    ]
+    assert all(r["wall"] > r["study"] > 0 and r["rest"] > 0 for r in rows)
+    out = capsys.readouterr().out
+    assert "| source | XLA cache | median wall s |" in out and "paths.json" in out
+    with pytest.raises(SystemExit, match="cannot archive"):
+        bench.main([*protocol, "--baseline", "no-such-revision"])
 
 
 def test_compaction_benchmark_times_each_size_and_both_rules(capsys):

@@ -454,14 +454,18 @@ def _enable_compilation_cache() -> None:
         Path(folder).mkdir(parents=True, exist_ok=True)
     except OSError:
         return  # an unwritable cache only costs compile time
+    # Every program is kept, the smallest too: each eager op outside jit (a map's params, the
+    # exact check, the animations' replays) compiles a program of its own in every new process,
+    # about 35 ms each on this 2-core CPU and dozens of them per study, and loading one from
+    # the cache costs a fraction of that (benchmarks/reproduce_time.py times the whole study).
     if "jax" in sys.modules:
         import jax
 
         jax.config.update("jax_compilation_cache_dir", folder)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     else:  # JAX reads these when first imported: a config refused before then never waits for it
         os.environ["JAX_COMPILATION_CACHE_DIR"] = folder
-        os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.1"
+        os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
 
 
 def _info(msg):

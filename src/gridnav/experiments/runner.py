@@ -332,11 +332,9 @@ class _Compacting:
             self.sub, self.params = self.whole, self.env_params
         else:
             take = jnp.asarray(self.rows)
-            self.sub = jax.tree.map(lambda x: x[take], self.whole)
+            self.sub = take_rows(self.whole, take)
             self.params = (
-                self.env_params
-                if self.params_axis is None
-                else jax.tree.map(lambda x: x[take], self.env_params)
+                self.env_params if self.params_axis is None else take_rows(self.env_params, take)
             )
         # Progress: the rows not being run are finished, counted once here; a padded batch
         # repeats a row, counted once (``first``).
@@ -384,8 +382,7 @@ class _Compacting:
         """The whole batched state (rows written back) and the rows being run (all: None)."""
         if self.rows is None:
             return self.sub, np.arange(self.size)
-        take = jnp.asarray(self.rows)
-        self.whole = jax.tree.map(lambda w, s: w.at[take].set(s), self.whole, self.sub)
+        self.whole = put_rows(self.whole, jnp.asarray(self.rows), self.sub)
         return self.whole, self.rows
 
     def compact(self) -> None:
@@ -404,6 +401,21 @@ class _Compacting:
         self.whole = whole
         self.rows = np.concatenate([keep, np.repeat(pad, bucket - len(keep))]).astype(np.int32)
         self._gather()
+
+
+@jax.jit
+def take_rows(tree, rows):
+    """The experiments ``rows`` (i32[R]) of every leaf of a batched ``tree``: one program for the
+    whole tree, where a gather per leaf outside jit compiles one program per leaf shape in every
+    new process (about 35 ms each, and a learner's state has dozens of leaves)."""
+    return jax.tree.map(lambda x: x[rows], tree)
+
+
+@functools.partial(jax.jit, donate_argnums=0)
+def put_rows(whole, rows, sub):
+    """``whole`` with its experiments ``rows`` replaced by ``sub``'s (the inverse of
+    :func:`take_rows`), one program for the tree; ``whole`` is donated."""
+    return jax.tree.map(lambda w, s: w.at[rows].set(s), whole, sub)
 
 
 @dataclass

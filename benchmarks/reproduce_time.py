@@ -1,0 +1,189 @@
+"""The whole `gridnav reproduce`, end to end: a first run with an empty XLA cache, then warm.
+
+    python benchmarks/reproduce_time.py [--baseline REV] [--rounds 3] [--experiments 100]
+        [--episodes 500] [--algos A,B] [--write]
+
+Times ``gridnav reproduce`` as a fresh process, figures and report included: first with an
+empty XLA cache (``cold``), then again with the cache that run filled (``warm``). With
+``--baseline REV`` the source of that git revision (``git archive``) runs too, alternated with
+this checkout's round by round, so a change of load hits both alike; the two must write the
+same results byte for byte. Prints, per source and mode, the median of ``--rounds`` walls, the
+study's own wall (``manifest.json``: training, evaluation and the result files) and the rest
+(start-up, animations, summary, figures and report). With ``--write`` the table goes into
+BENCHMARKS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+_HERE = Path(__file__).resolve().parent
+if str(_HERE) not in sys.path:
+    sys.path.insert(0, str(_HERE))
+
+from common import (  # noqa: E402
+    machine_line,
+    md_table,
+    require_positive,
+    update_section,
+    versions_line,
+)
+
+RESULTS = (
+    "episodes.parquet",
+    "evaluation.parquet",
+    "training.parquet",
+    "paths.json",
+    "summary.csv",
+    "comparisons.csv",
+)
+"""The files two sources must write alike (the report's own files carry a timestamp)."""
+
+
+def _source(rev: str, into: Path) -> Path:
+    """The ``src`` folder of git revision ``rev``, unpacked under ``into``."""
+    root = _HERE.parent
+    archive = subprocess.run(
+        ["git", "archive", rev, "src"], cwd=root, capture_output=True, check=False
+    )
+    if archive.returncode != 0:
+        message = archive.stderr.decode(errors="replace").strip().splitlines()[-1:] or [""]
+        raise SystemExit(f"--baseline: git cannot archive {rev!r} ({message[0]})")
+    into.mkdir(parents=True)
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive.stdout, check=True)
+    return into / "src"
+
+
+def _reproduce(src: Path, out: Path, cache: Path, protocol: list[str]) -> dict:
+    """One ``gridnav reproduce`` from ``src`` into ``out`` with the XLA cache at ``cache``:
+    its wall and the study's own (from the manifest)."""
+    env = {**os.environ, "GRIDNAV_CACHE_DIR": str(cache), "PYTHONPATH": str(src)}
+    command = [sys.executable, "-m", "gridnav.cli", "reproduce", "--out", str(out)]
+    start = time.perf_counter()
+    done = subprocess.run(
+        [*command, "--no-progress", *protocol], env=env, capture_output=True, text=True
+    )
+    wall = time.perf_counter() - start
+    if done.returncode != 0:
+        last = done.stderr.strip().splitlines()[-1:] or ["no message"]
+        raise SystemExit(f"gridnav reproduce from {src}: exit {done.returncode} ({last[0]})")
+    study = json.loads((out / "manifest.json").read_text())["wall_s"]
+    return {"wall": wall, "study": float(study)}
+
+
+def _results(out: Path) -> dict[str, bytes]:
+    return {name: (out / name).read_bytes() for name in RESULTS if (out / name).is_file()}
+
+
+def main(argv=None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", default=None, help="a git revision to run alongside")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--experiments", type=int, default=100)
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--algos", default=None, help="the methods (default: the study's)")
+    parser.add_argument("--write", action="store_true", help="update BENCHMARKS.md")
+    args = parser.parse_args(argv)
+    require_positive(parser, args, ["rounds", "experiments", "episodes"])
+    protocol = ["--experiments", str(args.experiments), "--episodes", str(args.episodes)]
+    if args.algos is not None:
+        protocol += ["--algos", args.algos]
+    with tempfile.TemporaryDirectory(prefix="gridnav-reproduce-time-") as tmp:
+        tmp = Path(tmp)
+        sources = {"this checkout": _HERE.parent / "src"}
+        if args.baseline is not None:
+            sources = {f"baseline {args.baseline}": _source(args.baseline, tmp / "base")}
+            sources["this checkout"] = _HERE.parent / "src"
+        times = {(name, mode): [] for name in sources for mode in ("cold", "warm")}
+        results = {}
+        for r in range(args.rounds):
+            for i, (name, src) in enumerate(sources.items()):
+                cache = tmp / f"cache-{r}-{i}"  # empty: the cold run fills it for the warm one
+                for mode in ("cold", "warm"):
+                    out = tmp / f"out-{r}-{i}-{mode}"
+                    times[(name, mode)].append(_reproduce(src, out, cache, protocol))
+                    results.setdefault(name, []).append(_results(out))
+                    shutil.rmtree(out)
+                    t = times[(name, mode)][-1]
+                    print(f"{name}, {mode}: {t['wall']:.1f} s (study {t['study']:.1f} s)")
+                shutil.rmtree(cache)
+    first = next(iter(results.values()))[0]
+    for name, runs in results.items():  # every run of every source: cold, warm, each round
+        for files in runs:
+            if files != first:
+                differ = sorted(n for n in files | first if files.get(n) != first.get(n))
+                raise SystemExit(f"{name} wrote other results: {', '.join(differ)}")
+    rows = []
+    for (name, mode), runs in times.items():
+        wall = statistics.median(t["wall"] for t in runs)
+        study = statistics.median(t["study"] for t in runs)
+        rest = statistics.median(t["wall"] - t["study"] for t in runs)
+        walls = ", ".join(f"{t['wall']:.1f}" for t in runs)
+        rows.append(
+            {
+                "source": name,
+                "mode": mode,
+                "wall": wall,
+                "study": study,
+                "rest": rest,
+                "walls": walls,
+            }
+        )
+    headers = ["source", "XLA cache", "median wall s", "study s", "rest s", "walls s"]
+    table = md_table(
+        headers,
+        [
+            [
+                r["source"],
+                r["mode"],
+                f"{r['wall']:.1f}",
+                f"{r['study']:.1f}",
+                f"{r['rest']:.1f}",
+                r["walls"],
+            ]
+            for r in rows
+        ],
+    )
+    print()
+    print(table)
+    print(f"\nresult files equal across sources: {', '.join(sorted(first))}")
+    if args.write:
+        command = (
+            "python benchmarks/reproduce_time.py"
+            + (f" --baseline {args.baseline}" if args.baseline else "")
+            + f" --rounds {args.rounds} --experiments {args.experiments} "
+            f"--episodes {args.episodes}"
+            + (f" --algos {args.algos}" if args.algos else "")
+            + " --write"
+        )
+        body = "\n".join(
+            [
+                "## The whole reproduce: a first run with an empty XLA cache, then warm",
+                "",
+                f"`{command}`: `gridnav reproduce` (the paper's study, figures and report) as "
+                "a fresh process, first with an empty XLA cache, then with the cache it filled; "
+                f"median of {args.rounds} rounds, the sources alternated. `study s` is the "
+                "study's own wall (training, evaluation, result files; `manifest.json`), `rest "
+                "s` the remainder (start-up, animations, summary, figures, report). The sources "
+                f"wrote the same {', '.join(sorted(first))} byte for byte.",
+                "",
+                table,
+                "",
+                f"{machine_line()}. {versions_line()}.",
+            ]
+        )
+        update_section(_HERE.parent / "BENCHMARKS.md", "reproduce-time", body)
+    return rows
+
+
+if __name__ == "__main__":
+    main()
