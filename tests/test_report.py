@@ -191,6 +191,28 @@ def test_close_stops_a_running_worker(built, tmp_path):
     renderer.close()  # twice is harmless
 
 
+def test_a_worker_started_ahead_draws_the_same_figures_and_one_unused_stops(built, tmp_path):
+    """The CLI starts the figure worker before the study trains (spawn_worker): handed to the
+    renderer, it draws what a worker started then would; one never given a job is stopped."""
+    run_dir, _ = built
+    spare = plots.spawn_worker(2)
+    ahead = plots.Renderer(run_dir, tmp_path / "ahead", jobs=2, worker=spare).start()
+    assert ahead.worker is spare
+    drawn = ahead.finish()
+    assert spare.returncode == 0 and sorted(drawn) == sorted(plots.FIGURES)
+    plots.render_all(run_dir, tmp_path / "fresh", jobs=2)
+    for name in plots.FIGURES:
+        _same_figure(tmp_path / "ahead" / name, tmp_path / "fresh" / name)
+    unused = plots.spawn_worker(2)
+    plots.close_worker(unused)
+    assert unused.returncode is not None
+    alone = plots.Renderer(run_dir, tmp_path / "alone", jobs=1, worker=plots.spawn_worker(2))
+    spare = alone.spare
+    alone.start()  # one job: every figure draws here, and the spare worker is stopped
+    assert alone.worker is None and spare.returncode is not None
+    assert plots.spawn_worker(1) is None
+
+
 # --- bad input ------------------------------------------------------------------------------------
 
 

@@ -361,3 +361,30 @@ def test_unknown_learner_in_algos_is_refused():
 def test_invalid_study_config_names_the_field(kwargs, field):
     with pytest.raises(ValueError, match=rf"^{field}: "):
         StudyConfig.from_dict(kwargs)
+
+
+def test_results_of_runs_meanwhile_once_as_soon_as_ready():
+    """run_study's ``meanwhile`` (the CLI's report imports) runs once, in the waiting thread,
+    after the event is set and while the learners still train."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from gridnav.experiments.study import results_of
+
+    ready, gate, calls = threading.Event(), threading.Event(), []
+
+    def job(i):
+        if i == 1:
+            ready.set()  # as a learner's first chunk does
+        else:
+            assert gate.wait(10), "meanwhile never ran"  # it trains until meanwhile has run
+        return i
+
+    def meanwhile():
+        calls.append(ready.is_set())
+        gate.set()
+
+    with ThreadPoolExecutor(2) as pool:
+        futures = [pool.submit(job, i) for i in range(2)]
+        assert results_of(futures, meanwhile, ready) == [0, 1]
+    assert calls == [True]

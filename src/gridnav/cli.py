@@ -178,7 +178,7 @@ def _out_dir(args, default_name: str) -> Path:
     return Path("runs") / (args.name or default_name)
 
 
-def _run(config, out, args):
+def _run(config, out, args, meanwhile=None):
     from gridnav.experiments.study import run_study
     from gridnav.validation import finite, positive_int
 
@@ -192,11 +192,13 @@ def _run(config, out, args):
         checkpoint_every_s=args.checkpoint_every,
         chunk_steps=args.chunk_steps,
         tensorboard=getattr(args, "tensorboard", None),
+        meanwhile=meanwhile,
     )
 
 
 def _cmd_reproduce(args):
-    from gridnav.analysis.report import build_report, format_summary_table
+    from gridnav.analysis.plots import close_worker, spawn_worker
+    from gridnav.analysis.report import build_report, format_summary_table, preload
     from gridnav.analysis.stats import TURN_AWARE
     from gridnav.experiments.animate import animate_learners
     from gridnav.experiments.study import turn_aware_config
@@ -215,11 +217,16 @@ def _cmd_reproduce(args):
     companion = None
     if args.turn_aware is not None:
         companion = turn_aware_config(config, args.turn_aware, args.turn_warmup or 0)
-    _run(config, out, args)
-    if companion is not None:  # its own study (resumable, locked) inside the run folder
-        _info(f"turn-aware companion: {', '.join(companion.learners)} in {out / TURN_AWARE}")
-        _run(companion, out / TURN_AWARE, args)
-    html = build_report(out, meanwhile=lambda: animate_learners(out))
+    # The figure worker imports its libraries on the core that the study's start leaves idle.
+    worker = spawn_worker()
+    try:
+        _run(config, out, args, meanwhile=preload)
+        if companion is not None:  # its own study (resumable, locked) inside the run folder
+            _info(f"turn-aware companion: {', '.join(companion.learners)} in {out / TURN_AWARE}")
+            _run(companion, out / TURN_AWARE, args)
+        html = build_report(out, meanwhile=lambda: animate_learners(out), worker=worker)
+    finally:
+        close_worker(worker)  # one the report did not take (a failed or interrupted study)
     print(format_summary_table(out))
     print(f"report: {html}")
     print(f"        {out / 'report.md'}")

@@ -1,9 +1,12 @@
 """The second process of ``gridnav.analysis.plots.Renderer``: draws the named figures of a run.
 
-    python -m gridnav.analysis.figure_worker RUN_DIR OUT_DIR NAME [NAME ...]
+    python -m gridnav.analysis.figure_worker
 
-prints ``{name: [png, svg] or null}`` as JSON on stdout. A problem with the run folder is one
-line on stderr and exit status 2, which the renderer raises as the ``ValueError`` it is.
+imports what drawing needs, then reads one job from stdin, a JSON line
+``{"run": RUN_DIR, "out": OUT_DIR, "names": [NAME, ...]}``, and prints
+``{name: [png, svg] or null}`` as JSON on stdout. Stdin closed with no job ends it quietly. A
+problem with the run folder is one line on stderr and exit status 2, which the renderer raises
+as the ``ValueError`` it is.
 """
 
 from __future__ import annotations
@@ -15,19 +18,30 @@ import sys
 from pathlib import Path
 
 
-def main(argv: list[str]) -> int:
+def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the renderer's to handle
+    parent = os.getppid()
+    # Everything the figures import, before the job comes: the renderer may start this process
+    # long before the run is there to draw (gridnav.analysis.plots.spawn_worker).
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.backends.backend_svg  # noqa: F401
+    import pyarrow.parquet  # noqa: F401
+
+    import gridnav.world.env  # noqa: F401  (JAX: the run's world, Figure 1's planners)
+    import gridnav.world.planners  # noqa: F401
     from gridnav.analysis.plots import _draw
     from gridnav.analysis.stats import load_run
 
-    run_dir, out_dir, *names = argv
-    parent, drawn = os.getppid(), {}
+    line = sys.stdin.readline()
+    if not line.strip():
+        return 0
+    job, drawn = json.loads(line), {}
     try:
-        run = load_run(run_dir)
-        for name in names:
+        run = load_run(job["run"])
+        for name in job["names"]:
             if os.getppid() != parent:  # the renderer was killed: nobody wants these figures
                 return 1
-            drawn[name] = _draw(name, Path(out_dir), None, run)
+            drawn[name] = _draw(name, Path(job["out"]), None, run)
     except ValueError as err:
         print(err, file=sys.stderr)
         return 2
@@ -36,4 +50,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(main())

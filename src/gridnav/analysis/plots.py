@@ -670,10 +670,10 @@ _WORKER_FIGURES = (
     "fig1_environment",
     "fig2b_visitation",
     "fig2_paths",
-    "fig3b_learning_curve",
 )
 """The figures :class:`Renderer`'s second process draws: they read no summary, and take about
-as long as the others plus the summary and the CLI's animations, which run here meanwhile."""
+as long as the others plus the summary and the CLI's animations, which run here meanwhile
+(with the worker started ahead by :func:`spawn_worker`, Figure 3b draws here too)."""
 
 
 def _draw(name: str, out_dir: Path, summary, run: Run):
@@ -701,37 +701,29 @@ class Renderer:
     :meth:`finish` draws the rest here and collects them. With one worker every figure draws
     here, in :meth:`finish`."""
 
-    def __init__(self, run_dir, out_dir, jobs: int | None = None):
+    def __init__(self, run_dir, out_dir, jobs: int | None = None, worker=None):
         from gridnav.parallel import workers
 
         self.run, self.out_dir = load_run(run_dir), Path(out_dir)
         self.split = workers(2 if jobs is None else jobs) > 1
+        self.spare = worker  # a process from spawn_worker, already past its imports
         self.worker = None
 
     def start(self) -> Renderer:
-        if self.split:
-            import os
-            import subprocess
-            import sys
+        import json
 
-            import gridnav
-
-            self.out_dir.mkdir(parents=True, exist_ok=True)
-            env = dict(os.environ)  # the same gridnav, however this process found it
-            root = Path(gridnav.__file__).resolve().parents[1]
-            if root not in _site_folders():  # ahead of the standard library it could shadow it
-                env["PYTHONPATH"] = os.pathsep.join(
-                    p for p in (str(root), env.get("PYTHONPATH")) if p
-                )
-            command = [sys.executable, "-m", "gridnav.analysis.figure_worker"]
-            self.worker = subprocess.Popen(
-                [*command, str(self.run.path), str(self.out_dir), *_WORKER_FIGURES],
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,  # kept from the terminal: errors come back as one line
-                text=True,
-                env=env,
-            )
+        spare, self.spare = self.spare, None
+        if not self.split:
+            close_worker(spare)  # every figure draws here
+            return self
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.worker = spare if spare is not None and spare.poll() is None else spawn_worker(2)
+        job = {"run": str(self.run.path), "out": str(self.out_dir), "names": _WORKER_FIGURES}
+        try:
+            self.worker.stdin.write(json.dumps(job) + "\n")
+            self.worker.stdin.flush()  # it reads one line; communicate() closes the pipe
+        except BrokenPipeError:
+            pass  # it has died: finish() raises its exit status and last words
         return self
 
     def finish(self, summary=None, aware=None) -> dict[str, list[Path]]:
@@ -769,11 +761,47 @@ class Renderer:
 
     def close(self) -> None:
         """Stop the second process if it still runs (its figures are then not collected)."""
-        if self.worker is not None:
-            if self.worker.poll() is None:
-                self.worker.kill()
-            self.worker.communicate()
-            self.worker = None
+        close_worker(self.worker)
+        close_worker(self.spare)
+        self.worker = self.spare = None
+
+
+def spawn_worker(jobs: int | None = None):
+    """The figure worker (``gridnav.analysis.figure_worker``) started ahead of its job, or None
+    where one worker runs (``gridnav.parallel.workers`` of ``jobs``, default 2): it imports
+    matplotlib, JAX and the analysis modules, then waits for :class:`Renderer` to send the run.
+    Started while a study trains, its imports use the core that the study's single-threaded
+    start leaves free, not the report's time. :func:`close_worker` stops one that got no job."""
+    import os
+    import subprocess
+    import sys
+
+    import gridnav
+    from gridnav.parallel import workers
+
+    if workers(2 if jobs is None else jobs) < 2:
+        return None
+    env = dict(os.environ)  # the same gridnav, however this process found it
+    root = Path(gridnav.__file__).resolve().parents[1]
+    if root not in _site_folders():  # ahead of the standard library it could shadow it
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(root), env.get("PYTHONPATH")) if p)
+    return subprocess.Popen(
+        [sys.executable, "-m", "gridnav.analysis.figure_worker"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,  # kept from the terminal: errors come back as one line
+        text=True,
+        env=env,
+    )
+
+
+def close_worker(worker) -> None:
+    """Stop a figure worker (one of :func:`spawn_worker`, or None) unless it has exited."""
+    if worker is None:
+        return
+    if worker.poll() is None:
+        worker.kill()
+    worker.communicate()
 
 
 def _site_folders() -> set[Path]:
@@ -805,6 +833,8 @@ __all__ = [
     "method_color",
     "most_common_path",
     "Renderer",
+    "close_worker",
     "render_all",
+    "spawn_worker",
     "visitation",
 ]

@@ -1012,7 +1012,17 @@ REPORT_FILES = ("summary.csv", "comparisons.csv", "report.md", "report.html")
 """Files ``build_report`` writes into the run folder (besides ``figures/``)."""
 
 
-def build_report(run_dir, *, now: datetime | None = None, meanwhile=None) -> Path:
+def preload() -> None:
+    """Import the libraries the report and its figures use (SciPy's statistics, matplotlib's
+    renderers) ahead of time: the CLI calls it while a study trains, where the import costs
+    the main thread nothing (it only waits for the learners), not the report's time."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.backends.backend_svg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+    import scipy.stats  # noqa: F401
+
+
+def build_report(run_dir, *, now: datetime | None = None, meanwhile=None, worker=None) -> Path:
     """Write the report of ``run_dir`` into it and return the path of ``report.html``.
 
     Writes ``summary.csv``, ``comparisons.csv``, ``figures/`` (PNG and SVG), ``report.md`` and
@@ -1021,7 +1031,8 @@ def build_report(run_dir, *, now: datetime | None = None, meanwhile=None) -> Pat
     file, and leaves the folder as it was. ``now`` fixes the timestamp line (the only line that
     differs between two builds of the same folder). ``meanwhile()``, if given, runs in this
     process while the figures draw in worker processes, before the report is written (the
-    CLI's animations, which the report embeds).
+    CLI's animations, which the report embeds). ``worker`` is a figure worker started earlier
+    (``gridnav.analysis.plots.spawn_worker``), which the report then uses and stops.
     """
     from gridnav.analysis.plots import Renderer
 
@@ -1034,7 +1045,7 @@ def build_report(run_dir, *, now: datetime | None = None, meanwhile=None) -> Pat
         raise ValueError(f"{run.path}: cannot write the report here ({err.strerror})") from None
     renderer = None
     try:
-        renderer = Renderer(run, tmp / "figures").start()
+        renderer = Renderer(run, tmp / "figures", worker=worker).start()
         if meanwhile is not None:
             meanwhile()
         summary = summarise(run)

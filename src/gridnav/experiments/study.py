@@ -261,6 +261,7 @@ def run_study(
     checkpoint_every_s: float = 15.0,
     chunk_steps: int = 2000,
     tensorboard=None,
+    meanwhile=None,
 ) -> Path:
     """Run the whole study into ``out`` (see the module docstring); returns ``out``.
 
@@ -269,6 +270,9 @@ def run_study(
     same ``out`` again resumes from them. Ctrl-C saves a checkpoint and raises
     :class:`StudyInterrupted`. One run at a time writes ``out`` (``runfolder.RunLock``).
     ``tensorboard`` (a folder) gets live event files of every learner's diagnostics.
+    ``meanwhile()``, if given, runs once in this thread while the learners train, after the
+    first chunk (whose tracing it would slow, both needing the interpreter): the CLI imports
+    what its report needs there.
     """
     out = Path(out)
     if tensorboard is not None:
@@ -283,12 +287,12 @@ def run_study(
             log(f"{out} already holds this finished run; nothing to recompute")
             return out
         return _run_study_locked(
-            config, out, progress, log, checkpoint_every_s, chunk_steps, tensorboard
+            config, out, progress, log, checkpoint_every_s, chunk_steps, tensorboard, meanwhile
         )
 
 
 def _run_study_locked(
-    config, out, progress, log, checkpoint_every_s, chunk_steps, tensorboard=None
+    config, out, progress, log, checkpoint_every_s, chunk_steps, tensorboard=None, meanwhile=None
 ) -> Path:
     from gridnav.world.env import GridNavEnv
 
@@ -300,7 +304,15 @@ def _run_study_locked(
     if prepare_work(work, config):
         log(f"resuming the unfinished run in {work}")
     trained = _train_learners(
-        config, grid_map, env, work, progress, checkpoint_every_s, chunk_steps, tensorboard
+        config,
+        grid_map,
+        env,
+        work,
+        progress,
+        checkpoint_every_s,
+        chunk_steps,
+        tensorboard,
+        meanwhile,
     )
     with finishing(log):  # training is done: a Ctrl-C now no longer loses anything
         results = Results(grid_map)
@@ -412,9 +424,18 @@ def check_before_training(config: StudyConfig, grid_map, env, log, batch: int = 
 
 
 def _train_learners(
-    config, grid_map, env, work, progress, checkpoint_every_s, chunk_steps, tensorboard=None
+    config,
+    grid_map,
+    env,
+    work,
+    progress,
+    checkpoint_every_s,
+    chunk_steps,
+    tensorboard=None,
+    meanwhile=None,
 ):
-    """Every learner's ``TrainResult``, in ``config.learners`` order, a few at a time."""
+    """Every learner's ``TrainResult``, in ``config.learners`` order, a few at a time;
+    ``meanwhile`` as in :func:`run_study`."""
     from concurrent.futures import ThreadPoolExecutor
 
     from gridnav.agents.registry import learner_classes
@@ -423,6 +444,7 @@ def _train_learners(
 
     n, m, seed = (config.protocol.experiments, config.protocol.episodes, config.protocol.seed)
     stop = threading.Event()
+    running = threading.Event()  # a learner has run its first chunk
 
     def train_one(position, name):
         cls, _ = learner_classes(name)
@@ -430,6 +452,11 @@ def _train_learners(
         # The shaping's gamma follows the learner's discount unless the world fixes it.
         env_params = env.make_params(grid_map, config.world, discount=discount_of(learner.config))
         bar = progress_bar(name, n * m, progress, position)
+
+        def chunk_done(*done):
+            running.set()
+            bar.update_to(*done)
+
         writer = None
         if tensorboard is not None:
             from gridnav.experiments.tensorboard import ChunkWriter
@@ -443,7 +470,7 @@ def _train_learners(
                 m,
                 seed=seed,
                 chunk_steps=chunk_steps,
-                progress=bar.update_to,
+                progress=chunk_done,
                 checkpoint=work / "checkpoints" / f"{name}.npz",
                 checkpoint_every_s=checkpoint_every_s,
                 stop=stop,
@@ -459,7 +486,7 @@ def _train_learners(
     pool = ThreadPoolExecutor(max_workers=workers(len(config.learners)))
     futures = [pool.submit(train_one, i, name) for i, name in enumerate(config.learners)]
     try:
-        return results_of(futures)
+        return results_of(futures, meanwhile, running)
     except (KeyboardInterrupt, runner.Interrupted):
         stop.set()  # every running learner saves a checkpoint at its next chunk boundary
         runfolder.mark("stopping")
@@ -471,11 +498,12 @@ def _train_learners(
         pool.shutdown(wait=True)
 
 
-def results_of(futures) -> list:
+def results_of(futures, meanwhile=None, ready=None) -> list:
     """Every future's result, in order, waiting in short slices. The OS may hand a Ctrl-C to
     any thread (XLA runs many); Python runs its handler only when the main thread executes
     bytecode, so a main thread blocked in one long ``result()`` would hold the interrupt back
-    until training ends."""
+    until training ends. ``meanwhile()`` runs once in between, as soon as the event ``ready``
+    is set."""
     from concurrent.futures import FIRST_EXCEPTION, wait
 
     pending = set(futures)
@@ -484,6 +512,9 @@ def results_of(futures) -> list:
         for f in done:
             if f.exception() is not None:
                 raise f.exception()
+        if meanwhile is not None and ready.is_set():
+            call, meanwhile = meanwhile, None
+            call()
     return [f.result() for f in futures]
 
 
