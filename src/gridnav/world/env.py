@@ -13,6 +13,7 @@ episode goes on unless ``collision_terminal``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -347,6 +348,7 @@ def cell_tables(obstacles, goal, connectivity: int, xp=np):
     return moves, cell_obs
 
 
+@functools.partial(jax.jit, static_argnames=("potential", "connectivity"))  # as distance_field
 def potential_table(potential: str, obstacles, goal, connectivity: int) -> jax.Array:
     """f32[H, W]: the distance h of the shaping potential phi = -h for every cell.
 

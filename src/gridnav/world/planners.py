@@ -4,6 +4,7 @@ the same form as a learner's greedy path.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import itertools
 import math
@@ -17,6 +18,9 @@ from gridnav.world.actions import MOVES
 from gridnav.world.maps import _check_cell, neighbours
 
 
+# One compiled program: called outside jit (the exact check, a map's BFS potential), its dozens of
+# operations would each compile a program of their own in every new process.
+@functools.partial(jax.jit, static_argnames="connectivity")
 def distance_field(obstacles: jax.Array, goal: jax.Array, connectivity: int = 4) -> jax.Array:
     """Moves from every cell to ``goal`` by breadth-first relaxation; -1 where unreachable.
 
