@@ -695,9 +695,10 @@ class Renderer:
     ``283.641062`` and ``283.641063``; seen drawing Figure 2 in fresh processes, and gone with
     address randomisation off.)
 
-    :meth:`start` launches that process (``gridnav.analysis.figure_worker``, a fresh
+    :meth:`start` sends the run to that process (``gridnav.analysis.figure_worker``, a fresh
     interpreter that reads the run folder itself, so nothing of this process, XLA's threads
-    included, is copied into it), so its figures draw while the caller computes the summary;
+    included, is copied into it; ``worker`` is one :func:`spawn_worker` started earlier, else
+    :meth:`start` starts it), so its figures draw while the caller computes the summary;
     :meth:`finish` draws the rest here and collects them. With one worker every figure draws
     here, in :meth:`finish`."""
 
