@@ -255,6 +255,25 @@ def jax_batched_matmul_gflops(batch: int, m: int, k: int, n: int, repeats: int =
     return 2 * batch * m * k * n / seconds / 1e9
 
 
+def jax_chained_matmul_gflops(batch: int, m: int, k: int, loops: int = 200, repeats: int = 5):
+    """Median float32 GFLOP/s of ``batch`` independent (m x k) @ (k x k) products, ``loops`` of
+    them in a row inside one ``jax.jit`` (each on the last one's result, so none is hoisted):
+    the rate a learner's compiled loop can get at that shape, without a call's dispatch."""
+    import jax
+    import jax.numpy as jnp
+
+    x = jax.random.normal(jax.random.key(0), (batch, m, k), jnp.float32)
+    w = jax.random.normal(jax.random.key(1), (batch, k, k), jnp.float32) / k**0.5  # norms ~ kept
+
+    @jax.jit
+    def chain(x):
+        return jax.lax.fori_loop(0, loops, lambda _, y: jnp.matmul(y, w), x)
+
+    jax.block_until_ready(chain(x))
+    seconds = median_seconds(lambda: chain(x), repeats, finish=jax.block_until_ready)
+    return 2 * batch * m * k * k * loops / seconds / 1e9
+
+
 # ---------------------------------------------------------------------------------------------
 # gridnav and the command line
 # ---------------------------------------------------------------------------------------------

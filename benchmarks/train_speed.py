@@ -15,6 +15,12 @@ counted from the network shapes (``flops_per_iteration``) two ways:
   of the protocol itself. "x bound" is the run time over this work at the matmul rate: the
   FLOP bound, which lockstep waste counts against as well.
 
+The 1024x1024 rate is out of reach of a learner's own products, which are many small ones (a
+network per experiment). "shape GFLOP/s" is what the machine gives at the learner's own largest
+product, measured here: N batched (rows x h) @ (h x h) in a loop inside ``jax.jit``, h the
+widest hidden layer and rows the update's minibatch; "x shape" is the run time over the work needed
+at that rate, a bound no implementation of these networks at this N beats by much.
+
 ``--diagnostics-cost R`` then measures what the training diagnostics cost (``training.parquet``):
 one compiled chunk of ``DIAGNOSTICS_STEPS`` env steps per experiment runs R times with them and
 R times without (the state's ``diag`` set to None, which every learner skips), alternating,
@@ -35,6 +41,7 @@ if str(_HERE) not in sys.path:
 import numpy as np  # noqa: E402
 from common import (  # noqa: E402  (the benchmarks' shared module)
     default_learner,
+    jax_chained_matmul_gflops,
     machine_line,
     matmul_gflops,
     md_table,
@@ -80,6 +87,16 @@ def diagnostics_cost(algo: str, grid_map, experiments: int, env_steps: int, repe
     return statistics.median(times[True]), statistics.median(times[False])
 
 
+def shape_rate(learner, experiments: int) -> float | None:
+    """GFLOP/s of ``experiments`` batched (rows x h) @ (h x h) products in a compiled loop: the
+    learner's widest hidden layer h at its update's minibatch rows (None without a network)."""
+    c = learner.config
+    if not getattr(c, "hidden", None):
+        return None
+    rows = c.batch_size if hasattr(c, "batch_size") else c.n_steps // c.minibatches
+    return jax_chained_matmul_gflops(experiments, rows, max(c.hidden))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--experiments", type=int, default=100)
@@ -107,6 +124,8 @@ def main():
         "GFLOP/s",
         "x done",
         "x bound",
+        "shape GFLOP/s",
+        "x shape",
     ]
     rows, total = [], 0.0
     for name in args.algos.split(","):
@@ -118,6 +137,11 @@ def main():
         done = r.flops_done
         rate = done / r.run_s / 1e9 if r.run_s else 0.0
         ratios = [f"{r.run_s / (f / (peak * 1e9)):.1f}" if f > 0 else "-" for f in (done, needed)]
+        own_rate = shape_rate(learner, args.experiments)
+        if own_rate is None or needed <= 0:
+            shape = ["-", "-"]
+        else:
+            shape = [f"{own_rate:.1f}", f"{r.run_s / (needed / (own_rate * 1e9)):.1f}"]
         total += r.compile_s + r.run_s
         rows.append(
             [
@@ -129,6 +153,7 @@ def main():
                 f"{needed / 1e9:.1f}",
                 f"{rate:.1f}",
                 *ratios,
+                *shape,
             ]
         )
     speed = md_table(columns, rows)
@@ -147,7 +172,10 @@ def main():
                 "**needed** is each experiment's own iterations. `x done` is the run time over "
                 "the work done at the matmul rate measured in this run "
                 f"(NumPy 1024x1024, {peak:.1f} GFLOP/s); `x bound` is the run time over the "
-                "work needed at that rate, the FLOP bound.",
+                "work needed at that rate, the FLOP bound. `shape GFLOP/s` is the rate at the "
+                "learner's own largest product (N batched (rows x h) @ (h x h) in a jitted loop: "
+                "h its widest hidden layer, rows its update's minibatch), and `x shape` the run "
+                "time over the work needed at that rate.",
                 "",
                 speed,
                 "",

@@ -149,6 +149,26 @@ def test_scripts_take_the_shared_helpers_from_common():
     assert load("train_speed").matmul_gflops is common.matmul_gflops
 
 
+def test_train_speed_shape_rate_is_the_learners_own_product():
+    from gridnav.world.maps import paper_map
+
+    bench, common = load("train_speed"), load("common")
+    dqn, _ = common.default_learner("dqn", paper_map())
+    ppo, _ = common.default_learner("ppo", paper_map())
+    qlearning, _ = common.default_learner("qlearning", paper_map())
+    calls = []
+    original = bench.jax_chained_matmul_gflops
+    try:
+        bench.jax_chained_matmul_gflops = lambda *shape: calls.append(shape) or 1.0
+        assert bench.shape_rate(dqn, 3) == bench.shape_rate(ppo, 3) == 1.0
+        assert bench.shape_rate(qlearning, 3) is None
+    finally:
+        bench.jax_chained_matmul_gflops = original
+    # DQN: 32 rows of its 32-wide layer; PPO: a minibatch of 128 / 2 rows of its 64-wide one
+    assert calls == [(3, 32, 32), (3, 64, 64)]
+    assert original(3, 4, 8, loops=3, repeats=2) > 0
+
+
 # ---------------------------------------------------------------------------------------------
 # vs_sb3.py: the translation of gridnav's defaults
 # ---------------------------------------------------------------------------------------------
