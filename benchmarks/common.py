@@ -7,6 +7,7 @@ SciPy) happen inside the functions, so a script pays only for what it uses.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import math
 import os
@@ -272,6 +273,44 @@ def jax_chained_matmul_gflops(batch: int, m: int, k: int, loops: int = 200, repe
     jax.block_until_ready(chain(x))
     seconds = median_seconds(lambda: chain(x), repeats, finish=jax.block_until_ready)
     return 2 * batch * m * k * k * loops / seconds / 1e9
+
+
+def layer_shape(config, experiments: int):
+    """(N, minibatch rows, width) of a learner's hidden-layer product in its update, the widest
+    layer; None for a learner without a network."""
+    if not getattr(config, "hidden", None):
+        return None
+    if hasattr(config, "batch_size"):  # DQN: one replay minibatch per update
+        rows = config.batch_size
+    else:  # PPO: the rollout split into minibatches
+        rows = config.n_steps // config.minibatches
+    return experiments, rows, max(config.hidden)
+
+
+@contextlib.contextmanager
+def xla_cache(folder=None):
+    """JAX's persistent XLA cache in ``folder`` (None: off) inside the block, and as it was after.
+    JAX decides once per process whether it uses the cache and where, so a setting changed later
+    is ignored until ``reset_cache``: it is called on the way in and on the way out."""
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache
+
+    names = (
+        "jax_enable_compilation_cache",
+        "jax_compilation_cache_dir",
+        "jax_persistent_cache_min_compile_time_secs",
+    )
+    before = {name: getattr(jax.config, name) for name in names}
+    new = {names[0]: folder is not None, names[1]: before[names[1]] if folder is None else folder}
+    for name, value in {**new, names[2]: 0.0}.items():
+        jax.config.update(name, value)
+    compilation_cache.reset_cache()
+    try:
+        yield
+    finally:
+        for name, value in before.items():
+            jax.config.update(name, value)
+        compilation_cache.reset_cache()
 
 
 # ---------------------------------------------------------------------------------------------

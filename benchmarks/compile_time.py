@@ -35,6 +35,7 @@ from common import (  # noqa: E402  (the benchmarks' shared module)
     require_positive,
     update_section,
     versions_line,
+    xla_cache,
 )
 
 
@@ -111,13 +112,9 @@ def main(argv=None) -> list[dict]:
 
     import warnings
 
-    import jax
-
     warnings.filterwarnings("ignore", message="Some donated buffers were not usable")
     rows = []
-    with tempfile.TemporaryDirectory() as cache:  # empty: every first compile is cold
-        jax.config.update("jax_compilation_cache_dir", cache)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    with tempfile.TemporaryDirectory() as cache, xla_cache(cache):  # empty: first compiles cold
         for algo in args.algos.split(","):
             for row in programs(algo, args.experiments, args.episodes, args.stragglers):
                 rows.append({"learner": algo, **row})

@@ -42,6 +42,7 @@ import numpy as np  # noqa: E402
 from common import (  # noqa: E402  (the benchmarks' shared module)
     default_learner,
     jax_chained_matmul_gflops,
+    layer_shape,
     machine_line,
     matmul_gflops,
     md_table,
@@ -90,11 +91,8 @@ def diagnostics_cost(algo: str, grid_map, experiments: int, env_steps: int, repe
 def shape_rate(learner, experiments: int) -> float | None:
     """GFLOP/s of ``experiments`` batched (rows x h) @ (h x h) products in a compiled loop: the
     learner's widest hidden layer h at its update's minibatch rows (None without a network)."""
-    c = learner.config
-    if not getattr(c, "hidden", None):
-        return None
-    rows = c.batch_size if hasattr(c, "batch_size") else c.n_steps // c.minibatches
-    return jax_chained_matmul_gflops(experiments, rows, max(c.hidden))
+    shape = layer_shape(learner.config, experiments)
+    return None if shape is None else jax_chained_matmul_gflops(*shape)
 
 
 def main():

@@ -42,12 +42,14 @@ if str(_HERE) not in sys.path:
 from common import (  # noqa: E402  (the benchmarks' shared module)
     default_learner,
     jax_batched_matmul_gflops,
+    layer_shape,
     load_average,
     machine_line,
     matmul_gflops,
     md_table,
     update_section,
     versions_line,
+    xla_cache,
 )
 
 DEFAULT_ITERATIONS = {"dqn": 500, "ppo": 10, "qlearning": 500, "random": 500}
@@ -175,18 +177,6 @@ def profile(algo: str, experiments: int, iterations: int, folder: Path) -> dict:
     }
 
 
-def layer_shape(config, experiments: int):
-    """(N, minibatch rows, width) of the learner's hidden-layer product in its update; None for
-    a learner without a network."""
-    if not getattr(config, "hidden", None):
-        return None
-    if hasattr(config, "batch_size"):  # DQN: one replay minibatch per update
-        rows = config.batch_size
-    else:  # PPO: the rollout split into minibatches
-        rows = config.n_steps // config.minibatches
-    return experiments, rows, config.hidden[0]
-
-
 def parse_iterations(text: str) -> dict[str, int]:
     """``dqn=500,ppo=10`` -> {"dqn": 500, "ppo": 10}, over ``DEFAULT_ITERATIONS``."""
     out = dict(DEFAULT_ITERATIONS)
@@ -215,14 +205,11 @@ def main(argv=None) -> list[dict]:
 
     import warnings
 
-    import jax
-
     warnings.filterwarnings("ignore", message="Some donated buffers were not usable")
-    jax.config.update("jax_enable_compilation_cache", False)  # every compile is cold
     start_load = load_average()
     peak = matmul_gflops(1024)
     results = []
-    with tempfile.TemporaryDirectory() as folder:
+    with tempfile.TemporaryDirectory() as folder, xla_cache(None):  # every compile is cold
         for algo in args.algos.split(","):
             results.append(profile(algo, args.experiments, iterations[algo], Path(folder)))
 

@@ -149,6 +149,24 @@ def test_scripts_take_the_shared_helpers_from_common():
     assert load("train_speed").matmul_gflops is common.matmul_gflops
 
 
+def test_xla_cache_is_the_one_asked_for_even_after_the_process_used_another(tmp_path):
+    """JAX decides once per process whether it uses the persistent cache and where; the
+    benchmarks that time cold compiles set it through common.xla_cache, which takes effect however
+    the process used the cache before (an in-process CLI test leaves it on), and restores it."""
+    import jax
+    import jax.numpy as jnp
+
+    common = load("common")
+    before = jax.config.jax_enable_compilation_cache, jax.config.jax_compilation_cache_dir
+    for i, folder in enumerate([tmp_path / "a", tmp_path / "b", None]):
+        with common.xla_cache(None if folder is None else str(folder)):
+            jax.block_until_ready(jax.jit(lambda x, i=i: jnp.sin(x) * (i + 2.0))(1.0))
+        if folder is not None:
+            assert any(folder.iterdir()), f"nothing cached in {folder.name}"
+    assert len(list((tmp_path / "a").iterdir())) == len(list((tmp_path / "b").iterdir()))
+    assert (jax.config.jax_enable_compilation_cache, jax.config.jax_compilation_cache_dir) == before
+
+
 def test_train_speed_shape_rate_is_the_learners_own_product():
     from gridnav.world.maps import paper_map
 
@@ -165,7 +183,7 @@ def test_train_speed_shape_rate_is_the_learners_own_product():
     finally:
         bench.jax_chained_matmul_gflops = original
     # DQN: 32 rows of its 32-wide layer; PPO: a minibatch of 128 / 2 rows of its 64-wide one
-    assert calls == [(3, 32, 32), (3, 64, 64)]
+    assert calls == [(3, 32, 32), (3, 64, 64)]  # = common.layer_shape, as xla_profile reads it
     assert original(3, 4, 8, loops=3, repeats=2) > 0
 
 
