@@ -201,6 +201,33 @@ def test_a_different_config_refuses_to_resume_and_names_the_field(tmp_path):
         prepare_work(work, b)
 
 
+def test_a_run_killed_while_making_its_work_folder_leaves_none_a_rerun_refuses(
+    tmp_path, monkeypatch
+):
+    """The work folder is built under another name and renamed into place: a kill before the
+    rename (here: the config's write fails) leaves no work folder without a config, which
+    every rerun would refuse, and the next start builds it afresh."""
+    from gridnav import runfolder
+    from gridnav.experiments.config import ProtocolConfig, StudyConfig
+    from gridnav.experiments.study import prepare_work
+
+    work = work_dir(tmp_path / "run")
+    config = StudyConfig(methods=("random",), protocol=ProtocolConfig(2, 3, 0))
+    write_json = runfolder.write_json
+
+    def killed(path, data):
+        raise KeyboardInterrupt  # stands in for SIGKILL between the mkdir and the config
+
+    monkeypatch.setattr(runfolder, "write_json", killed)
+    with pytest.raises(KeyboardInterrupt):
+        prepare_work(work, config)
+    assert not work.exists()
+    monkeypatch.setattr(runfolder, "write_json", write_json)
+    assert prepare_work(work, config) is False  # the half-built folder is swept away
+    assert (work / "config.json").is_file() and (work / "checkpoints").is_dir()
+    assert [p.name for p in work.parent.iterdir()] == [work.name]
+
+
 def test_a_corrupt_or_foreign_checkpoint_is_refused_naming_the_file(tmp_path):
     import numpy as np
 

@@ -242,9 +242,14 @@ def prepare_work(work: Path, config, config_file: str = "config.json") -> bool:
         for stale in [*work.glob("**/.*.tmp")]:
             stale.unlink(missing_ok=True)  # left by a write that was killed midway
         return True
-    work.mkdir(parents=True)
-    (work / "checkpoints").mkdir()
-    runfolder.write_json(cfg_file, config.to_dict())
+    # Built under another name and renamed into place, so the work folder appears with its
+    # config or not at all: a run killed in between left one without, which every rerun refused.
+    new = work.with_name(work.name + ".new")
+    shutil.rmtree(new, ignore_errors=True)  # left by a run killed while building it
+    new.mkdir(parents=True)
+    (new / "checkpoints").mkdir()
+    runfolder.write_json(new / config_file, config.to_dict())
+    os.replace(new, work)
     return False
 
 
