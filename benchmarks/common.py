@@ -295,14 +295,14 @@ def xla_cache(folder=None):
     import jax
     from jax.experimental.compilation_cache import compilation_cache
 
-    names = (
-        "jax_enable_compilation_cache",
-        "jax_compilation_cache_dir",
-        "jax_persistent_cache_min_compile_time_secs",
-    )
-    before = {name: getattr(jax.config, name) for name in names}
-    new = {names[0]: folder is not None, names[1]: before[names[1]] if folder is None else folder}
-    for name, value in {**new, names[2]: 0.0}.items():
+    settings = {
+        "jax_enable_compilation_cache": folder is not None,
+        "jax_persistent_cache_min_compile_time_secs": 0.0,
+    }
+    if folder is not None:
+        settings["jax_compilation_cache_dir"] = folder
+    before = {name: getattr(jax.config, name) for name in settings}
+    for name, value in settings.items():
         jax.config.update(name, value)
     compilation_cache.reset_cache()
     try:

@@ -99,10 +99,10 @@ def main(argv=None) -> list[dict]:
         protocol += ["--algos", args.algos]
     with tempfile.TemporaryDirectory(prefix="gridnav-reproduce-time-") as tmp:
         tmp = Path(tmp)
-        sources = {"this checkout": _HERE.parent / "src"}
+        sources = {}
         if args.baseline is not None:
-            sources = {f"baseline {args.baseline}": _source(args.baseline, tmp / "base")}
-            sources["this checkout"] = _HERE.parent / "src"
+            sources[f"baseline {args.baseline}"] = _source(args.baseline, tmp / "base")
+        sources["this checkout"] = _HERE.parent / "src"
         times = {(name, mode): [] for name in sources for mode in ("cold", "warm")}
         results = {}
         for r in range(args.rounds):

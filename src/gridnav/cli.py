@@ -463,8 +463,8 @@ def _enable_compilation_cache() -> None:
         return  # an unwritable cache only costs compile time
     # Every program is kept, the smallest too: each eager op outside jit (a map's params, the
     # exact check, the animations' replays) compiles a program of its own in every new process,
-    # about 35 ms each on this 2-core CPU and dozens of them per study, and loading one from
-    # the cache costs a fraction of that (benchmarks/reproduce_time.py times the whole study).
+    # dozens of them per study, and loading one from the cache costs a fraction of compiling it
+    # (benchmarks/reproduce_time.py times the whole study, cold and warm).
     if "jax" in sys.modules:
         import jax
 

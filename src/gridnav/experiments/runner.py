@@ -407,7 +407,7 @@ class _Compacting:
 def take_rows(tree, rows):
     """The experiments ``rows`` (i32[R]) of every leaf of a batched ``tree``: one program for the
     whole tree, where a gather per leaf outside jit compiles one program per leaf shape in every
-    new process (about 35 ms each, and a learner's state has dozens of leaves)."""
+    new process (a learner's state has dozens of leaves)."""
     return jax.tree.map(lambda x: x[rows], tree)
 
 
