@@ -33,6 +33,7 @@ from gridnav.agents.episodes import (
 )
 from gridnav.agents.exploration import count_and_bonus, empty_counts
 from gridnav.agents.networks import count_macs, mlp_apply, mlp_inits
+from gridnav.agents.shuffle import permutation
 from gridnav.world.env import GridNavEnv, auto_reset, for_episode
 from gridnav.world.masks import (
     allowed_actions,
@@ -306,13 +307,14 @@ class PPO:
                 updates = jax.tree.map(lambda u: u * step_scale, updates)
             return (optax.apply_updates(params, updates), opt_state), terms
 
-        def epoch(carry, key):
-            perm = jax.random.permutation(key, c.n_steps).reshape(c.minibatches, size)
+        def epoch(carry, perm):
             return jax.lax.scan(minibatch, carry, perm)
 
         key, k_epochs = jax.random.split(new.key)
+        # every epoch's shuffle at once, before the passes (they depend on the keys alone)
+        perms = jax.vmap(lambda k: permutation(k, c.n_steps))(jax.random.split(k_epochs, c.epochs))
         (params, opt_state), terms = jax.lax.scan(
-            epoch, (new.params, new.opt_state), jax.random.split(k_epochs, c.epochs)
+            epoch, (new.params, new.opt_state), perms.reshape(c.epochs, c.minibatches, size)
         )
         learn = active(new.log)
         diag = new.diag
