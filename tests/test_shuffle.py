@@ -31,3 +31,7 @@ def test_ties_keep_their_order_as_a_stable_sort_does(n):
         positions = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32), keys.shape)
         _, stable = jax.lax.sort_key_val(keys, positions)
         np.testing.assert_array_equal(jax.jit(jax.vmap(sort_by_key))(keys), stable)
+
+
+def test_one_key_sorts_to_itself():
+    np.testing.assert_array_equal(sort_by_key(jnp.zeros(1, jnp.uint32)), [0])

@@ -5,11 +5,12 @@ while ``3 log n <= log(2**32 - 1)``, i.e. ``n <= 1625``). XLA's CPU backend sort
 comparator call per comparison: in PPO's update at 100 experiments the eight sorts of 128 keys
 took about a tenth of an iteration (``benchmarks/xla_profile.py``, kind ``sort``). A stable sort
 by key orders the pairs (key, position) lexicographically, a total order, so any correct sort on
-those pairs gives the same permutation. A bitonic network sorts them in ``log2(m) (log2(m) + 1)
-/ 2`` vectorised compare-and-swap stages (``m``, ``n`` rounded up to a power of two, padded
-with pairs that order after every real one): a few fused kernels of plain comparisons and
-selects, which XLA runs several times faster than its sort here. ``tests/test_shuffle.py``
-checks the bits against JAX's on many keys and on keys with ties.
+those pairs gives the same permutation. A bitonic network sorts them:
+``m`` (``n`` rounded up to a power of two, padded with pairs that order after every real one)
+elements in ``log2(m) (log2(m) + 1) / 2`` compare-and-swap stages of plain vectorised
+comparisons and selects, one loop body for all of them, which XLA runs several times faster
+than its sort here. ``tests/test_shuffle.py`` checks the bits against JAX's on many keys and on
+keys with ties.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 
 def rounds(n: int) -> int:
@@ -34,22 +34,34 @@ def sort_by_key(keys: jax.Array) -> jax.Array:
     # padding: the largest key at positions >= n, after every real pair in (key, position) order
     key = jnp.concatenate([keys, jnp.full(m - n, jnp.iinfo(jnp.uint32).max, jnp.uint32)])
     pos = jnp.arange(m, dtype=jnp.int32)
-    size = 2
-    while size <= m:  # merge bitonic runs of `size`, comparing elements `half` apart
-        half = size // 2
-        while half >= 1:
-            pairs = (m // (2 * half), 2, half)
-            k, p = key.reshape(pairs), pos.reshape(pairs)
-            k_lo, k_hi, p_lo, p_hi = k[:, 0], k[:, 1], p[:, 0], p[:, 1]
-            starts = np.arange(pairs[0]) * 2 * half
-            descending = jnp.asarray((starts & size) != 0)[:, None]  # static per block
-            lo_after = (k_lo > k_hi) | ((k_lo == k_hi) & (p_lo > p_hi))
-            swap = lo_after ^ descending
-            key = jnp.stack([jnp.where(swap, k_hi, k_lo), jnp.where(swap, k_lo, k_hi)], 1)
-            pos = jnp.stack([jnp.where(swap, p_hi, p_lo), jnp.where(swap, p_lo, p_hi)], 1)
-            key, pos = key.reshape(m), pos.reshape(m)
-            half //= 2
-        size *= 2
+    if m == 1:
+        return pos[:n]
+    # the stages: merge bitonic runs of `size` (2, 4, ... m), comparing elements `half` apart
+    stages = [(1 << b, 1 << c) for b in range(1, m.bit_length()) for c in range(b - 1, -1, -1)]
+    sizes, halves = (jnp.asarray(s, jnp.int32) for s in zip(*stages, strict=True))
+
+    def across(x, half):  # (x[i + half], x[i - half]), wrapping around
+        twice = jnp.concatenate([x, x])
+        return (
+            jax.lax.dynamic_slice(twice, (half,), (m,)),
+            jax.lax.dynamic_slice(twice, (m - half,), (m,)),
+        )
+
+    def stage(t, carry):
+        # one loop body for every stage: unrolled, the network added kernels per stage to the
+        # learner's program, each compiled on its own
+        key, pos = carry
+        size, half = sizes[t], halves[t]
+        lower = (pos_index & half) == 0  # the pair's first element
+        ascending = (pos_index & size) == 0
+        (k_up, k_down), (p_up, p_down) = across(key, half), across(pos, half)
+        k_other, p_other = jnp.where(lower, k_up, k_down), jnp.where(lower, p_up, p_down)
+        other_after = (k_other > key) | ((k_other == key) & (p_other > pos))
+        keep = jnp.where(lower == ascending, other_after, ~other_after)  # min first, or max
+        return jnp.where(keep, key, k_other), jnp.where(keep, pos, p_other)
+
+    pos_index = jnp.arange(m, dtype=jnp.int32)
+    _, pos = jax.lax.fori_loop(0, len(stages), stage, (key, pos))
     return pos[:n]
 
 
