@@ -446,6 +446,12 @@ def _cmd_map(args):
     )
 
 
+JAX_COMMANDS = ("train", "reproduce", "scenario", "sweep", "suite", "report", "eval", "animate")
+"""The commands that run JAX programs, so they keep them in the XLA cache (``report`` replays
+the greedy episodes for its animations: about fifteen small programs, each compiled again in
+every new process without it)."""
+
+
 def _enable_compilation_cache() -> None:
     """Keep XLA's compiled programs on disk, so a rerun skips most compile time.
 
@@ -605,7 +611,7 @@ def main(argv=None) -> int:
             from gridnav.validation import choice
 
             choice("algo", args.algo, LEARNERS)
-        if args.command in ("train", "reproduce", "scenario", "sweep", "suite"):
+        if args.command in JAX_COMMANDS:
             _enable_compilation_cache()
         code = args.func(args)
     except (ValueError, OSError) as e:

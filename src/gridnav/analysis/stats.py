@@ -12,6 +12,7 @@ with the folder is a ``ValueError`` whose one line names the file.
 from __future__ import annotations
 
 import csv
+import functools
 import inspect
 import json
 import math
@@ -304,12 +305,14 @@ class Run:
             return "reward: sparse (no shaping); map-free learners"
         return f"reward: {world.potential} potential; map-free learners"
 
-    @property
+    # Cached: the report asks for these over a hundred times, and each scan of a study's
+    # 200,000 episode rows costs milliseconds (the Run's tables are read once and never change).
+    @functools.cached_property
     def learners(self) -> list[str]:
         """Methods with training episodes, in house order."""
         return order_methods(set(self.episodes["algorithm"].tolist()))
 
-    @property
+    @functools.cached_property
     def methods(self) -> list[str]:
         """Methods with an evaluation row, in house order."""
         return order_methods(set(self.evaluation["algorithm"].tolist()))
