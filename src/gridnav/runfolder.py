@@ -299,6 +299,18 @@ def write_parquet(path: Path, columns: dict, spec=None) -> Path:
     return atomic_write(path, write)
 
 
+def read_parquet(path: Path):
+    """The whole parquet file at ``path`` as a ``pyarrow.Table``.
+
+    Read through ``ParquetFile`` rather than ``pyarrow.parquet.read_table``, whose dataset layer
+    imports pandas where it is installed: about 0.3 s per process for one file of a run folder.
+    """
+    import pyarrow.parquet as pq
+
+    with pq.ParquetFile(path) as f:
+        return f.read()
+
+
 def write_npz(path: Path, arrays: dict) -> Path:
     """Plain arrays in an ``.npz`` (loaded with ``allow_pickle=False``: it can run no code)."""
     import numpy as np

@@ -25,12 +25,14 @@ def main() -> int:
     # long before the run is there to draw (gridnav.analysis.plots.spawn_worker).
     import matplotlib.backends.backend_agg  # noqa: F401
     import matplotlib.backends.backend_svg  # noqa: F401
-    import pyarrow.parquet  # noqa: F401
+    import matplotlib.figure  # noqa: F401
 
     import gridnav.world.env  # noqa: F401  (JAX: the run's world, Figure 1's planners)
     import gridnav.world.planners  # noqa: F401
     from gridnav.analysis.plots import _draw
-    from gridnav.analysis.stats import load_run
+    from gridnav.analysis.stats import load_run, preload_arrow
+
+    preload_arrow()
 
     line = sys.stdin.readline()
     if not line.strip():

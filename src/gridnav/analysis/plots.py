@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gridnav import runfolder
 from gridnav.analysis.stats import (
     TURN_AWARE_SUFFIX,
     Run,
@@ -606,9 +607,8 @@ def read_training(run_dir) -> dict | None:
     path = Path(run_dir) / "training.parquet"
     if not path.is_file():
         return None
-    import pyarrow.parquet as pq
 
-    t = pq.read_table(path).to_pydict()
+    t = runfolder.read_parquet(path).to_pydict()
     algo, name = np.asarray(t["algorithm"]), np.asarray(t["name"])
     exp, step, value = (np.asarray(t[c]) for c in ("experiment", "env_step", "value"))
     out: dict = {}
@@ -667,13 +667,12 @@ _DRAWERS = {
 
 _WORKER_FIGURES = (
     "fig7_training",
-    "fig1_environment",
     "fig2b_visitation",
     "fig2_paths",
 )
 """The figures :class:`Renderer`'s second process draws: they read no summary, and take about
 as long as the others plus the summary and the CLI's animations, which run here meanwhile
-(with the worker started ahead by :func:`spawn_worker`, Figure 3b draws here too)."""
+(with the worker started ahead by :func:`spawn_worker`, Figures 1 and 3b draw here too)."""
 
 
 def _draw(name: str, out_dir: Path, summary, run: Run):

@@ -1021,6 +1021,10 @@ def preload() -> None:
     import matplotlib.figure  # noqa: F401
     import scipy.stats  # noqa: F401
 
+    from gridnav.analysis.stats import preload_arrow
+
+    preload_arrow()
+
 
 def build_report(run_dir, *, now: datetime | None = None, meanwhile=None, worker=None) -> Path:
     """Write the report of ``run_dir`` into it and return the path of ``report.html``.

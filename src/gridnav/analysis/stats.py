@@ -257,7 +257,12 @@ def normal_band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 # ---------------------------------------------------------------------------------------------
 
 # The run-folder schema is the writer's: one definition, in gridnav.runfolder.
-from gridnav.runfolder import EPISODE_COLUMNS, EVALUATION_COLUMNS, RUN_FILES  # noqa: E402, F401
+from gridnav.runfolder import (  # noqa: E402, F401
+    EPISODE_COLUMNS,
+    EVALUATION_COLUMNS,
+    RUN_FILES,
+    read_parquet,
+)
 
 
 def _one_line(err: BaseException) -> str:
@@ -345,11 +350,22 @@ def _read_json(path: Path):
         raise ValueError(f"{path}: cannot be read as JSON ({_one_line(err)})") from None
 
 
+def preload_arrow() -> None:
+    """Import what reading a run folder imports on first use: pyarrow's ``to_numpy`` imports
+    pandas where it is installed (about 0.2 s), so a process that will read a run imports it
+    ahead, in time it would spend waiting."""
+    import contextlib
+
+    import pyarrow.parquet  # noqa: F401
+
+    with contextlib.suppress(ImportError):
+        import pandas  # noqa: F401
+
+
 def _read_table(path: Path, columns) -> dict:
-    import pyarrow.parquet as pq
 
     try:
-        table = pq.read_table(path)
+        table = read_parquet(path)
     except Exception as err:  # pyarrow raises several unrelated types for a bad file
         raise ValueError(f"{path}: cannot be read as Parquet ({_one_line(err)})") from None
     missing = [c for c in columns if c not in table.column_names]

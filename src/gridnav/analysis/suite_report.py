@@ -47,7 +47,6 @@ class Suite:
     """A finished suite folder, read and checked (a ``ValueError`` names a missing file)."""
 
     def __init__(self, path):
-        import pyarrow.parquet as pq
 
         self.path = Path(path)
         if not self.path.is_dir():
@@ -58,7 +57,7 @@ class Suite:
         self.config = json.loads((self.path / "suite.json").read_text())
         self.maps = json.loads((self.path / "maps.json").read_text())
         self.manifest = json.loads((self.path / "manifest.json").read_text())
-        table = pq.read_table(self.path / "evaluation.parquet")
+        table = runfolder.read_parquet(self.path / "evaluation.parquet")
         self.table = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.schema.names}
         methods = list(dict.fromkeys(self.table["method"].tolist()))
         learners = set(self.config.get("methods", [])) & _learner_names()

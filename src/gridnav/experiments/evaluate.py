@@ -123,9 +123,8 @@ def _ascii(grid_map) -> str:
 
 def summary_lines(out: Path) -> list[str]:
     """One line per learner: success and optimal-length rate of the evaluation in ``out``."""
-    import pyarrow.parquet as pq
 
-    t = pq.read_table(out / "evaluation.parquet").to_pydict()
+    t = runfolder.read_parquet(out / "evaluation.parquet").to_pydict()
     lines = []
     for name in dict.fromkeys(t["algorithm"]):
         idx = [i for i, a in enumerate(t["algorithm"]) if a == name]

@@ -648,7 +648,7 @@ def merge_sweep(out_dir, sweep: Sweep | None = None):
         run = _cells_dir(out) / c["cell_id"]
         if not (run / "manifest.json").is_file():
             continue
-        rows = pq.read_table(run / "evaluation.parquet").to_pylist()
+        rows = runfolder.read_parquet(run / "evaluation.parquet").to_pylist()
         for row in rows:
             columns["cell_id"].append(c["cell_id"])
             for f in fields:
@@ -763,12 +763,10 @@ def report_sweep(out_dir, metric: str | None = None) -> list[Path]:
     import csv
     import io
 
-    import pyarrow.parquet as pq
-
     out = Path(out_dir)
     index = json.loads((out / "cells.json").read_text())
     metric = metric or index.get("metric", DEFAULT_METRIC)
-    table = pq.read_table(out / "sweep.parquet")
+    table = runfolder.read_parquet(out / "sweep.parquet")
     rows = summarize(table, index["fields"], metric) if table.num_rows else []
     buf = io.StringIO()
     names = ["field", "value", "algorithm", "metric", "n", "mean", "mean_lo", "mean_hi"]
