@@ -447,9 +447,9 @@ def _cmd_map(args):
 
 
 JAX_COMMANDS = ("train", "reproduce", "scenario", "sweep", "suite", "report", "eval", "animate")
-"""The commands that run JAX programs, so they keep them in the XLA cache (``report`` replays
-the greedy episodes for its animations: about fifteen small programs, each compiled again in
-every new process without it)."""
+"""The commands that run JAX programs, so they keep them in the XLA cache (``report`` too: the
+greedy episodes it replays for its animations are small programs that every new process
+compiled again without it)."""
 
 
 def _enable_compilation_cache() -> None:

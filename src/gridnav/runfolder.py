@@ -302,8 +302,9 @@ def write_parquet(path: Path, columns: dict, spec=None) -> Path:
 def read_parquet(path: Path):
     """The whole parquet file at ``path`` as a ``pyarrow.Table``.
 
-    Read through ``ParquetFile`` rather than ``pyarrow.parquet.read_table``, whose dataset layer
-    imports pandas where it is installed: about 0.3 s per process for one file of a run folder.
+    Read through ``ParquetFile`` rather than ``pyarrow.parquet.read_table``, whose first call
+    imports pyarrow's dataset layer (and pandas with it, where installed): import time every
+    process that reads a run folder paid, for no feature a run folder's single files need.
     """
     import pyarrow.parquet as pq
 

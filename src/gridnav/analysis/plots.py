@@ -607,7 +607,6 @@ def read_training(run_dir) -> dict | None:
     path = Path(run_dir) / "training.parquet"
     if not path.is_file():
         return None
-
     t = runfolder.read_parquet(path).to_pydict()
     algo, name = np.asarray(t["algorithm"]), np.asarray(t["name"])
     exp, step, value = (np.asarray(t[c]) for c in ("experiment", "env_step", "value"))

@@ -352,8 +352,8 @@ def _read_json(path: Path):
 
 def preload_arrow() -> None:
     """Import what reading a run folder imports on first use: pyarrow's ``to_numpy`` imports
-    pandas where it is installed (about 0.2 s), so a process that will read a run imports it
-    ahead, in time it would spend waiting."""
+    pandas where it is installed, so a process that will read a run imports both ahead, in
+    time it would otherwise spend waiting (the figure worker, the report's preload)."""
     import contextlib
 
     import pyarrow.parquet  # noqa: F401
@@ -363,7 +363,6 @@ def preload_arrow() -> None:
 
 
 def _read_table(path: Path, columns) -> dict:
-
     try:
         table = read_parquet(path)
     except Exception as err:  # pyarrow raises several unrelated types for a bad file

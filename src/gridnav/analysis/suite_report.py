@@ -47,7 +47,6 @@ class Suite:
     """A finished suite folder, read and checked (a ``ValueError`` names a missing file)."""
 
     def __init__(self, path):
-
         self.path = Path(path)
         if not self.path.is_dir():
             raise ValueError(f"suite_dir: {self.path} is not a folder")

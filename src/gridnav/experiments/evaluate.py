@@ -123,7 +123,6 @@ def _ascii(grid_map) -> str:
 
 def summary_lines(out: Path) -> list[str]:
     """One line per learner: success and optimal-length rate of the evaluation in ``out``."""
-
     t = runfolder.read_parquet(out / "evaluation.parquet").to_pydict()
     lines = []
     for name in dict.fromkeys(t["algorithm"]):
