@@ -35,6 +35,7 @@ SCRIPTS = (
     "reproduce_time",
     "compaction",
     "suite_bound",
+    "batch_invariance",
 )
 
 
@@ -676,3 +677,18 @@ def test_suite_bound_refuses_a_map_in_two_runs(tmp_path, capsys):
         load("suite_bound").main([str(tmp_path / "a"), str(tmp_path / "b")])
     assert err.value.code == 2
     assert "map paper is in more than one run" in capsys.readouterr().err
+
+
+def test_batch_invariance_finds_differing_leaves_and_checks_each_size(capsys):
+    bench = load("batch_invariance")
+    a = {"w": np.array([1.0, 2.0]), "b": np.array([0.5])}
+    assert bench.differing_leaves(a, a) == []
+    (path, diff), *rest = bench.differing_leaves(a, {"w": np.array([1.0, 2.5]), "b": a["b"]})
+    assert path == "['w']" and diff == 0.5 and not rest
+    out = bench.main(["--algos", "random", "--rows", "4", "--sizes", "64,768"])
+    diffs, leaves = out["learners"]["random"]
+    assert leaves > 0 and diffs == []  # elementwise work only, no reduction: any batch, same bits
+    assert set(out["reductions"]) == {64, 768}
+    assert "| random | yes | 0 of" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        bench.main(["--rows", "3"])
