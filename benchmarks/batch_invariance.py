@@ -29,6 +29,7 @@ if str(_HERE) not in sys.path:
 
 from common import (  # noqa: E402  (the benchmarks' shared module)
     default_learner,
+    differing_leaves,
     machine_line,
     md_table,
     require_positive,
@@ -37,24 +38,6 @@ from common import (  # noqa: E402  (the benchmarks' shared module)
 )
 
 SIZES = "4,32,64,128,384,512,640,768,800,1024,1536,2048,4096"
-
-
-def differing_leaves(a, b) -> list[tuple[str, float]]:
-    """(path, largest |a - b|) of every leaf where two pytrees of arrays differ in any bit."""
-    import jax
-    import numpy as np
-
-    def words(x):
-        return jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
-
-    out = []
-    flat_a = jax.tree_util.tree_flatten_with_path(a)[0]
-    for (path, x), y in zip(flat_a, jax.tree.leaves(b), strict=True):
-        x, y = np.asarray(words(x)), np.asarray(words(y))
-        if not np.array_equal(x, y):
-            diff = np.abs(x.astype(np.float64) - y.astype(np.float64))
-            out.append((jax.tree_util.keystr(path), float(np.nanmax(diff))))
-    return out
 
 
 def learner_check(algo: str, rows: int, iterations: int) -> tuple[list[tuple[str, float]], int]:

@@ -341,16 +341,28 @@ def train_gridnav(algo: str, grid_map, experiments: int, episodes: int, seed: in
     return runner.train(learner, params, experiments, episodes, seed)
 
 
-def same_leaves(a, b) -> bool:
-    """Whether two pytrees hold equal arrays, bit for bit (PRNG keys by their raw words)."""
+def differing_leaves(a, b) -> list[tuple[str, float]]:
+    """(path, largest |a - b|) of every leaf where two pytrees of arrays differ in any bit (PRNG
+    keys by their raw words)."""
     import jax
     import numpy as np
 
     def words(x):
         return jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
 
-    pairs = zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
-    return all(np.array_equal(np.asarray(words(x)), np.asarray(words(y))) for x, y in pairs)
+    out = []
+    flat_a = jax.tree_util.tree_flatten_with_path(a)[0]
+    for (path, x), y in zip(flat_a, jax.tree.leaves(b), strict=True):
+        x, y = np.asarray(words(x)), np.asarray(words(y))
+        if not np.array_equal(x, y):
+            diff = np.abs(x.astype(np.float64) - y.astype(np.float64))
+            out.append((jax.tree_util.keystr(path), float(np.nanmax(diff))))
+    return out
+
+
+def same_leaves(a, b) -> bool:
+    """Whether two pytrees hold equal arrays, bit for bit (PRNG keys by their raw words)."""
+    return not differing_leaves(a, b)
 
 
 def require_positive(parser, args, names) -> None:

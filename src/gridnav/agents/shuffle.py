@@ -33,7 +33,8 @@ def sort_by_key(keys: jax.Array) -> jax.Array:
     m = 1 << max(0, (n - 1).bit_length())
     # padding: the largest key at positions >= n, after every real pair in (key, position) order
     key = jnp.concatenate([keys, jnp.full(m - n, jnp.iinfo(jnp.uint32).max, jnp.uint32)])
-    pos = jnp.arange(m, dtype=jnp.int32)
+    pos_index = jnp.arange(m, dtype=jnp.int32)  # each slot's place, for the stages' masks
+    pos = pos_index
     if m == 1:
         return pos[:n]
     # the stages: merge bitonic runs of `size` (2, 4, ... m), comparing elements `half` apart
@@ -60,7 +61,6 @@ def sort_by_key(keys: jax.Array) -> jax.Array:
         keep = jnp.where(lower == ascending, other_after, ~other_after)  # min first, or max
         return jnp.where(keep, key, k_other), jnp.where(keep, pos, p_other)
 
-    pos_index = jnp.arange(m, dtype=jnp.int32)
     _, pos = jax.lax.fori_loop(0, len(stages), stage, (key, pos))
     return pos[:n]
 
