@@ -3,9 +3,11 @@
     python benchmarks/batch_invariance.py [--algos dqn,ppo] [--rows 8] [--iterations 1]
                                           [--sizes 4,32,64,...] [--write]
 
-The runner advances experiments in lockstep batches, and compacts the last stragglers into a
-smaller one (``runner._Compacting``). A learner whose bits do not depend on the batch could run
-its tail split over both cores with the same results; one whose bits do cannot.
+The runner advances experiments in lockstep batches, compacts the last stragglers into a
+smaller one, and runs a batch of 16 or more even rows as two halves (``runner._Compacting``,
+``runner.parts_of``). A learner whose bits do not depend on the batch gives the same results
+whichever way its experiments are batched; one whose bits do gets the same results only from the
+same batches, which is why the runner's halves are a fixed rule and not the machine's choice.
 
 1. **Learners**: fresh states of ``--rows`` experiments (paper map, default config, seed 0), one
    compiled chunk of ``--iterations`` iterations run on all rows at once and on the two halves

@@ -6,13 +6,14 @@
 A study compiles, per learner: ``init`` (the batched fresh states), the training ``chunk``
 (``runner.make_chunk``, the while loop around the vmapped ``iterate``) for the N experiments,
 the same chunk for the compacted stragglers (``runner._Compacting``, for the learners that
-compact; the paper study's last batch had 8 rows, and random's episodes all end by the time
-limit together, so it never gets there) and the greedy ``eval`` rollout. For each program the
-table gives its size (StableHLO lines as lowered, instructions of the optimized HLO), the
-seconds of lowering and of its first compile into an empty persistent cache (``cold``, what a
-first study pays), then of loading it from that cache once the in-memory caches are cleared
-(``warm``, what a later study pays). The paper map and every default; the programs compile one
-after another, so each number is one core's work.
+compact; the paper study's last batch had 8 or 16 rows, and random's episodes all end by the
+time limit together, so it never gets there) and the greedy ``eval`` rollout. A batch that the
+runner runs as two halves (``runner.parts_of``: 100 rows as 2 x 50) compiles its program for a
+half. For each program the table gives its size (StableHLO lines as lowered, instructions of
+the optimized HLO), the seconds of lowering and of its first compile into an empty persistent
+cache (``cold``, what a first study pays), then of loading it from that cache once the
+in-memory caches are cleared (``warm``, what a later study pays). The paper map and every
+default; the programs compile one after another, so each number is one core's work.
 ``--write`` puts the table into BENCHMARKS.md.
 """
 
@@ -65,10 +66,14 @@ def programs(algo: str, experiments: int, episodes: int, stragglers: int) -> lis
     rows = [measure("init", init, (keys, params, episodes))]
     state = init(keys, params, episodes)
     chunk = runner.make_chunk(learner, max(1, 2000 // learner.steps_per_iteration))
-    rows.append(measure(f"chunk x{experiments}", chunk, (state, params)))
+    batches = [experiments]
     if experiments >= runner.COMPACT_MIN_ROWS and getattr(learner, "compacts", True):
-        small = jax.tree.map(lambda x: x[:stragglers], state)
-        rows.append(measure(f"chunk x{stragglers}", chunk, (small, params)))
+        batches.append(stragglers)
+    for batch in batches:  # one program per batch, on its part's rows (runner.parts_of)
+        parts = runner.parts_of(batch)
+        part = jax.tree.map(lambda x, n=batch // parts: x[:n], state)
+        label = f"chunk x{batch}" + (f" ({parts} x {batch // parts})" if parts > 1 else "")
+        rows.append(measure(label, chunk, (part, params)))
     rollouts = runner._rollouts(learner, int(params.max_steps))
     rows.append(measure("eval", rollouts, (state, params, runner.evaluation_keys(0, experiments))))
     jax.clear_caches()  # the in-memory ones; the persistent cache now holds every program

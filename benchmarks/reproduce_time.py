@@ -6,10 +6,12 @@
 Times ``gridnav reproduce`` as a fresh process, figures and report included: first with an
 empty XLA cache (``cold``), then again with the cache that run filled (``warm``). With
 ``--baseline REV`` the source of that git revision (``git archive``) runs too, alternated with
-this checkout's round by round, so a change of load hits both alike; the two must write the
-same results byte for byte. Prints, per source and mode, the median of ``--rounds`` walls, the
-study's own wall (``manifest.json``: training, evaluation and the result files) and the rest
-(start-up, animations, summary, figures and report). With ``--write`` the table goes into
+this checkout's round by round, so a change of load hits both alike. Every run of a source
+must write the same results byte for byte; across the sources the table says whether they did
+(a change that reorders a learner's arithmetic moves its bits). Prints, per source and mode,
+the median of ``--rounds`` walls, the study's own wall (``manifest.json``: training,
+evaluation and the result files) and the rest (start-up, animations, summary, figures and
+report). With ``--write`` the table goes into
 BENCHMARKS.md.
 """
 
@@ -116,12 +118,15 @@ def main(argv=None) -> list[dict]:
                     t = times[(name, mode)][-1]
                     print(f"{name}, {mode}: {t['wall']:.1f} s (study {t['study']:.1f} s)")
                 shutil.rmtree(cache)
+    for name, runs in results.items():  # every run of a source: cold, warm, each round
+        for files in runs[1:]:
+            if files != runs[0]:
+                differ = sorted(n for n in files | runs[0] if files.get(n) != runs[0].get(n))
+                raise SystemExit(f"{name} wrote other results from run to run: {', '.join(differ)}")
     first = next(iter(results.values()))[0]
-    for name, runs in results.items():  # every run of every source: cold, warm, each round
-        for files in runs:
-            if files != first:
-                differ = sorted(n for n in files | first if files.get(n) != first.get(n))
-                raise SystemExit(f"{name} wrote other results: {', '.join(differ)}")
+    across = sorted(  # the files on which the sources differ (a change that moved the bits)
+        {n for runs in results.values() for n in runs[0] | first if runs[0].get(n) != first.get(n)}
+    )
     rows = []
     for (name, mode), runs in times.items():
         wall = statistics.median(t["wall"] for t in runs)
@@ -155,7 +160,15 @@ def main(argv=None) -> list[dict]:
     )
     print()
     print(table)
-    print(f"\nresult files equal across sources: {', '.join(sorted(first))}")
+    same = ", ".join(sorted(first))
+    if across:
+        agree = (
+            f"Each source wrote the same {same} in every run; the sources' {', '.join(across)} "
+            "differ (the compared change moved some results' bits)."
+        )
+    else:
+        agree = f"The sources wrote the same {same} byte for byte."
+    print(f"\n{agree}")
     if args.write:
         command = (
             "python benchmarks/reproduce_time.py"
@@ -173,8 +186,7 @@ def main(argv=None) -> list[dict]:
                 "a fresh process, first with an empty XLA cache, then with the cache it filled; "
                 f"median of {args.rounds} rounds, the sources alternated. `study s` is the "
                 "study's own wall (training, evaluation, result files; `manifest.json`), `rest "
-                "s` the remainder (start-up, animations, summary, figures, report). The sources "
-                f"wrote the same {', '.join(sorted(first))} byte for byte.",
+                "s` the remainder (start-up, animations, summary, figures, report). " + agree,
                 "",
                 table,
                 "",

@@ -148,7 +148,7 @@ class Advanced:
     iterations: int
     compile_s: float
     run_s: float
-    batch_sizes: tuple = ()  # the rows each compiled program advanced (all, then fewer)
+    batch_sizes: tuple = ()  # the rows of each batch advanced (all, then fewer; parts_of)
     diagnostics: dict | None = None  # {"names": (K,), "records": f64[R, 2 + K]} (Diagnostics)
     row_iterations: int = 0  # sum over chunks of the rows run times the iterations they ran
 
@@ -240,7 +240,7 @@ def advance(
         iterations,
         batch.compile_s,
         run_s,
-        tuple(batch.programs),
+        tuple(batch.batch_sizes),
         batch.diagnostics(),
         batch.row_iterations,
     )
@@ -255,20 +255,61 @@ compiled program (seconds when the XLA cache is cold) costs more than the short 
 shorten. Measured on the paper's protocol by ``benchmarks/compaction.py``: an iteration of 8 PPO
 rows costs several times one row's, yet compacting the last 8 down to one saved PPO about a
 second of its run and DQN nothing, for one more program each (BENCHMARKS.md)."""
+SPLIT_MIN_ROWS = 16
+"""A running batch of at least this many rows, and of an even number, runs as two halves: two
+calls of one compiled program on half the rows each, side by side on two threads where there
+are two cores (``GRIDNAV_WORKERS=1``: one after the other). One XLA program gets little from a
+second core here (its small batched dots run on one thread), so without the halves a learner
+alone, or the last one still training, would leave a core idle (``benchmarks/train_speed.py``
+times a learner alone). The split is a rule of the batch, not of the machine: a learner whose
+last bits depend on its batch size (PPO: XLA's CPU sums change order with it,
+``benchmarks/batch_invariance.py``) gives the same results on one core as on many. Smaller
+batches stay whole: the cost per row grows as a batch shrinks (BENCHMARKS.md, compaction), so
+halving a few rows buys little."""
+
+
+def parts_of(rows: int) -> int:
+    """Equal parts a running batch of ``rows`` experiments is advanced as (1 or 2)."""
+    return 2 if rows >= SPLIT_MIN_ROWS and rows % 2 == 0 else 1
+
+
+_PARTS_POOL = None
+
+
+def _run_parts(program, subs, params):
+    """``program`` on every part, the parts side by side on threads where there are cores for
+    them; the results in part order."""
+    global _PARTS_POOL
+    from gridnav.parallel import workers
+
+    if len(subs) == 1 or workers(len(subs)) == 1:
+        return [jax.block_until_ready(program(s, p)) for s, p in zip(subs, params, strict=True)]
+    if _PARTS_POOL is None:  # threads for the parts after the first (which runs here)
+        from concurrent.futures import ThreadPoolExecutor
+
+        _PARTS_POOL = ThreadPoolExecutor(thread_name_prefix="gridnav-part")
+    rest = [
+        _PARTS_POOL.submit(lambda s, p: jax.block_until_ready(program(s, p)), s, p)
+        for s, p in zip(subs[1:], params[1:], strict=True)
+    ]
+    first = jax.block_until_ready(program(subs[0], params[0]))
+    return [first, *(f.result() for f in rest)]
 
 
 class _Compacting:
-    """The experiments :func:`advance` runs: all of them, then only the unfinished ones.
+    """The experiments :func:`advance` runs: all of them, then only the unfinished ones, each
+    batch as one or two equal parts (:func:`parts_of`).
 
     Every experiment advances in lockstep with its batch, so one slow experiment (a policy that
     wanders for 70,000 steps) would keep all N computing. In a run of at least
     ``COMPACT_MIN_ROWS``, once at most ``1/COMPACT_FRACTION`` of the rows being run are
     active, the active ones are gathered into a batch of the next power of two (padded with a
     finished experiment, which ``iterate`` leaves unchanged), with one compiled program per
-    batch size (once, see ``floor``), and written back
+    part size (once, see ``floor``), and written back
     into the full state when it is needed. Which rows run is a function of the state at chunk
     boundaries, and checkpoints store it (``rows``), so a resumed run advances exactly the same
-    batches.
+    batches. The parts of a batch run each chunk together and meet at its end, so compaction and
+    checkpoints see the whole batch at the same iteration.
     """
 
     floor = COMPACT_MIN_ROWS
@@ -278,7 +319,8 @@ class _Compacting:
     def __init__(self, learner, chunk: int, params_axis, env_params, compact: bool = True):
         self.learner, self.chunk, self.params_axis = learner, chunk, params_axis
         self.env_params = env_params
-        self.programs: dict = {}
+        self.programs: dict = {}  # {rows of a part: its compiled chunk}
+        self.batch_sizes: list = []  # the rows of each batch run, parts together
         self.compile_s = 0.0
         self.row_iterations = 0
         self.enabled = compact and getattr(learner, "compacts", True)
@@ -295,14 +337,21 @@ class _Compacting:
         self.records = [np.asarray(kept, np.float64)] if kept is not None else []
         self._gather()
 
+    def _rows_run(self) -> np.ndarray:
+        """The experiments being run, part after part (a padded batch repeats a finished one)."""
+        return np.arange(self.size) if self.rows is None else self.rows
+
+    def _host(self, leaf) -> np.ndarray:
+        """One leaf of the running parts as one host array, rows in ``_rows_run`` order."""
+        return np.concatenate([np.asarray(leaf(sub)) for sub in self.subs])
+
     # Diagnostics: per chunk and experiment, the means of the learner's values over the chunk's
     # updates, at the env step the experiment has reached (host side; see agents.episodes).
     def _record(self) -> None:
-        diag = getattr(self.sub, "diag", None)
-        if not self.names or diag is None:
+        if not self.names or getattr(self.subs[0], "diag", None) is None:
             return
-        d = np.asarray(diag, np.float64)
-        ids = np.arange(self.size) if self.rows is None else self.rows
+        d = self._host(lambda sub: sub.diag).astype(np.float64)
+        ids = self._rows_run()
         take = d[:, -1] > 0  # the rows that ran this chunk ...
         if self.first is not None:
             take &= self.first  # ... once each (a padded batch repeats a finished row)
@@ -328,50 +377,58 @@ class _Compacting:
         return {"diag_steps": self.env_steps, "diag_records": self.diagnostics()["records"]}
 
     def _gather(self):
-        if self.rows is None:
-            self.sub, self.params = self.whole, self.env_params
-        else:
-            take = jnp.asarray(self.rows)
-            self.sub = take_rows(self.whole, take)
-            self.params = (
-                self.env_params if self.params_axis is None else take_rows(self.env_params, take)
-            )
         # Progress: the rows not being run are finished, counted once here; a padded batch
         # repeats a row, counted once (``first``).
         counts = np.asarray(self.whole.log.count)
         collisions = np.asarray(self.whole.log.collisions).sum(axis=-1)
         inside = np.zeros(self.size, bool)
-        inside[slice(None) if self.rows is None else self.rows] = True
+        inside[self._rows_run()] = True
         self.outside = (int(counts[~inside].sum()), int(collisions[~inside].sum()))
         self.first = None
         if self.rows is not None:
             self.first = np.zeros(len(self.rows), bool)
             self.first[np.unique(self.rows, return_index=True)[1]] = True
+        self.pieces = np.split(self._rows_run(), parts_of(len(self._rows_run())))
+        self.batch_sizes.append(len(self._rows_run()))
+        if self.rows is None and len(self.pieces) == 1:
+            self.subs, self.params = [self.whole], [self.env_params]
+            return
+        takes = [jnp.asarray(piece) for piece in self.pieces]
+        self.subs = [take_rows(self.whole, take) for take in takes]
+        self.params = [
+            self.env_params if self.params_axis is None else take_rows(self.env_params, take)
+            for take in takes
+        ]
+        if self.rows is None:  # the parts hold every row: no second copy of the state
+            self.whole = None
 
     def _program(self, rows: int):
         if rows not in self.programs:
             t0 = time.perf_counter()
             program = make_chunk(self.learner, self.chunk, self.params_axis)
-            self.programs[rows] = program.lower(self.sub, self.params).compile()
+            self.programs[rows] = program.lower(self.subs[0], self.params[0]).compile()
             self.compile_s += time.perf_counter() - t0
         return self.programs[rows]
 
     def any_active(self) -> bool:
-        return bool(np.asarray(active(self.sub.log)).any())
+        return any(bool(np.asarray(active(sub.log)).any()) for sub in self.subs)
 
     def run_chunk(self) -> int:
-        rows = int(self.sub.log.count.shape[0])
-        ran, self.sub = self._program(rows)(self.sub, self.params)
+        """One chunk of every part; the iterations it took (the longest part's)."""
+        rows = int(self.subs[0].log.count.shape[0])
+        done = _run_parts(self._program(rows), self.subs, self.params)
+        self.subs = [sub for _, sub in done]
+        ran = [int(r) for r, _ in done]
         self._record()
-        self.row_iterations += rows * int(ran)  # finished and padding rows compute too
-        return int(ran)
+        self.row_iterations += rows * sum(ran)  # finished and padding rows compute too
+        return max(ran)
 
     def progress(self) -> tuple[int, int, int]:
-        counts = np.asarray(self.sub.log.count)
-        collisions = np.asarray(self.sub.log.collisions).sum(axis=-1)
+        counts = self._host(lambda sub: sub.log.count)
+        collisions = self._host(lambda sub: sub.log.collisions).sum(axis=-1)
         if self.first is not None:
             counts, collisions = counts[self.first], collisions[self.first]
-        total = self.size * self.sub.log.num_episodes
+        total = self.size * self.subs[0].log.num_episodes
         return (
             self.outside[0] + int(counts.sum()),
             total,
@@ -379,18 +436,20 @@ class _Compacting:
         )
 
     def full(self):
-        """The whole batched state (rows written back) and the rows being run (all: None)."""
+        """The whole batched state (rows written back) and the rows being run (all: every row)."""
         if self.rows is None:
-            return self.sub, np.arange(self.size)
-        self.whole = put_rows(self.whole, jnp.asarray(self.rows), self.sub)
+            whole = self.subs[0] if len(self.subs) == 1 else concat_rows(self.subs)
+            return whole, np.arange(self.size)
+        for piece, sub in zip(self.pieces, self.subs, strict=True):
+            self.whole = put_rows(self.whole, jnp.asarray(piece), sub)
         return self.whole, self.rows
 
     def compact(self) -> None:
         """Go on with the active rows alone once they are few enough."""
-        running = int(self.sub.log.count.shape[0])
+        running = len(self._rows_run())
         if not self.enabled or self.size < COMPACT_MIN_ROWS or running < self.floor:
             return
-        live = np.asarray(active(self.sub.log))
+        live = self._host(lambda sub: active(sub.log))
         if not live.any() or live.sum() * COMPACT_FRACTION > running:
             return
         whole, rows = self.full()
@@ -409,6 +468,12 @@ def take_rows(tree, rows):
     whole tree, where a gather per leaf outside jit compiles one program per leaf shape in every
     new process (a learner's state has dozens of leaves)."""
     return jax.tree.map(lambda x: x[rows], tree)
+
+
+@jax.jit
+def concat_rows(parts):
+    """The batched trees ``parts`` as one, rows in order (the inverse of splitting a batch)."""
+    return jax.tree.map(lambda *xs: jnp.concatenate(xs), *parts)
 
 
 @functools.partial(jax.jit, donate_argnums=0)
