@@ -399,7 +399,11 @@ class _Compacting:
             self.env_params if self.params_axis is None else take_rows(self.env_params, take)
             for take in takes
         ]
-        if self.rows is None:  # the parts hold every row: no second copy of the state
+        if self.rows is None:  # the parts hold every row: no second copy of the state (it
+            # is consumed, as a donated state would be, whoever else still refers to it)
+            jax.block_until_ready(self.subs)
+            for leaf in jax.tree.leaves(self.whole):
+                leaf.delete()
             self.whole = None
 
     def _program(self, rows: int):
