@@ -1,8 +1,9 @@
 """How many jobs gridnav runs at once.
 
 One XLA program, or one matplotlib figure, keeps about one core busy, so work that splits into
-independent jobs (a study's learners, a suite's map groups, a report's figures) runs one job
-per core (threads for XLA, which releases the interpreter; a second process for figures).
+independent jobs (a study's learners, a suite's map groups, the two halves of a batch in the
+runner, a report's figures) runs one job per core (threads for XLA, which releases the
+interpreter; a second process for figures).
 ``GRIDNAV_WORKERS`` caps it; ``1`` runs everything in turn, in this process.
 """
 
