@@ -403,7 +403,8 @@ class _Compacting:
             # is consumed, as a donated state would be, whoever else still refers to it)
             jax.block_until_ready(self.subs)
             for leaf in jax.tree.leaves(self.whole):
-                leaf.delete()
+                if isinstance(leaf, jax.Array) and not leaf.is_deleted():  # a leaf seen twice
+                    leaf.delete()
             self.whole = None
 
     def _program(self, rows: int):
