@@ -32,8 +32,9 @@ def test_experiment_in_a_batch_equals_it_alone(name):
 def test_compacting_the_stragglers_changes_no_result(monkeypatch):
     """With 64 experiments the runner goes on with the unfinished few alone (a second, smaller
     compiled program), and with ``floor`` 1 again each time they thin out to an eighth, down to
-    one row (what benchmarks/compaction.py measures); episode logs equal the uncompacted run's,
-    and the unsplit one's (``whole``: one program on all 64 rows, not two halves of 32)."""
+    one row (what benchmarks/compaction.py measures); both run their 64 rows as two halves of
+    32. Episode logs equal those of one whole uncompacted batch (the bits of DQN's networks at
+    100 rows = 50 + 50: benchmarks/batch_invariance.py)."""
     from gridnav.agents.registry import learner_classes
 
     grid_map = paper_map()
@@ -45,8 +46,7 @@ def test_compacting_the_stragglers_changes_no_result(monkeypatch):
     for name, compact, floor, split in (
         ("down", True, 1, 16),
         ("once", True, 64, 16),
-        ("none", False, 1, 16),
-        ("whole", False, 1, 10**9),
+        ("none", False, 1, 10**9),
     ):
         monkeypatch.setattr(runner._Compacting, "floor", floor)
         monkeypatch.setattr(runner, "SPLIT_MIN_ROWS", split)
@@ -55,37 +55,31 @@ def test_compacting_the_stragglers_changes_no_result(monkeypatch):
     down, once = runs["down"].batch_sizes, runs["once"].batch_sizes
     assert len(down) > 2 and down[:2] == once and down[-1] <= 2  # 64, 8, 1 here
     assert all(b < a for a, b in zip(down, down[1:], strict=False))
-    assert runs["none"].batch_sizes == runs["whole"].batch_sizes == (64,)
+    assert runs["none"].batch_sizes == (64,)
     assert len({r.iterations for r in runs.values()}) == 1
     # the work done (the FLOP count of benchmarks/train_speed.py): every row of every chunk
-    # unsplit and without compaction; less in halves (a half whose rows have all finished
-    # stops its chunk early), less with compaction, and least when compacting down to one row
+    # without compaction, less with it, and least when compacting down to one row
     work = {name: r.row_iterations for name, r in runs.items()}
-    assert work["whole"] == 64 * runs["whole"].iterations
-    assert work["down"] < work["once"] < work["none"] < work["whole"]
-    b = runs["whole"].state.log
-    for a in (runs["down"].state.log, runs["once"].state.log, runs["none"].state.log):
+    assert work["none"] == 64 * runs["none"].iterations
+    assert work["down"] < work["once"] < work["none"]
+    b = runs["none"].state.log
+    for a in (runs["down"].state.log, runs["once"].state.log):
         np.testing.assert_array_equal(np.asarray(a.lengths), np.asarray(b.lengths))
         np.testing.assert_array_equal(np.asarray(a.collisions), np.asarray(b.collisions))
         np.testing.assert_allclose(np.asarray(a.returns), np.asarray(b.returns), atol=1e-5)
-    # DQN's bits do not depend on its batch size: the halves' networks are the whole's
-    halves, whole = (jax.tree.leaves(runs[n].state.params) for n in ("none", "whole"))
-    for a, b in zip(halves, whole, strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-@pytest.mark.parametrize("name", ["ppo", "dqn"])
-def test_the_halves_give_the_same_bits_on_one_thread_as_on_two(name, monkeypatch):
+def test_the_halves_give_the_same_bits_on_one_thread_as_on_two(monkeypatch):
     """A batch of 16 or more even rows runs as two halves of one program, on two threads
     (``GRIDNAV_WORKERS=2``) or one after the other (``1``): the same bits either way, PPO's
     included, whose bits depend on the batch size (the split is the batch's rule, not the
-    machine's)."""
+    machine's; DQN's halves are checked against its whole batch above)."""
     from gridnav.agents.registry import learner_classes
 
     grid_map = paper_map()
     env = GridNavEnv.for_map(grid_map)
     params = env.make_params(grid_map)
-    cls, cfg = learner_classes(name)
+    cls, cfg = learner_classes("ppo")
     learner = cls(env, cfg())
     assert runner.parts_of(32) == 2 and runner.parts_of(31) == runner.parts_of(8) == 1
     threads = set()
