@@ -11,8 +11,7 @@ must write the same results byte for byte; across the sources the table says whe
 (a change that reorders a learner's arithmetic moves its bits). Prints, per source and mode,
 the median of ``--rounds`` walls, the study's own wall (``manifest.json``: training,
 evaluation and the result files) and the rest (start-up, animations, summary, figures and
-report). With ``--write`` the table goes into
-BENCHMARKS.md.
+report). With ``--write`` the table goes into BENCHMARKS.md.
 """
 
 from __future__ import annotations

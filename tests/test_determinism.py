@@ -12,6 +12,15 @@ from gridnav.world.env import GridNavEnv
 from gridnav.world.maps import paper_map
 
 
+def bits(tree) -> list[np.ndarray]:
+    """Every leaf of ``tree`` as a host array, PRNG keys as their key data."""
+    leaves = jax.tree.leaves(tree)
+    is_key = [jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) for x in leaves]
+    return [
+        np.asarray(jax.random.key_data(x) if k else x) for x, k in zip(leaves, is_key, strict=True)
+    ]
+
+
 @pytest.mark.parametrize("name", ["dqn", "ppo"])
 def test_experiment_in_a_batch_equals_it_alone(name):
     from gridnav.agents.registry import learner_classes
@@ -82,11 +91,11 @@ def test_the_halves_give_the_same_bits_on_one_thread_as_on_two(monkeypatch):
     cls, cfg = learner_classes("ppo")
     learner = cls(env, cfg())
     assert runner.parts_of(32) == 2 and runner.parts_of(31) == runner.parts_of(8) == 1
-    threads = set()
+    parts = set()
     run_parts = runner._run_parts
 
     def spy(program, subs, p):
-        threads.add(len(subs))
+        parts.add(len(subs))
         return run_parts(program, subs, p)
 
     monkeypatch.setattr(runner, "_run_parts", spy)
@@ -95,12 +104,9 @@ def test_the_halves_give_the_same_bits_on_one_thread_as_on_two(monkeypatch):
         monkeypatch.setenv("GRIDNAV_WORKERS", workers)
         state = runner.init_states(learner, params, 32, 6, seed=2)
         runs[workers] = runner.advance(learner, state, params, chunk_steps=300)
-    assert threads == {2}
-    one, two = (jax.tree.leaves(runs[w].state) for w in ("1", "2"))
-    for a, b in zip(one, two, strict=True):
-        if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
-            a, b = jax.random.key_data(a), jax.random.key_data(b)
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert parts == {2}
+    for a, b in zip(bits(runs["1"].state), bits(runs["2"].state), strict=True):
+        np.testing.assert_array_equal(a, b)
     assert runs["1"].iterations == runs["2"].iterations > 1
 
 
@@ -218,14 +224,6 @@ def test_one_shot_programs_give_the_default_levels_bits(case):
         params = jax.tree.map(lambda a, b: jnp.stack([a] * 3 + [b] * 3), params, other)
         axis = 0
     keys = runner.experiment_keys(3, 6)
-
-    def bits(tree):
-        leaves = jax.tree.leaves(tree)
-        is_key = [jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) for x in leaves]
-        return [
-            np.asarray(jax.random.key_data(x) if k else x)
-            for x, k in zip(leaves, is_key, strict=True)
-        ]
 
     cheap = runner.init_states(learner, params, 6, 20, keys=keys, params_axis=axis)
     init = jax.vmap(learner.init, in_axes=(0, axis, None))

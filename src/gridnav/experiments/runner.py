@@ -379,17 +379,18 @@ class _Compacting:
     def _gather(self):
         # Progress: the rows not being run are finished, counted once here; a padded batch
         # repeats a row, counted once (``first``).
+        running = self._rows_run()
         counts = np.asarray(self.whole.log.count)
         collisions = np.asarray(self.whole.log.collisions).sum(axis=-1)
         inside = np.zeros(self.size, bool)
-        inside[self._rows_run()] = True
+        inside[running] = True
         self.outside = (int(counts[~inside].sum()), int(collisions[~inside].sum()))
         self.first = None
         if self.rows is not None:
             self.first = np.zeros(len(self.rows), bool)
             self.first[np.unique(self.rows, return_index=True)[1]] = True
-        self.pieces = np.split(self._rows_run(), parts_of(len(self._rows_run())))
-        self.batch_sizes.append(len(self._rows_run()))
+        self.pieces = np.split(running, parts_of(len(running)))
+        self.batch_sizes.append(len(running))
         if self.rows is None and len(self.pieces) == 1:
             self.subs, self.params = [self.whole], [self.env_params]
             return
