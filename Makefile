@@ -24,7 +24,9 @@ reproduce: $(VENV)/.run-deps
 test: $(VENV)/.test-deps
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
-	$(BIN)/pytest -p no:cacheprovider
+	# One test file per worker process, a worker per core (at most 4): most tests compile XLA
+	# programs, and a compile keeps one core busy.
+	$(BIN)/pytest -p no:cacheprovider -n auto --maxprocesses 4 --dist loadfile
 
 lint: $(VENV)/.test-deps
 	$(BIN)/ruff check --fix src tests benchmarks

@@ -70,3 +70,30 @@ def assert_one_error_line(result: CliResult, *needles: str) -> str:
     for needle in needles:
         assert needle in line, f"{needle!r} not in {line!r}"
     return line
+
+
+# --- the order of the files -----------------------------------------------------------------------
+
+SLOWEST_FILES = (
+    "test_resume.py",
+    "test_determinism.py",
+    "test_sweep.py",
+    "test_suite.py",
+    "test_benchmarks.py",
+    "test_scenarios.py",
+    "test_report_kill.py",
+    "test_turn_aware.py",
+    "test_report.py",
+    "test_safe.py",
+    "test_heading.py",
+)
+"""The files whose tests took longest (``pytest --durations``, summed per file), slowest first.
+``make test`` hands whole files to its worker processes (pytest-xdist, ``--dist loadfile``) in
+collection order; started first, the long files no longer leave one worker running alone at
+the end. A stale entry costs only wall time."""
+
+
+def pytest_collection_modifyitems(config, items):
+    """The files of :data:`SLOWEST_FILES` first, in that order; the rest as collected."""
+    rank = {name: i for i, name in enumerate(SLOWEST_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: keeps the rest

@@ -43,14 +43,14 @@ def _command(out: Path) -> list[str]:
     ]
 
 
-def _env():
-    env = dict(os.environ)
-    env["GRIDNAV_CACHE_DIR"] = ""  # every start compiles: the kill points stay realistic
-    return env
+def _env(cache: Path) -> dict:
+    return {**os.environ, "GRIDNAV_CACHE_DIR": str(cache)}
 
 
-def _run(out: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(_command(out), env=_env(), capture_output=True, text=True, timeout=300)
+def _run(out: Path, cache: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        _command(out), env=_env(cache), capture_output=True, text=True, timeout=300
+    )
 
 
 def _checkpoint(out: Path) -> Path:
@@ -70,22 +70,30 @@ def _wait_for_new_checkpoint(proc, path: Path, after: float, timeout: float = 12
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> Path:
+def cache(tmp_path_factory) -> Path:
+    """This module's XLA cache, empty at first: the reference run compiles every program and the
+    runs after it load them, as a user's rerun would. Every kill still lands mid-training: each
+    waits for a checkpoint written after the process started, i.e. after its compiles."""
+    return tmp_path_factory.mktemp("xla")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, cache) -> Path:
     out = tmp_path_factory.mktemp("ref") / "run"
-    done = _run(out)
+    done = _run(out, cache)
     assert done.returncode == 0, done.stderr
     return out
 
 
 @pytest.mark.slow
-def test_sigkill_five_times_then_resume_gives_byte_identical_results(tmp_path, reference):
+def test_sigkill_five_times_then_resume_gives_byte_identical_results(tmp_path, reference, cache):
     out = tmp_path / "run"
     rng = random.Random(1234)
     kills = []
     for _ in range(5):
         before = time.time()
         proc = subprocess.Popen(
-            _command(out), env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+            _command(out), env=_env(cache), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
         )
         if not _wait_for_new_checkpoint(proc, _checkpoint(out), before):
             proc.wait()
@@ -97,7 +105,7 @@ def test_sigkill_five_times_then_resume_gives_byte_identical_results(tmp_path, r
         kills.append(round(delay, 3))
         assert not (out / "manifest.json").exists() or proc.returncode == 0
     assert len(kills) >= 3, f"only {len(kills)} kills landed during training"
-    done = _run(out)
+    done = _run(out, cache)
     assert done.returncode == 0, done.stderr
     for name in RESULTS:
         assert (out / name).read_bytes() == (reference / name).read_bytes(), name
@@ -119,12 +127,12 @@ def _interruptible(command: list[str]) -> list[str]:
     return [command[0], "-c", _INTERRUPTIBLE, *command[3:]]
 
 
-def _held(tmp_path: Path):
+def _held(tmp_path: Path, cache: Path):
     """The env of a run that waits at its first chunk boundary (and before writing its results)
     until the test says go: the signal lands where the test wants, whatever the load."""
     folder = tmp_path / "hold"
     folder.mkdir()
-    return {**_env(), "GRIDNAV_TEST_HOLD": str(folder)}, folder
+    return {**_env(cache), "GRIDNAV_TEST_HOLD": str(folder)}, folder
 
 
 def _wait_for(path: Path, proc, timeout: float = 120) -> None:
@@ -136,9 +144,9 @@ def _wait_for(path: Path, proc, timeout: float = 120) -> None:
 
 
 @pytest.mark.slow
-def test_ctrl_c_mid_training_saves_a_checkpoint_and_says_how_to_resume(tmp_path, reference):
+def test_ctrl_c_mid_training_saves_a_checkpoint_and_says_how_to_resume(tmp_path, reference, cache):
     out = tmp_path / "run"
-    env, hold = _held(tmp_path)
+    env, hold = _held(tmp_path, cache)
     proc = subprocess.Popen(
         _interruptible(_command(out)),
         env=env,
@@ -154,7 +162,7 @@ def test_ctrl_c_mid_training_saves_a_checkpoint_and_says_how_to_resume(tmp_path,
     assert proc.returncode == 130, err
     assert "resume" in err and "Traceback" not in err
     assert _checkpoint(out).exists() and not out.exists()
-    done = _run(out)
+    done = _run(out, cache)
     assert done.returncode == 0, done.stderr
     assert "resuming" in done.stderr
     for name in RESULTS:
@@ -162,9 +170,9 @@ def test_ctrl_c_mid_training_saves_a_checkpoint_and_says_how_to_resume(tmp_path,
 
 
 @pytest.mark.slow
-def test_ctrl_c_after_the_last_chunk_finishes_the_run_and_exits_0(tmp_path, reference):
+def test_ctrl_c_after_the_last_chunk_finishes_the_run_and_exits_0(tmp_path, reference, cache):
     out = tmp_path / "run"
-    env, hold = _held(tmp_path)
+    env, hold = _held(tmp_path, cache)
     proc = subprocess.Popen(
         _interruptible(_command(out)),
         env=env,
@@ -294,12 +302,12 @@ def test_eval_reloads_saved_policies_and_refuses_mismatched_files(tmp_path):
 
 
 @pytest.mark.slow
-def test_one_writer_per_run_folder_and_a_killed_run_s_lock_is_taken_over(tmp_path):
+def test_one_writer_per_run_folder_and_a_killed_run_s_lock_is_taken_over(tmp_path, cache):
     from conftest import assert_one_error_line, run_cli
 
     out = tmp_path / "run"
     lock = tmp_path / ".run.lock"
-    env, hold = _held(tmp_path)  # the first run waits mid-training: alive, holding the lock
+    env, hold = _held(tmp_path, cache)  # the first run waits mid-training: alive, holding the lock
     proc = subprocess.Popen(
         _command(out), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
@@ -310,7 +318,7 @@ def test_one_writer_per_run_folder_and_a_killed_run_s_lock_is_taken_over(tmp_pat
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert lock.exists()  # a killed run cannot remove its lock ...
-    done = _run(out)  # ... and the next run takes it over
+    done = _run(out, cache)  # ... and the next run takes it over
     assert done.returncode == 0, done.stderr
     assert f"taking over the lock of PID {proc.pid}" in done.stderr
     assert not lock.exists() and (out / "manifest.json").exists()

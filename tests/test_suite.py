@@ -292,7 +292,9 @@ seed = 1
 @pytest.mark.slow
 def test_sigkill_during_a_suite_then_resume_gives_byte_identical_results(tmp_path):
     suite_file = _suite_file(tmp_path, SLOW_SUITE)
-    env = {**os.environ, "GRIDNAV_CACHE_DIR": ""}
+    # The reference run fills an empty XLA cache and the killed runs load from it, as a
+    # rerun would; each kill still waits for work done after the process started.
+    env = {**os.environ, "GRIDNAV_CACHE_DIR": str(tmp_path / "xla")}
     reference = tmp_path / "reference"
     done = subprocess.run(
         _command(suite_file, reference), env=env, capture_output=True, text=True, timeout=300

@@ -381,7 +381,9 @@ def test_sigkill_a_sweep_three_times_then_rerun_gives_the_same_tables(tmp_path):
         return [sys.executable, "-m", "gridnav.cli", "sweep", str(path), "--out", str(out),
                 "--no-progress"]  # fmt: skip
 
-    env = {**os.environ, "GRIDNAV_CACHE_DIR": ""}
+    # The reference run fills an empty XLA cache and the killed runs load from it, as a
+    # rerun would; each kill still waits for work done after the process started.
+    env = {**os.environ, "GRIDNAV_CACHE_DIR": str(tmp_path / "xla")}
     reference = tmp_path / "reference"
     done = subprocess.run(command(reference), env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
