@@ -1,4 +1,4 @@
-"""The stragglers' tail: what an iteration costs per batch size, and compacting down to one row.
+"""The stragglers' tail: what an iteration costs per batch size, and compacting further.
 
     python benchmarks/compaction.py [--algos dqn,ppo] [--rows 1,2,8,16,100] [--experiments 100]
                                     [--episodes 500] [--repeats 5] [--protocol-repeats 2]
@@ -9,12 +9,18 @@ Part 1, the cost of one iteration against the rows it advances: one compiled chu
 ``--repeats`` timed calls after a warm-up, per batch size of ``--rows``.
 
 Part 2, the paper's protocol (``--experiments`` x ``--episodes``, paper map, default world and
-learner, seed 0) advanced by ``runner.train`` under two rules, ``--protocol-repeats`` times each,
-alternating which goes first: the runner's, one compaction at most (``_Compacting.floor =
-COMPACT_MIN_ROWS``), and compacting each time the active rows thin out to an eighth, down to
-one row (``floor = 1``). Prints compile and run seconds, the batch sizes run, and how many
-experiments' episode logs (lengths and collisions) are equal in both. With ``--write`` both
-tables go into BENCHMARKS.md.
+learner, seed 0) advanced by ``runner.train`` under three rules, ``--protocol-repeats`` times
+each, the order rotated: the runner's, one compaction at most (``_Compacting.floor =
+COMPACT_MIN_ROWS``); compacting each time the active rows thin out to an eighth, down to one
+row (``floor = 1``); and, below ``COMPACT_MIN_ROWS``, compacting whenever half the rows have
+finished (``floor = 1``, ``tail_fraction = 2``). Prints compile and run seconds (no persistent
+XLA cache: every run compiles its programs, as a first study does), the batch sizes run, the
+GFLOP done (the rows each chunk ran times its iterations) and needed (each experiment's own
+iterations), the slowest experiment's env steps, and how many experiments' episode logs
+(lengths and collisions) equal those under the runner's rule. A rule that compacts further
+runs PPO's last rows in other batch sizes, so its bits, and its stragglers, change
+(``benchmarks/batch_invariance.py``): compare run seconds with the work needed beside them.
+With ``--write`` both tables go into BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -64,18 +70,37 @@ def iteration_ms(algo: str, rows: int, repeats: int) -> float:
     return statistics.median(times)
 
 
-def protocol(algo: str, floor: int, experiments: int, episodes: int):
+def protocol(algo: str, rule: tuple, experiments: int, episodes: int):
+    """``runner.train`` on the paper map with ``rule`` = (floor, tail_fraction) of
+    ``runner._Compacting``."""
     from gridnav.experiments import runner
     from gridnav.world.maps import paper_map
 
-    before, runner._Compacting.floor = runner._Compacting.floor, floor
+    cls = runner._Compacting
+    before = cls.floor, cls.tail_fraction
+    cls.floor, cls.tail_fraction = rule
     try:
         return train_gridnav(algo, paper_map(), experiments, episodes, seed=0)
     finally:
-        runner._Compacting.floor = before
+        cls.floor, cls.tail_fraction = before
+
+
+def gflop_needed(algo: str, result) -> float:
+    """Each experiment's own iterations (its env steps, in whole iterations) times the FLOPs of
+    one iteration, summed over the experiments."""
+    import numpy as np
+
+    from gridnav.world.maps import paper_map
+
+    learner, _ = default_learner(algo, paper_map())
+    per = learner.steps_per_iteration
+    iterations = np.ceil(np.asarray(result.env_steps) / per).sum()
+    return float(iterations) * learner.flops_per_iteration() / 1e9
 
 
 def main(argv=None) -> tuple[list, list]:
+    import numpy as np
+
     from gridnav.experiments import runner
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -105,19 +130,25 @@ def main(argv=None) -> tuple[list, list]:
         cost,
     )
 
-    rules = {"once (the runner's)": runner.COMPACT_MIN_ROWS, "down to one row": 1}
+    eighth = runner.COMPACT_FRACTION
+    rules = {
+        "once (the runner's)": (runner.COMPACT_MIN_ROWS, eighth),
+        "down to one row, by eighths": (1, eighth),
+        "down to one row, by halves": (1, 2),
+    }
     whole = []
     for algo in algos:
         runs = {name: [] for name in rules}
-        for r in range(args.protocol_repeats):  # alternated: the first run pays no more
-            order = list(rules) if r % 2 == 0 else list(rules)[::-1]
-            for name in order:
+        for r in range(args.protocol_repeats):  # rotated: no rule always runs first
+            names = list(rules)
+            for name in names[r % len(names) :] + names[: r % len(names)]:
                 runs[name].append(protocol(algo, rules[name], args.experiments, args.episodes))
                 print(algo, name, f"run {runs[name][-1].run_s:.1f} s", flush=True)
-        a, b = (runs[name][0] for name in rules)
-        same = (a.lengths == b.lengths).all(axis=1) & (a.collisions == b.collisions).all(axis=1)
+        base = runs[next(iter(rules))][0]
         for name, results in runs.items():
-            sizes_run = " → ".join(str(s) for s in results[0].extra.get("batch_sizes", ()))
+            first = results[0]
+            same = (first.lengths == base.lengths).all(axis=1)
+            same &= (first.collisions == base.collisions).all(axis=1)
             whole.append(
                 [
                     algo,
@@ -125,12 +156,16 @@ def main(argv=None) -> tuple[list, list]:
                     f"{statistics.median(x.compile_s for x in results):.1f}",
                     f"{statistics.median(x.run_s for x in results):.1f}",
                     ", ".join(f"{x.run_s:.1f}" for x in results),
-                    sizes_run,
+                    " → ".join(str(s) for s in first.extra.get("batch_sizes", ())),
+                    f"{(first.flops_done or 0.0) / 1e9:.1f}",
+                    f"{gflop_needed(algo, first):.1f}",
+                    f"{int(np.max(first.env_steps)):,}",
                     f"{int(same.sum())} of {len(same)}",
                 ]
             )
     headers = ["learner", "compaction", "compile s", "run s", "runs (s)", "batch sizes"]
-    whole_table = md_table([*headers, "same episode logs"], whole)
+    headers += ["GFLOP done", "GFLOP needed", "slowest (steps)", "same episode logs"]
+    whole_table = md_table(headers, whole)
     print()
     print(cost_table)
     print()
@@ -138,7 +173,7 @@ def main(argv=None) -> tuple[list, list]:
     if args.write:
         body = "\n".join(
             [
-                "## The stragglers' tail: compacting down to one row",
+                "## The stragglers' tail: compacting further",
                 "",
                 f"`python benchmarks/compaction.py --algos {args.algos} --rows {args.rows} "
                 f"--experiments {args.experiments} --episodes {args.episodes} "
@@ -151,8 +186,9 @@ def main(argv=None) -> tuple[list, list]:
                 "",
                 f"The protocol ({args.experiments} x {args.episodes}, paper map, seed 0) with "
                 f"each compaction rule, {args.protocol_repeats} runs each, alternated, in the "
-                'same run (compile and run s: medians); "same episode logs" counts the '
-                "experiments whose episode lengths and collisions are equal under both:",
+                "same run, the order rotated (compile and run s: medians; every run compiles, "
+                'no persistent cache); "same episode logs" counts the experiments whose episode '
+                "lengths and collisions equal those under the runner's rule:",
                 "",
                 whole_table,
                 "",

@@ -586,7 +586,7 @@ def test_reproduce_time_runs_cold_then_warm_and_refuses_an_unknown_revision(caps
         bench.main([*protocol, "--baseline", "no-such-revision"])
 
 
-def test_compaction_benchmark_times_each_size_and_both_rules(capsys):
+def test_compaction_benchmark_times_each_size_and_every_rule(capsys):
     cost, whole = load("compaction").main(
         [
             "--algos",
@@ -603,10 +603,17 @@ def test_compaction_benchmark_times_each_size_and_both_rules(capsys):
     )
     assert [(r[0], r[1]) for r in cost] == [("random", 1), ("random", 4)]
     assert cost[0][-1] == "1.0x" and all(float(r[2]) > 0 for r in cost)
-    assert [r[1] for r in whole] == ["once (the runner's)", "down to one row"]
+    assert [r[1] for r in whole] == [
+        "once (the runner's)",
+        "down to one row, by eighths",
+        "down to one row, by halves",
+    ]
     assert all(r[-1] == "64 of 64" for r in whole)  # random walks share no arithmetic
+    assert all(r[6:8] == ["0.0", "0.0"] for r in whole)  # no network: no FLOPs done or needed
+    assert all(int(r[8].replace(",", "")) > 0 for r in whole)  # the slowest one's env steps
     out = capsys.readouterr().out
-    assert "| learner | rows | ms / iteration |" in out and "| learner | compaction |" in out
+    assert "| learner | rows | ms / iteration |" in out
+    assert "| GFLOP done | GFLOP needed | slowest (steps) | same episode logs |" in out
 
 
 def test_suite_bound_counts_each_experiments_own_iterations(tmp_path, capsys):

@@ -40,10 +40,10 @@ def test_experiment_in_a_batch_equals_it_alone(name):
 
 def test_compacting_the_stragglers_changes_no_result(monkeypatch):
     """With 64 experiments the runner goes on with the unfinished few alone (a second, smaller
-    compiled program), and with ``floor`` 1 again each time they thin out to an eighth, down to
-    one row (what benchmarks/compaction.py measures); both run their 64 rows as two halves of
-    32. Episode logs equal those of one whole uncompacted batch (the bits of DQN's networks at
-    100 rows = 50 + 50: benchmarks/batch_invariance.py)."""
+    compiled program), and with ``floor`` 1 and ``tail_fraction`` 2 again each time half of
+    those have finished, down to one row (a rule benchmarks/compaction.py measures); both run
+    their 64 rows as two halves of 32. Episode logs equal those of one whole uncompacted batch
+    (the bits of DQN's networks at 100 rows = 50 + 50: benchmarks/batch_invariance.py)."""
     from gridnav.agents.registry import learner_classes
 
     grid_map = paper_map()
@@ -58,12 +58,13 @@ def test_compacting_the_stragglers_changes_no_result(monkeypatch):
         ("none", False, 1, 10**9),
     ):
         monkeypatch.setattr(runner._Compacting, "floor", floor)
+        monkeypatch.setattr(runner._Compacting, "tail_fraction", 2)  # only below 64 rows
         monkeypatch.setattr(runner, "SPLIT_MIN_ROWS", split)
         state = runner.init_states(learner, params, 64, 25, seed=1)
         runs[name] = runner.advance(learner, state, params, chunk_steps=40, compact=compact)
     down, once = runs["down"].batch_sizes, runs["once"].batch_sizes
-    assert len(down) > 2 and down[:2] == once and down[-1] <= 2  # 64, 8, 1 here
-    assert all(b < a for a, b in zip(down, down[1:], strict=False))
+    assert len(down) > 2 and down[:2] == once and down[-1] <= 2  # 64, 8, 4, 2, 1 here
+    assert all(2 * b <= a for a, b in zip(down[1:], down[2:], strict=False))  # by halves
     assert runs["none"].batch_sizes == (64,)
     assert len({r.iterations for r in runs.values()}) == 1
     # the work done (the FLOP count of benchmarks/train_speed.py): every row of every chunk

@@ -314,7 +314,11 @@ class _Compacting:
 
     floor = COMPACT_MIN_ROWS
     """Batches of fewer rows are not compacted further, so a run compacts once at most; 1 would
-    go on down to a single row (``benchmarks/compaction.py`` compares the two)."""
+    go on down to a single row (``benchmarks/compaction.py`` compares the rules)."""
+
+    tail_fraction = COMPACT_FRACTION
+    """With ``floor`` lowered: a batch of fewer than ``COMPACT_MIN_ROWS`` rows compacts again
+    once at most 1/``tail_fraction`` of its rows are active (2: whenever half have finished)."""
 
     def __init__(self, learner, chunk: int, params_axis, env_params, compact: bool = True):
         self.learner, self.chunk, self.params_axis = learner, chunk, params_axis
@@ -456,7 +460,8 @@ class _Compacting:
         if not self.enabled or self.size < COMPACT_MIN_ROWS or running < self.floor:
             return
         live = self._host(lambda sub: active(sub.log))
-        if not live.any() or live.sum() * COMPACT_FRACTION > running:
+        fraction = COMPACT_FRACTION if running >= COMPACT_MIN_ROWS else self.tail_fraction
+        if not live.any() or live.sum() * fraction > running:
             return
         whole, rows = self.full()
         alive = np.asarray(active(whole.log))
