@@ -185,7 +185,7 @@ def main(argv=None) -> tuple[list, list]:
                 cost_table,
                 "",
                 f"The protocol ({args.experiments} x {args.episodes}, paper map, seed 0) with "
-                f"each compaction rule, {args.protocol_repeats} runs each, alternated, in the "
+                f"each compaction rule, {args.protocol_repeats} runs each, in the "
                 "same run, the order rotated (compile and run s: medians; every run compiles, "
                 'no persistent cache); "same episode logs" counts the experiments whose episode '
                 "lengths and collisions equal those under the runner's rule:",

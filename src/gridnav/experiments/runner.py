@@ -252,9 +252,10 @@ those alone (:class:`_Compacting`)."""
 COMPACT_MIN_ROWS = 64
 """Batches smaller than this are not compacted (runs of fewer experiments never are): one more
 compiled program (seconds when the XLA cache is cold) costs more than the short tail it would
-shorten. Measured on the paper's protocol by ``benchmarks/compaction.py``: an iteration of 8 PPO
-rows costs several times one row's, yet compacting the last 8 down to one saved PPO about a
-second of its run and DQN nothing, for one more program each (BENCHMARKS.md)."""
+shorten. Measured on the paper's protocol by ``benchmarks/compaction.py`` (BENCHMARKS.md): an
+iteration of 8 PPO rows costs several times one row's, and compacting PPO's tail again by halves
+down to one row shortened its run, but the four more programs cost a first run more than it
+saved; DQN's iteration costs about the same at 8 rows as at one, so it gained nothing."""
 SPLIT_MIN_ROWS = 16
 """A running batch of at least this many rows, and of an even number, runs as two halves: two
 calls of one compiled program on half the rows each, side by side on two threads where there
