@@ -21,11 +21,11 @@ $(VENV)/.test-deps: pyproject.toml | $(BIN)/activate
 reproduce: $(VENV)/.run-deps
 	$(BIN)/gridnav reproduce
 
+# The tests run one file per worker process, a worker per core (at most 4): most of them compile
+# XLA programs, and a compile keeps one core busy.
 test: $(VENV)/.test-deps
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
-	# One test file per worker process, a worker per core (at most 4): most tests compile XLA
-	# programs, and a compile keeps one core busy.
 	$(BIN)/pytest -p no:cacheprovider -n auto --maxprocesses 4 --dist loadfile
 
 lint: $(VENV)/.test-deps

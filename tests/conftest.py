@@ -1,5 +1,5 @@
-"""What several test files share: tiny ASCII maps, the command line run in-process, and the check
-that a bad input got exactly one error line.
+"""What several test files share: tiny ASCII maps, the command line run in-process, the check
+that a bad input got exactly one error line, and the order the files run in.
 
 Test files import these names (``from conftest import run_cli``): pytest puts ``tests/`` on
 ``sys.path``, as it does for ``fake_run``.
