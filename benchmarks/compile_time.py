@@ -163,8 +163,9 @@ def main(argv=None) -> list[dict]:
             "(the paper map, every default; each program lowered and compiled with the XLA "
             "cache off, then loaded from a warm persistent cache). Rows are the programs a "
             "study compiles per learner; `all` is their sum with lowering. `init` and `eval` "
-            "run once, so they compile at LLVM's level 1 (`runner.ONE_SHOT`), the chunks at "
-            "XLA's default.\n\n"
+            "run once, so they compile at LLVM's level 1 (`runner.ONE_SHOT`); the chunks "
+            "too where the learner says `level1_chunk` (DQN, Q-learning, random; PPO's at "
+            "XLA's default, `benchmarks/chunk_level.py`).\n\n"
             f"{text}\n\n{machine_line()}.\n{versions_line()}\n"
         )
         print("wrote", update_section(_HERE.parent / "BENCHMARKS.md", "compile-time", body))

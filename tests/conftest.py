@@ -1,5 +1,5 @@
 """What several test files share: tiny ASCII maps, the command line run in-process, the check
-that a bad input got exactly one error line, and the order the files run in.
+that a bad input got exactly one error line, a pytree's bits, and the order the files run in.
 
 Test files import these names (``from conftest import run_cli``): pytest puts ``tests/`` on
 ``sys.path``, as it does for ``fake_run``.
@@ -72,6 +72,22 @@ def assert_one_error_line(result: CliResult, *needles: str) -> str:
     return line
 
 
+# --- bits ---------------------------------------------------------------------------------------
+
+
+def bits(tree) -> list:
+    """Every leaf of ``tree`` as a host NumPy array, PRNG keys as their key data (bit-for-bit
+    comparisons; imported here, not at the top, to keep JAX out of the files that need none)."""
+    import jax
+    import numpy as np
+
+    leaves = jax.tree.leaves(tree)
+    is_key = [jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) for x in leaves]
+    return [
+        np.asarray(jax.random.key_data(x) if k else x) for x, k in zip(leaves, is_key, strict=True)
+    ]
+
+
 # --- the order of the files -----------------------------------------------------------------------
 
 SLOWEST_FILES = (
@@ -86,6 +102,7 @@ SLOWEST_FILES = (
     "test_report.py",
     "test_safe.py",
     "test_heading.py",
+    "test_chunk_level.py",
 )
 """The files whose tests took longest (``pytest --durations``, summed per file), slowest first.
 ``make test`` hands whole files to its worker processes (pytest-xdist, ``--dist loadfile``) in

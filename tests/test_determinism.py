@@ -6,19 +6,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import bits
 
 from gridnav.experiments import runner
 from gridnav.world.env import GridNavEnv
 from gridnav.world.maps import paper_map
-
-
-def bits(tree) -> list[np.ndarray]:
-    """Every leaf of ``tree`` as a host array, PRNG keys as their key data."""
-    leaves = jax.tree.leaves(tree)
-    is_key = [jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) for x in leaves]
-    return [
-        np.asarray(jax.random.key_data(x) if k else x) for x, k in zip(leaves, is_key, strict=True)
-    ]
 
 
 @pytest.mark.parametrize("name", ["dqn", "ppo"])

@@ -210,6 +210,13 @@ class DQN:
         """Env steps in one call of :meth:`iterate`."""
         return self.config.train_freq
 
+    @property
+    def level1_chunk(self) -> bool:
+        """Whether the runner compiles the training chunk at LLVM's level 1 (``runner.ONE_SHOT``):
+        measured faster to compile and to run, with the default level's bits (tested), except
+        with the dueling head, whose bits it moves, so that one keeps XLA's default."""
+        return not self.config.dueling
+
     # ------------------------------------------------------------------ network
     def init_params(self, key):
         """Online-network parameters for one experiment."""

@@ -60,13 +60,15 @@ class TrainResult:
     extra: dict = field(default_factory=dict)
 
 
-def make_chunk(learner, chunk: int, params_axis: int | None = None):
+def make_chunk(learner, chunk: int, params_axis: int | None = None, level1: bool | None = None):
     """Up to ``chunk`` iterations of every experiment, compiled once per shape.
 
     A ``while_loop`` around the vmapped ``iterate`` stops as soon as every experiment has
     finished, so the last chunk does not run on for nothing. ``params_axis`` is None when every
     experiment acts on the same ``env_params``, 0 when ``env_params`` carries one world per
-    experiment (a suite batches the maps of one shape this way).
+    experiment (a suite batches the maps of one shape this way). ``level1``: compile with
+    ``ONE_SHOT``'s options (None: where the learner says ``level1_chunk``; False: XLA's default,
+    what the tests compare it with).
     """
     step_all = jax.vmap(learner.iterate, in_axes=(0, params_axis))
 
@@ -84,7 +86,9 @@ def make_chunk(learner, chunk: int, params_axis: int | None = None):
 
         return jax.lax.while_loop(cond, body, (jnp.int32(0), state))
 
-    return jax.jit(run, donate_argnums=0)
+    if level1 is None:
+        level1 = bool(getattr(learner, "level1_chunk", False))
+    return jax.jit(run, donate_argnums=0, compiler_options=ONE_SHOT if level1 else None)
 
 
 def greedy_rollout(learner, state, env_params, key, max_steps: int):
@@ -115,7 +119,11 @@ ONE_SHOT = {"xla_backend_optimization_level": 1}
 run time hardly counts: LLVM's cheaper level about halved the fresh states' compile time when
 measured (``benchmarks/compile_time.py`` before and after), the evaluation's hardly changed.
 Their results are the same bits as at the default level (tested); level 0's are not (it changed
-the initial weights), nor were level 1's for PPO's training chunk, which stays at the default."""
+the initial weights). The training chunks of the learners that say ``level1_chunk`` compile
+with them too (:func:`make_chunk`): DQN's compiled and ran faster at level 1 when measured
+(``benchmarks/chunk_level.py``), with the same bits (tested); PPO's chunk computed no
+faster per unit of work and its bits moved, so it stays at the default, as does DQN's dueling
+head (whose bits moved too)."""
 
 
 def init_states(
