@@ -29,6 +29,12 @@ CASES = {
         True,
     ),
     "dqn-relabel-belief": ("dqn", {"relabel": True}, {"potential": "belief"}, False),
+    "dqn-huber-nstep-escape-wide": (
+        "dqn",
+        {"loss": "huber", "n_step": 3, "bump_escape": True, "count_bonus": 0.1, "hidden": (64, 64)},
+        {},
+        False,
+    ),
     "dqn-heading-rows": ("dqn", {}, {"heading": True, "turn_cost": 0.05}, True),
     "qlearning-heading-rows": ("qlearning", {}, {"heading": True}, True),
     "random-rows": ("random", {}, {}, True),
