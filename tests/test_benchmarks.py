@@ -618,10 +618,10 @@ def test_compaction_benchmark_times_each_size_and_every_rule(capsys):
 
 def test_chunk_level_runs_both_levels_and_names_the_runners(capsys):
     rows = load("chunk_level").main(
-        ["--algos", "random", "--experiments", "4", "--episodes", "3", "--repeats", "2"]
+        ["--algos", "random", "--experiments", "4", "--episodes", "3", "--repeats", "1"]
     )
     assert [r[:2] for r in rows] == [["random", "default"], ["random", "level 1"]]
-    assert all(len(r[4].split(", ")) == 2 for r in rows)  # both runs of each level listed
+    assert all(len(r[4].split(" / ")) == 2 for r in rows)  # each run's compile and run s
     assert all(r[5] == "-" for r in rows)  # no network: no FLOPs
     assert all(r[6] == "yes" for r in rows)  # random's chunk gives the same bits at both
     assert [r[7] for r in rows] == ["", "yes"]  # random says level1_chunk

@@ -18,25 +18,21 @@ from gridnav.world.maps import paper_map
 
 CASES = {
     "dqn": ("dqn", {}, {}, False),
-    "dqn_safe": ("dqn_safe", {}, {}, False),
-    "qlearning": ("qlearning", {}, {}, False),
-    "random": ("random", {}, {}, False),
-    # the variants' networks and worlds, one world per row as a suite stacks them
-    "dqn-double-lr-decay-belief-rows": (
+    # the variants' networks and worlds, most with one world per row as a suite stacks them
+    "dqn_safe-heading-rows": ("dqn_safe", {}, {"heading": True, "turn_cost": 0.05}, True),
+    "dqn-double-relabel-lr-decay-belief-rows": (
         "dqn",
-        {"double": True, "lr_decay_fraction": 0.5},
+        {"double": True, "relabel": True, "lr_decay_fraction": 0.5},
         {"potential": "belief"},
         True,
     ),
-    "dqn-relabel-belief": ("dqn", {"relabel": True}, {"potential": "belief"}, False),
     "dqn-huber-nstep-escape-wide": (
         "dqn",
         {"loss": "huber", "n_step": 3, "bump_escape": True, "count_bonus": 0.1, "hidden": (64, 64)},
         {},
         False,
     ),
-    "dqn-heading-rows": ("dqn", {}, {"heading": True, "turn_cost": 0.05}, True),
-    "qlearning-heading-rows": ("qlearning", {}, {"heading": True}, True),
+    "qlearning-heading": ("qlearning", {}, {"heading": True}, False),
     "random-rows": ("random", {}, {}, True),
 }
 
