@@ -13,8 +13,7 @@ episode returns, lengths and collisions, its greedy path and the collisions on i
 level the runner picks for the learner (its ``level1_chunk``). Where the results differ, so may
 the work the runs did (the stragglers differ): the GFLOP done (``TrainResult.flops_done``, the
 rows each chunk ran times its iterations) and the rate beside it compare the speed per unit of
-work. ``--write`` puts the table into
-BENCHMARKS.md.
+work. ``--write`` puts the table into BENCHMARKS.md.
 """
 
 from __future__ import annotations
