@@ -138,14 +138,21 @@ def init_states(
     """Batched fresh states of ``experiments`` experiments; experiment i from
     ``fold_in(key(seed), i)``, so it is the same whatever the batch size (``keys``, key[N],
     overrides them; ``params_axis`` as in :func:`make_chunk`)."""
-    init = jax.jit(
-        jax.vmap(learner.init, in_axes=(0, params_axis, None)),
-        static_argnums=2,
-        compiler_options=ONE_SHOT,
-    )
+    from gridnav.experiments import programs
+
+    def build():
+        def init(keys, env_params):
+            return jax.vmap(learner.init, in_axes=(0, params_axis, None))(
+                keys, env_params, episodes
+            )
+
+        return jax.jit(init, compiler_options=ONE_SHOT)
+
     if keys is None:
         keys = experiment_keys(seed, experiments)
-    return init(keys, env_params, episodes)
+    args = (keys, env_params)
+    init = programs.compiled("init", learner, (episodes, params_axis), build, args, jitted=True)
+    return init(*args)
 
 
 @dataclass
@@ -407,11 +414,10 @@ class _Compacting:
         if self.rows is None and len(self.pieces) == 1:
             self.subs, self.params = [self.whole], [self.env_params]
             return
-        takes = [jnp.asarray(piece) for piece in self.pieces]
-        self.subs = [take_rows(self.whole, take) for take in takes]
+        self.subs = [take_rows(self.whole, piece) for piece in self.pieces]
         self.params = [
-            self.env_params if self.params_axis is None else take_rows(self.env_params, take)
-            for take in takes
+            self.env_params if self.params_axis is None else take_rows(self.env_params, piece)
+            for piece in self.pieces
         ]
         if self.rows is None:  # the parts hold every row: no second copy of the state (it
             # is consumed, as a donated state would be, whoever else still refers to it)
@@ -424,8 +430,15 @@ class _Compacting:
     def _program(self, rows: int):
         if rows not in self.programs:
             t0 = time.perf_counter()
-            program = make_chunk(self.learner, self.chunk, self.params_axis)
-            self.programs[rows] = program.lower(self.subs[0], self.params[0]).compile()
+            from gridnav.experiments import programs
+
+            self.programs[rows] = programs.compiled(
+                "chunk",
+                self.learner,
+                (self.chunk, self.params_axis, bool(getattr(self.learner, "level1_chunk", False))),
+                lambda: make_chunk(self.learner, self.chunk, self.params_axis),
+                (self.subs[0], self.params[0]),
+            )
             self.compile_s += time.perf_counter() - t0
         return self.programs[rows]
 
@@ -460,7 +473,7 @@ class _Compacting:
             whole = self.subs[0] if len(self.subs) == 1 else concat_rows(self.subs)
             return whole, np.arange(self.size)
         for piece, sub in zip(self.pieces, self.subs, strict=True):
-            self.whole = put_rows(self.whole, jnp.asarray(piece), sub)
+            self.whole = put_rows(self.whole, piece, sub)
         return self.whole, self.rows
 
     def compact(self) -> None:
@@ -482,25 +495,54 @@ class _Compacting:
         self._gather()
 
 
-@jax.jit
+# Moving rows between batches happens on the host: a jitted gather or scatter of a state tree
+# traces and lowers the whole tree again for every learner and batch shape, in every process
+# (about two seconds of Python per warm study, measured by profiling `gridnav reproduce`; the
+# learners' threads wait on each other's tracing), where NumPy copies the same bytes in
+# milliseconds and compiles nothing. The arrays come back as fresh device buffers (copies), so
+# the chunk programs can still take them as donated.
+
+
+def _host(leaf) -> np.ndarray:
+    """A leaf's values as NumPy (a typed PRNG key as its raw words)."""
+    if jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+        return np.asarray(jax.random.key_data(leaf))
+    return np.asarray(leaf)
+
+
+def _device(like, values: np.ndarray):
+    """``values`` (from :func:`_host`) as a device array of ``like``'s kind."""
+    if jax.dtypes.issubdtype(like.dtype, jax.dtypes.prng_key):
+        return jax.random.wrap_key_data(values, impl=jax.random.key_impl(like))
+    return jax.device_put(values)
+
+
 def take_rows(tree, rows):
-    """The experiments ``rows`` (i32[R]) of every leaf of a batched ``tree``: one program for the
-    whole tree, where a gather per leaf outside jit compiles one program per leaf shape in every
-    new process (a learner's state has dozens of leaves)."""
-    return jax.tree.map(lambda x: x[rows], tree)
+    """The experiments ``rows`` (integer indices) of every leaf of a batched ``tree``."""
+    rows = np.asarray(rows)
+    return jax.tree.map(lambda x: _device(x, _host(x)[rows]), tree)
 
 
-@jax.jit
 def concat_rows(parts):
     """The batched trees ``parts`` as one, rows in order (the inverse of splitting a batch)."""
-    return jax.tree.map(lambda *xs: jnp.concatenate(xs), *parts)
+    return jax.tree.map(lambda *xs: _device(xs[0], np.concatenate([_host(x) for x in xs])), *parts)
 
 
-@functools.partial(jax.jit, donate_argnums=0)
 def put_rows(whole, rows, sub):
     """``whole`` with its experiments ``rows`` replaced by ``sub``'s (the inverse of
-    :func:`take_rows`), one program for the tree; ``whole`` is donated."""
-    return jax.tree.map(lambda w, s: w.at[rows].set(s), whole, sub)
+    :func:`take_rows`); ``whole``'s buffers are released, as a donated argument's would be."""
+    rows = np.asarray(rows)
+
+    def put(w, s):
+        values = np.array(_host(w))  # a writable copy
+        values[rows] = _host(s)
+        return _device(s, values)
+
+    out = jax.tree.map(put, whole, sub)
+    for leaf in jax.tree.leaves(whole):
+        if isinstance(leaf, jax.Array) and not leaf.is_deleted():  # a leaf may appear twice
+            leaf.delete()
+    return out
 
 
 @dataclass
@@ -544,8 +586,18 @@ def evaluate_greedy(
     ``max_steps``, default the env's, the largest one with per-experiment params).
     Compiled once per learner and limit; ``params_axis`` as in :func:`make_chunk`."""
     steps = int(np.max(np.asarray(env_params.max_steps))) if max_steps is None else int(max_steps)
-    rollouts = _rollouts(learner, steps, params_axis)
-    pos, collided, reached = (np.asarray(a) for a in rollouts(state, env_params, keys))
+    from gridnav.experiments import programs
+
+    args = (state, env_params, keys)
+    rollouts = programs.compiled(
+        "rollouts",
+        learner,
+        (steps, params_axis),
+        lambda: _rollouts(learner, steps, params_axis),
+        args,
+        jitted=True,
+    )
+    pos, collided, reached = (np.asarray(a) for a in rollouts(*args))
     return Greedy(pos, collided, reached)
 
 
