@@ -103,6 +103,7 @@ SLOWEST_FILES = (
     "test_safe.py",
     "test_heading.py",
     "test_chunk_level.py",
+    "test_programs.py",
 )
 """The files whose tests took longest (``pytest --durations``, summed per file), slowest first.
 ``make test`` hands whole files to its worker processes (pytest-xdist, ``--dist loadfile``) in
