@@ -213,6 +213,29 @@ def test_a_worker_started_ahead_draws_the_same_figures_and_one_unused_stops(buil
     assert plots.spawn_worker(1) is None
 
 
+def test_the_figure_worker_draws_its_figures_without_jax(built, tmp_path):
+    """The worker starts while a study trains, on the same two cores: importing JAX there cost
+    seconds of a training core, and no figure needs it (the reward note reads the world's
+    config, not the env)."""
+    import json
+    import subprocess
+    import sys
+
+    job = {"run": str(built[0]), "out": str(tmp_path / "figs"), "names": list(plots.FIGURES)}
+    code = (
+        "import io, sys\n"
+        "sys.stdin = io.StringIO(sys.argv[1] + '\\n')\n"
+        "from gridnav.analysis import figure_worker\n"
+        "status = figure_worker.main()\n"
+        "print(status, 'jax' in sys.modules, file=sys.stderr)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code, json.dumps(job)], capture_output=True, text=True, timeout=300
+    )
+    assert done.stderr.split()[-2:] == ["0", "False"], done.stderr
+    assert sorted(json.loads(done.stdout)) == sorted(plots.FIGURES)
+
+
 # --- bad input ------------------------------------------------------------------------------------
 
 

@@ -27,8 +27,8 @@ def main() -> int:
     import matplotlib.backends.backend_svg  # noqa: F401
     import matplotlib.figure  # noqa: F401
 
-    import gridnav.world.env  # noqa: F401  (JAX: the run's world, Figure 1's planners)
-    import gridnav.world.planners  # noqa: F401
+    # No JAX: no figure needs it (the run's world and its reward note come from
+    # gridnav.world.config), and its import took seconds of a core the study was training on.
     from gridnav.analysis.plots import _draw
     from gridnav.analysis.stats import load_run, preload_arrow
 

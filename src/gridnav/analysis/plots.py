@@ -768,7 +768,7 @@ class Renderer:
 def spawn_worker(jobs: int | None = None):
     """The figure worker (``gridnav.analysis.figure_worker``) started ahead of its job, or None
     where one worker runs (``gridnav.parallel.workers`` of ``jobs``, default 2): it imports
-    matplotlib, JAX and the analysis modules, then waits for :class:`Renderer` to send the run.
+    matplotlib and the analysis modules (not JAX), then waits for :class:`Renderer` to send the run.
     Started while a study trains, its imports use the core that the study's single-threaded
     start leaves free, not the report's time. :func:`close_worker` stops one that got no job."""
     import os

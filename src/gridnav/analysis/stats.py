@@ -292,7 +292,7 @@ class Run:
     def world(self):
         """The run's ``WorldConfig`` (the reward it trained under)."""
         from gridnav.validation import from_dict
-        from gridnav.world.env import WorldConfig
+        from gridnav.world.config import WorldConfig
 
         return from_dict(WorldConfig, dict(self.config.get("world") or {}), "world")
 
@@ -300,7 +300,7 @@ class Run:
     def reward_note(self) -> str:
         """A short label for figures: the reward's potential, or ORACLE and what the learners
         were given beyond a robot's own information."""
-        from gridnav.world.env import oracles_of
+        from gridnav.world.config import oracles_of
 
         world = self.world
         oracles = oracles_of(world, str(self.config.get("observation", "local")))
