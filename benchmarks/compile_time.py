@@ -20,6 +20,7 @@ default; the programs compile one after another, so each number is one core's wo
 from __future__ import annotations
 
 import argparse
+import pickle
 import sys
 import tempfile
 import time
@@ -42,9 +43,10 @@ from common import (  # noqa: E402  (the benchmarks' shared module)
 
 def programs(algo: str, experiments: int, episodes: int, stragglers: int) -> list[dict]:
     """What a study compiles for ``algo``: per program its sizes, the seconds of lowering and
-    of a first compile (into an empty persistent cache), and of loading it back (in-memory
-    caches cleared, the persistent one warm)."""
+    of a first compile (into an empty persistent cache), of loading it back (in-memory caches
+    cleared, the persistent one warm) and of loading it from gridnav's program cache."""
     import jax
+    from jax.experimental.serialize_executable import deserialize_and_load
 
     from gridnav.agents.registry import learner_classes
     from gridnav.experiments import runner
@@ -79,10 +81,16 @@ def programs(algo: str, experiments: int, episodes: int, stragglers: int) -> lis
     jax.clear_caches()  # the in-memory ones; the persistent cache now holds every program
     for row in rows:
         fn, fargs = row.pop("call")
-        lowered = fn.lower(*fargs)
         t0 = time.perf_counter()
+        lowered = fn.lower(*fargs)
+        t1 = time.perf_counter()
         lowered.compile()
-        row["warm_s"] = time.perf_counter() - t0
+        row["warm_s"] = time.perf_counter() - t1
+        row["warm_all_s"] = time.perf_counter() - t0
+        payload = row.pop("blob")
+        t0 = time.perf_counter()
+        deserialize_and_load(*pickle.loads(payload))  # what experiments.programs does
+        row["loaded_s"] = time.perf_counter() - t0
     return rows
 
 
@@ -93,7 +101,10 @@ def measure(name, fn, args) -> dict:
     t1 = time.perf_counter()
     compiled = lowered.compile()
     t2 = time.perf_counter()
+    from jax.experimental.serialize_executable import serialize
+
     return {
+        "blob": pickle.dumps(serialize(compiled)),  # compiled here: it serialises whole
         "program": name,
         "stablehlo": lowered.as_text().count("\n"),
         "hlo": sum(1 for line in compiled.as_text().splitlines() if " = " in line),
@@ -137,12 +148,23 @@ def main(argv=None) -> list[dict]:
                     f"{r['lower_s']:.2f}",
                     f"{r['compile_s']:.2f}",
                     f"{r['warm_s']:.2f}",
+                    f"{r['loaded_s']:.2f}",
                 ]
             )
         cold = sum(r["lower_s"] + r["compile_s"] for r in mine)
-        warm = sum(r["lower_s"] + r["warm_s"] for r in mine)
+        warm = sum(r["warm_all_s"] for r in mine)
+        loaded = sum(r["loaded_s"] for r in mine)
         table.append(
-            [algo, "**all**", "", "", "", f"**{cold:.2f}** (lower incl.)", f"**{warm:.2f}**"]
+            [
+                algo,
+                "**all**",
+                "",
+                "",
+                "",
+                f"**{cold:.2f}** (lower incl.)",
+                f"**{warm:.2f}** (lower incl.)",
+                f"**{loaded:.2f}**",
+            ]
         )
     headers = [
         "learner",
@@ -152,6 +174,7 @@ def main(argv=None) -> list[dict]:
         "lower s",
         "compile s (cold)",
         "compile s (warm cache)",
+        "load s (program cache)",
     ]
     text = md_table(headers, table)
     print(text)
@@ -165,7 +188,9 @@ def main(argv=None) -> list[dict]:
             "study compiles per learner; `all` is their sum with lowering. `init` and `eval` "
             "run once, so they compile at LLVM's level 1 (`runner.ONE_SHOT`); the chunks "
             "too where the learner says `level1_chunk` (DQN, Q-learning, random; PPO's at "
-            "XLA's default, `benchmarks/chunk_level.py`).\n\n"
+            "XLA's default, `benchmarks/chunk_level.py`). The last column loads the program "
+            "as `gridnav.experiments.programs` does (a warm study's way): no tracing, no "
+            "lowering, where the warm XLA cache still needs both.\n\n"
             f"{text}\n\n{machine_line()}.\n{versions_line()}\n"
         )
         print("wrote", update_section(_HERE.parent / "BENCHMARKS.md", "compile-time", body))

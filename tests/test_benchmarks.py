@@ -518,6 +518,7 @@ def test_compile_time_lists_every_program_a_study_compiles(capsys):
     rows = load("compile_time").main(["--experiments", "2", "--episodes", "2", "--algos", "random"])
     assert [r["program"] for r in rows] == ["init", "chunk x2", "eval"]  # 2 < COMPACT_MIN_ROWS
     assert all(r["compile_s"] > 0 and r["warm_s"] >= 0 and r["hlo"] > 0 for r in rows)
+    assert all(r["loaded_s"] > 0 and r["warm_all_s"] >= r["warm_s"] for r in rows)
     assert "| random | **all** |" in capsys.readouterr().out
 
 
