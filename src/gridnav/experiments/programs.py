@@ -67,33 +67,36 @@ def compiled(name: str, learner, static: tuple, build, args: tuple, *, jitted: b
         COUNTS["loaded"] += program is not None
     if program is None:
         _listen()
-        _HITS.count = 0
+        _EVENTS.hits = _EVENTS.misses = 0
         program = build().lower(*args).compile()
         COUNTS["compiled"] += 1
-        if _HITS.count == 0:  # compiled here, not loaded from XLA's cache (see _listen)
+        if _EVENTS.misses and not _EVENTS.hits:  # XLA compiled it here (see _listen)
             COUNTS["saved"] += _save(path, program)
     _LOADED[path.stem] = program
     return program
 
 
-_HITS = threading.local()  # XLA cache hits of this thread's current compile
+_EVENTS = threading.local()  # XLA cache hits and misses of this thread's current compile
 
-CACHE_HIT = "/jax/compilation_cache/cache_hits"
-"""The event JAX records in the compiling thread when XLA's cache held the program."""
+CACHE_HIT, CACHE_MISS = "/jax/compilation_cache/cache_hits", "/jax/compilation_cache/cache_misses"
+"""The events JAX records in the compiling thread when XLA's cache held the program, or not."""
 
 
 @functools.cache
 def _listen() -> None:
-    """Count XLA cache hits per thread. A program JAX loaded from XLA's cache is not saved
-    here: serialised again, it lacks its kernels (measured with jax 0.10: loading it back
-    fails with "Function ... not found"), where a program compiled in this process serialises
-    whole. So this cache fills when XLA compiles (a first run, new software) and a warm run
-    after an edit of gridnav's source goes on tracing, as without it."""
+    """Count XLA cache hits and misses per thread. A program JAX loaded from XLA's cache is not
+    saved here: serialised again, it lacks its kernels (measured with jax 0.10: loading it back
+    fails with "Function ... not found" at the first call), where a program XLA compiled in
+    this process serialises whole. So a program is saved only after a miss without a hit (and
+    never, should a later JAX record neither event). This cache fills when XLA compiles (a
+    first run, new software); after an edit of gridnav's source that leaves the programs as
+    they were, a warm run goes on tracing them, as without it."""
     from jax import monitoring
 
     def count(event: str, **_) -> None:
-        if event == CACHE_HIT:
-            _HITS.count = getattr(_HITS, "count", 0) + 1
+        if event in (CACHE_HIT, CACHE_MISS):
+            name = "hits" if event == CACHE_HIT else "misses"
+            setattr(_EVENTS, name, getattr(_EVENTS, name, 0) + 1)
 
     monitoring.register_event_listener(count)
 
