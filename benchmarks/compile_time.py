@@ -20,7 +20,7 @@ default; the programs compile one after another, so each number is one core's wo
 from __future__ import annotations
 
 import argparse
-import pickle
+import shutil
 import sys
 import tempfile
 import time
@@ -46,9 +46,9 @@ def programs(algo: str, experiments: int, episodes: int, stragglers: int) -> lis
     of a first compile (into an empty persistent cache), of loading it back (in-memory caches
     cleared, the persistent one warm) and of loading it from gridnav's program cache."""
     import jax
-    from jax.experimental.serialize_executable import deserialize_and_load
 
     from gridnav.agents.registry import learner_classes
+    from gridnav.experiments import programs as program_cache
     from gridnav.experiments import runner
     from gridnav.world.env import GridNavEnv, WorldConfig
     from gridnav.world.mapfiles import load_map
@@ -79,7 +79,8 @@ def programs(algo: str, experiments: int, episodes: int, stragglers: int) -> lis
     rollouts = runner._rollouts(learner, int(params.max_steps))
     rows.append(measure("eval", rollouts, (state, params, runner.evaluation_keys(0, experiments))))
     jax.clear_caches()  # the in-memory ones; the persistent cache now holds every program
-    for row in rows:
+    folder = tempfile.mkdtemp()  # the program cache's files, removed below
+    for i, row in enumerate(rows):
         fn, fargs = row.pop("call")
         t0 = time.perf_counter()
         lowered = fn.lower(*fargs)
@@ -87,10 +88,15 @@ def programs(algo: str, experiments: int, episodes: int, stragglers: int) -> lis
         lowered.compile()
         row["warm_s"] = time.perf_counter() - t1
         row["warm_all_s"] = time.perf_counter() - t0
-        payload = row.pop("blob")
+        path = Path(folder) / f"{i}.exe"
+        if not program_cache._save(path, row.pop("compiled")):
+            raise RuntimeError(f"{algo} {row['program']}: the program did not serialise")
         t0 = time.perf_counter()
-        deserialize_and_load(*pickle.loads(payload))  # what experiments.programs does
+        loaded = program_cache._load(path)  # as a warm study loads it, file read included
         row["loaded_s"] = time.perf_counter() - t0
+        if loaded is None:
+            raise RuntimeError(f"{algo} {row['program']}: the saved program did not load")
+    shutil.rmtree(folder)
     return rows
 
 
@@ -101,10 +107,8 @@ def measure(name, fn, args) -> dict:
     t1 = time.perf_counter()
     compiled = lowered.compile()
     t2 = time.perf_counter()
-    from jax.experimental.serialize_executable import serialize
-
     return {
-        "blob": pickle.dumps(serialize(compiled)),  # compiled here: it serialises whole
+        "compiled": compiled,  # compiled here, not loaded from XLA's cache: it serialises whole
         "program": name,
         "stablehlo": lowered.as_text().count("\n"),
         "hlo": sum(1 for line in compiled.as_text().splitlines() if " = " in line),

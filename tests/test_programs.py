@@ -9,6 +9,7 @@ import hashlib
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -47,7 +48,7 @@ def _train(tmp_path, cache, tag):
     out = tmp_path / f"{tag}.json"
     script = tmp_path / "train.py"
     script.write_text(TRAIN)
-    tests = str(__import__("pathlib").Path(__file__).parent)
+    tests = str(Path(__file__).parent)
     subprocess.run([sys.executable, str(script), cache, str(out), tests], check=True, timeout=600)
     return json.loads(out.read_text())
 

@@ -435,7 +435,7 @@ class _Compacting:
             self.programs[rows] = programs.compiled(
                 "chunk",
                 self.learner,
-                (self.chunk, self.params_axis, bool(getattr(self.learner, "level1_chunk", False))),
+                (self.chunk, self.params_axis),  # the level: the learner's (level1_chunk)
                 lambda: make_chunk(self.learner, self.chunk, self.params_axis),
                 (self.subs[0], self.params[0]),
             )
