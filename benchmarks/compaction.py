@@ -12,8 +12,10 @@ Part 2, the paper's protocol (``--experiments`` x ``--episodes``, paper map, def
 learner, seed 0) advanced by ``runner.train`` under three rules, ``--protocol-repeats`` times
 each, the order rotated: the runner's, one compaction at most (``_Compacting.floor =
 COMPACT_MIN_ROWS``); compacting each time the active rows thin out to an eighth, down to one
-row (``floor = 1``); and, below ``COMPACT_MIN_ROWS``, compacting whenever half the rows have
-finished (``floor = 1``, ``tail_fraction = 2``). Prints compile and run seconds (no persistent
+row (``floor = 1``); below ``COMPACT_MIN_ROWS``, compacting whenever half the rows have
+finished (``floor = 1``, ``tail_fraction = 2``); and the stragglers in parts of two rows,
+gathered again whenever one part fewer would do (``_Compacting.part_rows = 2``: one program
+for the whole tail, however few rows remain). Prints compile and run seconds (no persistent
 XLA cache: every run compiles its programs, as a first study does), the batch sizes run, the
 GFLOP done (the rows each chunk ran times its iterations) and needed (each experiment's own
 iterations), the slowest experiment's env steps, and how many experiments' episode logs
@@ -71,18 +73,18 @@ def iteration_ms(algo: str, rows: int, repeats: int) -> float:
 
 
 def protocol(algo: str, rule: tuple, experiments: int, episodes: int):
-    """``runner.train`` on the paper map with ``rule`` = (floor, tail_fraction) of
+    """``runner.train`` on the paper map with ``rule`` = (floor, tail_fraction, part_rows) of
     ``runner._Compacting``."""
     from gridnav.experiments import runner
     from gridnav.world.maps import paper_map
 
     cls = runner._Compacting
-    before = cls.floor, cls.tail_fraction
-    cls.floor, cls.tail_fraction = rule
+    before = cls.floor, cls.tail_fraction, cls.part_rows
+    cls.floor, cls.tail_fraction, cls.part_rows = rule
     try:
         return train_gridnav(algo, paper_map(), experiments, episodes, seed=0)
     finally:
-        cls.floor, cls.tail_fraction = before
+        cls.floor, cls.tail_fraction, cls.part_rows = before
 
 
 def gflop_needed(algo: str, result) -> float:
@@ -132,9 +134,10 @@ def main(argv=None) -> tuple[list, list]:
 
     eighth = runner.COMPACT_FRACTION
     rules = {
-        "once (the runner's)": (runner.COMPACT_MIN_ROWS, eighth),
-        "down to one row, by eighths": (1, eighth),
-        "down to one row, by halves": (1, 2),
+        "once (the runner's)": (runner.COMPACT_MIN_ROWS, eighth, None),
+        "down to one row, by eighths": (1, eighth, None),
+        "down to one row, by halves": (1, 2, None),
+        "once, then in parts of 2 rows": (runner.COMPACT_MIN_ROWS, eighth, 2),
     }
     whole = []
     for algo in algos:

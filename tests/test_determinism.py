@@ -131,7 +131,47 @@ def test_q_learning_is_not_compacted_and_would_give_the_same_results(monkeypatch
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(tmp_path, monkeypatch):
+@pytest.mark.parametrize("part", [2, 3])
+def test_stragglers_in_parts_of_a_few_rows_change_no_result(part, monkeypatch):
+    """A learner that says ``tail_part_rows`` runs its compacted stragglers as parts of that
+    many rows (the last padded) and gathers them again whenever one part fewer would do, down
+    to a single part. Q-learning's experiments share no arithmetic, so its tables and episode
+    logs equal those of the whole batch run uncompacted, whatever the parts."""
+    from gridnav.agents.registry import learner_classes
+
+    grid_map = paper_map()
+    env = GridNavEnv.for_map(grid_map)
+    params = env.make_params(grid_map)
+    cls, cfg = learner_classes("qlearning")
+    learner = cls(env, cfg())
+    fresh = lambda: runner.init_states(learner, params, 64, 40, seed=3)  # noqa: E731
+    steps = 16  # two iterations a chunk: the stragglers finish over many chunk boundaries
+    plain = runner.advance(learner, fresh(), params, steps)
+    monkeypatch.setattr(cls, "compacts", True)
+    once = runner.advance(learner, fresh(), params, steps)
+    monkeypatch.setattr(cls, "tail_part_rows", part, raising=False)
+    parts = runner.advance(learner, fresh(), params, steps)
+    sizes = parts.batch_sizes
+    assert plain.batch_sizes == (64,) and sizes[:1] == once.batch_sizes[:1]
+    assert len(sizes) > 2 and all(s % part == 0 for s in sizes[1:])  # whole parts
+    assert all(b < a for a, b in zip(sizes[1:], sizes[2:], strict=False))  # a part fewer each
+    assert sizes[-1] == part  # the last straggler alone in one part
+    assert parts.iterations == plain.iterations
+    assert parts.row_iterations < once.row_iterations < plain.row_iterations
+    for name in ("table", "log"):
+        pairs = zip(
+            jax.tree.leaves(getattr(plain.state, name)),
+            jax.tree.leaves(getattr(parts.state, name)),
+            strict=True,
+        )
+        for a, b in pairs:
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.parametrize("part", [None, 2], ids=["halves", "parts"])
+def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(part, tmp_path, monkeypatch):
+    """Stopped at the first chunk boundary after compacting (with parts of 2 rows: after the
+    second gathering, so the resumed run goes on from the parts' rows)."""
     import threading
 
     from gridnav.agents.registry import learner_classes
@@ -142,17 +182,20 @@ def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(tmp_path, monkey
     params = env.make_params(grid_map)
     cls, cfg = learner_classes("qlearning")
     monkeypatch.setattr(cls, "compacts", True)  # off by default for Q-learning (below)
+    monkeypatch.setattr(cls, "tail_part_rows", part, raising=False)
     learner = cls(env, cfg())
     fresh = lambda: runner.init_states(learner, params, 64, 40, seed=3)  # noqa: E731
-    reference = runner.advance(learner, fresh(), params, chunk_steps=100)
-    assert len(reference.batch_sizes) > 1  # the reference compacted
+    steps = 100 if part is None else 16  # parts: gathered again over many chunk boundaries
+    reference = runner.advance(learner, fresh(), params, chunk_steps=steps)
+    gathered = 2 if part is None else 3
+    assert len(reference.batch_sizes) >= gathered  # the reference compacted
     ckpt, stop = tmp_path / "q.npz", threading.Event()
 
     compact = runner._Compacting.compact
 
     def compact_then_stop(self):  # stop at the first boundary after compacting: deterministic
         compact(self)
-        if self.rows is not None:
+        if len(self.batch_sizes) >= gathered:
             stop.set()
 
     monkeypatch.setattr(runner._Compacting, "compact", compact_then_stop)
@@ -162,13 +205,13 @@ def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(tmp_path, monkey
             learner,
             fresh(),
             params,
-            chunk_steps=100,
+            chunk_steps=steps,
             checkpoint=ckpt,
             checkpoint_every_s=0,
             stop=stop,
         )
     assert len(load_extra(ckpt)["rows"]) < 64  # stopped while running the stragglers alone
-    resumed = runner.advance(learner, fresh(), params, chunk_steps=100, checkpoint=ckpt)
+    resumed = runner.advance(learner, fresh(), params, chunk_steps=steps, checkpoint=ckpt)
     assert resumed.iterations == reference.iterations
     assert resumed.row_iterations == reference.row_iterations  # the work before the stop too
     pairs = zip(

@@ -336,6 +336,15 @@ class _Compacting:
     """With ``floor`` lowered: a batch of fewer than ``COMPACT_MIN_ROWS`` rows compacts again
     once at most 1/``tail_fraction`` of its rows are active (2: whenever half have finished)."""
 
+    part_rows = None
+    """The rows of one part of a compacted batch for a learner that does not say
+    ``tail_part_rows``: None, the batch's halves (:func:`parts_of`). With a number k the
+    stragglers run as parts of k rows each (the last padded), side by side on the cores, and
+    the batch is gathered again at a chunk's end whenever one part fewer would hold the active
+    rows, however few remain (``floor`` no longer applies): a single straggler runs in a k-row
+    program, not in the lockstep batch it was compacted into. Still one compiled program for
+    the whole tail, whichever rows remain."""
+
     def __init__(self, learner, chunk: int, params_axis, env_params, compact: bool = True):
         self.learner, self.chunk, self.params_axis = learner, chunk, params_axis
         self.env_params = env_params
@@ -344,6 +353,7 @@ class _Compacting:
         self.compile_s = 0.0
         self.row_iterations = 0
         self.enabled = compact and getattr(learner, "compacts", True)
+        self.part = getattr(learner, "tail_part_rows", self.part_rows)
         self.names = tuple(getattr(learner, "diagnostics", ()))
 
     def start(self, state, rows=None, extra=None):
@@ -409,7 +419,10 @@ class _Compacting:
         if self.rows is not None:
             self.first = np.zeros(len(self.rows), bool)
             self.first[np.unique(self.rows, return_index=True)[1]] = True
-        self.pieces = np.split(running, parts_of(len(running)))
+        parts = parts_of(len(running))
+        if self.rows is not None and self.part:  # the stragglers, ``part`` rows per part
+            parts = len(running) // self.part
+        self.pieces = np.split(running, parts)
         self.batch_sizes.append(len(running))
         if self.rows is None and len(self.pieces) == 1:
             self.subs, self.params = [self.whole], [self.env_params]
@@ -479,16 +492,27 @@ class _Compacting:
     def compact(self) -> None:
         """Go on with the active rows alone once they are few enough."""
         running = len(self._rows_run())
-        if not self.enabled or self.size < COMPACT_MIN_ROWS or running < self.floor:
+        if not self.enabled or self.size < COMPACT_MIN_ROWS:
             return
         live = self._host(lambda sub: active(sub.log))
-        fraction = COMPACT_FRACTION if running >= COMPACT_MIN_ROWS else self.tail_fraction
-        if not live.any() or live.sum() * fraction > running:
+        if not live.any():
             return
+        if self.part and self.rows is not None:  # in parts: one part fewer is enough
+            if -(-int(live.sum()) // self.part) >= len(self.pieces):
+                return
+        else:
+            if running < self.floor:
+                return
+            fraction = COMPACT_FRACTION if running >= COMPACT_MIN_ROWS else self.tail_fraction
+            if live.sum() * fraction > running:
+                return
         whole, rows = self.full()
         alive = np.asarray(active(whole.log))
         keep = np.flatnonzero(alive)
-        bucket = 1 << int(math.ceil(math.log2(len(keep))))
+        if self.part:  # whole parts, the last one padded
+            bucket = -(-len(keep) // self.part) * self.part
+        else:
+            bucket = 1 << int(math.ceil(math.log2(len(keep))))
         pad = np.flatnonzero(~alive)[:1]
         self.whole = whole
         self.rows = np.concatenate([keep, np.repeat(pad, bucket - len(keep))]).astype(np.int32)
