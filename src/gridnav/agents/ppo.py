@@ -106,6 +106,12 @@ class PPO:
     """Per update (means over its epochs and minibatches): the clipped surrogate loss, the value
     loss, the policy's entropy, the approximate KL from the rollout policy, the fraction of
     clipped ratios, and the explained variance of the rollout's value predictions."""
+    tail_part_rows = 2
+    """The runner runs this learner's compacted stragglers as parts of two rows, gathered again
+    whenever one part fewer would do (``runner._Compacting.part_rows``): an iteration of PPO
+    costs little more per row at two rows than at fifty, so a last straggler no longer drags a
+    lockstep batch of padding rows along (``benchmarks/compaction.py``). PPO's bits depend on
+    its batch size (``benchmarks/batch_invariance.py``), so this rule is part of its results."""
 
     def __init__(self, env: GridNavEnv, config: PPOConfig | None = None):
         self.env = env
