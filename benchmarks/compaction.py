@@ -19,9 +19,10 @@ for the whole tail, however few rows remain). Prints compile and run seconds (no
 XLA cache: every run compiles its programs, as a first study does), the batch sizes run, the
 GFLOP done (the rows each chunk ran times its iterations) and needed (each experiment's own
 iterations), the slowest experiment's env steps, and how many experiments' episode logs
-(lengths and collisions) equal those under the runner's rule. A rule that compacts further
-runs PPO's last rows in other batch sizes, so its bits, and its stragglers, change
-(``benchmarks/batch_invariance.py``): compare run seconds with the work needed beside them.
+(lengths and collisions) equal those under the first rule, and which rule is the runner's. A
+rule that compacts further runs PPO's last rows in other batch sizes, so its bits, and its
+stragglers, change (``benchmarks/batch_invariance.py``): compare run seconds with the work
+needed beside them.
 With ``--write`` both tables go into BENCHMARKS.md.
 """
 
@@ -73,18 +74,36 @@ def iteration_ms(algo: str, rows: int, repeats: int) -> float:
 
 
 def protocol(algo: str, rule: tuple, experiments: int, episodes: int):
-    """``runner.train`` on the paper map with ``rule`` = (floor, tail_fraction, part_rows) of
-    ``runner._Compacting``."""
+    """``runner.train`` on the paper map with ``rule`` = (floor, tail_fraction, part_rows):
+    ``runner._Compacting``'s first two, the learner's ``tail_part_rows`` the third."""
+    from gridnav.agents.registry import learner_classes
     from gridnav.experiments import runner
     from gridnav.world.maps import paper_map
 
-    cls = runner._Compacting
-    before = cls.floor, cls.tail_fraction, cls.part_rows
-    cls.floor, cls.tail_fraction, cls.part_rows = rule
+    cls, learner = runner._Compacting, learner_classes(algo)[0]
+    before = cls.floor, cls.tail_fraction, learner.__dict__.get("tail_part_rows", _UNSET)
+    cls.floor, cls.tail_fraction = rule[:2]
+    learner.tail_part_rows = rule[2]
     try:
         return train_gridnav(algo, paper_map(), experiments, episodes, seed=0)
     finally:
-        cls.floor, cls.tail_fraction, cls.part_rows = before
+        cls.floor, cls.tail_fraction = before[:2]
+        if before[2] is _UNSET:
+            del learner.tail_part_rows
+        else:
+            learner.tail_part_rows = before[2]
+
+
+_UNSET = object()
+
+
+def runners_rule(algo: str) -> tuple:
+    """The rule the runner applies to ``algo`` (its learner's ``tail_part_rows``, or none)."""
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments import runner
+
+    part = getattr(learner_classes(algo)[0], "tail_part_rows", None)
+    return (runner.COMPACT_MIN_ROWS, runner.COMPACT_FRACTION, part)
 
 
 def gflop_needed(algo: str, result) -> float:
@@ -134,7 +153,7 @@ def main(argv=None) -> tuple[list, list]:
 
     eighth = runner.COMPACT_FRACTION
     rules = {
-        "once (the runner's)": (runner.COMPACT_MIN_ROWS, eighth, None),
+        "once": (runner.COMPACT_MIN_ROWS, eighth, None),
         "down to one row, by eighths": (1, eighth, None),
         "down to one row, by halves": (1, 2, None),
         "once, then in parts of 2 rows": (runner.COMPACT_MIN_ROWS, eighth, 2),
@@ -164,10 +183,12 @@ def main(argv=None) -> tuple[list, list]:
                     f"{gflop_needed(algo, first):.1f}",
                     f"{int(np.max(first.env_steps)):,}",
                     f"{int(same.sum())} of {len(same)}",
+                    "yes" if rules[name] == runners_rule(algo) else "",
                 ]
             )
     headers = ["learner", "compaction", "compile s", "run s", "runs (s)", "batch sizes"]
     headers += ["GFLOP done", "GFLOP needed", "slowest (steps)", "same episode logs"]
+    headers += ["the runner's"]
     whole_table = md_table(headers, whole)
     print()
     print(cost_table)
@@ -191,7 +212,8 @@ def main(argv=None) -> tuple[list, list]:
                 f"each compaction rule, {args.protocol_repeats} runs each, in the "
                 "same run, the order rotated (compile and run s: medians; every run compiles, "
                 'no persistent cache); "same episode logs" counts the experiments whose episode '
-                "lengths and collisions equal those under the runner's rule:",
+                'lengths and collisions equal those under the first rule, compacting once; "the '
+                "runner's\": the rule the runner applies to the learner:",
                 "",
                 whole_table,
                 "",

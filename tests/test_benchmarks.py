@@ -605,16 +605,23 @@ def test_compaction_benchmark_times_each_size_and_every_rule(capsys):
     assert [(r[0], r[1]) for r in cost] == [("random", 1), ("random", 4)]
     assert cost[0][-1] == "1.0x" and all(float(r[2]) > 0 for r in cost)
     assert [r[1] for r in whole] == [
-        "once (the runner's)",
+        "once",
         "down to one row, by eighths",
         "down to one row, by halves",
+        "once, then in parts of 2 rows",
     ]
-    assert all(r[-1] == "64 of 64" for r in whole)  # random walks share no arithmetic
+    assert [r[-1] for r in whole] == ["yes", "", "", ""]  # the random policy: compacted once
+    assert all(r[-2] == "64 of 64" for r in whole)  # random walks share no arithmetic
     assert all(r[6:8] == ["0.0", "0.0"] for r in whole)  # no network: no FLOPs done or needed
     assert all(int(r[8].replace(",", "")) > 0 for r in whole)  # the slowest one's env steps
+    parts = whole[-1][5].split(" → ")
+    assert all(int(n) % 2 == 0 for n in parts[1:])  # whole parts of two rows
+    from gridnav.agents.random_policy import RandomPolicy
+
+    assert "tail_part_rows" not in vars(RandomPolicy)  # the rule's attribute was put back
     out = capsys.readouterr().out
     assert "| learner | rows | ms / iteration |" in out
-    assert "| GFLOP done | GFLOP needed | slowest (steps) | same episode logs |" in out
+    assert "| slowest (steps) | same episode logs | the runner's |" in out
 
 
 def test_chunk_level_runs_both_levels_and_names_the_runners(capsys):
