@@ -168,10 +168,14 @@ def test_stragglers_in_parts_of_a_few_rows_change_no_result(part, monkeypatch):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-@pytest.mark.parametrize("part", [None, 2], ids=["halves", "parts"])
-def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(part, tmp_path, monkeypatch):
+@pytest.mark.parametrize(
+    "part, then", [(None, None), (2, 2), (None, 3)], ids=["halves", "parts", "halves-then-parts"]
+)
+def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(part, then, tmp_path, monkeypatch):
     """Stopped at the first chunk boundary after compacting (with parts of 2 rows: after the
-    second gathering, so the resumed run goes on from the parts' rows)."""
+    second gathering, so the resumed run goes on from the parts' rows). Resumed under another
+    rule (parts of 3 rows from the halves' 8 rows, not a whole number of parts), the rows run
+    by the halves' rule until the next gathering makes parts; Q-learning's logs are the same."""
     import threading
 
     from gridnav.agents.registry import learner_classes
@@ -185,7 +189,7 @@ def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(part, tmp_path, 
     monkeypatch.setattr(cls, "tail_part_rows", part, raising=False)
     learner = cls(env, cfg())
     fresh = lambda: runner.init_states(learner, params, 64, 40, seed=3)  # noqa: E731
-    steps = 100 if part is None else 16  # parts: gathered again over many chunk boundaries
+    steps = 16  # two iterations a chunk: the stragglers finish over many chunk boundaries
     reference = runner.advance(learner, fresh(), params, chunk_steps=steps)
     gathered = 2 if part is None else 3
     assert len(reference.batch_sizes) >= gathered  # the reference compacted
@@ -211,9 +215,15 @@ def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(part, tmp_path, 
             stop=stop,
         )
     assert len(load_extra(ckpt)["rows"]) < 64  # stopped while running the stragglers alone
+    monkeypatch.setattr(runner._Compacting, "compact", compact)
+    monkeypatch.setattr(cls, "tail_part_rows", then, raising=False)
     resumed = runner.advance(learner, fresh(), params, chunk_steps=steps, checkpoint=ckpt)
     assert resumed.iterations == reference.iterations
-    assert resumed.row_iterations == reference.row_iterations  # the work before the stop too
+    if then == part:
+        assert resumed.row_iterations == reference.row_iterations  # the work before the stop too
+    else:
+        assert len(load_extra(ckpt)["rows"]) % then  # not a whole number of parts
+        assert resumed.batch_sizes[-1] % then == 0 and len(resumed.batch_sizes) > 1
     pairs = zip(
         jax.tree.leaves(resumed.state.log), jax.tree.leaves(reference.state.log), strict=True
     )

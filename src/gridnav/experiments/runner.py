@@ -420,8 +420,9 @@ class _Compacting:
             self.first = np.zeros(len(self.rows), bool)
             self.first[np.unique(self.rows, return_index=True)[1]] = True
         parts = parts_of(len(running))
-        if self.rows is not None and self.part:  # the stragglers, ``part`` rows per part
-            parts = len(running) // self.part
+        if self.rows is not None and self.part and len(running) % self.part == 0:
+            parts = len(running) // self.part  # the stragglers, ``part`` rows per part (a
+            # checkpoint from another rule may hold other rows: those run by the halves' rule)
         self.pieces = np.split(running, parts)
         self.batch_sizes.append(len(running))
         if self.rows is None and len(self.pieces) == 1:
@@ -498,7 +499,7 @@ class _Compacting:
         if not live.any():
             return
         if self.part and self.rows is not None:  # in parts: one part fewer is enough
-            if -(-int(live.sum()) // self.part) >= len(self.pieces):
+            if -(-int(live.sum()) // self.part) * self.part >= running:
                 return
         else:
             if running < self.floor:
