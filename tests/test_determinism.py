@@ -103,6 +103,17 @@ def test_the_halves_give_the_same_bits_on_one_thread_as_on_two(monkeypatch):
     assert runs["1"].iterations == runs["2"].iterations > 1
 
 
+def assert_same_tables_and_logs(a, b):
+    """Two Q-learning states' tables and episode logs equal bit for bit (a finished
+    experiment's walker state goes on moving in the full batch, unlogged, and is not a result)."""
+    for name in ("table", "log"):
+        leaves = zip(
+            jax.tree.leaves(getattr(a, name)), jax.tree.leaves(getattr(b, name)), strict=True
+        )
+        for x, y in leaves:
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
 def test_q_learning_is_not_compacted_and_would_give_the_same_results(monkeypatch):
     """Q-learning says ``compacts = False`` (a second program would cost more than it saves);
     its experiments share no arithmetic, so compacting would give bit-identical logs and tables
@@ -119,16 +130,7 @@ def test_q_learning_is_not_compacted_and_would_give_the_same_results(monkeypatch
     monkeypatch.setattr(cls, "compacts", True)
     compacted = runner.advance(learner, runner.init_states(learner, params, 64, 40, 3), params, 100)
     assert len(compacted.batch_sizes) > 1
-    # the table and the episode log; a finished experiment's walker state goes on moving in
-    # the full batch, unlogged, and is not a result
-    for name in ("table", "log"):
-        pairs = zip(
-            jax.tree.leaves(getattr(plain.state, name)),
-            jax.tree.leaves(getattr(compacted.state, name)),
-            strict=True,
-        )
-        for a, b in pairs:
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert_same_tables_and_logs(plain.state, compacted.state)
 
 
 @pytest.mark.parametrize("part", [2, 3])
@@ -158,14 +160,7 @@ def test_stragglers_in_parts_of_a_few_rows_change_no_result(part, monkeypatch):
     assert sizes[-1] == part  # the last straggler alone in one part
     assert parts.iterations == plain.iterations
     assert parts.row_iterations < once.row_iterations < plain.row_iterations
-    for name in ("table", "log"):
-        pairs = zip(
-            jax.tree.leaves(getattr(plain.state, name)),
-            jax.tree.leaves(getattr(parts.state, name)),
-            strict=True,
-        )
-        for a, b in pairs:
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert_same_tables_and_logs(plain.state, parts.state)
 
 
 @pytest.mark.parametrize(
