@@ -103,6 +103,17 @@ def test_the_halves_give_the_same_bits_on_one_thread_as_on_two(monkeypatch):
     assert runs["1"].iterations == runs["2"].iterations > 1
 
 
+def assert_same_tables_and_logs(a, b):
+    """Two Q-learning states' tables and episode logs equal bit for bit (a finished
+    experiment's walker state goes on moving in the full batch, unlogged, and is not a result)."""
+    for name in ("table", "log"):
+        leaves = zip(
+            jax.tree.leaves(getattr(a, name)), jax.tree.leaves(getattr(b, name)), strict=True
+        )
+        for x, y in leaves:
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
 def test_q_learning_is_not_compacted_and_would_give_the_same_results(monkeypatch):
     """Q-learning says ``compacts = False`` (a second program would cost more than it saves);
     its experiments share no arithmetic, so compacting would give bit-identical logs and tables
@@ -119,16 +130,7 @@ def test_q_learning_is_not_compacted_and_would_give_the_same_results(monkeypatch
     monkeypatch.setattr(cls, "compacts", True)
     compacted = runner.advance(learner, runner.init_states(learner, params, 64, 40, 3), params, 100)
     assert len(compacted.batch_sizes) > 1
-    # the table and the episode log; a finished experiment's walker state goes on moving in
-    # the full batch, unlogged, and is not a result
-    for name in ("table", "log"):
-        pairs = zip(
-            jax.tree.leaves(getattr(plain.state, name)),
-            jax.tree.leaves(getattr(compacted.state, name)),
-            strict=True,
-        )
-        for a, b in pairs:
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert_same_tables_and_logs(plain.state, compacted.state)
 
 
 @pytest.mark.parametrize("part", [2, 3])
@@ -158,20 +160,17 @@ def test_stragglers_in_parts_of_a_few_rows_change_no_result(part, monkeypatch):
     assert sizes[-1] == part  # the last straggler alone in one part
     assert parts.iterations == plain.iterations
     assert parts.row_iterations < once.row_iterations < plain.row_iterations
-    for name in ("table", "log"):
-        pairs = zip(
-            jax.tree.leaves(getattr(plain.state, name)),
-            jax.tree.leaves(getattr(parts.state, name)),
-            strict=True,
-        )
-        for a, b in pairs:
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert_same_tables_and_logs(plain.state, parts.state)
 
 
-@pytest.mark.parametrize("part", [None, 2], ids=["halves", "parts"])
-def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(part, tmp_path, monkeypatch):
+@pytest.mark.parametrize(
+    "part, then", [(None, None), (2, 2), (None, 3)], ids=["halves", "parts", "halves-then-parts"]
+)
+def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(part, then, tmp_path, monkeypatch):
     """Stopped at the first chunk boundary after compacting (with parts of 2 rows: after the
-    second gathering, so the resumed run goes on from the parts' rows)."""
+    second gathering, so the resumed run goes on from the parts' rows). Resumed under another
+    rule (parts of 3 rows from the halves' 8 rows, not a whole number of parts), the rows run
+    by the halves' rule until the next gathering makes parts; Q-learning's logs are the same."""
     import threading
 
     from gridnav.agents.registry import learner_classes
@@ -185,7 +184,7 @@ def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(part, tmp_path, 
     monkeypatch.setattr(cls, "tail_part_rows", part, raising=False)
     learner = cls(env, cfg())
     fresh = lambda: runner.init_states(learner, params, 64, 40, seed=3)  # noqa: E731
-    steps = 100 if part is None else 16  # parts: gathered again over many chunk boundaries
+    steps = 16  # two iterations a chunk: the stragglers finish over many chunk boundaries
     reference = runner.advance(learner, fresh(), params, chunk_steps=steps)
     gathered = 2 if part is None else 3
     assert len(reference.batch_sizes) >= gathered  # the reference compacted
@@ -211,9 +210,15 @@ def test_a_run_stopped_while_compacted_resumes_to_the_same_logs(part, tmp_path, 
             stop=stop,
         )
     assert len(load_extra(ckpt)["rows"]) < 64  # stopped while running the stragglers alone
+    monkeypatch.setattr(runner._Compacting, "compact", compact)
+    monkeypatch.setattr(cls, "tail_part_rows", then, raising=False)
     resumed = runner.advance(learner, fresh(), params, chunk_steps=steps, checkpoint=ckpt)
     assert resumed.iterations == reference.iterations
-    assert resumed.row_iterations == reference.row_iterations  # the work before the stop too
+    if then == part:
+        assert resumed.row_iterations == reference.row_iterations  # the work before the stop too
+    else:
+        assert len(load_extra(ckpt)["rows"]) % then  # not a whole number of parts
+        assert resumed.batch_sizes[-1] % then == 0 and len(resumed.batch_sizes) > 1
     pairs = zip(
         jax.tree.leaves(resumed.state.log), jax.tree.leaves(reference.state.log), strict=True
     )
