@@ -490,20 +490,25 @@ class _Compacting:
             self.whole = put_rows(self.whole, piece, sub)
         return self.whole, self.rows
 
+    def _whole_parts(self, rows: int) -> int:
+        """The rows of the fewest whole parts that hold ``rows``."""
+        return -(-rows // self.part) * self.part
+
     def compact(self) -> None:
         """Go on with the active rows alone once they are few enough."""
         running = len(self._rows_run())
         if not self.enabled or self.size < COMPACT_MIN_ROWS:
             return
+        in_parts = bool(self.part) and self.rows is not None
+        if not in_parts and running < self.floor:
+            return  # before reading the rows' state back: the halves' tail skips it each chunk
         live = self._host(lambda sub: active(sub.log))
         if not live.any():
             return
-        if self.part and self.rows is not None:  # in parts: one part fewer is enough
-            if -(-int(live.sum()) // self.part) * self.part >= running:
+        if in_parts:  # gathered again once that would run fewer rows
+            if self._whole_parts(int(live.sum())) >= running:
                 return
         else:
-            if running < self.floor:
-                return
             fraction = COMPACT_FRACTION if running >= COMPACT_MIN_ROWS else self.tail_fraction
             if live.sum() * fraction > running:
                 return
@@ -511,7 +516,7 @@ class _Compacting:
         alive = np.asarray(active(whole.log))
         keep = np.flatnonzero(alive)
         if self.part:  # whole parts, the last one padded
-            bucket = -(-len(keep) // self.part) * self.part
+            bucket = self._whole_parts(len(keep))
         else:
             bucket = 1 << int(math.ceil(math.log2(len(keep))))
         pad = np.flatnonzero(~alive)[:1]
