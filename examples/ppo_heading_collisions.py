@@ -31,8 +31,10 @@ def _env(kind: str):
     class ZeroedHeading(GridNavEnv):
         """The heading world with its heading inputs blanked (same network size)."""
 
-        def observe(self, state, params):
-            return super().observe(state, params).at[12:].set(0.0)
+        # The step observes through _observe_cell (it has the new cell's index already), and
+        # observe through it too, so blanking there reaches every observation.
+        def _observe_cell(self, cell, state, params):
+            return super()._observe_cell(cell, state, params).at[12:].set(0.0)
 
     grid, world = paper_map(), WorldConfig(heading=kind != "plain")
     cls = ZeroedHeading if kind == "zeroed" else GridNavEnv

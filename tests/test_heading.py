@@ -347,6 +347,33 @@ def test_the_ppo_heading_diagnostic_prints_its_three_rows(capsys):
     assert [row.split("|")[2].strip() for row in rows[2:]] == ["12", "16", "16"]
 
 
+def test_the_ppo_heading_diagnostic_blanks_the_heading_after_every_step():
+    """The zeroed env's heading inputs stay zero through reset and steps, where the heading
+    env's show the move just made (an override the step does not reach would leave the two
+    worlds identical, and the diagnostic's third row a copy of its second)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "ppo_heading_collisions.py"
+    spec = importlib.util.spec_from_file_location("ppo_heading_collisions", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    grid, world, zeroed = script._env("zeroed")
+    _, _, heading = script._env("heading")
+    params = zeroed.make_params(grid, world, discount=0.99)
+    key = jax.random.key(0)
+    seen = []
+    for env in (zeroed, heading):
+        obs, state = env.reset(key, params)
+        assert not np.asarray(obs[12:]).any()
+        for action in range(env.num_actions):  # the first move out of the start that goes through
+            obs, _, _, _, _, info = env.step(key, state, jnp.int32(action), params)
+            if not bool(info["collided"]):
+                break
+        seen.append(np.asarray(obs[12:]))
+    assert not seen[0].any()
+    assert seen[1].sum() == 1.0
+
+
 def test_the_turn_collisions_diagnostic_reads_a_sweeps_cells(tmp_path, capsys):
     """examples/turn_collisions.py on a synthetic cell: one row per learner, the episode bins sum
     to the total, and the blocked share by hand on a 3x1 corridor."""
