@@ -287,7 +287,10 @@ class GridNavEnv:
 
     # ------------------------------------------------------------------ observations
     def observe(self, state: EnvState, params: EnvParams) -> jax.Array:
-        """The observation of ``state`` in this env's encoding (f32, ``observation_shape``)."""
+        """The observation of ``state`` in this env's encoding (f32, ``observation_shape``).
+
+        :meth:`step` observes through :meth:`_observe_cell` (it has the new cell's index
+        already), so a subclass that changes what the robot observes overrides that one."""
         return self._observe_cell(state.pos[1] * self.width + state.pos[0], state, params)
 
     def _observe_cell(self, cell: jax.Array, state: EnvState, params: EnvParams) -> jax.Array:
