@@ -330,15 +330,21 @@ def test_a_study_with_the_warm_up_and_the_belief_is_animated_and_reported(tmp_pa
     assert "ramped in over the first 3 episodes" in md and "turn_warmup 3 episodes" in md
 
 
+def _example(name: str):
+    """The script ``examples/<name>.py`` loaded as a module (the examples are not a package)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "examples" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    return script
+
+
 def test_the_ppo_heading_diagnostic_prints_its_three_rows(capsys):
     """examples/ppo_heading_collisions.py (the note's PPO table) on a tiny protocol: one row per
     observation, the zeroed one as wide as the heading one."""
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "examples" / "ppo_heading_collisions.py"
-    spec = importlib.util.spec_from_file_location("ppo_heading_collisions", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _example("ppo_heading_collisions")
     script.STEPS = 30
     script.main(["--experiments", "2", "--episodes", "3"])
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
@@ -351,12 +357,7 @@ def test_the_ppo_heading_diagnostic_blanks_the_heading_after_every_step():
     """The zeroed env's heading inputs stay zero through reset and steps, where the heading
     env's show the move just made (an override the step does not reach would leave the two
     worlds identical, and the diagnostic's third row a copy of its second)."""
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "examples" / "ppo_heading_collisions.py"
-    spec = importlib.util.spec_from_file_location("ppo_heading_collisions", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _example("ppo_heading_collisions")
     grid, world, zeroed = script._env("zeroed")
     _, _, heading = script._env("heading")
     params = zeroed.make_params(grid, world, discount=0.99)
@@ -377,14 +378,10 @@ def test_the_ppo_heading_diagnostic_blanks_the_heading_after_every_step():
 def test_the_turn_collisions_diagnostic_reads_a_sweeps_cells(tmp_path, capsys):
     """examples/turn_collisions.py on a synthetic cell: one row per learner, the episode bins sum
     to the total, and the blocked share by hand on a 3x1 corridor."""
-    import importlib.util
 
     from fake_run import write_fake_run
 
-    path = Path(__file__).resolve().parents[1] / "examples" / "turn_collisions.py"
-    spec = importlib.util.spec_from_file_location("turn_collisions", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _example("turn_collisions")
     write_fake_run(tmp_path / "cells" / "a", experiments=3, episodes=20)
     rows = script.cell_row(tmp_path / "cells" / "a")
     assert [r["learner"] for r in rows] == ["dqn", "ppo", "qlearning", "random"]
@@ -407,15 +404,11 @@ def test_the_turn_paths_diagnostic_counts_first_moves_and_turns(tmp_path, capsys
     """examples/turn_paths.py on a hand-made cell of a 3x3 open grid, (0, 0) to (2, 2): up
     then right turns once, right-up-right-up three times, and a path that stops short of the
     goal is counted in neither."""
-    import importlib.util
     import json
 
     from gridnav.world.mapfiles import format_ascii
 
-    path = Path(__file__).resolve().parents[1] / "examples" / "turn_paths.py"
-    spec = importlib.util.spec_from_file_location("turn_paths", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _example("turn_paths")
     cell = tmp_path / "cells" / "a"
     cell.mkdir(parents=True)
     (cell / "map.txt").write_text(format_ascii(GridMap(np.zeros((3, 3), bool), (0, 0), (2, 2))))
