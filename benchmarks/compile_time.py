@@ -6,8 +6,9 @@
 A study compiles, per learner: ``init`` (the batched fresh states), the training ``chunk``
 (``runner.make_chunk``, the while loop around the vmapped ``iterate``) for the N experiments,
 the same chunk for the compacted stragglers (``runner._Compacting``, for the learners that
-compact; the paper study's last batch had 8 or 16 rows, and random's episodes all end by the
-time limit together, so it never gets there) and the greedy ``eval`` rollout. A batch that the
+compact: ``--stragglers`` rows, the paper study's DQN batch of 8, or the part size of a learner
+that says ``tail_part_rows``, PPO's 2; random's episodes all end by the time limit together, so
+it never gets there) and the greedy ``eval`` rollout. A batch that the
 runner runs as two halves (``runner.parts_of``: 100 rows as 2 x 50) compiles its program for a
 half. For each program the table gives its size (StableHLO lines as lowered, instructions of
 the optimized HLO), the seconds of lowering and of its first compile into an empty persistent
@@ -68,13 +69,8 @@ def programs(algo: str, experiments: int, episodes: int, stragglers: int) -> lis
     rows = [measure("init", init, (keys, params, episodes))]
     state = init(keys, params, episodes)
     chunk = runner.make_chunk(learner, max(1, 2000 // learner.steps_per_iteration))
-    batches = [experiments]
-    if experiments >= runner.COMPACT_MIN_ROWS and getattr(learner, "compacts", True):
-        batches.append(stragglers)
-    for batch in batches:  # one program per batch, on its part's rows (runner.parts_of)
-        parts = runner.parts_of(batch)
-        part = jax.tree.map(lambda x, n=batch // parts: x[:n], state)
-        label = f"chunk x{batch}" + (f" ({parts} x {batch // parts})" if parts > 1 else "")
+    for label, size in chunk_programs(learner, experiments, stragglers):
+        part = jax.tree.map(lambda x, n=size: x[:n], state)
         rows.append(measure(label, chunk, (part, params)))
     rollouts = runner._rollouts(learner, int(params.max_steps))
     rows.append(measure("eval", rollouts, (state, params, runner.evaluation_keys(0, experiments))))
@@ -98,6 +94,27 @@ def programs(algo: str, experiments: int, episodes: int, stragglers: int) -> lis
             raise RuntimeError(f"{algo} {row['program']}: the saved program did not load")
     shutil.rmtree(folder)
     return rows
+
+
+def chunk_programs(learner, experiments: int, stragglers: int) -> list[tuple[str, int]]:
+    """The training chunks a study of ``experiments`` compiles for ``learner``: (label, rows of
+    one part), one program per part size. The whole batch runs as ``runner.parts_of`` parts; a
+    compacting learner's stragglers as ``stragglers`` rows in parts, or, where the learner says
+    ``tail_part_rows``, as parts of that many rows whatever remains."""
+    from gridnav.experiments import runner
+
+    batches = [experiments]
+    if experiments >= runner.COMPACT_MIN_ROWS and getattr(learner, "compacts", True):
+        batches.append(stragglers)
+    chunks = []
+    for batch in batches:
+        parts = runner.parts_of(batch)
+        label = f"chunk x{batch}" + (f" ({parts} x {batch // parts})" if parts > 1 else "")
+        chunks.append((label, batch // parts))
+    tail = getattr(learner, "tail_part_rows", None)
+    if tail is not None and len(chunks) > 1:
+        chunks[-1] = (f"chunk, tail in parts of {tail}", tail)
+    return chunks
 
 
 def measure(name, fn, args) -> dict:

@@ -522,6 +522,27 @@ def test_compile_time_lists_every_program_a_study_compiles(capsys):
     assert "| random | **all** |" in capsys.readouterr().out
 
 
+def test_compile_time_counts_the_tail_programs_each_learner_compiles():
+    from gridnav.agents.registry import learner_classes
+    from gridnav.world.env import GridNavEnv
+    from gridnav.world.mapfiles import load_map
+
+    bench, env = load("compile_time"), GridNavEnv.for_map(load_map("paper"))
+    made = {name: learner_classes(name) for name in ("dqn", "ppo")}
+    dqn, ppo = (cls(env, cfg()) for cls, cfg in made.values())
+    # DQN's stragglers run as one compacted batch in halves; PPO's in parts of its own size
+    assert bench.chunk_programs(dqn, 100, 8) == [("chunk x100 (2 x 50)", 50), ("chunk x8", 8)]
+    assert bench.chunk_programs(dqn, 100, 16) == [
+        ("chunk x100 (2 x 50)", 50),
+        ("chunk x16 (2 x 8)", 8),
+    ]
+    assert bench.chunk_programs(ppo, 100, 8) == [
+        ("chunk x100 (2 x 50)", 50),
+        (f"chunk, tail in parts of {ppo.tail_part_rows}", ppo.tail_part_rows),
+    ]
+    assert bench.chunk_programs(ppo, 10, 8) == [("chunk x10", 10)]  # too few to compact
+
+
 def test_xla_profile_splits_a_chunk_into_compile_phases_and_kinds(capsys):
     bench = load("xla_profile")
     (row,) = bench.main(
