@@ -136,6 +136,71 @@ def test_manifest_json(study):
     assert set(manifest["machine"]["cpu"]) == {"model", "simd"}
 
 
+def test_the_source_state_names_the_revision_and_any_local_change_to_the_package(monkeypatch):
+    import hashlib
+
+    from gridnav.experiments import study as study_module
+
+    answers = {}
+    monkeypatch.setattr(study_module, "_git", lambda *args: answers[args[0]])
+    answers.update({"rev-parse": "abc123\n", "diff": ""})
+    assert study_module.source_state() == {
+        "git_revision": "abc123",
+        "git_dirty": False,
+        "git_diff_sha256": None,
+    }
+    answers["diff"] = "--- a/x\n+++ b/x\n"
+    dirty = study_module.source_state()
+    assert dirty["git_dirty"] is True
+    assert dirty["git_diff_sha256"] == hashlib.sha256(answers["diff"].encode()).hexdigest()
+    answers.update({"rev-parse": None, "diff": None})  # an installed wheel: no checkout, no git
+    assert study_module.source_state() == {
+        "git_revision": "unknown",
+        "git_dirty": None,
+        "git_diff_sha256": None,
+    }
+
+
+def test_this_checkout_gives_its_own_head(study):
+    import subprocess
+
+    from gridnav.experiments.study import source_state
+
+    root = Path(__file__).resolve().parents[1]
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True)
+    if head.returncode != 0:
+        pytest.skip("not a git checkout")
+    state = source_state()
+    assert state["git_revision"] == head.stdout.strip()
+    assert isinstance(state["git_dirty"], bool)
+    assert (state["git_diff_sha256"] is None) == (not state["git_dirty"])
+    manifest = json.loads((study[1] / "manifest.json").read_text())
+    assert set(state) <= set(manifest)
+
+
+def test_a_manifest_names_the_code_a_run_started_with_and_flags_a_change(tmp_path, monkeypatch):
+    from gridnav.analysis.report import revision_text
+    from gridnav.experiments import study as study_module
+
+    start = {"git_revision": "a" * 40, "git_dirty": False, "git_diff_sha256": None}
+    later = {"git_revision": "b" * 40, "git_dirty": True, "git_diff_sha256": "c" * 64}
+    states = iter([start, later])  # taken as the run starts, then as it writes its manifest
+    monkeypatch.setattr(study_module, "source_state", lambda: next(states))
+    config = tiny_config(write_map(tmp_path), methods=("random",))
+    out = run_study(config, tmp_path / "run", progress=False, log=lambda _: None)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert {k: manifest[k] for k in start} == start  # not the commit made while it ran
+    assert manifest["source_changed_during_run"] is True
+    assert manifest["source_at_end"] == later
+    text = revision_text(manifest)
+    assert text.startswith("a" * 40) and "changed during the run" in text
+    assert "b" * 40 + " with local changes to the package (diff sha256 cccccccccccc)" in text
+    # unchanged: no flag, and the revision alone
+    monkeypatch.setattr(study_module, "source_state", lambda: dict(start))
+    same = study_module.manifest(config, {}, 0.0, dict(start))
+    assert "source_changed_during_run" not in same and revision_text(same) == "a" * 40
+
+
 def test_the_cpu_record_reads_the_first_processor_and_keeps_only_vector_extensions():
     from gridnav.experiments.study import _cpu
 

@@ -666,12 +666,26 @@ def _run_table(run: Run) -> Table:
         ),
         ("protocol", f"{n_exp} experiments × {n_ep} episodes, seed {protocol.get('seed', 'n/a')}"),
         ("gridnav", str(man.get("gridnav_version", "n/a"))),
-        ("git revision", str(man.get("git_revision", "n/a"))),
+        ("git revision", revision_text(man)),
         ("run created", str(man.get("created", "n/a"))),
         ("python", str(man.get("python", "n/a"))),
         ("wall time", f"{fmt_value(float(man['wall_s']))} s" if "wall_s" in man else "n/a"),
     ]
     return Table(["item", "value"], info)
+
+
+def revision_text(man: dict) -> str:
+    """The code a run was made with, as its manifest records it (``study.source_state``): the
+    git revision, whether the package had local changes (and the digest of them), and whether
+    the code changed while the run went on."""
+    text = str(man.get("git_revision", "n/a"))
+    if man.get("git_dirty"):
+        digest = man.get("git_diff_sha256") or "?"
+        text += f" with local changes to the package (diff sha256 {digest[:12]})"
+    if man.get("source_changed_during_run"):
+        end = man.get("source_at_end") or {}
+        text += f"; the code changed during the run (at its end: {revision_text(end)})"
+    return text
 
 
 def _manifest_blocks(man: dict) -> list[Block]:
@@ -1192,7 +1206,7 @@ def write_scenario_report(out_dir, headline: dict) -> Path:
         man = json.loads((out / "manifest.json").read_text())
         facts = [
             ("gridnav", man.get("gridnav_version")),
-            ("git revision", man.get("git_revision")),
+            ("git revision", revision_text(man)),
             ("created", man.get("created")),
             ("config fingerprint", man.get("config_fingerprint")),
         ]

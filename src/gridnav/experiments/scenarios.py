@@ -560,12 +560,12 @@ def run_scenario(
     from gridnav import runfolder
     from gridnav.agents.dqn import DQNConfig
     from gridnav.experiments.config import ProtocolConfig, StudyConfig
-    from gridnav.experiments.study import manifest
+    from gridnav.experiments.study import manifest, source_state
     from gridnav.validation import choice
     from gridnav.world.env import WorldConfig
 
     choice("scenario", name, SCENARIOS)
-    t_start = time.perf_counter()
+    t_start, source = time.perf_counter(), source_state()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report = _printer(name) if progress else None
@@ -610,7 +610,7 @@ def run_scenario(
     study = dataclasses.replace(
         study, protocol=ProtocolConfig(experiments, episodes, seed), methods=("dqn",)
     )
-    provenance = manifest(study, {}, t_start)
+    provenance = manifest(study, {}, t_start, source)
     provenance["config"] = study.to_dict()
     provenance["scenario"] = name
     runfolder.write_json(out / "manifest.json", provenance)

@@ -9,6 +9,7 @@ beside ``out`` and moved into place at the end, so an interrupted run leaves no 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -138,15 +139,33 @@ def _existing_parent(path: Path) -> Path:
     return Path(".")
 
 
-def _git_revision() -> str:
+def _git(*args: str) -> str | None:
+    """``git args`` in the checkout gridnav is imported from: its output, None where there is no
+    checkout (an installed wheel) or no git."""
     try:
         here = Path(__file__).resolve().parent
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5
-        )
-        return out.stdout.strip() if out.returncode == 0 else "unknown"
+        out = subprocess.run(["git", *args], cwd=here, capture_output=True, text=True, timeout=5)
+        return out.stdout if out.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
-        return "unknown"
+        return None
+
+
+def source_state() -> dict:
+    """The code a run computes with, for its manifest: ``git_revision`` (``unknown`` outside a
+    checkout), ``git_dirty`` (whether the package's tracked files differ from that revision;
+    None when unknown) and ``git_diff_sha256`` (of that difference, so two runs with the same
+    local edits can be told from two with different ones; None when clean or unknown).
+
+    A run takes it when it starts (:func:`manifest`'s ``source``): a commit made while it
+    trains must not be named as the code that made it."""
+    revision = _git("rev-parse", "HEAD")
+    package = str(Path(__file__).resolve().parents[1])
+    diff = None if revision is None else _git("diff", "HEAD", "--", package)
+    return {
+        "git_revision": revision.strip() if revision else "unknown",
+        "git_dirty": None if diff is None else bool(diff),
+        "git_diff_sha256": hashlib.sha256(diff.encode()).hexdigest() if diff else None,
+    }
 
 
 def _packages() -> dict:
@@ -301,7 +320,7 @@ def _run_study_locked(
 ) -> Path:
     from gridnav.world.env import GridNavEnv
 
-    t_start = time.perf_counter()
+    t_start, source = time.perf_counter(), source_state()
     grid_map = study_map(config)
     env = GridNavEnv.for_world(grid_map, config.world, config.observation)
     check_before_training(config, grid_map, env, log)
@@ -327,7 +346,9 @@ def _run_study_locked(
             results.add_planner(name)
         # A failure below leaves the work folder and its checkpoints for a resume.
         results.write(work, config)
-        runfolder.write_json(work / "manifest.json", manifest(config, results.timings, t_start))
+        runfolder.write_json(
+            work / "manifest.json", manifest(config, results.timings, t_start, source)
+        )
         shutil.rmtree(work / "checkpoints", ignore_errors=True)
         move_into_place(work, out)
     return out
@@ -614,16 +635,23 @@ class Results:
             runfolder.write_npz(work / "policies" / f"{name}.npz", arrays)
 
 
-def manifest(config, timings: dict, t_start: float) -> dict:
+def manifest(config, timings: dict, t_start: float, source: dict | None = None) -> dict:
     """Provenance of a run: versions, git revision, machine, seeds, fingerprint and times
     (``config`` a ``StudyConfig`` or a suite's, which has the same ``protocol`` and
-    ``learners``)."""
+    ``learners``). ``source`` is :func:`source_state` as the run started (None: now); where the
+    code differs now, ``source_changed_during_run`` is true and ``source_at_end`` says how."""
     import jax
 
     seed, n = config.protocol.seed, config.protocol.experiments
+    now = source_state()
+    source = source or now
+    changed = {}
+    if now != source:
+        changed = {"source_changed_during_run": True, "source_at_end": now}
     return {
         "gridnav_version": __version__,
-        "git_revision": _git_revision(),
+        **source,
+        **changed,
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "python": sys.version.split()[0],
         "packages": _packages(),

@@ -498,9 +498,9 @@ def run_suite(
 
 
 def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_steps) -> Path:
-    from gridnav.experiments.study import move_into_place, prepare_work, work_dir
+    from gridnav.experiments.study import move_into_place, prepare_work, source_state, work_dir
 
-    t_start = time.perf_counter()
+    t_start, source = time.perf_counter(), source_state()
     maps = resolve_maps(config)
     groups = shape_groups(maps)
     _check_suite(config, groups, log)
@@ -522,7 +522,7 @@ def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_step
     from gridnav.experiments.study import finishing
 
     with finishing(log):  # every batch is trained: a Ctrl-C now no longer loses anything
-        _write_suite(config, maps, per_map, work, timings, t_start, resumed)
+        _write_suite(config, maps, per_map, work, timings, t_start, resumed, source)
         shutil.rmtree(work / "checkpoints", ignore_errors=True)
         move_into_place(work, out)
     return out
@@ -618,9 +618,17 @@ def _job_timing(job: _Job, results) -> dict:
 
 
 def _write_suite(
-    config, maps, per_map, work: Path, timings: dict, t_start: float, resumed: bool = False
+    config,
+    maps,
+    per_map,
+    work: Path,
+    timings: dict,
+    t_start: float,
+    resumed: bool = False,
+    source: dict | None = None,
 ) -> None:
-    """Each map's run folder, the tidy table, maps.json and the manifest."""
+    """Each map's run folder, the tidy table, maps.json and the manifest (``source``: the code
+    as the suite started, ``study.source_state``)."""
     from gridnav.experiments.study import Results, manifest
 
     (work / "maps").mkdir(exist_ok=True)
@@ -635,7 +643,7 @@ def _write_suite(
         folder.mkdir(exist_ok=True)
         map_config = config.map_config(m.spec)
         results.write(folder, map_config)
-        map_manifest = manifest(map_config, results.timings, t_start)
+        map_manifest = manifest(map_config, results.timings, t_start, source)
         map_manifest["suite"] = {"fingerprint": config.fingerprint(), "batched": True}
         runfolder.write_json(folder / "manifest.json", map_manifest)
         for row in results.evaluation:
@@ -645,7 +653,7 @@ def _write_suite(
     runfolder.write_parquet(work / "evaluation.parquet", tidy, runfolder.SUITE_EVALUATION_SCHEMA)
     runfolder.write_json(work / "maps.json", [map_facts(m) for m in maps])
     runfolder.write_json(work / "suite.json", config.to_dict())
-    man = manifest(config, {"batches": timings}, t_start)
+    man = manifest(config, {"batches": timings}, t_start, source)
     man["config_fingerprint"] = config.fingerprint()
     man["maps"] = len(maps)
     man["compiled_batches"] = len(timings)

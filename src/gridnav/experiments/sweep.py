@@ -433,7 +433,9 @@ def run_sweep(
     recorded in ``cells.json`` and the others go on. More than :data:`MAX_CELLS` cells need
     ``yes=True``.
     """
-    t0 = time.perf_counter()
+    from gridnav.experiments.study import source_state
+
+    t0, source = time.perf_counter(), source_state()
     if executor not in ("local", "ray"):
         raise ValueError(f"executor: got {executor!r}, allowed one of local, ray")
     if address is not None and executor != "ray":
@@ -453,20 +455,23 @@ def run_sweep(
             ray.shutdown()
     merge_sweep(out, sweep)
     report_sweep(out, sweep.metric)
-    _write_manifest(out, sweep, records, t0)
+    _write_manifest(out, sweep, records, t0, source)
     failed = sum(r["status"] == "failed" for r in records.values())
     done = sum(r["status"] == "done" for r in records.values())
     return SweepResult(out, done, failed, skipped, _since(t0))
 
 
-def _write_manifest(out: Path, sweep: Sweep, records: dict, t0: float) -> None:
-    """``manifest.json`` of the sweep: a study's provenance (versions, git revision, machine,
-    seeds of the base config) plus every cell's overrides and status."""
+def _write_manifest(
+    out: Path, sweep: Sweep, records: dict, t0: float, source: dict | None = None
+) -> None:
+    """``manifest.json`` of the sweep: a study's provenance (versions, git revision as the sweep
+    started, ``source``; machine; seeds of the base config) plus every cell's overrides and
+    status."""
     from gridnav import runfolder
     from gridnav.experiments.study import manifest
 
     base = StudyConfig.from_dict(sweep.base)
-    provenance = manifest(base, {}, t0)
+    provenance = manifest(base, {}, t0, source)
     provenance["config"] = sweep.base
     provenance["cells"] = {
         c.cell_id: {"overrides": c.overrides, "status": records.get(c.cell_id, {}).get("status")}
