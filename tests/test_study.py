@@ -136,29 +136,48 @@ def test_manifest_json(study):
     assert set(manifest["machine"]["cpu"]) == {"model", "simd"}
 
 
-def test_the_source_state_names_the_revision_and_any_local_change_to_the_package(monkeypatch):
-    import hashlib
+def test_the_source_state_names_the_revision_and_any_local_change_to_the_package(tmp_path):
+    import subprocess
 
-    from gridnav.experiments import study as study_module
+    from gridnav.experiments.study import source_state
 
-    answers = {}
-    monkeypatch.setattr(study_module, "_git", lambda *args: answers[args[0]])
-    answers.update({"rev-parse": "abc123\n", "diff": ""})
-    assert study_module.source_state() == {
-        "git_revision": "abc123",
-        "git_dirty": False,
-        "git_diff_sha256": None,
-    }
-    answers["diff"] = "--- a/x\n+++ b/x\n"
-    dirty = study_module.source_state()
-    assert dirty["git_dirty"] is True
-    assert dirty["git_diff_sha256"] == hashlib.sha256(answers["diff"].encode()).hexdigest()
-    answers.update({"rev-parse": None, "diff": None})  # an installed wheel: no checkout, no git
-    assert study_module.source_state() == {
-        "git_revision": "unknown",
-        "git_dirty": None,
-        "git_diff_sha256": None,
-    }
+    repo, package = tmp_path / "repo", tmp_path / "repo" / "src" / "pkg"
+    package.mkdir(parents=True)
+    (package / "core.py").write_text("x = 1\n")
+    (repo / "README").write_text("outside the package\n")
+    (repo / ".gitignore").write_text("*.pyc\n")
+
+    def git(*args):
+        command = ["git", "-c", "user.name=t", "-c", "user.email=t@t", *args]
+        return subprocess.run(command, cwd=repo, check=True, capture_output=True, text=True)
+
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-qm", "first")
+    head = git("rev-parse", "HEAD").stdout.strip()
+    clean = {"git_revision": head, "git_dirty": False, "git_diff_sha256": None}
+    assert source_state(package) == clean
+    (repo / "README").write_text("edited\n")  # outside the package: no change to the code
+    (package / "cache.pyc").write_bytes(b"ignored")
+    assert source_state(package) == clean
+    (package / "core.py").write_text("x = 2\n")
+    edited = source_state(package)
+    assert edited["git_revision"] == head and edited["git_dirty"] is True
+    assert len(edited["git_diff_sha256"]) == 64
+    (package / "extra.py").write_text("y = 1\n")  # a new file counts, by its contents
+    added = source_state(package)
+    assert added["git_dirty"] is True and added["git_diff_sha256"] != edited["git_diff_sha256"]
+    (package / "extra.py").write_text("y = 2\n")
+    assert source_state(package)["git_diff_sha256"] not in (
+        added["git_diff_sha256"],
+        edited["git_diff_sha256"],
+    )
+    (package / "extra.py").unlink()
+    assert source_state(package) == edited  # the same edits, the same digest
+    outside = tmp_path / "plain"  # not a checkout (an installed wheel)
+    outside.mkdir()
+    unknown = {"git_revision": "unknown", "git_dirty": None, "git_diff_sha256": None}
+    assert source_state(outside) == unknown
 
 
 def test_this_checkout_gives_its_own_head(study):

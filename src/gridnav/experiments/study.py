@@ -139,32 +139,49 @@ def _existing_parent(path: Path) -> Path:
     return Path(".")
 
 
-def _git(*args: str) -> str | None:
-    """``git args`` in the checkout gridnav is imported from: its output, None where there is no
-    checkout (an installed wheel) or no git."""
+PACKAGE = Path(__file__).resolve().parents[1]
+"""The folder of the gridnav package this process imported."""
+
+
+def _git(folder: Path, *args: str) -> str | None:
+    """``git args`` run in ``folder`` (so paths are relative to it): its output, None where it
+    is in no checkout (an installed wheel) or there is no git."""
     try:
-        here = Path(__file__).resolve().parent
-        out = subprocess.run(["git", *args], cwd=here, capture_output=True, text=True, timeout=5)
+        out = subprocess.run(["git", *args], cwd=folder, capture_output=True, text=True, timeout=5)
         return out.stdout if out.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
         return None
 
 
-def source_state() -> dict:
+def source_state(package: Path = PACKAGE) -> dict:
     """The code a run computes with, for its manifest: ``git_revision`` (``unknown`` outside a
-    checkout), ``git_dirty`` (whether the package's tracked files differ from that revision;
-    None when unknown) and ``git_diff_sha256`` (of that difference, so two runs with the same
-    local edits can be told from two with different ones; None when clean or unknown).
+    checkout), ``git_dirty`` (whether the ``package`` folder differs from that revision: a
+    tracked file changed, or a file git does not ignore added; None when unknown) and
+    ``git_diff_sha256`` (of that difference, the added files' contents included, so two runs
+    with the same local edits can be told from two with different ones; None when clean or
+    unknown).
 
     A run takes it when it starts (:func:`manifest`'s ``source``): a commit made while it
     trains must not be named as the code that made it."""
-    revision = _git("rev-parse", "HEAD")
-    package = str(Path(__file__).resolve().parents[1])
-    diff = None if revision is None else _git("diff", "HEAD", "--", package)
+    revision = _git(package, "rev-parse", "HEAD")
+    diff = None if revision is None else _git(package, "diff", "HEAD", "--", ".")
+    added = (
+        None
+        if diff is None
+        else _git(package, "ls-files", "--others", "--exclude-standard", "-z", ".")
+    )
+    if diff is None or added is None:
+        revision = revision.strip() if revision else "unknown"
+        return {"git_revision": revision, "git_dirty": None, "git_diff_sha256": None}
+    digest = hashlib.sha256(diff.encode())
+    new_files = sorted(name for name in added.split("\0") if name)  # relative to the package
+    for name in new_files:
+        digest.update(b"\0" + name.encode() + b"\0" + (package / name).read_bytes())
+    dirty = bool(diff or new_files)
     return {
-        "git_revision": revision.strip() if revision else "unknown",
-        "git_dirty": None if diff is None else bool(diff),
-        "git_diff_sha256": hashlib.sha256(diff.encode()).hexdigest() if diff else None,
+        "git_revision": revision.strip(),
+        "git_dirty": dirty,
+        "git_diff_sha256": digest.hexdigest() if dirty else None,
     }
 
 
