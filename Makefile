@@ -24,13 +24,13 @@ reproduce: $(VENV)/.run-deps
 # The tests run one file per worker process, a worker per core (at most 4): most of them compile
 # XLA programs, and a compile keeps one core busy.
 test: $(VENV)/.test-deps
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks examples
+	$(BIN)/ruff format --check src tests benchmarks examples
 	$(BIN)/pytest -p no:cacheprovider -n auto --maxprocesses 4 --dist loadfile
 
 lint: $(VENV)/.test-deps
-	$(BIN)/ruff check --fix src tests benchmarks
-	$(BIN)/ruff format src tests benchmarks
+	$(BIN)/ruff check --fix src tests benchmarks examples
+	$(BIN)/ruff format src tests benchmarks examples
 
 bench: $(VENV)/.run-deps
 	$(BIN)/python benchmarks/env_throughput.py

@@ -151,9 +151,12 @@ def make_train(config, **env_kwargs):
                         v_clipped = traj.value + (value - traj.value).clip(
                             -config["CLIP_EPS"], config["CLIP_EPS"]
                         )
-                        value_loss = 0.5 * jnp.maximum(
-                            jnp.square(value - targets), jnp.square(v_clipped - targets)
-                        ).mean()
+                        value_loss = (
+                            0.5
+                            * jnp.maximum(
+                                jnp.square(value - targets), jnp.square(v_clipped - targets)
+                            ).mean()
+                        )
                         ratio = jnp.exp(log_prob - traj.log_prob)
                         adv = (gae - gae.mean()) / (gae.std() + 1e-8)
                         actor_loss = -jnp.minimum(
@@ -199,9 +202,7 @@ def make_train(config, **env_kwargs):
 
         rng, _rng = jax.random.split(rng)
         runner_state = (train_state, env_state, obsv, _rng)
-        runner_state, metric = jax.lax.scan(
-            _update_step, runner_state, None, config["NUM_UPDATES"]
-        )
+        runner_state, metric = jax.lax.scan(_update_step, runner_state, None, config["NUM_UPDATES"])
         return {"runner_state": runner_state, "metrics": metric}
 
     return env, env_params, network, train

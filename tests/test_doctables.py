@@ -113,6 +113,14 @@ def test_a_stale_table_is_found_and_rewritten(tmp_path):
     assert "99/100" in doc.read_text()
 
 
+def test_the_command_line_has_help_and_refuses_a_missing_document(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        doctables.main(["--help"])
+    assert exit_.value.code == 0 and "[--write] [DOC ...]" in capsys.readouterr().out
+    assert doctables.main([str(tmp_path / "missing.md")]) == 2  # not taken for an empty doc
+    assert "doctables: error:" in capsys.readouterr().err
+
+
 def test_an_unknown_source_is_refused(tmp_path):
     (tmp_path / "other.csv").write_text("a\n")
     with pytest.raises(ValueError, match="table: other.csv: allowed a sweep_cells.csv, a run"):

@@ -348,18 +348,26 @@ def sync(doc, write: bool = False) -> list[str]:
 
 
 def main(argv=None) -> int:
-    """``python -m gridnav.analysis.doctables DOC [--write]``: exit 1 if a table is stale."""
-    args = list(sys.argv[1:] if argv is None else argv)
-    write = "--write" in args
-    docs = [a for a in args if a != "--write"] or ["README.md"]
+    """``python -m gridnav.analysis.doctables [DOC ...] [--write]``: exit 1 if a table is stale
+    (DOC: README.md by default), 2 on an error."""
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        prog="python -m gridnav.analysis.doctables",
+        description="Check (or, with --write, rewrite) the tables a document draws from saved "
+        "results (the `<!-- table: ... -->` markers).",
+    )
+    parser.add_argument("docs", nargs="*", default=["README.md"], metavar="DOC")
+    parser.add_argument("--write", action="store_true", help="rewrite stale tables in place")
+    args = parser.parse_args(argv)
     try:
-        stale = [f"{d}: {s}" for d in docs for s in sync(d, write)]
+        stale = [f"{d}: {s}" for d in args.docs for s in sync(d, args.write)]
     except (ValueError, OSError) as err:
         print(f"doctables: error: {err}", file=sys.stderr)
         return 2
     for line in stale:
-        print(("rewrote " if write else "stale: ") + line)
-    return 0 if write or not stale else 1
+        print(("rewrote " if args.write else "stale: ") + line)
+    return 0 if args.write or not stale else 1
 
 
 if __name__ == "__main__":
