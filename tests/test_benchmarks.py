@@ -36,6 +36,7 @@ SCRIPTS = (
     "compaction",
     "suite_bound",
     "batch_invariance",
+    "import_time",
 )
 
 
@@ -541,6 +542,21 @@ def test_compile_time_counts_the_tail_programs_each_learner_compiles():
         (f"chunk, tail in parts of {ppo.tail_part_rows}", ppo.tail_part_rows),
     ]
     assert bench.chunk_programs(ppo, 10, 8) == [("chunk x10", 10)]  # too few to compact
+
+
+def test_import_time_times_fresh_imports_and_a_folder_put_first(tmp_path, capsys):
+    bench = load("import_time")
+    shadow = tmp_path / "shadow"  # a stand-in for another version of a package
+    (shadow / "ml_dtypes").mkdir(parents=True)
+    (shadow / "ml_dtypes" / "__init__.py").write_text("__version__ = 'shadowed'\n")
+    seen = bench.import_seconds("ml_dtypes", str(shadow))
+    assert seen["ml_dtypes"] == "shadowed" and seen["s"] >= 0
+    rows = bench.main(["--repeats", "1"])
+    assert [r["module"] for r in rows] == list(bench.MODULES)
+    assert all(r["source"] == "installed" and r["median_s"] > 0 for r in rows)
+    assert "| `jax` | installed |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        bench.main(["--compare", str(tmp_path / "missing")])
 
 
 def test_xla_profile_splits_a_chunk_into_compile_phases_and_kinds(capsys):
