@@ -1,12 +1,15 @@
 """The whole `gridnav reproduce`, end to end: a first run with an empty XLA cache, then warm.
 
-    python benchmarks/reproduce_time.py [--baseline REV] [--rounds 3] [--experiments 100]
-        [--episodes 500] [--algos A,B] [--write]
+    python benchmarks/reproduce_time.py [--baseline REV] [--baseline-packages DIR] [--rounds 3]
+        [--experiments 100] [--episodes 500] [--algos A,B] [--write]
 
 Times ``gridnav reproduce`` as a fresh process, figures and report included: first with an
 empty XLA cache (``cold``), then again with the cache that run filled (``warm``). With
 ``--baseline REV`` the source of that git revision (``git archive``) runs too, alternated with
-this checkout's round by round, so a change of load hits both alike. Every run of a source
+this checkout's round by round, so a change of load hits both alike. ``--baseline-packages
+DIR`` puts ``DIR`` first on the baseline's ``PYTHONPATH`` (the baseline is then this checkout
+unless ``--baseline`` names another revision): another version of a dependency, installed
+there by ``pip install --no-deps --target DIR``, against the installed one. Every run of a source
 must write the same results byte for byte; across the sources the table says whether they did
 (a change that reorders a learner's arithmetic moves its bits). Prints, per source and mode,
 the median of ``--rounds`` walls, the study's own wall (``manifest.json``: training,
@@ -64,10 +67,11 @@ def _source(rev: str, into: Path) -> Path:
     return into / "src"
 
 
-def _reproduce(src: Path, out: Path, cache: Path, protocol: list[str]) -> dict:
-    """One ``gridnav reproduce`` from ``src`` into ``out`` with the XLA cache at ``cache``:
-    its wall and the study's own (from the manifest)."""
-    env = {**os.environ, "GRIDNAV_CACHE_DIR": str(cache), "PYTHONPATH": str(src)}
+def _reproduce(src: Path, out: Path, cache: Path, protocol: list[str], first=None) -> dict:
+    """One ``gridnav reproduce`` from ``src`` (``first`` ahead of it on the path) into ``out``
+    with the XLA cache at ``cache``: its wall and the study's own (from the manifest)."""
+    path = os.pathsep.join(str(p) for p in (first, src) if p)
+    env = {**os.environ, "GRIDNAV_CACHE_DIR": str(cache), "PYTHONPATH": path}
     command = [sys.executable, "-m", "gridnav.cli", "reproduce", "--out", str(out)]
     start = time.perf_counter()
     done = subprocess.run(
@@ -88,6 +92,9 @@ def _results(out: Path) -> dict[str, bytes]:
 def main(argv=None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", default=None, help="a git revision to run alongside")
+    parser.add_argument(
+        "--baseline-packages", default=None, metavar="DIR", help="first on the baseline's path"
+    )
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--experiments", type=int, default=100)
     parser.add_argument("--episodes", type=int, default=500)
@@ -95,23 +102,30 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--write", action="store_true", help="update BENCHMARKS.md")
     args = parser.parse_args(argv)
     require_positive(parser, args, ["rounds", "experiments", "episodes"])
+    packages = args.baseline_packages
+    if packages is not None and not Path(packages).is_dir():
+        parser.error(f"--baseline-packages: got {packages!r}, allowed a folder of packages")
     protocol = ["--experiments", str(args.experiments), "--episodes", str(args.episodes)]
     if args.algos is not None:
         protocol += ["--algos", args.algos]
     with tempfile.TemporaryDirectory(prefix="gridnav-reproduce-time-") as tmp:
         tmp = Path(tmp)
-        sources = {}
-        if args.baseline is not None:
-            sources[f"baseline {args.baseline}"] = _source(args.baseline, tmp / "base")
-        sources["this checkout"] = _HERE.parent / "src"
+        sources = {}  # name: (src, a folder first on its path or None)
+        here = _HERE.parent / "src"
+        first = None if packages is None else Path(packages).resolve()
+        if args.baseline is not None or packages is not None:
+            rev = "this checkout" if args.baseline is None else f"baseline {args.baseline}"
+            src = here if args.baseline is None else _source(args.baseline, tmp / "base")
+            sources[rev + ("" if packages is None else f", {packages} first")] = (src, first)
+        sources["this checkout"] = (here, None)
         times = {(name, mode): [] for name in sources for mode in ("cold", "warm")}
         results = {}
         for r in range(args.rounds):
-            for i, (name, src) in enumerate(sources.items()):
+            for i, (name, (src, ahead)) in enumerate(sources.items()):
                 cache = tmp / f"cache-{r}-{i}"  # empty: the cold run fills it for the warm one
                 for mode in ("cold", "warm"):
                     out = tmp / f"out-{r}-{i}-{mode}"
-                    times[(name, mode)].append(_reproduce(src, out, cache, protocol))
+                    times[(name, mode)].append(_reproduce(src, out, cache, protocol, ahead))
                     results.setdefault(name, []).append(_results(out))
                     shutil.rmtree(out)
                     t = times[(name, mode)][-1]
@@ -172,6 +186,7 @@ def main(argv=None) -> list[dict]:
         command = (
             "python benchmarks/reproduce_time.py"
             + (f" --baseline {args.baseline}" if args.baseline else "")
+            + (f" --baseline-packages {packages}" if packages else "")
             + f" --rounds {args.rounds} --experiments {args.experiments} "
             f"--episodes {args.episodes}"
             + (f" --algos {args.algos}" if args.algos else "")

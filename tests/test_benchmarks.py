@@ -624,6 +624,20 @@ def test_reproduce_time_runs_cold_then_warm_and_refuses_an_unknown_revision(caps
         bench.main([*protocol, "--baseline", "no-such-revision"])
 
 
+def test_reproduce_time_puts_a_folder_of_packages_first_on_the_baselines_path(tmp_path, capsys):
+    bench = load("reproduce_time")
+    protocol = ["--experiments", "2", "--episodes", "3", "--algos", "random", "--rounds", "1"]
+    shadow = tmp_path / "packages"  # empty: the same packages, so the same results
+    shadow.mkdir()
+    rows = bench.main([*protocol, "--baseline-packages", str(shadow)])
+    assert [r["source"] for r in rows] == [f"this checkout, {shadow} first"] * 2 + [
+        "this checkout"
+    ] * 2
+    assert "byte for byte" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        bench.main([*protocol, "--baseline-packages", str(tmp_path / "missing")])
+
+
 def test_compaction_benchmark_times_each_size_and_every_rule(capsys):
     cost, whole = load("compaction").main(
         [
