@@ -220,6 +220,25 @@ def test_a_manifest_names_the_code_a_run_started_with_and_flags_a_change(tmp_pat
     assert "source_changed_during_run" not in same and revision_text(same) == "a" * 40
 
 
+def test_a_resumed_run_names_the_code_it_first_started_with(tmp_path):
+    from gridnav.experiments.study import prepare_work, source_state, work_dir
+
+    config = tiny_config(write_map(tmp_path), methods=("random",))
+    out = tmp_path / "run"
+    work = work_dir(out)
+    assert prepare_work(work, config) is False  # a first start, stopped before any chunk ...
+    earlier = {"git_revision": "e" * 40, "git_dirty": False, "git_diff_sha256": None}
+    (work / "checkpoints" / "source.json").write_text(json.dumps(earlier))  # ... under other code
+    lines = []
+    run_study(config, out, progress=False, log=lines.append)
+    assert any("resuming" in line for line in lines)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert {k: manifest[k] for k in earlier} == earlier
+    assert manifest["source_changed_during_run"] is True
+    assert manifest["source_at_end"] == source_state()
+    assert not (out / "checkpoints").exists()  # the stored state went with the checkpoints
+
+
 def test_the_cpu_record_reads_the_first_processor_and_keeps_only_vector_extensions():
     from gridnav.experiments.study import _cpu
 

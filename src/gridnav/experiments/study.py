@@ -289,6 +289,20 @@ def prepare_work(work: Path, config, config_file: str = "config.json") -> bool:
     return False
 
 
+def first_source(work: Path, source: dict) -> dict:
+    """``source`` (:func:`source_state` as this process started the run) as the run in ``work``
+    first started: the first start stores it beside the checkpoints and a resumed run reads it
+    back, so the manifest names the code the run began with and flags code that differs by its
+    end (a resume under other code included)."""
+    path = work / "checkpoints" / "source.json"
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):  # a fresh run (or one begun before this was kept)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        runfolder.write_json(path, source)
+        return source
+
+
 class StudyInterrupted(Exception):
     """The study was interrupted; its checkpoints are saved and a rerun resumes (a learner's own
     stop is ``runner.Interrupted``)."""
@@ -344,6 +358,7 @@ def _run_study_locked(
     work = work_dir(out)
     if prepare_work(work, config):
         log(f"resuming the unfinished run in {work}")
+    source = first_source(work, source)
     trained = _train_learners(
         config,
         grid_map,

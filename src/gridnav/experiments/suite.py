@@ -498,7 +498,13 @@ def run_suite(
 
 
 def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_steps) -> Path:
-    from gridnav.experiments.study import move_into_place, prepare_work, source_state, work_dir
+    from gridnav.experiments.study import (
+        first_source,
+        move_into_place,
+        prepare_work,
+        source_state,
+        work_dir,
+    )
 
     t_start, source = time.perf_counter(), source_state()
     maps = resolve_maps(config)
@@ -506,6 +512,7 @@ def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_step
     _check_suite(config, groups, log)
     work = work_dir(out)
     resumed = prepare_work(work, config, "suite.json")
+    source = first_source(work, source)
     if resumed:
         log(f"resuming the unfinished suite in {work}")
     jobs = [_Job(name, group) for group in groups for name in config.learners]
