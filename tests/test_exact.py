@@ -179,6 +179,25 @@ def test_a_study_refuses_a_world_whose_optimum_detours(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+def test_learners_that_share_a_discount_are_checked_once(monkeypatch):
+    from gridnav.world import exact
+
+    solved = []
+    check = exact.check_world
+
+    def counting(grid_map, world=None, gamma=0.95):
+        solved.append(gamma)
+        return check(grid_map, world, gamma)
+
+    monkeypatch.setattr(exact, "check_world", counting)
+    exact.require_safe_world(load_map("paper"), WorldConfig(), {"a": 0.95, "b": 0.99, "c": 0.95})
+    assert solved == [0.95, 0.99]
+    solved.clear()  # a refusal still names the first learner with the failing discount
+    with pytest.raises(ValueError, match=r"refused for a \(gamma 0.95\)"):
+        exact.require_safe_world(load_map("maze"), WorldConfig(gamma=1.0), {"a": 0.95, "b": 0.95})
+    assert solved == [0.95]
+
+
 def test_values_by_hand_on_a_corridor():
     # S . G in a row, no shaping: V(next to goal) = 0.99, V(start) = -0.01 + 0.95 * 0.99
     grid_map = parse_ascii("###\nS.G\n")

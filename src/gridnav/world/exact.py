@@ -244,8 +244,11 @@ def require_safe_world(grid_map: GridMap, world, gammas: dict) -> None:
         turn_free = dataclasses.replace(world, turn_cost=0.0, turn_warmup=0)
     if turn_free is not None and world.turn_warmup:  # the first episodes train turn-free
         require_safe_world(grid_map, turn_free, gammas)
+    verdicts = {}  # learners that share a discount share the verdict: one solve per gamma
     for name, gamma in gammas.items():
-        result = check_world(grid_map, world, gamma)
+        if gamma not in verdicts:
+            verdicts[gamma] = check_world(grid_map, world, gamma)
+        result = verdicts[gamma]
         if result.ok:
             continue
         if turn_free is not None and check_world(grid_map, turn_free, gamma).ok:
