@@ -37,6 +37,7 @@ SCRIPTS = (
     "suite_bound",
     "batch_invariance",
     "import_time",
+    "xla_threads",
 )
 
 
@@ -557,6 +558,22 @@ def test_import_time_times_fresh_imports_and_a_folder_put_first(tmp_path, capsys
     assert "| `jax` | installed |" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         bench.main(["--compare", str(tmp_path / "missing")])
+
+
+def test_xla_threads_runs_each_count_with_both_pools_to_the_same_bits(capsys):
+    import os
+
+    bench = load("xla_threads")
+    if not hasattr(os, "sched_setaffinity"):
+        pytest.skip("a pool of one thread needs os.sched_setaffinity (Linux)")
+    rows = bench.main(["--algos", "random", "--rows", "2", "--programs", "1,2", "--repeats", "1"])
+    assert [(r["programs"], r["pool"]) for r in rows] == [
+        (k, pool) for k in (1, 2) for pool in bench.POOLS
+    ]
+    assert all(r["wall_s"] > 0 and r["cpu_s"] > 0 and r["same_bits"] for r in rows)
+    assert "| random | 2 | one thread |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        bench.main(["--programs", "0"])
 
 
 def test_xla_profile_splits_a_chunk_into_compile_phases_and_kinds(capsys):
