@@ -22,6 +22,21 @@ _HERE = Path(__file__).resolve().parent
 
 
 # ---------------------------------------------------------------------------------------------
+# Fresh processes
+# ---------------------------------------------------------------------------------------------
+
+
+def checkout_env(first=None, **extra) -> dict:
+    """The environment of a fresh process that imports this checkout's gridnav: ``os.environ``
+    with ``extra`` set and ``PYTHONPATH`` led by ``first`` (a folder of other packages, or
+    None), then this checkout's ``src``, then what it held before."""
+    env = {**os.environ, **extra}
+    paths = (first, str(_HERE.parent / "src"), env.get("PYTHONPATH"))
+    env["PYTHONPATH"] = os.pathsep.join(str(p) for p in paths if p)
+    return env
+
+
+# ---------------------------------------------------------------------------------------------
 # Markdown
 # ---------------------------------------------------------------------------------------------
 

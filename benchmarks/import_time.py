@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import subprocess
 import sys
@@ -26,6 +25,7 @@ if str(_HERE) not in sys.path:
     sys.path.insert(0, str(_HERE))
 
 from common import (  # noqa: E402
+    checkout_env,
     machine_line,
     md_table,
     require_positive,
@@ -50,11 +50,11 @@ print(json.dumps({"s": seconds, "ml_dtypes": ml_dtypes.__version__}))
 def import_seconds(module: str, first: str | None = None) -> dict:
     """``{"s", "ml_dtypes"}`` of one fresh interpreter importing ``module`` (``first`` ahead
     on its ``PYTHONPATH``; this checkout's ``src`` next)."""
-    env = dict(os.environ)
-    paths = [first, str(_HERE.parent / "src"), env.get("PYTHONPATH")]
-    env["PYTHONPATH"] = os.pathsep.join(p for p in paths if p)
     done = subprocess.run(
-        [sys.executable, "-c", _PROBE, module], env=env, capture_output=True, text=True
+        [sys.executable, "-c", _PROBE, module],
+        env=checkout_env(first),
+        capture_output=True,
+        text=True,
     )
     if done.returncode != 0:
         last = done.stderr.strip().splitlines()[-1:] or ["no message"]

@@ -14,7 +14,6 @@ that the two wrote the same PNGs byte for byte. ``--run`` defaults to ``runs/pap
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
 import statistics
 import subprocess
@@ -28,6 +27,7 @@ if str(_HERE) not in sys.path:
     sys.path.insert(0, str(_HERE))
 
 from common import (  # noqa: E402
+    checkout_env,
     machine_line,
     md_table,
     require_positive,
@@ -44,10 +44,7 @@ MODES = {
 def _report(run: Path, folder: Path, extra: dict) -> float:
     """Seconds of one ``gridnav report`` on a fresh copy of ``run`` at ``folder``."""
     shutil.copytree(run, folder)
-    env = {**os.environ, **extra}
-    env["PYTHONPATH"] = os.pathsep.join(
-        p for p in (str(_HERE.parent / "src"), env.get("PYTHONPATH")) if p
-    )
+    env = checkout_env(**extra)
     command = [sys.executable, "-m", "gridnav.cli", "report", str(folder)]
     start = time.perf_counter()
     done = subprocess.run(command, env=env, capture_output=True, text=True)

@@ -31,6 +31,7 @@ if str(_HERE) not in sys.path:
     sys.path.insert(0, str(_HERE))
 
 from common import (  # noqa: E402
+    checkout_env,
     machine_line,
     md_table,
     require_positive,
@@ -97,13 +98,9 @@ def _child(algo: str, rows: int, programs: int, repeats: int, pool: str) -> dict
 
 def measure(algo: str, rows: int, programs: int, repeats: int, pool: str) -> dict:
     """:func:`_child` in a fresh interpreter (this checkout's ``src`` first on its path)."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        p for p in (str(_HERE.parent / "src"), env.get("PYTHONPATH")) if p
-    )
     args = ["--child", algo, str(rows), str(programs), str(repeats), pool]
     done = subprocess.run(
-        [sys.executable, __file__, *args], env=env, capture_output=True, text=True
+        [sys.executable, __file__, *args], env=checkout_env(), capture_output=True, text=True
     )
     if done.returncode != 0:
         last = done.stderr.strip().splitlines()[-1:] or ["no message"]
