@@ -36,6 +36,18 @@ def checkout_env(first=None, **extra) -> dict:
     return env
 
 
+def run_fresh(command: list[str], env: dict, what: str):
+    """``command`` as a fresh process (output captured, as text); one line naming ``what``, the
+    exit status and the process's last words (``SystemExit``) where it fails."""
+    import subprocess
+
+    done = subprocess.run(command, env=env, capture_output=True, text=True)
+    if done.returncode != 0:
+        last = done.stderr.strip().splitlines()[-1:] or ["no message"]
+        raise SystemExit(f"{what}: exit {done.returncode} ({last[0]})")
+    return done
+
+
 # ---------------------------------------------------------------------------------------------
 # Markdown
 # ---------------------------------------------------------------------------------------------

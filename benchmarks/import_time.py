@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
 import sys
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from common import (  # noqa: E402
     machine_line,
     md_table,
     require_positive,
+    run_fresh,
     update_section,
     versions_line,
 )
@@ -50,15 +50,8 @@ print(json.dumps({"s": seconds, "ml_dtypes": ml_dtypes.__version__}))
 def import_seconds(module: str, first: str | None = None) -> dict:
     """``{"s", "ml_dtypes"}`` of one fresh interpreter importing ``module`` (``first`` ahead
     on its ``PYTHONPATH``; this checkout's ``src`` next)."""
-    done = subprocess.run(
-        [sys.executable, "-c", _PROBE, module],
-        env=checkout_env(first),
-        capture_output=True,
-        text=True,
-    )
-    if done.returncode != 0:
-        last = done.stderr.strip().splitlines()[-1:] or ["no message"]
-        raise SystemExit(f"import {module}: exit {done.returncode} ({last[0]})")
+    command = [sys.executable, "-c", _PROBE, module]
+    done = run_fresh(command, checkout_env(first), f"import {module}")
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 

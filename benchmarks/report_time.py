@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -31,6 +30,7 @@ from common import (  # noqa: E402
     machine_line,
     md_table,
     require_positive,
+    run_fresh,
     update_section,
     versions_line,
 )
@@ -47,12 +47,8 @@ def _report(run: Path, folder: Path, extra: dict) -> float:
     env = checkout_env(**extra)
     command = [sys.executable, "-m", "gridnav.cli", "report", str(folder)]
     start = time.perf_counter()
-    done = subprocess.run(command, env=env, capture_output=True, text=True)
-    seconds = time.perf_counter() - start
-    if done.returncode != 0:
-        last = done.stderr.strip().splitlines()[-1:] or ["no message"]
-        raise SystemExit(f"gridnav report {folder}: exit {done.returncode} ({last[0]})")
-    return seconds
+    run_fresh(command, env, f"gridnav report {folder}")
+    return time.perf_counter() - start
 
 
 def _pngs(folder: Path) -> dict[str, bytes]:

@@ -38,6 +38,7 @@ from common import (  # noqa: E402
     machine_line,
     md_table,
     require_positive,
+    run_fresh,
     update_section,
     versions_line,
 )
@@ -74,13 +75,8 @@ def _reproduce(src: Path, out: Path, cache: Path, protocol: list[str], first=Non
     env = {**os.environ, "GRIDNAV_CACHE_DIR": str(cache), "PYTHONPATH": path}
     command = [sys.executable, "-m", "gridnav.cli", "reproduce", "--out", str(out)]
     start = time.perf_counter()
-    done = subprocess.run(
-        [*command, "--no-progress", *protocol], env=env, capture_output=True, text=True
-    )
+    run_fresh([*command, "--no-progress", *protocol], env, f"gridnav reproduce from {src}")
     wall = time.perf_counter() - start
-    if done.returncode != 0:
-        last = done.stderr.strip().splitlines()[-1:] or ["no message"]
-        raise SystemExit(f"gridnav reproduce from {src}: exit {done.returncode} ({last[0]})")
     study = json.loads((out / "manifest.json").read_text())["wall_s"]
     return {"wall": wall, "study": float(study)}
 

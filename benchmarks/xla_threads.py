@@ -22,7 +22,6 @@ import hashlib
 import json
 import os
 import statistics
-import subprocess
 import sys
 from pathlib import Path
 
@@ -35,6 +34,7 @@ from common import (  # noqa: E402
     machine_line,
     md_table,
     require_positive,
+    run_fresh,
     update_section,
     versions_line,
 )
@@ -99,12 +99,8 @@ def _child(algo: str, rows: int, programs: int, repeats: int, pool: str) -> dict
 def measure(algo: str, rows: int, programs: int, repeats: int, pool: str) -> dict:
     """:func:`_child` in a fresh interpreter (this checkout's ``src`` first on its path)."""
     args = ["--child", algo, str(rows), str(programs), str(repeats), pool]
-    done = subprocess.run(
-        [sys.executable, __file__, *args], env=checkout_env(), capture_output=True, text=True
-    )
-    if done.returncode != 0:
-        last = done.stderr.strip().splitlines()[-1:] or ["no message"]
-        raise SystemExit(f"{algo} x{programs} ({pool}): exit {done.returncode} ({last[0]})")
+    command = [sys.executable, __file__, *args]
+    done = run_fresh(command, checkout_env(), f"{algo} x{programs} ({pool})")
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
