@@ -38,6 +38,7 @@ SCRIPTS = (
     "batch_invariance",
     "import_time",
     "xla_threads",
+    "update_budget",
 )
 
 
@@ -787,3 +788,79 @@ def test_batch_invariance_finds_differing_leaves_and_checks_each_size(capsys):
     assert "| random | yes | 0 of" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         bench.main(["--rows", "3"])
+
+
+def stand_in_sweep(folder: Path, cells: list[tuple[dict, dict]]) -> Path:
+    """A finished sweep folder as ``update_budget`` reads it: ``cells`` are (overrides, {learner:
+    (gflop, run_s, collisions)}), every cell done; the base config holds the learners' defaults
+    (``train_freq`` 2, ``epochs`` 8)."""
+    import csv
+    import json
+
+    fields = ["map", "algos.dqn.train_freq", "algos.ppo.epochs"]
+    index = {
+        "base": {"algos": {"dqn": {"train_freq": 2}, "ppo": {"epochs": 8}}},
+        "fields": fields,
+        "cells": [],
+    }
+    rows = []
+    for i, (overrides, learners) in enumerate(cells):
+        path = folder / "cells" / f"c{i}"
+        path.mkdir(parents=True)
+        timings = {
+            name: {"gflop_done": g, "env_steps_max": 1000 + i, "run_s": s}
+            for name, (g, s, _) in learners.items()
+        }
+        (path / "manifest.json").write_text(json.dumps({"timings": timings}))
+        index["cells"].append(
+            {"cell_id": f"c{i}", "overrides": overrides, "path": f"cells/c{i}", "status": "done"}
+        )
+        for name, (_, _, c) in learners.items():
+            rows.append(
+                {**overrides, "algorithm": name, "n": 10, "success": 0.9, "greedy_optimal": 8}
+                | {
+                    "train_collisions": c,
+                    "train_collisions_lo": c - 1,
+                    "train_collisions_hi": c + 1,
+                }
+            )
+    index["cells"].append({"cell_id": "x", "overrides": {}, "path": "cells/x", "status": "failed"})
+    (folder / "cells.json").write_text(json.dumps(index))
+    with open(folder / "sweep_cells.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return folder
+
+
+def test_update_budget_compares_each_setting_with_its_maps_default(tmp_path, capsys):
+    budget = load("update_budget")
+    setting = {"algos.dqn.train_freq": 2, "algos.ppo.epochs": 8}
+    cheaper = {"algos.dqn.train_freq": 4, "algos.ppo.epochs": 4}
+    sweep = stand_in_sweep(
+        tmp_path,
+        [
+            ({"map": "paper", **setting}, {"dqn": (100.0, 10.0, 50.0), "ppo": (400.0, 20.0, 80.0)}),
+            ({"map": "paper", **cheaper}, {"dqn": (50.0, 4.0, 75.0), "ppo": (100.0, 5.0, 40.0)}),
+            ({"map": "maze", **cheaper}, {"dqn": (30.0, 3.0, 9.0), "ppo": (60.0, 6.0, 7.0)}),
+        ],
+    )
+    rows = budget.main(["--sweep", str(sweep)])
+    by = {(r["shared"]["map"], r["learner"], tuple(r["own"].values())): r for r in rows}
+    assert len(rows) == 6  # the failed cell is left out
+    assert by[("paper", "dqn", (2,))]["default"] and not by[("paper", "dqn", (4,))]["default"]
+    assert by[("paper", "dqn", (4,))]["ref"] is by[("paper", "dqn", (2,))]
+    assert by[("paper", "ppo", (4,))]["ref"] is by[("paper", "ppo", (8,))]
+    assert by[("maze", "ppo", (4,))]["ref"] is None  # no default cell on that map
+    out = capsys.readouterr().out
+    # dqn at train_freq 4 on the paper map: half the GFLOP, 0.4x the run, 1.5x the collisions
+    line = next(x for x in out.splitlines() if "| paper | dqn | train_freq 4 |" in x)
+    assert "| 0.50x |" in line and "| 0.40x |" in line and line.rstrip().endswith("| 1.50x |")
+    assert "| 75 [74, 76] |" in line and "| 8/10 |" in line
+    maze = next(x for x in out.splitlines() if "| maze | ppo | epochs 4 |" in x)
+    assert maze.count("| - |") == 3
+
+
+def test_update_budget_refuses_a_folder_that_is_no_sweep(tmp_path):
+    with pytest.raises(SystemExit):
+        load("update_budget").main(["--sweep", str(tmp_path)])
