@@ -14,7 +14,9 @@ must write the same results byte for byte; across the sources the table says whe
 (a change that reorders a learner's arithmetic moves its bits). Prints, per source and mode,
 the median of ``--rounds`` walls, the study's own wall (``manifest.json``: training,
 evaluation and the result files) and the rest (start-up, animations, summary, figures and
-report). With ``--write`` the table goes into BENCHMARKS.md.
+report), and the CPU seconds of the whole process tree (the figure worker included; user plus
+system) with the floor they set: no schedule on this machine's cores can finish that work in
+less than CPU seconds over cores. With ``--write`` the table goes into BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -70,15 +73,27 @@ def _source(rev: str, into: Path) -> Path:
 
 def _reproduce(src: Path, out: Path, cache: Path, protocol: list[str], first=None) -> dict:
     """One ``gridnav reproduce`` from ``src`` (``first`` ahead of it on the path) into ``out``
-    with the XLA cache at ``cache``: its wall and the study's own (from the manifest)."""
+    with the XLA cache at ``cache``: its wall, the study's own (from the manifest) and the CPU
+    seconds of the process and every descendant it waited for."""
     path = os.pathsep.join(str(p) for p in (first, src) if p)
     env = {**os.environ, "GRIDNAV_CACHE_DIR": str(cache), "PYTHONPATH": path}
     command = [sys.executable, "-m", "gridnav.cli", "reproduce", "--out", str(out)]
-    start = time.perf_counter()
+    before, start = _children_cpu(), time.perf_counter()
     run_fresh([*command, "--no-progress", *protocol], env, f"gridnav reproduce from {src}")
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, _children_cpu() - before
     study = json.loads((out / "manifest.json").read_text())["wall_s"]
-    return {"wall": wall, "study": float(study)}
+    return {"wall": wall, "study": float(study), "cpu": cpu}
+
+
+def _children_cpu() -> float:
+    """User plus system seconds of this process's finished children (and theirs, waited for)."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def cores() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
 def _results(out: Path) -> dict[str, bytes]:
@@ -141,6 +156,7 @@ def main(argv=None) -> list[dict]:
         wall = statistics.median(t["wall"] for t in runs)
         study = statistics.median(t["study"] for t in runs)
         rest = statistics.median(t["wall"] - t["study"] for t in runs)
+        cpu = statistics.median(t["cpu"] for t in runs)
         walls = ", ".join(f"{t['wall']:.1f}" for t in runs)
         rows.append(
             {
@@ -149,10 +165,21 @@ def main(argv=None) -> list[dict]:
                 "wall": wall,
                 "study": study,
                 "rest": rest,
+                "cpu": cpu,
                 "walls": walls,
             }
         )
-    headers = ["source", "XLA cache", "median wall s", "study s", "rest s", "walls s"]
+    n = cores()
+    headers = [
+        "source",
+        "XLA cache",
+        "median wall s",
+        "study s",
+        "rest s",
+        "CPU s",
+        f"CPU s / {n} cores",
+        "walls s",
+    ]
     table = md_table(
         headers,
         [
@@ -162,6 +189,8 @@ def main(argv=None) -> list[dict]:
                 f"{r['wall']:.1f}",
                 f"{r['study']:.1f}",
                 f"{r['rest']:.1f}",
+                f"{r['cpu']:.1f}",
+                f"{r['cpu'] / n:.1f}",
                 r["walls"],
             ]
             for r in rows
@@ -196,7 +225,10 @@ def main(argv=None) -> list[dict]:
                 "a fresh process, first with an empty XLA cache, then with the cache it filled; "
                 f"median of {args.rounds} rounds, the sources alternated. `study s` is the "
                 "study's own wall (training, evaluation, result files; `manifest.json`), `rest "
-                "s` the remainder (start-up, animations, summary, figures, report). " + agree,
+                "s` the remainder (start-up, animations, summary, figures, report), `CPU s` "
+                "the user and system seconds of the whole process tree (the figure worker "
+                f"included), and `CPU s / {n} cores` the shortest wall any schedule of that "
+                "work could reach on this machine. " + agree,
                 "",
                 table,
                 "",

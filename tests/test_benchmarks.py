@@ -636,8 +636,11 @@ def test_reproduce_time_runs_cold_then_warm_and_refuses_an_unknown_revision(caps
         ("this checkout", "warm"),
     ]
     assert all(r["wall"] > r["study"] > 0 and r["rest"] > 0 for r in rows)
+    # the child's own CPU (it imports JAX and trains), counted once it has been waited for
+    assert all(r["cpu"] > 0.3 for r in rows)
     out = capsys.readouterr().out
     assert "| source | XLA cache | median wall s |" in out and "paths.json" in out
+    assert f"| CPU s | CPU s / {bench.cores()} cores |" in out
     with pytest.raises(SystemExit, match="cannot archive"):
         bench.main([*protocol, "--baseline", "no-such-revision"])
 
