@@ -57,13 +57,15 @@ def make_rollout(env: GridNavEnv, params, num_envs: int, num_steps: int, sampler
             obs, state, reward, terminated, truncated, _ = step(step_keys, state, actions, params)
             done = terminated | truncated
             obs, state = reset(env, jax.random.split(k_reset, num_envs), params, obs, state, done)
-            return (obs, state, reward_sum + reward.sum(), episodes + done.sum()), None
+            return (obs, state, reward_sum + reward, episodes + done), None
 
-        init = (obs, state, jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32))
+        # Per-env totals, reduced once at the end: a reduction over the envs at every step cost
+        # more than some parts of the step itself (navix's state keeps its reward per env too).
+        zeros = jnp.zeros(num_envs, jnp.float32), jnp.zeros(num_envs, jnp.int32)
         (obs, state, reward_sum, episodes), _ = jax.lax.scan(
-            body, init, jax.random.split(key, num_steps)
+            body, (obs, state, *zeros), jax.random.split(key, num_steps)
         )
-        return obs, state, reward_sum, episodes
+        return obs, state, reward_sum.sum(), episodes.sum()
 
     return jax.jit(rollout)
 

@@ -867,3 +867,31 @@ def test_update_budget_compares_each_setting_with_its_maps_default(tmp_path, cap
 def test_update_budget_refuses_a_folder_that_is_no_sweep(tmp_path):
     with pytest.raises(SystemExit):
         load("update_budget").main(["--sweep", str(tmp_path)])
+
+
+def test_env_rollout_counts_every_episode_of_every_env():
+    """The throughput rollout's totals (kept per env, reduced at the end): with a time limit of
+    5 steps, 20 steps of 3 envs end between 4 and 20 episodes per env, and the reward total
+    stays within what 60 steps can earn."""
+    import jax
+
+    load("env_throughput")
+    from env_throughput import make_rollout
+
+    from gridnav.world.env import GridNavEnv, WorldConfig
+    from gridnav.world.maps import paper_map
+
+    grid_map = paper_map(4)
+    env = GridNavEnv.for_map(grid_map)
+    world = WorldConfig(max_steps=5)
+    params = env.make_params(grid_map, world)
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(
+        jax.random.split(jax.random.key(0), 3), params
+    )
+    _, _, reward_sum, episodes = make_rollout(env, params, 3, 20)(jax.random.key(1), obs, state)
+    assert reward_sum.shape == () and episodes.shape == ()
+    assert 3 * 4 <= int(episodes) <= 3 * 20
+    # one step earns at most the goal and the shaping's w * (h_old + h_new) in size
+    far = float(params.shaping_distance.max())
+    bound = world.goal_reward + world.step_cost + world.collision_penalty + 2 * world.shaping * far
+    assert np.isfinite(float(reward_sum)) and abs(float(reward_sum)) <= 60 * bound
