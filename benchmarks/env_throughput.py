@@ -1,9 +1,9 @@
 """Env steps per second of the pure JAX world, batched.
 
-Random actions are drawn inside the compiled loop (``jax.random`` inside ``lax.scan``), the envs
-are ``vmap``-ed and restarted with ``gridnav.world.env.auto_reset``; compile
-time is measured apart and
-the table gives the median of a few timed repeats. Defaults: the paper map and every
+Random actions are drawn inside the compiled loop (``jax.random`` inside ``lax.scan``, once per
+step: see ``make_rollout``), the envs are ``vmap``-ed and restarted with
+``gridnav.world.env.auto_reset``; compile time is measured apart and the table gives the median
+of a few timed repeats. Defaults: the paper map and every
 ``WorldConfig``/``GridNavEnv`` default.
 
     .venv/bin/python benchmarks/env_throughput.py
@@ -25,21 +25,28 @@ from gridnav.world.maps import paper_map
 SAMPLERS = ("bits", "randint")
 
 
-def uniform_actions(key, num_envs: int, num_actions: int, sampler: str = "bits") -> jax.Array:
-    """i32[num_envs] uniform random actions.
+def action_sampler(num_envs: int, num_actions: int, sampler: str = "bits"):
+    """``(draw, cut)``: ``cut(draw(key))`` is i32[num_envs] uniform random actions.
 
-    ``bits``: one 32-bit random word per ``32 / log2(num_actions)`` envs, cut into fields (exact
-    for the 4 or 8 actions, which are powers of two); ``randint``: ``jax.random.randint``, which
-    draws 32-bit words per env twice and costs more than the 4-connected env step itself.
+    ``bits``: ``draw`` gives one 32-bit random word per ``32 / log2(num_actions)`` envs and
+    ``cut`` cuts the words into fields (exact for the 4 or 8 actions, which are powers of two);
+    ``randint``: ``draw`` is ``jax.random.randint``, which draws 32-bit words per env twice and
+    costs more than the 4-connected env step itself, and ``cut`` keeps it.
     """
     if sampler == "randint" or num_actions & (num_actions - 1):
-        return jax.random.randint(key, (num_envs,), 0, num_actions)
+        return (lambda key: jax.random.randint(key, (num_envs,), 0, num_actions)), (lambda a: a)
     bits = num_actions.bit_length() - 1
     per_word = 32 // bits
-    words = jax.random.bits(key, (-(-num_envs // per_word),), jnp.uint32)
-    shifts = jnp.arange(per_word, dtype=jnp.uint32) * bits
-    fields = (words[:, None] >> shifts) & (num_actions - 1)
-    return fields.reshape(-1)[:num_envs].astype(jnp.int32)
+
+    def draw(key):
+        return jax.random.bits(key, (-(-num_envs // per_word),), jnp.uint32)
+
+    def cut(words):
+        shifts = jnp.arange(per_word, dtype=jnp.uint32) * bits
+        fields = (words[:, None] >> shifts) & (num_actions - 1)
+        return fields.reshape(-1)[:num_envs].astype(jnp.int32)
+
+    return draw, cut
 
 
 def make_rollout(env: GridNavEnv, params, num_envs: int, num_steps: int, sampler: str = "bits"):
@@ -48,22 +55,29 @@ def make_rollout(env: GridNavEnv, params, num_envs: int, num_steps: int, sampler
     step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
     reset = jax.vmap(auto_reset, in_axes=(None, 0, None, 0, 0, 0))
 
+    draw, cut = action_sampler(num_envs, env.num_actions, sampler)
+
     def rollout(key, obs, state):
         def body(carry, key):
-            obs, state, reward_sum, episodes = carry
+            obs, state, reward_sum, episodes, drawn = carry
             k_act, k_step, k_reset = jax.random.split(key, 3)
-            actions = uniform_actions(k_act, num_envs, env.num_actions, sampler)
             step_keys = jax.random.split(k_step, num_envs)
+            actions = cut(drawn)
             obs, state, reward, terminated, truncated, _ = step(step_keys, state, actions, params)
             done = terminated | truncated
             obs, state = reset(env, jax.random.split(k_reset, num_envs), params, obs, state, done)
-            return (obs, state, reward_sum + reward, episodes + done), None
+            return (obs, state, reward_sum + reward, episodes + done, draw(k_act)), None
 
-        # Per-env totals, reduced once at the end: a reduction over the envs at every step cost
-        # more than some parts of the step itself (navix's state keeps its reward per env too).
+        # The next step's random words travel in the loop's carry, so each is drawn once per
+        # step: drawn where they were used, XLA fused the sampler's threefry into each of the
+        # step's loops that reads an action and recomputed it for every env there, which cost
+        # more than the step. The totals are kept per env and reduced once at the end: a
+        # reduction over the envs at every step cost more than some parts of the step (navix's
+        # state keeps its reward per env too).
+        first, key = jax.random.split(key)
         zeros = jnp.zeros(num_envs, jnp.float32), jnp.zeros(num_envs, jnp.int32)
-        (obs, state, reward_sum, episodes), _ = jax.lax.scan(
-            body, (obs, state, *zeros), jax.random.split(key, num_steps)
+        (obs, state, reward_sum, episodes, _), _ = jax.lax.scan(
+            body, (obs, state, *zeros, draw(first)), jax.random.split(key, num_steps)
         )
         return obs, state, reward_sum.sum(), episodes.sum()
 
@@ -121,7 +135,7 @@ def parse_args(argv=None):
         "--sampler",
         choices=SAMPLERS,
         default="bits",
-        help="how random actions are drawn (see uniform_actions)",
+        help="how random actions are drawn (see action_sampler)",
     )
     args = parser.parse_args(argv)
     if any(n < 1 for n in args.envs) or (args.steps is not None and args.steps < 1):

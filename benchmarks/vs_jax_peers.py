@@ -4,8 +4,10 @@ PPO written against gymnax's API.
     python benchmarks/vs_jax_peers.py [--envs 1,100,10000] [--repeats 5] [--ppo-updates 20]
                                       [--ppo-experiments 100] [--write]
 
-Env: env steps per second of uniformly random actions inside one jitted ``lax.scan``, vmapped
-over N envs, with auto-reset, compilation excluded, median of ``--repeats``: gridnav on an open
+Env: env steps per second of uniformly random actions inside one jitted ``lax.scan`` (each
+step's drawn in the step before and carried, on both sides: drawn where they were used, XLA
+recomputed the sampler in every loop that read them), vmapped over N envs, with auto-reset,
+compilation excluded, median of ``--repeats``: gridnav on an open
 8x8 map (no obstacles; the core's ``local`` observation) and on the paper map, navix on
 ``Navix-Empty-8x8-v0`` (its default observation and auto-reset). navix needs the ``bench``
 extra; without it its column says so.
@@ -77,13 +79,18 @@ def navix_rate(num_envs: int, num_steps: int, repeats: int) -> float | None:
     env = nx.make("Navix-Empty-8x8-v0")
     timestep = jax.vmap(env.reset)(jax.random.split(jax.random.key(0), num_envs))
 
+    def draw(key):
+        return jax.random.randint(key, (num_envs,), 0, 7)
+
     @jax.jit
     def rollout(key, timestep):
-        def body(ts, key):
-            actions = jax.random.randint(key, (num_envs,), 0, 7)
-            return jax.vmap(env.step)(ts, actions), None
+        # the next step's actions in the carry, drawn once per step (as gridnav's rollout does)
+        def body(carry, key):
+            ts, actions = carry
+            return (jax.vmap(env.step)(ts, actions), draw(key)), None
 
-        out, _ = jax.lax.scan(body, timestep, jax.random.split(key, num_steps))
+        first, key = jax.random.split(key)
+        (out, _), _ = jax.lax.scan(body, (timestep, draw(first)), jax.random.split(key, num_steps))
         return out
 
     return _median_rate(
