@@ -895,3 +895,14 @@ def test_env_rollout_counts_every_episode_of_every_env():
     far = float(params.shaping_distance.max())
     bound = world.goal_reward + world.step_cost + world.collision_penalty + 2 * world.shaping * far
     assert np.isfinite(float(reward_sum)) and abs(float(reward_sum)) <= 60 * bound
+
+
+@pytest.mark.parametrize("sampler,actions", [("bits", 4), ("bits", 8), ("randint", 4)])
+def test_action_sampler_draws_every_action_for_every_env(sampler, actions):
+    import jax
+
+    draw, cut = load("env_throughput").action_sampler(1000, actions, sampler)
+    drawn = cut(draw(jax.random.key(0)))
+    assert drawn.shape == (1000,) and drawn.dtype == np.int32
+    counts = np.bincount(np.asarray(drawn), minlength=actions)
+    assert len(counts) == actions and counts.min() > 1000 / actions / 2  # all, about uniformly
