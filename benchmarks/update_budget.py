@@ -30,20 +30,14 @@ if str(_HERE) not in sys.path:
 
 from common import machine_line, md_table, update_section, versions_line  # noqa: E402
 
+from gridnav.experiments.config import flatten  # noqa: E402
+
 
 def learner_fields(fields: list[str], learner: str) -> tuple[list[str], list[str]]:
     """(the fields every learner shares, such as ``map``; the fields of ``learner``'s config)."""
     own = [f for f in fields if f.startswith(f"algos.{learner}.")]
     shared = [f for f in fields if not f.startswith("algos.")]
     return shared, own
-
-
-def default_of(base: dict, field: str):
-    """The base config's value of a dotted ``field`` (``algos.dqn.train_freq``)."""
-    node = base
-    for part in field.split("."):
-        node = node[part]
-    return node
 
 
 def _as_written(value) -> str:
@@ -55,7 +49,7 @@ def budget_rows(sweep: Path) -> list[dict]:
     """One row per done cell and learner: its swept values, compute and learning, and the
     ratios to the same shared values' cell at the learner's default."""
     index = json.loads((sweep / "cells.json").read_text())
-    fields = index["fields"]
+    fields, defaults = index["fields"], flatten(index["base"])
     with open(sweep / "sweep_cells.csv", newline="") as f:
         learning = list(csv.DictReader(f))
     done = [c for c in index["cells"] if c["status"] == "done"]
@@ -82,9 +76,7 @@ def budget_rows(sweep: Path) -> list[dict]:
                     "shared": {f: cell["overrides"][f] for f in shared},
                     "learner": learner,
                     "own": {f: cell["overrides"][f] for f in own},
-                    "default": all(
-                        cell["overrides"][f] == default_of(index["base"], f) for f in own
-                    ),
+                    "default": all(cell["overrides"][f] == defaults[f] for f in own),
                     "gflop": t["gflop_done"],
                     "steps_max": t["env_steps_max"],
                     "run_s": t["run_s"],
