@@ -147,7 +147,8 @@ CASES = [
         lambda T: base + ["--map", "papr", "--out", str(T / "o")],
         "gridnav: error: map: unknown map 'papr' (did you mean 'paper'?); allowed "
         "'paper', 'random:SEED', 'random:SEED:WxH', 'family:NAME:WxH:SEED[:k=v,...]', a bundled "
-        "map name, a .txt or .yaml path, 'movingai:PATH.map' or 'movingai:PATH.map#N'",
+        "map name, a .txt or .yaml path, a MovingAI .map path (read by its header), "
+        "'movingai:PATH.map' or 'movingai:PATH.map#N'",
     ),
     (
         "map ragged",

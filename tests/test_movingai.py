@@ -10,6 +10,7 @@ import heapq
 import itertools
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -455,10 +456,49 @@ def test_movingai_scenario_index_errors(tmp_path):
         read_movingai(path, connectivity=6)
 
 
-def test_bare_map_path_points_to_the_spec(tmp_path):
-    path = corridor(tmp_path)
-    with pytest.raises(ValueError, match=r"unknown map file type '\.map'.*'movingai:"):
+SAMPLE = Path(__file__).parent / "data" / "sample.map"
+
+
+def test_a_bare_map_path_is_read_by_its_header():
+    # the sample's .scen holds two scenarios; the bare path and movingai: read the same map
+    for scenario in (None, 0, 1):
+        suffix = "" if scenario is None else f"#{scenario}"
+        bare, spec = load_map(f"{SAMPLE}{suffix}"), load_map(f"movingai:{SAMPLE}{suffix}")
+        assert bare == spec
+        assert bare.connectivity == 8  # the benchmark's octile moves, as for movingai:
+        scen = read_movingai_scen(SAMPLE.parent / "sample.map.scen")[scenario or 0]
+        assert octile_astar(bare.obstacles, bare.start, bare.goal)[1] == pytest.approx(
+            scen.optimal_length, abs=1e-6
+        )
+    assert load_map(str(SAMPLE), connectivity=4).connectivity == 4
+
+
+def test_a_bare_map_path_keeps_the_header_errors(tmp_path):
+    path = write(tmp_path, "corridor.map", CORRIDOR.replace("height 3", "height 4"))
+    with pytest.raises(ValueError, match=r"corridor\.map: got 3 map rows, the header says height"):
         load_map(str(path))
+    renamed = write(tmp_path, "corridor.grid", CORRIDOR)  # the header, not the suffix, decides
+    good = write(tmp_path, "good.map", CORRIDOR)
+    assert np.array_equal(load_map(str(renamed)).obstacles, load_map(f"movingai:{good}").obstacles)
+
+
+def test_a_file_with_no_known_header_gets_one_line_listing_the_formats(tmp_path):
+    path = write(tmp_path, "plain.map", "#..G\n....\nS...\n")
+    with pytest.raises(ValueError) as err:
+        load_map(str(path))
+    assert str(err.value) == (
+        f"{path}: unknown map file type '.map' and no known header (line 1 '#..G'); allowed a "
+        "MovingAI map (first line 'type octile'), an ASCII .txt ('#' obstacle, '.' free, 'S' "
+        "start, 'G' goal), a ROS map_server .yaml (give the YAML, not the image), or an "
+        "explicit 'movingai:PATH.map[#N]'"
+    )
+    binary = tmp_path / "image.bin"
+    binary.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)))
+    with pytest.raises(ValueError, match=r"image\.bin: unknown map file type '\.bin' and no known"):
+        load_map(str(binary))
+    result = run_cli("map", str(path))
+    assert_one_error_line(result, "plain.map", "no known header")
+    assert "MovingAI" in result.err and "ROS" in result.err and "ASCII" in result.err
 
 
 def test_other_specs_keep_connectivity_4_by_default():

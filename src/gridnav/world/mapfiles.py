@@ -781,7 +781,8 @@ def _movingai_corners(map_path: Path, obstacles: np.ndarray, connectivity: int) 
 _RANDOM = re.compile(r"random:([0-9]{1,19})(?::([0-9]{1,4})x([0-9]{1,4}))?")
 _SPEC_FORMS = (
     "'paper', 'random:SEED', 'random:SEED:WxH', 'family:NAME:WxH:SEED[:k=v,...]', a bundled "
-    "map name, a .txt or .yaml path, 'movingai:PATH.map' or 'movingai:PATH.map#N'"
+    "map name, a .txt or .yaml path, a MovingAI .map path (read by its header), "
+    "'movingai:PATH.map' or 'movingai:PATH.map#N'"
 )
 _FAMILY_SPEC = re.compile(r"family:([a-z]+):(\d+)x(\d+):(\d+)(?::(.+))?")
 _FAMILY_FORM = (
@@ -868,6 +869,39 @@ def _movingai_spec(spec: str, connectivity: int) -> GridMap:
     return read_movingai(rest, scenario, connectivity)
 
 
+_HEADER_FORMATS = (
+    "allowed a MovingAI map (first line 'type octile'), an ASCII .txt ('#' obstacle, '.' free, "
+    "'S' start, 'G' goal), a ROS map_server .yaml (give the YAML, not the image), or an "
+    "explicit 'movingai:PATH.map[#N]'"
+)
+
+
+def _map_by_header(spec: str, connectivity: int) -> GridMap | None:
+    """The map of a file whose name says nothing of its format, read by its first line:
+    ``PATH`` or ``PATH#N`` (scenario N) whose file opens with ``type`` is a MovingAI map (as
+    ``movingai:PATH[#N]``). None if no such file exists; a file with no known header is a
+    ``ValueError`` listing the formats."""
+    candidates = [(spec, None)]
+    head, hash_sign, tail = spec.rpartition("#")
+    if hash_sign and head and tail.isascii() and tail.isdecimal() and len(tail) <= 9:
+        candidates.append((head, int(tail)))
+    for name, scenario in candidates:
+        path = Path(name)
+        if not path.is_file():
+            continue
+        with open(path, "rb") as f:
+            first = f.read(256).split(b"\n", 1)[0]
+        first = first.decode("utf-8-sig", "replace").strip()
+        if first.split(" ", 1)[0].lower() == "type":
+            return read_movingai(path, scenario, connectivity)
+        suffix = path.suffix.lower() or "(none)"
+        raise ValueError(
+            f"{path}: unknown map file type {suffix!r} and no known header (line 1 "
+            f"{first[:40]!r}); {_HEADER_FORMATS}"
+        )
+    return None
+
+
 def load_map(spec, connectivity: int | None = None) -> GridMap:
     """The map a spec names (the ``--map`` of the CLI), with ``connectivity`` moves:
 
@@ -878,6 +912,9 @@ def load_map(spec, connectivity: int | None = None) -> GridMap:
     - a bundled example's name (:func:`bundled_maps`);
     - a path to an ASCII ``.txt`` file (:func:`read_ascii`) or a ROS ``.yaml``
       (:func:`read_ros_map`, default start and goal);
+    - a path to any other file (``PATH.map``, say) is read by its first line: a MovingAI
+      header (``type octile``) makes it ``"movingai:PATH"``, and ``PATH#N`` picks scenario
+      ``N`` as below; a file with no known header is refused with the formats listed;
     - ``"movingai:PATH.map"``: a MovingAI benchmark map (:func:`read_movingai`), start and goal
       from the first scenario line of the ``.scen`` beside it (``PATH.map.scen`` or
       ``PATH.scen``), else the free cells nearest the lower-left and upper-right corners;
@@ -885,10 +922,11 @@ def load_map(spec, connectivity: int | None = None) -> GridMap:
       scenario lines).
 
     ``connectivity`` None (the default) means each format's own: 8 (octile, the benchmark's
-    moves) for ``movingai:``, 4 for everything else. An explicit 4 or 8 is used for every spec,
-    ``movingai:`` included (4 keeps every goal reachable: see :func:`read_movingai`). Callers
-    that always pass a number (the CLI's ``--connectivity`` defaults to 4) therefore get
-    4-connected MovingAI maps unless they ask for 8.
+    moves) for MovingAI maps (``movingai:`` or found by header), 4 for everything else. An
+    explicit 4 or 8 is used for every spec, MovingAI maps included (4 keeps every goal
+    reachable: see :func:`read_movingai`). Callers that always pass a number (the CLI's
+    ``--connectivity`` defaults to 4) therefore get 4-connected MovingAI maps unless they ask
+    for 8.
 
     Names win over files of the same name. Files are refused when missing, directories, larger
     than ``MAX_MAP_FILE_BYTES`` or (ASCII) not UTF-8 text; an unknown name gets the nearest
@@ -904,8 +942,7 @@ def load_map(spec, connectivity: int | None = None) -> GridMap:
         return _movingai_spec(spec, 8 if connectivity is None else connectivity)
     if spec.startswith("family:"):
         return _family_spec(spec, 4 if connectivity is None else connectivity)
-    if connectivity is None:
-        connectivity = 4
+    given, connectivity = connectivity, 4 if connectivity is None else connectivity
     if spec == "paper":
         return paper_map(connectivity)
     if spec.startswith("random:"):
@@ -922,12 +959,9 @@ def load_map(spec, connectivity: int | None = None) -> GridMap:
         return read_ros_map(path, connectivity=connectivity)
     if path.is_dir():
         raise ValueError(f"{path}: is a directory; allowed {_SPEC_FORMS}")
-    if path.exists():
-        movingai = f", or 'movingai:{spec}' for a MovingAI map" if suffix == ".map" else ""
-        raise ValueError(
-            f"{path}: unknown map file type {suffix or '(none)'!r}; allowed .txt (ASCII) or "
-            f".yaml/.yml (ROS map_server; give the YAML, not the image){movingai}"
-        )
+    by_header = _map_by_header(spec, 8 if given is None else given)
+    if by_header is not None:
+        return by_header
     if os.sep in spec or (os.altsep and os.altsep in spec) or suffix:
         raise ValueError(f"{path}: no such file; allowed {_SPEC_FORMS}")
     known = ("paper", "random", "movingai", *names)
