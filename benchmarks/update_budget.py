@@ -1,13 +1,13 @@
 """What fewer gradient updates would buy and cost: a finished sweep's compute beside its learning.
 
-    gridnav sweep examples/update-budget.toml --out runs/update-budget
+    gridnav sweep docs/studies/configs/update-budget.toml --out runs/update-budget
     python benchmarks/update_budget.py [--sweep runs/update-budget] [--write]
 
 The speed goals of the paper study (a warm ``gridnav reproduce`` within 15 s on two cores) are
 out of reach at the default settings: both learners already run at the rate this CPU reaches
 for their own matrix shapes (``benchmarks/train_speed.py``), so only doing less work would get
 there, and the work is the learners' updates. This script reads a sweep that varies how often
-they update (``examples/update-budget.toml``: DQN's ``train_freq``, PPO's ``epochs``) and prints,
+they update (``docs/studies/configs/update-budget.toml``: DQN's ``train_freq``, PPO's ``epochs``) and prints,
 per map and learner, each setting's compute from the cells' ``manifest.json`` (GFLOP done and
 the slowest experiment's env steps, both determined by the seeds; run seconds, measured, with
 the cell's other learner training beside it) next to its learning from ``sweep_cells.csv``
@@ -155,7 +155,7 @@ def main(argv=None) -> list[dict]:
             [
                 "## Fewer updates: what they would buy and cost",
                 "",
-                f"`gridnav sweep examples/update-budget.toml --out {args.sweep}`, then "
+                f"`gridnav sweep docs/studies/configs/update-budget.toml --out {args.sweep}`, then "
                 f"`python benchmarks/update_budget.py --sweep {args.sweep} --write`: the paper's "
                 "protocol (100 x 500, seed 0) per cell, DQN updating every `train_freq` env "
                 "steps and PPO making `epochs` passes over each rollout. GFLOP done and the "

@@ -1,6 +1,6 @@
 """Where a turn-aware learner's extra training collisions come from (issue 17), read from the
-cells of finished sweeps (``gridnav sweep examples/smoothness-strong.toml`` and
-``examples/smoothness-double.toml``).
+cells of finished sweeps (``gridnav sweep docs/studies/configs/smoothness-strong.toml`` and
+``docs/studies/configs/smoothness-double.toml``).
 
 For each cell (one learner, one world) it prints:
 

@@ -1,5 +1,5 @@
 """Which shortest paths the turn-aware learners settle on (issue 17), read from the cells of
-finished sweeps (``gridnav sweep examples/smoothness-escape-gamma.toml``, say).
+finished sweeps (``gridnav sweep docs/studies/configs/smoothness-escape-gamma.toml``, say).
 
 On the paper map the one shortest path with two turns starts up the left edge, and every other
 path that starts up makes four turns or more; the paths that start right make three. So a

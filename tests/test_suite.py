@@ -42,13 +42,19 @@ def small_suite(tmp_path_factory) -> Path:
     return out
 
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-SUITE_EXAMPLES = sorted(p.stem for p in EXAMPLES.glob("suite*.toml"))
+ROOT = Path(__file__).resolve().parents[1]
+# examples/suite.toml and the studies' suites (docs/studies/configs/)
+SUITE_FILES = {
+    p.stem: p
+    for folder in ("examples", "docs/studies/configs")
+    for p in (ROOT / folder).glob("suite*.toml")
+}
+SUITE_EXAMPLES = sorted(SUITE_FILES)
 
 
 @pytest.mark.parametrize("name", SUITE_EXAMPLES)
 def test_example_suite_files_are_valid(name):
-    config = load_suite(str(EXAMPLES / f"{name}.toml"))
+    config = load_suite(str(SUITE_FILES[name]))
     assert resolve_maps(config)  # every map resolved, the study config validated
 
 

@@ -349,15 +349,22 @@ def test_a_sweep_folder_of_another_base_is_refused(tmp_path):
         run_sweep(path, tmp_path / "junk", progress=False, log=quiet)
 
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-SWEEP_EXAMPLES = sorted(p.stem for p in EXAMPLES.glob("*.toml") if "[axes]" in p.read_text())
+ROOT = Path(__file__).resolve().parents[1]
+# examples/sweep.toml and the studies' sweeps (docs/studies/configs/)
+SWEEP_FILES = {
+    p.stem: p
+    for folder in ("examples", "docs/studies/configs")
+    for p in (ROOT / folder).glob("*.toml")
+    if "[axes]" in p.read_text()
+}
+SWEEP_EXAMPLES = sorted(SWEEP_FILES)
 
 
 @pytest.mark.parametrize("name", SWEEP_EXAMPLES)
 def test_example_sweep_files_are_valid(name):
     from gridnav.experiments.sweep import load_sweep
 
-    sweep = load_sweep(EXAMPLES / f"{name}.toml")
+    sweep = load_sweep(SWEEP_FILES[name])
     assert sweep.cells  # every cell's config was built and validated
 
 
