@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: reproduce test lint bench clean
+.PHONY: reproduce test lint bench docs docs-serve clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -15,7 +15,11 @@ $(VENV)/.run-deps: pyproject.toml | $(BIN)/activate
 	touch $@
 
 $(VENV)/.test-deps: pyproject.toml | $(BIN)/activate
-	$(BIN)/pip install --quiet -e '.[test,sb3]'
+	$(BIN)/pip install --quiet -e '.[test,sb3,docs]'
+	touch $@ $(VENV)/.run-deps $(VENV)/.docs-deps
+
+$(VENV)/.docs-deps: pyproject.toml | $(BIN)/activate
+	$(BIN)/pip install --quiet -e '.[docs]'
 	touch $@ $(VENV)/.run-deps
 
 reproduce: $(VENV)/.run-deps
@@ -23,18 +27,28 @@ reproduce: $(VENV)/.run-deps
 
 # The tests run one file per worker process, a worker per core (at most 4): most of them compile
 # XLA programs, and a compile keeps one core busy.
+# After the tests: every docs table against its saved file and no measured number typed outside
+# one (with the page and the line), then the site, failing on a broken link or reference.
 test: $(VENV)/.test-deps
-	$(BIN)/ruff check src tests benchmarks examples
-	$(BIN)/ruff format --check src tests benchmarks examples
+	$(BIN)/ruff check src tests benchmarks examples tools
+	$(BIN)/ruff format --check src tests benchmarks examples tools
 	$(BIN)/pytest -p no:cacheprovider -n auto --maxprocesses 4 --dist loadfile
+	$(BIN)/python -m gridnav.analysis.doctables
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir $(VENV)/site-check
+
+docs: $(VENV)/.docs-deps
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+
+docs-serve: $(VENV)/.docs-deps
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs serve --strict
 
 lint: $(VENV)/.test-deps
-	$(BIN)/ruff check --fix src tests benchmarks examples
-	$(BIN)/ruff format src tests benchmarks examples
+	$(BIN)/ruff check --fix src tests benchmarks examples tools
+	$(BIN)/ruff format src tests benchmarks examples tools
 
 bench: $(VENV)/.run-deps
 	$(BIN)/python benchmarks/env_throughput.py
 	$(BIN)/python benchmarks/train_speed.py
 
 clean:
-	rm -rf $(VENV) runs
+	rm -rf $(VENV) runs site

@@ -1,4 +1,5 @@
-"""README tables come from saved command output (``gridnav.analysis.doctables``), never typed."""
+"""The tables of every page (README, BENCHMARKS, docs/) come from saved command output
+(``gridnav.analysis.doctables``), never typed, and no measured number stands outside them."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from gridnav.analysis import doctables
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# Every measured table the README must carry, by the file it is rendered from.
+# Every measured table the pages must carry (README or docs/), by the file it is rendered from.
 REQUIRED = {
     "docs/measured/paper/summary.csv",
     "docs/measured/ablation/sweep_cells.csv",
@@ -63,21 +64,106 @@ REQUIRED = {
 }
 
 
-def test_every_readme_table_equals_its_saved_output():
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    found = dict(doctables.tables(text))
-    assert set(found) >= REQUIRED, sorted(REQUIRED - set(found))
-    for source, table in found.items():
-        assert doctables.render(source, ROOT) == table, (
-            f"{source}: run python -m gridnav.analysis.doctables README.md --write"
+PAGES = doctables.pages(ROOT)
+
+
+def _page_tables():
+    for page in PAGES:
+        text = page.read_text(encoding="utf-8")
+        for m in doctables.MARKER.finditer(text):
+            yield page, text, m
+
+
+def test_the_pages_are_the_readme_and_docs_but_not_saved_reports():
+    names = {str(p.relative_to(ROOT)) for p in PAGES}
+    assert {"README.md", "BENCHMARKS.md", "docs/index.md", "docs/cli.md"} <= names
+    assert not [n for n in names if n.startswith("docs/measured/")]  # a run's own report.md
+
+
+def test_every_page_table_equals_its_saved_output():
+    found = set()
+    for page, _, m in _page_tables():
+        found.add(m["source"])
+        assert doctables.render(m["source"], ROOT) == m["table"], (
+            f"{page}: {m['source']}: run python -m gridnav.analysis.doctables --write"
+        )
+    assert found >= REQUIRED, sorted(REQUIRED - found)
+
+
+def test_every_saved_output_under_docs_measured_is_shown_on_a_page():
+    found = {m["source"].partition("#")[0] for _, _, m in _page_tables()}
+    saved = {
+        str(p.relative_to(ROOT))
+        for name in ("sweep_cells.csv", "summary.csv", "suite_summary.csv")
+        for p in (ROOT / "docs" / "measured").glob(f"*/{name}")
+    }
+    assert saved <= found, sorted(saved - found)
+
+
+def test_each_table_names_its_command_above_it():
+    for page, text, m in _page_tables():
+        before = text[: m.start()][-700:]
+        assert "gridnav " in before or "python " in before, (
+            f"{page}: {m['source']}: no command named above its table"
         )
 
 
-def test_each_saved_output_names_its_command_in_the_readme():
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    for source in REQUIRED:
-        before = text.split(f"<!-- table: {source} -->")[0][-600:]
-        assert "gridnav " in before, f"{source}: no command named above its table"
+def test_no_measured_number_is_typed_outside_a_marked_table():
+    problems = [line for page in PAGES for line in doctables.check(page)]
+    assert problems == []
+    assert doctables.main([]) == 0 or not (Path.cwd() / "README.md").is_file()
+
+
+def test_loose_numbers_flags_units_and_plus_minus_but_not_settings_or_code():
+    text = (
+        "it took 12.5 s and 3 ms, 0.75 GB, a 3.2x speed-up, 1\u202f234 env steps/s, 99 %\n"
+        "a 10x10 grid, 100 × 500, gamma 0.99, a 95 % CI and 95 % bootstrap intervals\n"
+        "`--checkpoint-every 15 s` and ```inline 4 s```, 20 ± 3\n"
+        "```\n41.7 s in a block\n```\n"
+        "<!-- begin bench -->\n| 1.2 s |\n<!-- end bench -->\n"
+        "<!-- table: x.csv -->\n| 7 s |\n<!-- end table -->\nlast 5 min\n"
+    )
+    assert doctables.loose_numbers(text) == [
+        (1, "12.5 s"),
+        (1, "3 ms"),
+        (1, "0.75 GB"),
+        (1, "3.2x"),
+        (1, "1\u202f234 env steps/s"),
+        (1, "99 %"),
+        (3, "±"),
+        (13, "5 min"),
+    ]
+
+
+def test_a_problem_names_the_page_and_the_line(tmp_path):
+    (tmp_path / "sweep_cells.csv").write_text(CELLS)
+    doc = tmp_path / "DOC.md"
+    doc.write_text(
+        "# t\n\nrun `gridnav sweep x`\n<!-- table: sweep_cells.csv -->\n| typed |\n"
+        "<!-- end table -->\nit took 4 s\n"
+    )
+    assert doctables.check(doc) == [
+        f"{doc}:4: stale table sweep_cells.csv",
+        f"{doc}:7: measured number '4 s' outside a marked table; allowed in a <!-- table: "
+        "SOURCE --> table, a benchmark section, code or a code span",
+    ]
+    doc.write_text("a\n<!-- table: gone.csv -->\n| x |\n<!-- end table -->\n")
+    with pytest.raises(ValueError, match=r"DOC\.md:2: table: gone\.csv does not exist"):
+        doctables.check(doc)
+
+
+def test_a_source_is_relative_to_the_project_root(tmp_path):
+    (tmp_path / "pyproject.toml").write_text("")
+    (tmp_path / "docs" / "studies").mkdir(parents=True)
+    (tmp_path / "docs" / "measured").mkdir()
+    (tmp_path / "docs" / "measured" / "sweep_cells.csv").write_text(CELLS)
+    page = tmp_path / "docs" / "studies" / "p.md"
+    page.write_text("<!-- table: docs/measured/sweep_cells.csv -->\n| x |\n<!-- end table -->\n")
+    (tmp_path / "docs" / "measured" / "report.md").write_text("took 3 s\n")
+    assert doctables.project_root(page) == tmp_path
+    assert doctables.pages(tmp_path) == [page]
+    doctables.check(page, write=True)
+    assert doctables.check(page) == []
 
 
 CELLS = (

@@ -1,14 +1,21 @@
 """Tables of measured numbers in the docs, rendered from the saved output of a command.
 
-No number is typed into the README: each measured table there sits between two markers::
+No number is typed into a page: each measured table of the README or of a page under ``docs/``
+sits between two markers::
 
     <!-- table: docs/measured/ablation/sweep_cells.csv -->
     | ... the table ... |
     <!-- end table -->
 
-and is exactly :func:`render` of the named file, a copy of what a command wrote (the README
-names the command beside the table). ``python -m gridnav.analysis.doctables README.md`` checks every
-table and ``--write`` rewrites them from their files; the test suite runs the check.
+and is exactly :func:`render` of the named file, a copy of what a command wrote (the page
+names the command above the table). A source is a path from the project's root (the nearest
+folder above the page that holds ``pyproject.toml``; the page's own folder outside a project).
+
+``python -m gridnav.analysis.doctables`` checks every page of the project (:func:`pages`): each
+table against its file, and that no measured number stands outside a generated region
+(:func:`loose_numbers`: a number with a unit of time, size, rate or share, or a ``±``); ``--write``
+rewrites stale tables from their files. Every problem is one line naming the page and the line.
+CI runs the check.
 
 Four kinds of file are understood: a sweep's ``sweep_cells.csv`` (one row per cell and
 method), a run's ``summary.csv`` (one row per method and metric), a run's ``manifest.json``
@@ -332,42 +339,154 @@ def tables(text: str) -> list[tuple[str, str]]:
     return [(m["source"], m["table"]) for m in MARKER.finditer(text)]
 
 
-def sync(doc, write: bool = False) -> list[str]:
-    """The sources whose table in ``doc`` differs from its file (rewritten when ``write``)."""
+def project_root(doc) -> Path:
+    """The folder a page's table sources are relative to: the nearest folder above ``doc``
+    that holds ``pyproject.toml``, else the page's own folder."""
+    folder = Path(doc).resolve().parent
+    for candidate in (folder, *folder.parents):
+        if (candidate / "pyproject.toml").is_file():
+            return candidate
+    return folder
+
+
+def pages(root) -> list[Path]:
+    """Every page of the project at ``root`` that doctables checks: ``README.md``,
+    ``BENCHMARKS.md`` and every Markdown file under ``docs/`` but the saved outputs in
+    ``docs/measured/`` (a run's own ``report.md``)."""
+    root = Path(root)
+    found = [root / name for name in ("README.md", "BENCHMARKS.md") if (root / name).is_file()]
+    docs = root / "docs"
+    if docs.is_dir():
+        found += sorted(
+            p for p in docs.rglob("*.md") if "measured" not in p.relative_to(docs).parts[:1]
+        )
+    return found
+
+
+_GENERATED = re.compile(
+    r"<!-- table: \S+ -->\n.*?<!-- end table -->"  # a doctables table
+    r"|<!-- begin (?P<name>[\w-]+) -->.*?<!-- end (?P=name) -->"  # a benchmark script's section
+    r"|^(?P<fence>```|~~~).*?^(?P=fence)[ \t]*$"  # a fenced block: commands, code, output
+    r"|<!--.*?-->"  # a comment
+    r"|(?P<ticks>`+).+?(?P=ticks)",  # inline code: a command line, an option, a setting
+    re.S | re.M,
+)
+_NUMBER = r"(?<![\w.\-/])\d+(?:[.,\u202f]\d+)*"
+_LOOSE = re.compile(
+    _NUMBER
+    + r"(?:"
+    + r"\s?(?:%|ms|µs|μs|us|ns|s|sec|seconds?|min|minutes?|h|hours?|[KMGT]i?B|bytes)(?![\w/])"
+    + r"|[x×](?![\w])"  # a factor (3x, 3×), not a size (10x10)
+    + r"|\s?(?:[kMG]\s)?[A-Za-z ]{0,16}/s\b"  # a rate (12 k env steps/s)
+    + r")"
+    + r"|±"
+)
+_SETTING_SHARE = re.compile(
+    r"\s?%\s(?:bootstrap|confidence|CIs?\b|intervals?|Wilson|percentile|density)"
+)
+"""A share that names an interval's level (95 % CI) is a setting, not a measurement."""
+
+
+def _blank(m: re.Match) -> str:
+    return re.sub(r"[^\n]", " ", m.group(0))
+
+
+def loose_numbers(text: str) -> list[tuple[int, str]]:
+    """``(line, number)`` of every measured-looking number outside a generated region: a
+    number with a unit (``%``, seconds and their kin, bytes, a factor such as ``3x``, a rate
+    per second) or a ``±``, anywhere but in a doctables table, a benchmark script's
+    ``<!-- begin NAME -->`` section, a fenced block, a comment or inline code. Settings go in
+    inline code (``--checkpoint-every 15``) or without a unit."""
+    plain = _GENERATED.sub(_blank, text)
+    found = []
+    for n, line in enumerate(plain.split("\n"), start=1):
+        for m in _LOOSE.finditer(line):
+            if m.group(0).endswith("%") and _SETTING_SHARE.match(line, m.end() - 1):
+                continue
+            found.append((n, m.group(0).strip()))
+    return found
+
+
+def _line_of(text: str, index: int) -> int:
+    return text.count("\n", 0, index) + 1
+
+
+def check(doc, write: bool = False, root=None) -> list[str]:
+    """One line per problem of the page ``doc``, ``PAGE:LINE: ...``: a table that differs from
+    its file (rewritten when ``write``) or a measured number outside a generated region."""
     doc = Path(doc)
+    root = project_root(doc) if root is None else Path(root)
     text = doc.read_text(encoding="utf-8")
-    stale = [src for src, table in tables(text) if render(src, doc.parent) != table]
+    problems, stale = [], []
+    for m in MARKER.finditer(text):
+        try:
+            table = render(m["source"], root)
+        except ValueError as err:
+            raise ValueError(f"{doc}:{_line_of(text, m.start())}: {err}") from None
+        if table != m["table"]:
+            stale.append(m["source"])
+            verb = "rewrote" if write else "stale table"
+            problems.append(f"{doc}:{_line_of(text, m.start())}: {verb} {m['source']}")
     if write and stale:
 
         def fill(m):
-            table = render(m["source"], doc.parent)
-            return f"<!-- table: {m['source']} -->\n{table}<!-- end table -->"
+            return f"<!-- table: {m['source']} -->\n{render(m['source'], root)}<!-- end table -->"
 
-        doc.write_text(MARKER.sub(fill, text), encoding="utf-8")
+        text = MARKER.sub(fill, text)
+        doc.write_text(text, encoding="utf-8")
+    for line, number in loose_numbers(text):
+        problems.append(
+            f"{doc}:{line}: measured number {number!r} outside a marked table; allowed in a "
+            "<!-- table: SOURCE --> table, a benchmark section, code or a code span"
+        )
+    return problems
+
+
+def sync(doc, write: bool = False) -> list[str]:
+    """The sources whose table in ``doc`` differs from its file (rewritten when ``write``)."""
+    doc = Path(doc)
+    root = project_root(doc)
+    text = doc.read_text(encoding="utf-8")
+    stale = [src for src, table in tables(text) if render(src, root) != table]
+    if write and stale:
+        check(doc, write=True, root=root)
     return stale
 
 
 def main(argv=None) -> int:
     """``python -m gridnav.analysis.doctables [DOC ...] [--write]``: exit 1 if a table is stale
-    (DOC: README.md by default), 2 on an error."""
+    or a measured number stands outside a marked table (DOC: every page of the project in the
+    current folder, :func:`pages`), 2 on an error."""
     import argparse
 
     parser = argparse.ArgumentParser(
         prog="python -m gridnav.analysis.doctables",
-        description="Check (or, with --write, rewrite) the tables a document draws from saved "
-        "results (the `<!-- table: ... -->` markers).",
+        description="Check (or, with --write, rewrite) the tables the pages draw from saved "
+        "results (the `<!-- table: ... -->` markers), and that no measured number is typed "
+        "outside them.",
     )
-    parser.add_argument("docs", nargs="*", default=["README.md"], metavar="DOC")
+    parser.add_argument(
+        "docs",
+        nargs="*",
+        metavar="DOC",
+        help="pages to check (default: README.md, BENCHMARKS.md and docs/**/*.md here)",
+    )
     parser.add_argument("--write", action="store_true", help="rewrite stale tables in place")
     args = parser.parse_args(argv)
+    here = Path.cwd()
+    docs = args.docs or [p.relative_to(here) for p in pages(here)]
+    if not docs:
+        print("doctables: error: no pages: no README.md or docs/ here", file=sys.stderr)
+        return 2
     try:
-        stale = [f"{d}: {s}" for d in args.docs for s in sync(d, args.write)]
+        problems = [line for d in docs for line in check(d, args.write)]
     except (ValueError, OSError) as err:
         print(f"doctables: error: {err}", file=sys.stderr)
         return 2
-    for line in stale:
-        print(("rewrote " if args.write else "stale: ") + line)
-    return 0 if args.write or not stale else 1
+    for line in problems:
+        print(line)
+    failed = [p for p in problems if " rewrote " not in p]
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
