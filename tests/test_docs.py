@@ -115,3 +115,40 @@ def test_every_example_is_listed_in_the_docs_and_exercised_by_a_test():
         assert f"`examples/{path.name}`" in listed, f"{path.name}: not listed in docs/examples.md"
         named = path.stem if path.suffix == ".py" else path.name
         assert named in tests or path.stem in ("sweep", "suite"), f"{path.name}: no test"
+
+
+def _pages_text() -> str:
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    return "\n".join(p.read_text(encoding="utf-8") for p in pages if "measured" not in p.parts)
+
+
+def test_the_docs_and_the_cli_agree():
+    """The places where the docs and the CLI disagreed (issue 41), kept in step."""
+    from gridnav.cli import build_parser
+    from gridnav.experiments import sweep
+
+    docs = _pages_text()
+    subparsers = next(
+        a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)
+    )
+    commands = subparsers.choices
+    # a sweep's folder is runs/sweep-<name> (cli._cmd_sweep), never runs/<name>
+    assert "runs/smoothness-" not in docs.replace("runs/sweep-smoothness-", "")
+    assert "runs/sweep-<name>" in docs
+    # the sweep's table, its cell limit and the option that lifts it
+    yes = next(a for a in commands["sweep"]._actions if "--yes" in a.option_strings)
+    assert f"more than {sweep.MAX_CELLS} cells" in yes.help
+    assert "sweep_cells.csv" in docs and f"more than {sweep.MAX_CELLS} cells" in docs
+    assert "Ray 2.60" not in docs and "Ray 2.5x" not in (sweep.__doc__ or "")
+    # the --map summary names every form load_map takes
+    map_help = next(a for a in commands["reproduce"]._actions if "--map" in a.option_strings)
+    for form in ("random:SEED", "family:NAME", "movingai:PATH.map", "PATH.map", ".txt", ".yaml"):
+        assert form in map_help.help, form
+    # the command summary of getting started and the README name the commands
+    start = (ROOT / "docs" / "getting-started.md").read_text(encoding="utf-8")
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    names = ("reproduce", "train", "report", "eval", "animate", "export", "scenario", "sweep")
+    for name in (*names, "suite", "map"):
+        assert f"gridnav {name}" in start, name
+        assert f"gridnav {name}" in readme or f"`{name}`" in readme, name
+    assert "MovingAI" in readme and "MovingAI" in (ROOT / "docs" / "world.md").read_text()

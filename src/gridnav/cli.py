@@ -1,4 +1,5 @@
-"""The command line: ``gridnav reproduce | train | report | eval | scenario | sweep | suite | map``.
+"""The command line: ``gridnav reproduce | train | report | eval | animate | export | scenario |
+sweep | suite | map``.
 
 Every error is one line on stderr and exit status 2 (``--debug`` shows the traceback).
 Config fields are exposed as options generated from the dataclasses, with their docstrings as
@@ -138,7 +139,8 @@ def _add_study_options(p, algos_default: str):
         "--map",
         default=None,
         help="paper (default), a bundled map (maze, rooms, trap), random:SEED[:WxH], "
-        "family:NAME:WxH:SEED[:k=v,...], movingai:PATH.map[#N], an ASCII .txt or a ROS .yaml",
+        "family:NAME:WxH:SEED[:k=v,...], a MovingAI PATH.map[#N] (read by its header) or "
+        "movingai:PATH.map[#N], an ASCII .txt or a ROS .yaml",
     )
     _add_run_options(p, "run folder (default runs/<name>)")
 
@@ -580,7 +582,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="the sweep folder (default runs/sweep-<name>)")
     p.add_argument("--executor", default="local", help="local (default) or ray")
     p.add_argument("--address", default=None, help="Ray cluster: auto or HOST:PORT")
-    p.add_argument("--yes", action="store_true", help="allow more than the cell limit")
+    p.add_argument("--yes", action="store_true", help="run a sweep of more than 64 cells")
     p.add_argument("--status", action="store_true", help="show done / running / failed cells")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_sweep)

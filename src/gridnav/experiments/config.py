@@ -48,7 +48,8 @@ class StudyConfig:
 
     map: str = "paper"
     """Map spec: `paper`, a bundled map, `random:SEED[:WxH]`, `family:NAME:WxH:SEED[:k=v,...]`,
-    `movingai:PATH.map[#N]`, an ASCII .txt or a ROS .yaml."""
+    a MovingAI `PATH.map[#N]` (read by its header) or `movingai:PATH.map[#N]`, an ASCII .txt
+    or a ROS .yaml."""
     connectivity: int = 4
     """4- or 8-connected moves."""
     observation: str = "local"

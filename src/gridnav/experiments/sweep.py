@@ -22,9 +22,10 @@ interval) against each swept field, per method.
 
 With ``executor="ray"`` every cell is a Ray task that writes its run folder itself, so the sweep
 folder must be on a filesystem that every Ray node sees at the same path (a shared or network
-filesystem; on a single machine any folder works). Ray 2.5x and later enable token
-authentication: a driver joining a cluster started with ``ray start --head`` needs the cluster's
-token (or ``RAY_AUTH_MODE=disabled`` set for both), else joining fails after about 20 seconds.
+filesystem; on a single machine any folder works). Recent Ray releases turn token
+authentication on by default: a driver joining a cluster started with ``ray start --head`` then
+needs the cluster's token (or ``RAY_AUTH_MODE=disabled`` set for both), else joining fails after
+a timeout.
 """
 
 from __future__ import annotations
