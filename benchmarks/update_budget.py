@@ -7,13 +7,13 @@ The speed goals of the paper study (a warm ``gridnav reproduce`` within 15 s on 
 out of reach at the default settings: both learners already run at the rate this CPU reaches
 for their own matrix shapes (``benchmarks/train_speed.py``), so only doing less work would get
 there, and the work is the learners' updates. This script reads a sweep that varies how often
-they update (``docs/studies/configs/update-budget.toml``: DQN's ``train_freq``, PPO's ``epochs``) and prints,
-per map and learner, each setting's compute from the cells' ``manifest.json`` (GFLOP done and
-the slowest experiment's env steps, both determined by the seeds; run seconds, measured, with
-the cell's other learner training beside it) next to its learning from ``sweep_cells.csv``
-(success, greedy paths of A* length, training collisions with their 95 % bootstrap interval).
-Every ratio is against the same map's cell at the learner's default setting. ``--write`` puts
-the table into BENCHMARKS.md.
+they update (``docs/studies/configs/update-budget.toml``: DQN's ``train_freq``, PPO's
+``epochs``) and prints, per map and learner, each setting's compute from the cells'
+``manifest.json`` (GFLOP done and the slowest experiment's env steps, both determined by the
+seeds; run seconds, measured, with the cell's other learner training beside it) next to its
+learning from ``sweep_cells.csv`` (success, greedy paths of A* length, training collisions with
+their 95 % bootstrap interval). Every ratio is against the same map's cell at the learner's
+default setting. ``--write`` puts the table into BENCHMARKS.md.
 """
 
 from __future__ import annotations
