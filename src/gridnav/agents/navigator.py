@@ -1,0 +1,371 @@
+"""The navigator: one PPO policy trained on a stream of procedural maps, for maps it never saw.
+
+PureJaxRL's shape (``make_trainer(config) -> init(key), update(state)``, both pure and jit-able)
+with the details that matter: a rollout of ``n_steps`` across ``envs`` worlds that crosses
+episode boundaries, GAE(lambda) with ``1 - terminated`` bootstrapping and a time-out that still
+bootstraps from the value of the true next observation (taken before the reset), advantages
+normalised per minibatch, the clipped surrogate, global-norm gradient clipping and a linearly
+annealed learning rate.
+
+**No fixed pool of maps.** At every update each world gets ``queue`` fresh maps, drawn on device
+(:mod:`gridnav.world.procgen`) from seeds below the held-out range; an episode that ends starts
+on the world's next map. The families and both placements (the family's start and goal, and
+random ones) come in equal shares, the size uniformly from ``sizes``, the random family's
+density and the rooms' extra doors uniformly from their ranges.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from gridnav.agents import navigator_net as net
+from gridnav.world import procgen
+from gridnav.world.navworld import NavParams, NavState, NavWorld, make_params
+
+
+def _positive(name, value, kind=int, allow_zero=False):
+    ok = isinstance(value, kind) and not isinstance(value, bool)
+    if kind is float:
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or value < 0 or (value == 0 and not allow_zero):
+        what = "an integer" if kind is int else "a finite number"
+        raise ValueError(f"{name}: got {value!r}, allowed {what} {'>=' if allow_zero else '>'} 0")
+
+
+@dataclass(frozen=True)
+class NavigatorConfig:
+    """How the navigator is trained (validated; the run folder's ``config.json``)."""
+
+    families: tuple = procgen.FAMILIES
+    """Map families trained on (names of gridnav.world.procgen.FAMILIES)."""
+    sizes: tuple = (10, 20)
+    """Map sides trained on (each in [8, 32]; every map is square)."""
+    subgoal: bool = False
+    """PLANNER-ASSISTED: observe the first move of a shortest path on the belief map."""
+    radius: int = 5
+    """Half-width of the observed window (2 * radius + 1 cells)."""
+    heading: bool = True
+    """Observe the last move made."""
+    sweeps: int = 8
+    """Belief-distance relaxations per step."""
+    envs: int = 256
+    """Worlds stepped together (a multiple of twice the number of families)."""
+    n_steps: int = 64
+    """Steps per world per update (rollout length)."""
+    queue: int = 2
+    """Fresh maps per world per update."""
+    updates: int = 300
+    """PPO updates in all."""
+    epochs: int = 4
+    """Passes over each rollout."""
+    minibatches: int = 4
+    """Minibatches per pass."""
+    lr: float = 5e-4
+    """Adam's learning rate (annealed linearly to 0 over the updates)."""
+    gamma: float = 0.99
+    """Discount."""
+    gae_lambda: float = 0.95
+    """GAE's lambda."""
+    clip: float = 0.2
+    """PPO's ratio clip epsilon."""
+    vf_coef: float = 0.5
+    """Weight of the value loss."""
+    ent_coef: float = 0.01
+    """Weight of the entropy bonus."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip."""
+    conv: tuple = (16, 32)
+    """Channels of the two conv layers."""
+    hidden: int = 128
+    """Width of the dense layer."""
+    density: tuple = (0.05, 0.35)
+    """Range of the random family's obstacle density."""
+    extra: tuple = (0.0, 0.5)
+    """Range of the rooms family's extra-door fraction."""
+    steps_per_cell: float = 2.0
+    """Time limit of an episode: this times the map's cells."""
+    goal_reward: float = 1.0
+    """Reward for reaching the goal."""
+    step_cost: float = 0.01
+    """Cost of every step."""
+    collision_penalty: float = 0.1
+    """Extra cost of a blocked move."""
+    shaping: float = 0.1
+    """Weight of the map-free belief-distance shaping (potential-based at gamma)."""
+    seed: int = 0
+    """Seed of the network's init and the map stream."""
+
+    def __post_init__(self):
+        object.__setattr__(self, "families", procgen.check_families(self.families))
+        object.__setattr__(self, "sizes", procgen.check_sizes(self.sizes))
+        for name in ("envs", "n_steps", "queue", "updates", "epochs", "minibatches", "hidden"):
+            _positive(name, getattr(self, name))
+        _positive("seed", self.seed, allow_zero=True)
+        blocks = 2 * len(self.families)
+        if self.envs % blocks:
+            raise ValueError(
+                f"envs: got {self.envs}, allowed a multiple of {blocks} (twice the families)"
+            )
+        if (self.envs * self.n_steps) % self.minibatches:
+            raise ValueError(
+                f"minibatches: got {self.minibatches}, allowed a divisor of envs * n_steps "
+                f"({self.envs * self.n_steps})"
+            )
+        for name in ("lr", "steps_per_cell", "goal_reward"):
+            _positive(name, getattr(self, name), float)
+        for name in ("clip", "vf_coef", "ent_coef", "max_grad_norm", "step_cost"):
+            _positive(name, getattr(self, name), float, allow_zero=True)
+        for name in ("collision_penalty", "shaping"):
+            _positive(name, getattr(self, name), float, allow_zero=True)
+        for name in ("gamma", "gae_lambda"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value <= 1:
+                raise ValueError(f"{name}: got {value!r}, allowed a number in (0, 1]")
+        for name, high in (("density", 0.4), ("extra", 1.0)):
+            low_high = tuple(getattr(self, name))
+            if len(low_high) != 2 or not 0 <= low_high[0] <= low_high[1] <= high:
+                raise ValueError(
+                    f"{name}: got {low_high!r}, allowed a range (low, high) in [0, {high}]"
+                )
+            object.__setattr__(self, name, low_high)
+        if len(tuple(self.conv)) != 2 or any(
+            not isinstance(c, int) or isinstance(c, bool) or c < 1 for c in self.conv
+        ):
+            raise ValueError(f"conv: got {self.conv!r}, allowed two positive channel counts")
+        object.__setattr__(self, "conv", tuple(self.conv))
+        NavWorld(radius=self.radius, heading=self.heading, subgoal=self.subgoal, sweeps=self.sweeps)
+
+    @property
+    def canvas(self) -> int:
+        """The training canvas: the largest size trained on."""
+        return max(self.sizes)
+
+    @property
+    def world(self) -> NavWorld:
+        return NavWorld(self.canvas, self.radius, 1, self.heading, self.subgoal, self.sweeps)
+
+    @property
+    def params(self) -> NavParams:
+        return make_params(
+            self.goal_reward, self.step_cost, self.collision_penalty, self.shaping, self.gamma
+        )
+
+    @property
+    def steps_per_update(self) -> int:
+        return self.envs * self.n_steps
+
+    def to_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+class TrainState(NamedTuple):
+    params: dict
+    opt_state: tuple
+    env: NavState  # [E]
+    obs: jax.Array  # f32[E, D]
+    queue: procgen.MapBatch  # [E, Q]
+    queue_pos: jax.Array  # i32[E], the next map of each world's queue
+    ep_collisions: jax.Array  # i32[E], collisions of each world's running episode
+    key: jax.Array
+    update: jax.Array  # i32[], updates done
+
+
+class Rollout(NamedTuple):
+    obs: jax.Array  # f32[T, E, D]
+    action: jax.Array  # i32[T, E]
+    logp: jax.Array  # f32[T, E]
+    value: jax.Array  # f32[T, E]
+    reward: jax.Array  # f32[T, E], with gamma * V(true next obs) added at a time-out
+    done: jax.Array  # bool[T, E], the episode ended (goal or time-out)
+    terminated: jax.Array  # bool[T, E]
+    collided: jax.Array  # bool[T, E]
+    ep_collisions: jax.Array  # i32[T, E], the ended episode's collisions (where done)
+    length: jax.Array  # i32[T, E], the ended episode's steps (where done)
+
+
+def time_limit(size, steps_per_cell: float):
+    """i32[...]: the time limit of maps of ``size`` i32[..., 2]."""
+    cells = (size[..., 0] * size[..., 1]).astype(jnp.float32)
+    return jnp.ceil(steps_per_cell * cells).astype(jnp.int32)
+
+
+def draw_stream(key, config: NavigatorConfig, count: int) -> procgen.MapBatch:
+    """``count`` training maps (a multiple of twice the families), in a random order."""
+    blocks = [(f, p) for f in config.families for p in procgen.PLACEMENTS]
+    per = count // len(blocks)
+    sizes = jnp.asarray(config.sizes, jnp.int32)
+    batches = []
+    for b, (family, placement) in enumerate(blocks):
+        k_seed, k_size, k_d, k_e = jax.random.split(jax.random.fold_in(key, b), 4)
+        side = jax.random.choice(k_size, sizes, (per,))
+        batches.append(
+            procgen.draw(
+                procgen.training_seeds(k_seed, per),
+                family,
+                jnp.stack([side, side], -1),
+                config.canvas,
+                placement,
+                jax.random.uniform(k_d, (per,), minval=config.density[0], maxval=config.density[1]),
+                jax.random.uniform(k_e, (per,), minval=config.extra[0], maxval=config.extra[1]),
+            )
+        )
+    maps = procgen.concat(batches)
+    order = jax.random.permutation(jax.random.fold_in(key, len(blocks)), count)
+    return jax.tree.map(lambda x: x[order], maps)
+
+
+def make_trainer(config: NavigatorConfig):
+    """``(init, update)``: ``init(key) -> TrainState``; ``update(state) -> (state, metrics)``."""
+    world, env_params = config.world, config.params
+    window, extras = world.window, world.extras
+    total = config.updates * config.epochs * config.minibatches
+    schedule = optax.linear_schedule(config.lr, 0.0, total)
+    optimizer = optax.chain(
+        optax.clip_by_global_norm(config.max_grad_norm), optax.adam(schedule, eps=1e-5)
+    )
+    E, T, Q = config.envs, config.n_steps, config.queue
+
+    def policy(params, obs):
+        return net.apply(params, obs, window)
+
+    def new_queue(key):
+        maps = draw_stream(key, config, E * Q)
+        return jax.tree.map(lambda x: x.reshape(E, Q, *x.shape[1:]), maps)
+
+    def reset_from(queue, pos):
+        """Each world's episode on map ``pos`` (mod Q) of its queue."""
+        m = jax.tree.map(lambda x: x[jnp.arange(E), pos % Q], queue)
+        limit = time_limit(m.size, config.steps_per_cell)
+        return jax.vmap(world.reset)(m.obstacles, m.size, m.start, m.goal, m.optimal, limit)
+
+    def init(key) -> TrainState:
+        k_net, k_maps, key = jax.random.split(key, 3)
+        params = net.init(k_net, window, extras, config.conv, config.hidden)
+        queue = new_queue(k_maps)
+        obs, env = reset_from(queue, jnp.zeros(E, jnp.int32))
+        return TrainState(
+            params,
+            optimizer.init(params),
+            env,
+            obs,
+            queue,
+            jnp.ones(E, jnp.int32),
+            jnp.zeros(E, jnp.int32),
+            key,
+            jnp.int32(0),
+        )
+
+    def env_step(carry, key):
+        """COLLECT ONE STEP of every world (auto-reset onto its queue)."""
+        params, env, obs, queue, pos, ep_coll = carry
+        logits, value = policy(params, obs)
+        action = jax.random.categorical(key, logits)
+        logp = jax.nn.log_softmax(logits)[jnp.arange(E), action]
+        next_obs, nxt, reward, term, trunc, info = jax.vmap(world.step, (0, 0, None))(
+            env, action, env_params
+        )
+        # A time-out is not an end: bootstrap from the value of the true next observation.
+        _, v_next = policy(params, next_obs)
+        reward = reward + config.gamma * trunc * v_next
+        done = term | trunc
+        coll = ep_coll + info["collided"]
+        reset_obs, reset_env = reset_from(queue, pos)
+        pick = lambda a, b: jnp.where(done.reshape(-1, *[1] * (a.ndim - 1)), a, b)  # noqa: E731
+        env2 = jax.tree.map(pick, reset_env, nxt)
+        obs2 = pick(reset_obs, next_obs)
+        step = Rollout(obs, action, logp, value, reward, done, term, info["collided"], coll, nxt.t)
+        carry = (params, env2, obs2, queue, pos + done, jnp.where(done, 0, coll))
+        return carry, step
+
+    def gae(roll: Rollout, last_value):
+        """CALCULATE ADVANTAGE: GAE(lambda), cut at every episode end."""
+
+        def back(carry, x):
+            adv, next_value = carry
+            reward, value, done = x
+            keep = 1.0 - done
+            delta = reward + config.gamma * next_value * keep - value
+            adv = delta + config.gamma * config.gae_lambda * keep * adv
+            return (adv, value), adv
+
+        xs = (roll.reward, roll.value, roll.done.astype(jnp.float32))
+        _, adv = jax.lax.scan(back, (jnp.zeros(E), last_value), xs, reverse=True)
+        return adv, adv + roll.value
+
+    def loss_fn(params, obs, action, old_logp, adv, returns):
+        logits, value = policy(params, obs)
+        logp_all = jax.nn.log_softmax(logits)
+        logp = jnp.take_along_axis(logp_all, action[:, None], -1)[:, 0]
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        ratio = jnp.exp(logp - old_logp)
+        clipped = jnp.clip(ratio, 1 - config.clip, 1 + config.clip)
+        policy_loss = -jnp.minimum(ratio * adv, clipped * adv).mean()
+        value_loss = 0.5 * ((value - returns) ** 2).mean()
+        entropy = -(jnp.exp(logp_all) * logp_all).sum(-1).mean()
+        total = policy_loss + config.vf_coef * value_loss - config.ent_coef * entropy
+        return total, (policy_loss, value_loss, entropy)
+
+    def update(state: TrainState):
+        key, k_maps, k_roll, k_perm = jax.random.split(state.key, 4)
+        # Fresh maps for this update's resets (the running episodes keep their maps).
+        queue = new_queue(k_maps)
+        carry = (
+            state.params,
+            state.env,
+            state.obs,
+            queue,
+            jnp.zeros(E, jnp.int32),
+            state.ep_collisions,
+        )
+        carry, roll = jax.lax.scan(env_step, carry, jax.random.split(k_roll, T))
+        _, env, obs, _, pos, ep_coll = carry
+        _, last_value = policy(state.params, obs)
+        adv, returns = gae(roll, last_value)
+
+        # UPDATE NETWORK: epochs x minibatches of the clipped surrogate.
+        flat = lambda x: x.reshape(E * T, *x.shape[2:])  # noqa: E731
+        data = (flat(roll.obs), flat(roll.action), flat(roll.logp), flat(adv), flat(returns))
+        size = E * T // config.minibatches
+
+        def epoch(carry, k):
+            def minibatch(carry, idx):
+                params, opt_state = carry
+                batch = jax.tree.map(lambda x: x[idx], data)
+                grads, terms = jax.grad(loss_fn, has_aux=True)(params, *batch)
+                updates, opt_state = optimizer.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), terms
+
+            idx = jax.random.permutation(k, E * T).reshape(config.minibatches, size)
+            return jax.lax.scan(minibatch, carry, idx)
+
+        (params, opt_state), terms = jax.lax.scan(
+            epoch, (state.params, state.opt_state), jax.random.split(k_perm, config.epochs)
+        )
+        ended = roll.done.sum()
+        per = jnp.maximum(ended, 1)
+        metrics = {
+            "episodes": ended,
+            "success": (roll.terminated.sum()) / per,
+            "collisions_per_episode": (roll.ep_collisions * roll.done).sum() / per,
+            "steps_per_episode": (roll.length * roll.done).sum() / per,
+            "collision_rate": roll.collided.mean(),
+            "policy_loss": terms[0].mean(),
+            "value_loss": terms[1].mean(),
+            "entropy": terms[2].mean(),
+        }
+        new = TrainState(params, opt_state, env, obs, queue, pos, ep_coll, key, state.update + 1)
+        return new, metrics
+
+    return init, update
+
+
+def greedy(params: dict, obs, window: int):
+    """The most probable action for ``obs`` f32[..., D]."""
+    logits, _ = net.apply(params, obs, window)
+    return jnp.argmax(logits, -1).astype(jnp.int32)
