@@ -9,33 +9,12 @@ help, e.g. ``--dqn.lr 0.001`` or ``--world.shaping 0``.
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
-import functools
-import inspect
 import sys
-import textwrap
 from pathlib import Path
 
 from gridnav.agents.registry import DEFAULT_METHODS, LEARNERS, METHODS
-
-
-@functools.cache
-def _field_docs(cls) -> dict:
-    """The docstring written under each field of a dataclass (read from its source once per
-    class: every subcommand's parser lists the same classes, and parsing their source was
-    most of the time ``build_parser`` took)."""
-    try:
-        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    except (OSError, TypeError):
-        return {}
-    body = tree.body[0].body
-    docs = {}
-    for a, b in zip(body, body[1:], strict=False):
-        named = isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
-        if named and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant):
-            docs[a.target.id] = " ".join(str(b.value.value).split())
-    return docs
+from gridnav.validation import field_docs as _field_docs
 
 
 def _parse_value(text: str, default):
@@ -448,7 +427,18 @@ def _cmd_map(args):
     )
 
 
-JAX_COMMANDS = ("train", "reproduce", "scenario", "sweep", "suite", "report", "eval", "animate")
+JAX_COMMANDS = (
+    "train",
+    "reproduce",
+    "scenario",
+    "sweep",
+    "suite",
+    "report",
+    "eval",
+    "animate",
+    "navigator",
+    "navigate",
+)
 """The commands that run JAX programs, so they keep them in the XLA cache (``report`` too: the
 greedy episodes it replays for its animations are small programs that every new process
 compiled again without it)."""
@@ -595,6 +585,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("spec", nargs="?", default="paper")
     p.add_argument("--connectivity", type=int, default=4)
     p.set_defaults(func=_cmd_map)
+
+    from gridnav.experiments.navigator.commands import add_parsers
+
+    add_parsers(sub, _field_docs)
     return parser
 
 

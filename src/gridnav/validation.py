@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import difflib
+import functools
+import inspect
 import math
+import textwrap
 
 
 def positive_int(name: str, value, maximum: int | None = None) -> int:
@@ -79,3 +83,21 @@ def from_dict(cls, data: dict, where: str = ""):
             prefix = f"{where}." if where else ""
             raise ValueError(f"{prefix}{key}: unknown setting{hint}; allowed {', '.join(names)}")
     return cls(**data)
+
+
+@functools.cache
+def field_docs(cls) -> dict:
+    """``{field: its docstring on one line}``, read from the class's source once per class (every
+    subcommand's parser lists the same classes, and parsing their source was most of the time
+    building the parser took)."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):
+        return {}
+    body = tree.body[0].body
+    docs = {}
+    for a, b in zip(body, body[1:], strict=False):
+        named = isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
+        if named and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant):
+            docs[a.target.id] = " ".join(str(b.value.value).split())
+    return docs

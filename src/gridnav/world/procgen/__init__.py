@@ -29,10 +29,15 @@ from gridnav.world.procgen.maze_family import maze_layout
 from gridnav.world.procgen.random_family import random_layout
 from gridnav.world.procgen.rooms_family import rooms_layout
 from gridnav.world.procgen.trap_family import trap_layout
+from gridnav.world.procgen_spec import (  # noqa: F401  (re-exported)
+    FAMILIES,
+    MAX_SIZE,
+    MIN_SIZE,
+    PLACEMENTS,
+    check_families,
+    check_sizes,
+)
 
-FAMILIES = ("random", "maze", "rooms", "trap")
-MIN_SIZE, MAX_SIZE = 8, 32
-PLACEMENTS = ("family", "random")
 HELD_OUT_BASE = 2**31
 """Seeds at and above this are held out: training draws only seeds below it."""
 _ROOT = 0x6E6176  # "nav": the key every map seed is folded into
@@ -65,42 +70,6 @@ def held_out_seeds(count: int, offset: int = 0) -> jax.Array:
     if not 0 <= offset <= HELD_OUT_BASE - count:
         raise ValueError(f"offset: got {offset!r}, allowed 0 <= offset <= 2**31 - {count}")
     return jnp.uint32(HELD_OUT_BASE + offset) + jnp.arange(count, dtype=jnp.uint32)
-
-
-def check_sizes(sizes) -> tuple[int, ...]:
-    """``sizes`` (ints or a comma text) as a tuple, each in [MIN_SIZE, MAX_SIZE]."""
-    if isinstance(sizes, str):
-        parts = [s.strip() for s in sizes.split(",") if s.strip()]
-    else:
-        parts = list(sizes) if isinstance(sizes, list | tuple) else [sizes]
-    out = []
-    for s in parts:
-        try:
-            value = int(s)
-        except (TypeError, ValueError):
-            value = None
-        if value is None or isinstance(s, bool) or not MIN_SIZE <= value <= MAX_SIZE:
-            raise ValueError(
-                f"sizes: got {s!r}, allowed integers in [{MIN_SIZE}, {MAX_SIZE}] (e.g. 10,20)"
-            )
-        out.append(value)
-    if not out:
-        raise ValueError(f"sizes: got {sizes!r}, allowed at least one size (e.g. 10,20)")
-    return tuple(out)
-
-
-def check_families(families) -> tuple[str, ...]:
-    """``families`` ("all", a comma text or names) as a tuple of names of :data:`FAMILIES`."""
-    from gridnav.validation import choice
-
-    if isinstance(families, str):
-        if families.strip() == "all":
-            return FAMILIES
-        families = [f.strip() for f in families.split(",") if f.strip()]
-    out = tuple(choice("families", f, FAMILIES) for f in families)
-    if not out:
-        raise ValueError("families: got none, allowed 'all' or names of " + ", ".join(FAMILIES))
-    return out
 
 
 def _layout(family: str, key, width, height, density, extra, canvas: int):

@@ -1,0 +1,217 @@
+"""The navigator's subcommands: ``gridnav navigator train | eval | export`` and ``navigate``.
+
+Every field of :class:`~gridnav.agents.navigator.NavigatorConfig` is an option of ``navigator
+train`` with its docstring as help (``--updates 300``, ``--sizes 10,20``, ``--subgoal``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+
+def _config_class():
+    from gridnav.agents.navigator_config import NavigatorConfig
+
+    return NavigatorConfig
+
+
+def _tuple_of(kind):
+    def parse(text: str):
+        try:
+            return tuple(kind(v) for v in text.split(",") if v.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"got {text!r}, allowed comma-separated {kind.__name__}s"
+            ) from None
+
+    return parse
+
+
+def add_parsers(sub, field_docs) -> None:
+    """Add ``navigator`` (with ``train``, ``eval``, ``export``) and ``navigate`` to ``sub``."""
+    cls = _config_class()
+    nav = sub.add_parser("navigator", help="one policy for every map: train | eval | export")
+    nsub = nav.add_subparsers(dest="navigator_command", required=True)
+
+    p = nsub.add_parser("train", help="train the navigator on procedural maps of every family")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="the run folder (default runs/navigator, runs/navigator-subgoal with --subgoal)",
+    )
+    p.add_argument(
+        "--eval-every", type=int, default=10, help="updates between held-out evaluations"
+    )
+    p.add_argument(
+        "--eval-maps",
+        type=int,
+        default=64,
+        help="held-out maps per family and size at each evaluation",
+    )
+    p.add_argument(
+        "--checkpoint-every", type=float, default=30.0, help="seconds between checkpoints"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    docs = field_docs(cls)
+    for f in dataclasses.fields(cls):
+        default = f.default
+        flag = "--" + f.name.replace("_", "-")
+        helptext = f"{docs.get(f.name, '')} (default: {default})"
+        if isinstance(default, bool):
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=helptext)
+        elif f.name == "families":
+            p.add_argument(flag, default=None, help=helptext + "; 'all' or comma-separated names")
+        elif isinstance(default, tuple):
+            kind = float if any(isinstance(v, float) for v in default) else int
+            p.add_argument(flag, type=_tuple_of(kind), default=None, help=helptext)
+        else:
+            p.add_argument(flag, type=type(default), default=None, help=helptext)
+    p.set_defaults(func=cmd_train)
+
+    p = nsub.add_parser("eval", help="a navigator policy on held-out maps, MovingAI files, folders")
+    p.add_argument("--policy", default=None, help="a policy file (default: the pretrained one)")
+    p.add_argument("--families", default="all", help="'all' or comma-separated family names")
+    p.add_argument("--sizes", default="10,20", help="map sides, comma-separated (8..32)")
+    p.add_argument("--per-cell", type=int, default=1000, help="held-out maps per family and size")
+    p.add_argument(
+        "--placement",
+        default="family",
+        help="family (each family's start and goal) or random (drawn among connected cells)",
+    )
+    p.add_argument(
+        "--movingai",
+        action="append",
+        default=[],
+        metavar="FILE.map",
+        help="a MovingAI map with its .scen beside it (repeatable; movingai: prefix ok)",
+    )
+    p.add_argument("--maps", default=None, metavar="DIR", help="a folder of map files")
+    p.add_argument("--no-baselines", action="store_true", help="leave Sensing A* out")
+    p.add_argument("--out", default="runs/navigator-eval", help="the result folder")
+    p.set_defaults(func=cmd_eval)
+
+    p = nsub.add_parser("export", help="a navigator policy as an ONNX model")
+    p.add_argument("--policy", default=None, help="a policy file (default: the pretrained one)")
+    p.add_argument("--out", default="navigator.onnx", help="the ONNX file")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("navigate", help="the pretrained navigator on one map: route.json, PNG, GIF")
+    p.add_argument("--map", required=True, help="a map spec or file (any format --map reads)")
+    p.add_argument("--policy", default=None, help="a policy file (default: the pretrained one)")
+    p.add_argument("--out", default="runs/navigate", help="the result folder")
+    p.add_argument(
+        "--limit",
+        type=int,
+        default=None,
+        help="step limit (default: the policy's training rule, steps_per_cell x cells)",
+    )
+    p.set_defaults(func=cmd_navigate)
+
+
+def config_from_args(args):
+    """The :class:`NavigatorConfig` of ``navigator train``'s options (unset ones: defaults)."""
+    cls = _config_class()
+    given = {}
+    for f in dataclasses.fields(cls):
+        value = getattr(args, f.name, None)
+        if value is not None:
+            given[f.name] = value
+    return cls(**given)
+
+
+def _policy(path):
+    from gridnav.experiments.navigator import policyfile
+
+    return policyfile.load(path or policyfile.packaged())
+
+
+def cmd_train(args) -> int:
+    from gridnav.experiments.navigator.train import train
+
+    config = config_from_args(args)
+    out = Path(args.out or ("runs/navigator-subgoal" if config.subgoal else "runs/navigator"))
+    train(
+        config,
+        out,
+        eval_every=args.eval_every,
+        eval_maps=args.eval_maps,
+        checkpoint_every=args.checkpoint_every,
+        progress=not args.no_progress,
+        log=lambda m: print(m, file=sys.stderr),
+    )
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from gridnav.experiments.navigator import evaluate
+    from gridnav.world import procgen
+
+    if args.per_cell < 1:
+        raise ValueError(f"per-cell: got {args.per_cell}, allowed an integer >= 1")
+    policy = _policy(args.policy)
+    baselines = () if args.no_baselines else (evaluate.SENSING,)
+    t0 = time.perf_counter()
+    families, sizes = procgen.check_families(args.families), procgen.check_sizes(args.sizes)
+    if args.placement not in procgen.PLACEMENTS:
+        raise ValueError(f"placement: got {args.placement!r}, allowed family or random")
+    rows = evaluate.family_rows(
+        policy,
+        families,
+        sizes,
+        args.per_cell,
+        args.placement,
+        baselines,
+        progress=lambda c: print(f"  {c}", file=sys.stderr),
+    )
+    for path in args.movingai:
+        rows += evaluate.movingai_rows(policy, path, baselines)
+    if args.maps:
+        rows += evaluate.folder_rows(policy, args.maps, baselines)
+    command = (
+        "gridnav navigator eval " + " ".join(sys.argv[3:])
+        if sys.argv[1:3] == ["navigator", "eval"]
+        else "gridnav navigator eval"
+    )
+    out = evaluate.write(rows, Path(args.out), policy, command.strip(), t0)
+    print((out / "eval.md").read_text())
+    return 0
+
+
+def cmd_export(args) -> int:
+    from gridnav import runfolder
+    from gridnav.experiments.navigator.onnx_export import onnx_bytes
+
+    policy = _policy(args.policy)
+    out = Path(args.out)
+    data = onnx_bytes(policy)
+    runfolder.atomic_write(out, lambda f: f.write(data))
+    print(f"navigator: ONNX model written to {out} ({len(data)} bytes)")
+    return 0
+
+
+def cmd_navigate(args) -> int:
+    from gridnav.experiments.navigator import navigate
+    from gridnav.world.mapfiles import load_map
+
+    policy = _policy(args.policy)
+    try:
+        grid_map = load_map(args.map, connectivity=4)
+    except ValueError as e:
+        if "allowed only solvable maps" in str(e):
+            raise ValueError(f"map: {args.map} is unsolvable ({str(e).split(';')[0]})") from None
+        raise
+    if args.limit is not None and args.limit < 1:
+        raise ValueError(f"limit: got {args.limit}, allowed an integer >= 1")
+    route = navigate.run(policy, grid_map, args.limit)
+    out = navigate.write(route, grid_map, Path(args.out))
+    verdict = "reached the goal" if route["reached_goal"] else "did NOT reach the goal"
+    print(
+        f"navigate: {grid_map.name}: {verdict} in {route['steps']} steps (optimal "
+        f"{route['optimal']}), {route['collisions']} collisions; {out}/route.json, route.png, "
+        "route.gif"
+    )
+    return 0

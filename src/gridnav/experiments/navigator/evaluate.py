@@ -1,0 +1,283 @@
+"""``gridnav navigator eval``: a policy on held-out maps, MovingAI scenarios and map folders.
+
+Every cell of the table (a family at a size, a MovingAI file, a folder's map) reports, for each
+method, success, SPL (Anderson et al. 2018: shortest length / max(length taken, shortest), 0 on
+a failure), collisions per episode and steps per episode, each a mean with its 95 % percentile
+bootstrap interval over the maps. Held-out family maps use the seeds ``HELD_OUT_BASE + i``,
+``i < maps``: never a training seed. Beside the navigator stands Sensing A* (A* on what the
+robot has sensed, replanning when that blocks it: the map-free classic), on the same maps with
+the same step limit.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+NAVIGATOR, SENSING = "navigator", "sensing_astar"
+METRICS = ("success", "spl", "collisions", "steps")
+COLUMNS = ("source", "cell", "family", "size", "method", "maps") + tuple(
+    f"{m}{s}" for m in METRICS for s in ("", "_lo", "_hi")
+)
+
+
+def _describe(values) -> dict:
+    from gridnav.analysis.stats import describe
+
+    d = describe(np.asarray(values, np.float64), n_resamples=2000)
+    return {"": d.mean, "_lo": d.mean_lo, "_hi": d.mean_hi}
+
+
+def _row(source, cell, family, size, method, reached, steps, collisions, optimal) -> dict:
+    reached = np.asarray(reached, bool)
+    steps, optimal = np.asarray(steps, np.float64), np.asarray(optimal, np.float64)
+    spl = np.where(reached, optimal / np.maximum(steps, optimal), 0.0)
+    row = {
+        "source": source,
+        "cell": cell,
+        "family": family,
+        "size": size,
+        "method": method,
+        "maps": int(reached.size),
+    }
+    for name, values in (
+        ("success", reached),
+        ("spl", spl),
+        ("collisions", collisions),
+        ("steps", steps),
+    ):
+        for suffix, v in _describe(values).items():
+            row[f"{name}{suffix}"] = round(float(v), 4)
+    return row
+
+
+def _sensing(maps, limit) -> tuple:
+    """Sensing A* on every map of a MapBatch (host), cut at the same step limit."""
+    from gridnav.world import procgen
+    from gridnav.world.planners import sensing_replanner
+
+    reached, steps, coll = [], [], []
+    for i in range(int(maps.seed.shape[0])):
+        m = procgen.to_grid_map(maps, i)
+        r = sensing_replanner(m.obstacles, m.start, m.goal, 4)
+        ok = r.reached_goal and r.steps <= int(limit[i])
+        reached.append(ok)
+        steps.append(r.steps if ok else int(limit[i]))
+        coll.append(r.collisions)
+    return reached, steps, coll
+
+
+def _cell_rows(policy, maps, limit, source, cell, family, size, baselines) -> list[dict]:
+    from gridnav.experiments.navigator.rollout import greedy_episodes
+
+    canvas = int(maps.obstacles.shape[-1])
+    world = policy.world(canvas)
+    ep = greedy_episodes(world, policy.params, maps, limit, int(np.max(limit)))
+    optimal = np.asarray(maps.optimal)
+    rows = [
+        _row(source, cell, family, size, NAVIGATOR, ep.reached, ep.steps, ep.collisions, optimal)
+    ]
+    if SENSING in baselines:
+        rows.append(_row(source, cell, family, size, SENSING, *_sensing(maps, limit), optimal))
+    return rows
+
+
+def family_rows(
+    policy, families, sizes, maps: int, placement="family", baselines=(SENSING,), progress=None
+) -> list[dict]:
+    """Rows for ``maps`` held-out maps of each family at each size."""
+    import jax.numpy as jnp
+
+    from gridnav.agents.navigator import time_limit
+    from gridnav.world import procgen
+
+    steps_per_cell = policy.header["config"]["steps_per_cell"]
+    rows = []
+    for family in families:
+        for size in sizes:
+            batch = procgen.draw(
+                procgen.held_out_seeds(maps),
+                family,
+                jnp.full((maps, 2), size, jnp.int32),
+                size,
+                placement,
+            )
+            if not bool(np.all(np.asarray(batch.optimal) >= 0)):
+                raise ValueError(f"{family} {size}: a held-out map came out unsolvable")
+            limit = np.asarray(time_limit(batch.size, steps_per_cell))
+            rows += _cell_rows(
+                policy, batch, limit, "family", f"{family} {size}x{size}", family, size, baselines
+            )
+            if progress:
+                progress(rows[-1]["cell"])
+    return rows
+
+
+def _single_map_batch(obstacles: np.ndarray, pairs, canvas: int | None = None):
+    """A MapBatch of one obstacle layout with several (start, goal) pairs, on a square canvas."""
+    import jax.numpy as jnp
+
+    from gridnav.world import procgen
+    from gridnav.world.planners import distance_field
+
+    h, w = obstacles.shape
+    canvas = canvas or max(h, w)
+    grid = np.ones((canvas, canvas), bool)
+    grid[:h, :w] = obstacles
+    optimal = []
+    for start, goal in pairs:
+        d = np.asarray(distance_field(jnp.asarray(grid), jnp.asarray(goal, jnp.int32), 4))
+        optimal.append(int(d[start[1], start[0]]))
+    n = len(pairs)
+    return procgen.MapBatch(
+        obstacles=jnp.broadcast_to(jnp.asarray(grid), (n, canvas, canvas)),
+        size=jnp.tile(jnp.asarray([[w, h]], jnp.int32), (n, 1)),
+        start=jnp.asarray([p[0] for p in pairs], jnp.int32),
+        goal=jnp.asarray([p[1] for p in pairs], jnp.int32),
+        optimal=jnp.asarray(optimal, jnp.int32),
+        family=jnp.full(n, -1, jnp.int32),
+        seed=jnp.zeros(n, jnp.uint32),
+    )
+
+
+def movingai_rows(
+    policy,
+    map_path,
+    baselines=(SENSING,),
+    limit_factor: float = 4.0,
+    max_scenarios: int | None = None,
+) -> list[dict]:
+    """Rows for every scenario of a MovingAI map (its ``.scen`` beside it), 4-connected, each
+    with a step limit of ``limit_factor`` times its shortest 4-connected length."""
+    from gridnav.world import mapfiles
+
+    map_path = Path(str(map_path).removeprefix("movingai:"))
+    obstacles = mapfiles.read_movingai_map(map_path)
+    scen = mapfiles.movingai_scen_path(map_path)
+    if scen is None:
+        raise ValueError(f"{map_path}: no .scen beside it; allowed a MovingAI map with its .scen")
+    scenarios = mapfiles.read_movingai_scen(scen, obstacles)[:max_scenarios]
+    pairs = [(s.start, s.goal) for s in scenarios]
+    batch = _single_map_batch(obstacles, pairs)
+    optimal = np.asarray(batch.optimal)
+    if (optimal < 0).any():
+        bad = scenarios[int(np.argmax(optimal < 0))]
+        raise ValueError(f"{scen}: line {bad.line}: unsolvable (no 4-connected path)")
+    limit = np.ceil(limit_factor * np.maximum(optimal, 1)).astype(np.int32)
+    return _cell_rows(
+        policy, batch, limit, "movingai", map_path.name, "", max(obstacles.shape), baselines
+    )
+
+
+def folder_rows(policy, folder, baselines=(SENSING,)) -> list[dict]:
+    """Rows for every map file in ``folder`` (any format ``--map`` reads), one map each."""
+    from gridnav.world.mapfiles import load_map
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ValueError(f"maps: {folder} is not a folder")
+    files = sorted(p for p in folder.iterdir() if p.suffix in (".txt", ".yaml", ".map"))
+    if not files:
+        raise ValueError(f"maps: {folder} holds no .txt, .yaml or .map file")
+    steps_per_cell = policy.header["config"]["steps_per_cell"]
+    rows = []
+    for path in files:
+        m = load_map(str(path), connectivity=4)
+        batch = _single_map_batch(m.obstacles, [(m.start, m.goal)])
+        limit = np.asarray([int(np.ceil(steps_per_cell * m.width * m.height))], np.int32)
+        rows += _cell_rows(
+            policy, batch, limit, "folder", path.name, "", max(m.width, m.height), baselines
+        )
+    return rows
+
+
+def write(rows: list[dict], out: Path, policy, command: str, t_start: float) -> Path:
+    """``eval.csv``, ``eval.md``, ``eval.png`` and ``eval.json`` into ``out``."""
+    import csv
+    import io
+
+    from gridnav import runfolder
+
+    out.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(COLUMNS), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    runfolder.write_text(out / "eval.csv", buf.getvalue())
+    runfolder.write_text(out / "eval.md", markdown(rows, command))
+    plot(rows, out / "eval.png")
+    runfolder.write_json(
+        out / "eval.json",
+        {
+            "command": command,
+            "policy": str(policy.path),
+            "planner_assisted": policy.planner_assisted,
+            "spec": policy.spec,
+            "held_out_seeds": "family maps: HELD_OUT_BASE + i (2**31 + i), i < maps",
+            "wall_s": round(time.perf_counter() - t_start, 2),
+        },
+    )
+    return out
+
+
+def markdown(rows: list[dict], command: str) -> str:
+    """The table as Markdown, with the command that made it."""
+    lines = [
+        f"Made by `{command}`.",
+        "",
+        "| cell | method | maps | success | SPL | collisions / episode | steps / episode |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        cells = [f"{r[m]:.3f} [{r[m + '_lo']:.3f}, {r[m + '_hi']:.3f}]" for m in METRICS[:3]]
+        cells.append(f"{r['steps']:.1f} [{r['steps_lo']:.1f}, {r['steps_hi']:.1f}]")
+        lines.append(f"| {r['cell']} | {r['method']} | {r['maps']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(rows: list[dict], path: Path) -> Path:
+    """Success by cell (family x size, then files), one bar per method, with 95 % intervals."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from gridnav import runfolder
+
+    cells = list(dict.fromkeys(r["cell"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(cells) + 2), 3.6), dpi=120)
+    width = 0.8 / len(methods)
+    colors = {NAVIGATOR: "#1f77b4", SENSING: "#7f7f7f"}
+    for k, method in enumerate(methods):
+        got = {r["cell"]: r for r in rows if r["method"] == method}
+        xs = [i + (k - (len(methods) - 1) / 2) * width for i, c in enumerate(cells) if c in got]
+        rs = [got[c] for c in cells if c in got]
+        ys = [r["success"] for r in rs]
+        err = [
+            [r["success"] - r["success_lo"] for r in rs],
+            [r["success_hi"] - r["success"] for r in rs],
+        ]
+        ax.bar(
+            xs,
+            ys,
+            width,
+            yerr=err,
+            capsize=2,
+            label=method.replace("_", " "),
+            color=colors.get(method),
+        )
+    ax.set_xticks(range(len(cells)), cells, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("success (95 % CI)")
+    ax.set_ylim(0, 1.05)
+    ax.legend(fontsize=8, loc="lower left")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return runfolder.atomic_write(path, lambda f: f.write(buf.getvalue()))

@@ -1,0 +1,108 @@
+"""A navigator policy as ONNX: ``gridnav navigator export --policy P --out FILE.onnx``.
+
+Input ``observation`` f32[N, D] (built exactly as :meth:`gridnav.world.navworld.NavWorld.observe`
+builds it: the 4 x S x S window flattened channel-major, then the goal offset, heading and
+subgoal); outputs ``logits`` f32[N, 4] (the greedy action is their argmax, in Action order) and
+``value`` f32[N]. The policy file's header travels in the model's metadata.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+OPSET = 17
+
+
+def onnx_bytes(policy) -> bytes:
+    """The serialized ONNX model of ``policy`` (a loaded NavigatorPolicy)."""
+    try:
+        import onnx
+        from onnx import TensorProto, helper, numpy_helper
+    except ModuleNotFoundError:
+        raise ValueError("format: onnx needs the onnx package (gridnav's export extra)") from None
+    p = {
+        k: {part: np.asarray(v, np.float32) for part, v in layer.items()}
+        for k, layer in policy.params.items()
+    }
+    side = 2 * policy.spec["radius"] + 1
+    d = policy.spec["observation_size"]
+    n_image = 4 * side * side
+
+    def const(name, array):
+        return numpy_helper.from_array(np.asarray(array), name)
+
+    weights = [
+        const("conv1.w", p["conv1"]["w"].transpose(3, 2, 0, 1)),  # HWIO -> OIHW
+        const("conv1.b", p["conv1"]["b"]),
+        const("conv2.w", p["conv2"]["w"].transpose(3, 2, 0, 1)),
+        const("conv2.b", p["conv2"]["b"]),
+        const("dense.w", p["dense"]["w"]),
+        const("dense.b", p["dense"]["b"]),
+        const("policy.w", p["policy"]["w"]),
+        const("policy.b", p["policy"]["b"]),
+        const("value.w", p["value"]["w"]),
+        const("value.b", p["value"]["b"]),
+        const("axis1", np.array([1], np.int64)),
+        const("img.start", np.array([0], np.int64)),
+        const("img.end", np.array([n_image], np.int64)),
+        const("extra.end", np.array([d], np.int64)),
+        const("img.shape", np.array([-1, 4, side, side], np.int64)),
+        const("flat.shape", np.array([0, -1], np.int64)),
+        const("value.shape", np.array([-1], np.int64)),
+    ]
+    node = helper.make_node
+    nodes = [
+        node("Slice", ["observation", "img.start", "img.end", "axis1"], ["img.flat"]),
+        node("Slice", ["observation", "img.end", "extra.end", "axis1"], ["extras"]),
+        node("Reshape", ["img.flat", "img.shape"], ["img"]),
+        node(
+            "Conv",
+            ["img", "conv1.w", "conv1.b"],
+            ["c1"],
+            kernel_shape=[3, 3],
+            pads=[1, 1, 1, 1],
+            strides=[1, 1],
+        ),
+        node("Relu", ["c1"], ["r1"]),
+        # SAME padding at stride 2 on an odd side pads one cell on each side.
+        node(
+            "Conv",
+            ["r1", "conv2.w", "conv2.b"],
+            ["c2"],
+            kernel_shape=[3, 3],
+            pads=[1, 1, 1, 1],
+            strides=[2, 2],
+        ),
+        node("Relu", ["c2"], ["r2"]),
+        node("Transpose", ["r2"], ["r2.nhwc"], perm=[0, 2, 3, 1]),  # JAX flattens H, W, C
+        node("Reshape", ["r2.nhwc", "flat.shape"], ["features"]),
+        node("Concat", ["features", "extras"], ["joined"], axis=1),
+        node("MatMul", ["joined", "dense.w"], ["h.mm"]),
+        node("Add", ["h.mm", "dense.b"], ["h.pre"]),
+        node("Relu", ["h.pre"], ["h"]),
+        node("MatMul", ["h", "policy.w"], ["logits.mm"]),
+        node("Add", ["logits.mm", "policy.b"], ["logits"]),
+        node("MatMul", ["h", "value.w"], ["value.mm"]),
+        node("Add", ["value.mm", "value.b"], ["value.col"]),
+        node("Reshape", ["value.col", "value.shape"], ["value"]),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "gridnav_navigator",
+        [helper.make_tensor_value_info("observation", TensorProto.FLOAT, ["N", d])],
+        [
+            helper.make_tensor_value_info("logits", TensorProto.FLOAT, ["N", 4]),
+            helper.make_tensor_value_info("value", TensorProto.FLOAT, ["N"]),
+        ],
+        weights,
+    )
+    model = helper.make_model(
+        graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="gridnav"
+    )
+    model.ir_version = 8
+    entry = model.metadata_props.add()
+    entry.key, entry.value = "gridnav_navigator", json.dumps(policy.header, sort_keys=True)
+    onnx.checker.check_model(model)
+    return model.SerializeToString()
