@@ -51,6 +51,7 @@ class Rollout(NamedTuple):
     collided: jax.Array  # bool[T, E]
     ep_collisions: jax.Array  # i32[T, E], the ended episode's collisions (where done)
     length: jax.Array  # i32[T, E], the ended episode's steps (where done)
+    expert: jax.Array  # i32[T, E], the belief planner's move (-1: none), for imitation
 
 
 def time_limit(size, steps_per_cell: float):
@@ -129,6 +130,7 @@ def make_trainer(config: NavigatorConfig):
         """COLLECT ONE STEP of every world (auto-reset onto its queue)."""
         params, env, obs, queue, pos, ep_coll = carry
         logits, value = policy(params, obs)
+        expert = jax.vmap(world.subgoal_move)(env)
         action = jax.random.categorical(key, logits)
         logp = jax.nn.log_softmax(logits)[jnp.arange(E), action]
         next_obs, nxt, reward, term, trunc, info = jax.vmap(world.step, (0, 0, None))(
@@ -143,7 +145,9 @@ def make_trainer(config: NavigatorConfig):
         pick = lambda a, b: jnp.where(done.reshape(-1, *[1] * (a.ndim - 1)), a, b)  # noqa: E731
         env2 = jax.tree.map(pick, reset_env, nxt)
         obs2 = pick(reset_obs, next_obs)
-        step = Rollout(obs, action, logp, value, reward, done, term, info["collided"], coll, nxt.t)
+        step = Rollout(
+            obs, action, logp, value, reward, done, term, info["collided"], coll, nxt.t, expert
+        )
         carry = (params, env2, obs2, queue, pos + done, jnp.where(done, 0, coll))
         return carry, step
 
@@ -162,7 +166,7 @@ def make_trainer(config: NavigatorConfig):
         _, adv = jax.lax.scan(back, (jnp.zeros(E), last_value), xs, reverse=True)
         return adv, adv + roll.value
 
-    def loss_fn(params, obs, action, old_logp, adv, returns):
+    def loss_fn(params, obs, action, old_logp, adv, returns, expert):
         logits, value = policy(params, obs)
         logp_all = jax.nn.log_softmax(logits)
         logp = jnp.take_along_axis(logp_all, action[:, None], -1)[:, 0]
@@ -172,8 +176,17 @@ def make_trainer(config: NavigatorConfig):
         policy_loss = -jnp.minimum(ratio * adv, clipped * adv).mean()
         value_loss = 0.5 * ((value - returns) ** 2).mean()
         entropy = -(jnp.exp(logp_all) * logp_all).sum(-1).mean()
-        total = policy_loss + config.vf_coef * value_loss - config.ent_coef * entropy
-        return total, (policy_loss, value_loss, entropy)
+        has = expert >= 0
+        imitation = -jnp.where(
+            has, jnp.take_along_axis(logp_all, jnp.maximum(expert, 0)[:, None], -1)[:, 0], 0.0
+        ).sum() / jnp.maximum(has.sum(), 1)
+        total = (
+            policy_loss
+            + config.vf_coef * value_loss
+            - config.ent_coef * entropy
+            + config.imitation * imitation
+        )
+        return total, (policy_loss, value_loss, entropy, imitation)
 
     def update(state: TrainState):
         key, k_maps, k_roll, k_perm = jax.random.split(state.key, 4)
@@ -194,7 +207,7 @@ def make_trainer(config: NavigatorConfig):
 
         # UPDATE NETWORK: epochs x minibatches of the clipped surrogate.
         flat = lambda x: x.reshape(E * T, *x.shape[2:])  # noqa: E731
-        data = (flat(roll.obs), flat(roll.action), flat(roll.logp), flat(adv), flat(returns))
+        data = tuple(flat(x) for x in (roll.obs, roll.action, roll.logp, adv, returns, roll.expert))
         size = E * T // config.minibatches
 
         def epoch(carry, k):
@@ -222,6 +235,8 @@ def make_trainer(config: NavigatorConfig):
             "policy_loss": terms[0].mean(),
             "value_loss": terms[1].mean(),
             "entropy": terms[2].mean(),
+            "imitation_loss": terms[3].mean(),
+            "agrees_with_planner": (roll.action == roll.expert).mean(),
         }
         new = TrainState(params, opt_state, env, obs, queue, pos, ep_coll, key, state.update + 1)
         return new, metrics

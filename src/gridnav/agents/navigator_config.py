@@ -60,6 +60,11 @@ class NavigatorConfig:
     """Weight of the entropy bonus."""
     max_grad_norm: float = 0.5
     """Global gradient-norm clip."""
+    imitation: float = 0.0
+    """Weight of an auxiliary cross-entropy towards the belief planner's move (the subgoal) on
+    the states the policy itself visits, DAgger-style. The planner reads only the robot's own
+    belief, so the trained policy stays map-free; with subgoal off it never sees the planner at
+    run time. 0: PPO alone."""
     conv: tuple = (16, 32)
     """Channels of the two conv layers."""
     hidden: int = 128
@@ -99,7 +104,7 @@ class NavigatorConfig:
             )
         for name in ("lr", "steps_per_cell", "goal_reward"):
             _positive(name, getattr(self, name), float)
-        for name in ("clip", "vf_coef", "ent_coef", "max_grad_norm", "step_cost"):
+        for name in ("clip", "vf_coef", "ent_coef", "max_grad_norm", "step_cost", "imitation"):
             _positive(name, getattr(self, name), float, allow_zero=True)
         for name in ("collision_penalty", "shaping"):
             _positive(name, getattr(self, name), float, allow_zero=True)

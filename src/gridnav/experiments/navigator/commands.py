@@ -147,17 +147,18 @@ def cmd_train(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from gridnav.experiments.navigator import evaluate
-    from gridnav.world import procgen
+    from gridnav.world import procgen_spec as procgen
 
     if args.per_cell < 1:
         raise ValueError(f"per-cell: got {args.per_cell}, allowed an integer >= 1")
-    policy = _policy(args.policy)
-    baselines = () if args.no_baselines else (evaluate.SENSING,)
-    t0 = time.perf_counter()
     families, sizes = procgen.check_families(args.families), procgen.check_sizes(args.sizes)
     if args.placement not in procgen.PLACEMENTS:
         raise ValueError(f"placement: got {args.placement!r}, allowed family or random")
+    from gridnav.experiments.navigator import evaluate
+
+    policy = _policy(args.policy)
+    baselines = () if args.no_baselines else (evaluate.SENSING,)
+    t0 = time.perf_counter()
     rows = evaluate.family_rows(
         policy,
         families,
