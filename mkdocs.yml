@@ -16,6 +16,7 @@ nav:
   - The map suite: suite.md
   - Smooth paths: smooth-paths.md
   - Beyond the paper: beyond.md
+  - One navigator for every map: navigator.md
   - Speed: speed.md
   - Examples: examples.md
   - CLI reference: cli.md

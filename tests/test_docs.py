@@ -147,8 +147,7 @@ def test_the_docs_and_the_cli_agree():
     # the command summary of getting started and the README name the commands
     start = (ROOT / "docs" / "getting-started.md").read_text(encoding="utf-8")
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    names = ("reproduce", "train", "report", "eval", "animate", "export", "scenario", "sweep")
-    for name in (*names, "suite", "map"):
+    for name in commands:  # every subcommand of the parser, those added later included
         assert f"gridnav {name}" in start, name
         assert f"gridnav {name}" in readme or f"`{name}`" in readme, name
     assert "MovingAI" in readme and "MovingAI" in (ROOT / "docs" / "world.md").read_text()

@@ -34,19 +34,19 @@ class NavigatorConfig:
     """Observe the last move made."""
     sweeps: int = 8
     """Belief-distance relaxations per step."""
-    envs: int = 256
+    envs: int = 128
     """Worlds stepped together (a multiple of twice the number of families)."""
     n_steps: int = 64
     """Steps per world per update (rollout length)."""
     queue: int = 2
     """Fresh maps per world per update."""
-    updates: int = 300
+    updates: int = 80
     """PPO updates in all."""
     epochs: int = 4
     """Passes over each rollout."""
     minibatches: int = 4
     """Minibatches per pass."""
-    lr: float = 5e-4
+    lr: float = 1e-3
     """Adam's learning rate (annealed linearly to 0 over the updates)."""
     gamma: float = 0.99
     """Discount."""
@@ -56,11 +56,11 @@ class NavigatorConfig:
     """PPO's ratio clip epsilon."""
     vf_coef: float = 0.5
     """Weight of the value loss."""
-    ent_coef: float = 0.01
+    ent_coef: float = 0.005
     """Weight of the entropy bonus."""
     max_grad_norm: float = 0.5
     """Global gradient-norm clip."""
-    imitation: float = 0.0
+    imitation: float = 1.0
     """Weight of an auxiliary cross-entropy towards the belief planner's move (the subgoal) on
     the states the policy itself visits, DAgger-style. The planner reads only the robot's own
     belief, so the trained policy stays map-free; with subgoal off it never sees the planner at
@@ -73,7 +73,7 @@ class NavigatorConfig:
     """Range of the random family's obstacle density."""
     extra: tuple = (0.0, 0.5)
     """Range of the rooms family's extra-door fraction."""
-    steps_per_cell: float = 2.0
+    steps_per_cell: float = 1.0
     """Time limit of an episode: this times the map's cells."""
     goal_reward: float = 1.0
     """Reward for reaching the goal."""

@@ -17,9 +17,10 @@ table against its file, and that no measured number stands outside a generated r
 rewrites stale tables from their files. Every problem is one line naming the page and the line.
 CI runs the check.
 
-Four kinds of file are understood: a sweep's ``sweep_cells.csv`` (one row per cell and
-method), a run's ``summary.csv`` (one row per method and metric), a run's ``manifest.json``
-(its timings) and a suite's ``suite_summary.csv`` (one row per map, method and metric). A
+Five kinds of file are understood: a navigator evaluation's ``eval.csv``, a sweep's
+``sweep_cells.csv`` (one row per cell and method), a run's ``summary.csv`` (one row per method
+and metric), a run's ``manifest.json`` (its timings) and a suite's ``suite_summary.csv`` (one
+row per map, method and metric). A
 source may name a view of its file after ``#``: ``sweep_cells.csv#turn-goal`` checks a sweep
 over turn costs against issue 17's goal (:func:`render_turn_goal`).
 """
@@ -308,6 +309,34 @@ def _suite_timings(manifest: dict) -> str:
     return _markdown(headers, rows)
 
 
+NAVIGATOR_METRICS = ("success", "spl", "collisions", "steps")
+
+
+def render_navigator_eval(path: Path) -> str:
+    """A ``gridnav navigator eval`` table (``eval.csv``): per cell and method the maps, then
+    success, SPL, collisions and steps per episode, each a mean with its 95 % interval."""
+    with Path(path).open(newline="") as f:
+        records = list(csv.DictReader(f))
+    headers = [
+        "cell",
+        "method",
+        "maps",
+        "success",
+        "SPL",
+        "collisions / episode",
+        "steps / episode",
+    ]
+    rows = []
+    for r in records:
+        cells = []
+        for m in NAVIGATOR_METRICS:
+            digits = 1 if m == "steps" else 3
+            v, lo, hi = (_num(r[m + s]) for s in ("", "_lo", "_hi"))
+            cells.append(f"{v:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]")
+        rows.append([r["cell"], r["method"].replace("_", " "), r["maps"], *cells])
+    return _markdown(headers, rows)
+
+
 def render(source, root: Path | None = None) -> str:
     """The Markdown table of a saved output file (path relative to ``root``)."""
     source, _, view = str(source).partition("#")
@@ -328,9 +357,11 @@ def render(source, root: Path | None = None) -> str:
         return render_timings(path)
     if path.name == "suite_summary.csv":
         return render_suite(path)
+    if path.name == "eval.csv":
+        return render_navigator_eval(path)
     raise ValueError(
-        f"table: {source}: allowed a sweep_cells.csv, a run's summary.csv or manifest.json, or "
-        "a suite's suite_summary.csv"
+        f"table: {source}: allowed a sweep_cells.csv, a run's summary.csv or manifest.json, a "
+        "suite's suite_summary.csv, or a navigator eval's eval.csv"
     )
 
 

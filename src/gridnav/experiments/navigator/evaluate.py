@@ -206,7 +206,7 @@ def write(rows: list[dict], out: Path, policy, command: str, t_start: float) -> 
     writer.writeheader()
     writer.writerows(rows)
     runfolder.write_text(out / "eval.csv", buf.getvalue())
-    runfolder.write_text(out / "eval.md", markdown(rows, command))
+    runfolder.write_text(out / "eval.md", markdown(out / "eval.csv", command))
     plot(rows, out / "eval.png")
     runfolder.write_json(
         out / "eval.json",
@@ -222,19 +222,11 @@ def write(rows: list[dict], out: Path, policy, command: str, t_start: float) -> 
     return out
 
 
-def markdown(rows: list[dict], command: str) -> str:
-    """The table as Markdown, with the command that made it."""
-    lines = [
-        f"Made by `{command}`.",
-        "",
-        "| cell | method | maps | success | SPL | collisions / episode | steps / episode |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        cells = [f"{r[m]:.3f} [{r[m + '_lo']:.3f}, {r[m + '_hi']:.3f}]" for m in METRICS[:3]]
-        cells.append(f"{r['steps']:.1f} [{r['steps_lo']:.1f}, {r['steps_hi']:.1f}]")
-        lines.append(f"| {r['cell']} | {r['method']} | {r['maps']} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+def markdown(csv_path: Path, command: str) -> str:
+    """The table of ``eval.csv`` as Markdown (as the docs render it), with its command."""
+    from gridnav.analysis.doctables import render_navigator_eval
+
+    return f"Made by `{command}`.\n\n{render_navigator_eval(csv_path)}"
 
 
 def plot(rows: list[dict], path: Path) -> Path:
