@@ -39,6 +39,7 @@ SCRIPTS = (
     "import_time",
     "xla_threads",
     "update_budget",
+    "navigator_speed",
 )
 
 
