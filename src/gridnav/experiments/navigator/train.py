@@ -15,6 +15,7 @@ training, and apart from the ones ``navigator eval`` reports (which start at the
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import time
@@ -25,22 +26,31 @@ import numpy as np
 CURVE_OFFSET = 10**9
 
 
-def held_out_success(config, params, maps_per_cell: int) -> dict:
-    """Greedy success on ``maps_per_cell`` held-out maps of each family and training size."""
+@functools.cache
+def _curve_maps(family: str, size: int, count: int, canvas: int, steps_per_cell: float):
+    """The held-out maps of the training curve and their time limits (drawn once per run)."""
     import jax.numpy as jnp
 
     from gridnav.agents.navigator import time_limit
-    from gridnav.experiments.navigator.rollout import greedy_episodes
     from gridnav.world import procgen
+
+    seeds = procgen.held_out_seeds(count, CURVE_OFFSET)
+    maps = procgen.draw(seeds, family, jnp.full((count, 2), size, jnp.int32), canvas)
+    limit = time_limit(maps.size, steps_per_cell)
+    return maps, limit, int(limit.max())
+
+
+def held_out_success(config, params, maps_per_cell: int) -> dict:
+    """Greedy success on ``maps_per_cell`` held-out maps of each family and training size."""
+    from gridnav.experiments.navigator.rollout import greedy_episodes
 
     out = {}
     for family in config.families:
         for size in config.sizes:
-            seeds = procgen.held_out_seeds(maps_per_cell, CURVE_OFFSET)
-            sizes = jnp.full((maps_per_cell, 2), size, jnp.int32)
-            maps = procgen.draw(seeds, family, sizes, config.canvas)
-            limit = time_limit(maps.size, config.steps_per_cell)
-            ep = greedy_episodes(config.world, params, maps, limit, int(limit.max()))
+            maps, limit, length = _curve_maps(
+                family, size, maps_per_cell, config.canvas, config.steps_per_cell
+            )
+            ep = greedy_episodes(config.world, params, maps, limit, length)
             out[f"heldout_{family}_{size}"] = float(np.mean(np.asarray(ep.reached)))
     return out
 

@@ -19,6 +19,7 @@ shown to a learner.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -132,6 +133,7 @@ def draw_one(
     )
 
 
+@functools.partial(jax.jit, static_argnames=("family", "canvas", "placement"))
 def draw(
     seeds, family: str, sizes, canvas: int, placement: str = "family", density=0.2, extra=0.0
 ) -> MapBatch:
