@@ -153,8 +153,10 @@ def _train(config, out, eval_every, eval_maps, checkpoint_every, progress, log):
     from gridnav.agents.navigator import make_trainer
     from gridnav.experiments import checkpoint
     from gridnav.experiments.navigator import policyfile
+    from gridnav.experiments.study import _packages, source_state
 
     t_start = time.perf_counter()
+    source = source_state()  # the code the run starts with (a change by its end is flagged)
     init, update = make_trainer(config)
     state = jax.jit(init)(jax.random.key(config.seed))
     meta = {"config": json.dumps(config.to_dict(), sort_keys=True)}
@@ -199,14 +201,15 @@ def _train(config, out, eval_every, eval_maps, checkpoint_every, progress, log):
     policyfile.save(
         out / "policy.npz", jax.device_get(state.params), world.spec(), network, config.to_dict()
     )
-    from gridnav.experiments.study import _packages, source_state
-
+    now = source_state()
+    changed = {} if now == source else {"source_changed_during_run": True, "source_at_end": now}
     runfolder.write_json(
         out / "manifest.json",
         {
             "command": "gridnav navigator train",
             "packages": _packages(),
-            **source_state(),
+            **source,
+            **changed,
             "seed": config.seed,
             "map_seeds": "training maps: seeds below 2**31 drawn on device from the trainer's key",
             "wall_s": round(time.perf_counter() - t_start, 2),
