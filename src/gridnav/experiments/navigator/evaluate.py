@@ -230,7 +230,7 @@ def markdown(csv_path: Path, command: str) -> str:
 
 
 def plot(rows: list[dict], path: Path) -> Path:
-    """Success by cell (family x size, then files), one bar per method, with 95 % intervals."""
+    """Success and SPL by cell (family x size, then files), a bar per method, 95 % intervals."""
     import io
 
     import matplotlib
@@ -242,34 +242,46 @@ def plot(rows: list[dict], path: Path) -> Path:
 
     cells = list(dict.fromkeys(r["cell"] for r in rows))
     methods = list(dict.fromkeys(r["method"] for r in rows))
-    fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(cells) + 2), 3.6), dpi=120)
+    fig, axes = plt.subplots(
+        2, 1, figsize=(max(6, 0.9 * len(cells) + 2), 5.6), dpi=120, sharex=True
+    )
     width = 0.8 / len(methods)
-    colors = {NAVIGATOR: "#1f77b4", SENSING: "#7f7f7f"}
-    for k, method in enumerate(methods):
-        got = {r["cell"]: r for r in rows if r["method"] == method}
-        xs = [i + (k - (len(methods) - 1) / 2) * width for i, c in enumerate(cells) if c in got]
-        rs = [got[c] for c in cells if c in got]
-        ys = [r["success"] for r in rs]
-        err = [
-            [r["success"] - r["success_lo"] for r in rs],
-            [r["success_hi"] - r["success"] for r in rs],
-        ]
-        ax.bar(
-            xs,
-            ys,
-            width,
-            yerr=err,
-            capsize=2,
-            label=method.replace("_", " "),
-            color=colors.get(method),
-        )
-    ax.set_xticks(range(len(cells)), cells, rotation=30, ha="right", fontsize=8)
-    ax.set_ylabel("success (95 % CI)")
-    ax.set_ylim(0, 1.05)
-    ax.legend(fontsize=8, loc="lower left")
-    ax.grid(axis="y", alpha=0.3)
+    colors = {NAVIGATOR: "#1f77b4", SENSING: "#8c8c8c"}
+    for ax, metric, label in zip(axes, ("success", "spl"), ("success", "SPL"), strict=True):
+        for k, method in enumerate(methods):
+            got = {r["cell"]: r for r in rows if r["method"] == method}
+            offset = (k - (len(methods) - 1) / 2) * width
+            xs = [i + offset for i, c in enumerate(cells) if c in got]
+            rs = [got[c] for c in cells if c in got]
+            ys = [float(r[metric]) for r in rs]
+            err = [
+                [y - float(r[metric + "_lo"]) for y, r in zip(ys, rs, strict=True)],
+                [float(r[metric + "_hi"]) - y for y, r in zip(ys, rs, strict=True)],
+            ]
+            ax.bar(
+                xs,
+                ys,
+                width,
+                yerr=err,
+                capsize=2,
+                label=method.replace("_", " "),
+                color=colors.get(method),
+            )
+        ax.set_ylabel(f"{label} (95 % CI)")
+        ax.set_ylim(0, 1.05)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8, loc="lower left")
+    axes[1].set_xticks(range(len(cells)), cells, rotation=30, ha="right", fontsize=8)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)
     return runfolder.atomic_write(path, lambda f: f.write(buf.getvalue()))
+
+
+def replot(folder: Path) -> Path:
+    """``eval.png`` drawn again from a folder's ``eval.csv``."""
+    import csv
+
+    with (Path(folder) / "eval.csv").open(newline="") as f:
+        return plot(list(csv.DictReader(f)), Path(folder) / "eval.png")
