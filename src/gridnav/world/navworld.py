@@ -228,9 +228,12 @@ class NavWorld:
         )
         dist = self._sweeps(state.dist, self.belief_obstacles(moved), state.goal, self.sweeps)
         moved = moved._replace(dist=dist)
-        # Shaping on the belief as it stood before the move, for both cells (potential-based).
+        # phi(s) = -dist(s)[pos(s)]: each state's own belief distance at its own cell. Taking
+        # the old belief for the new cell too (as a fixed map's potential would) pays a walk
+        # into a dead end twice, in and out, and made such detours beat the shortest path
+        # (tests/test_navworld.py); with each state's own belief the shaping telescopes.
         h_old = state.dist[state.pos[1], state.pos[0]]
-        h_new = jnp.where(reached, 0.0, state.dist[pos[1], pos[0]])
+        h_new = jnp.where(reached, 0.0, dist[pos[1], pos[0]])
         reward = (
             -params.step_cost
             - blocked * params.collision_penalty
