@@ -9,8 +9,10 @@
   canvas's), the goal terminates, the time limit truncates, the heading follows moves only.
 - The planner-assisted subgoal: along a shortest path on an empty map and on a fully sensed
   one; followed as a policy it reaches the goal of held-out maps of every family, collision-free.
-- The shaping, whatever the policy: its sum over an episode is the start's belief distance plus
-  the rises of the belief distance under the robot (the identity the code implements).
+- The shaping is potential-based (phi = -the state's own belief distance at its own cell),
+  whatever the policy: at gamma 1 its sum over an episode is D_0(p_0) - D_T(p_T), though the
+  belief distance rises as the robot senses; under the default rewards a detour into a trap
+  never beats the shortest path.
 
 Compiling is the expensive part: the maps come from one jitted ``procgen.draw`` of one shape
 (shared with ``test_procgen.py`` in one process) and each world's episode is one program.
@@ -46,7 +48,7 @@ T = 48
 SHAPING_ONLY = make_params(
     goal_reward=0.0, step_cost=0.0, collision_penalty=0.0, shaping=1.0, gamma=1.0
 )
-"""Every reward term off but the shaping, at weight 1 and gamma 1: reward = h_old - h_new."""
+"""Every reward term off but the shaping, at weight 1 and gamma 1: reward = phi(s') - phi(s)."""
 
 _draw = procgen.draw  # jitted itself: family, canvas and placement static
 if not hasattr(_draw, "lower"):  # one program per (family, placement), never op by op
@@ -268,21 +270,18 @@ def test_what_the_robot_never_sensed_changes_no_observation_and_no_reward(case):
 
 @PROPERTY
 @given(cases)
-def test_the_shaping_sums_to_the_start_distance_plus_the_belief_rises_under_the_robot(case):
-    """reward_t = D_t(p_t) - D_t(p_{t+1}) (0 at the goal), D_t the belief distance before step
-    t; summed to the episode's end T: D_0(p_0) + sum_{t=1..T-1} (D_t(p_t) - D_{t-1}(p_t)),
-    less D_{T-1}(p_T) if the goal was not reached. The belief distance never falls and never
-    passes the true distance."""
+def test_the_shaping_telescopes_to_the_start_distance_less_the_end_distance(case):
+    """reward_t = D_t(p_t) - D_{t+1}(p_{t+1}) (0 at the goal), D_t the belief distance of state
+    t: summed to the episode's end T, D_0(p_0) - D_T(p_T) (D_T(p_T) = 0 at the goal), for any
+    walk. The belief distance never falls and never passes the true distance."""
     out = case.run()
     pos, dist = out["pos"], out["dist"]
     ends = np.flatnonzero(out["terminated"])
     steps = int(ends[0]) + 1 if len(ends) else T
-    at = [dist[t][pos[t][1], pos[t][0]] for t in range(steps)]
-    before = [dist[t - 1][pos[t][1], pos[t][0]] for t in range(1, steps)]
-    total = at[0] + sum(a - b for a, b in zip(at[1:], before, strict=True))
-    if not len(ends):
-        total -= dist[steps - 1][pos[steps][1], pos[steps][0]]
-    assert out["reward"][:steps].sum() == pytest.approx(total, abs=1e-4)
+    at = np.array([dist[t][pos[t][1], pos[t][0]] for t in range(steps + 1)])
+    if len(ends):
+        assert at[steps] == 0 and tuple(pos[steps]) == case.goal
+    assert out["reward"][:steps].sum() == pytest.approx(at[0] - at[steps], abs=1e-4)
     w, h = case.size
     inside = ~case.own
     assert (np.diff(dist[:, :h, :w], axis=0)[:, inside] >= 0).all(), "a belief distance fell"
@@ -361,10 +360,12 @@ def test_a_move_into_an_obstacle_is_a_collision_that_stays_and_pays():
     assert tuple(np.asarray(s2.pos)) == (0, 0) and int(s2.t) == 1
     assert info == {"collided": True, "reached_goal": False} and not term and not trunc
     assert reward == pytest.approx(-0.01 - 0.1)
-    # with the shaping on, the same cell on both sides: shaping * (1 - gamma) * h on top
-    params = make_params()
-    h = float(s.dist[0, 0])
-    assert step(s, Action.RIGHT, params)[2] == pytest.approx(-0.01 - 0.1 + 0.1 * 0.01 * h)
+    # with the shaping on: shaping * (h - gamma * h'), the cell's belief distance before and
+    # after (the same cell, the same belief: h' = h)
+    _, s2, reward, *_ = step(s, Action.RIGHT, make_params())
+    h, h2 = float(s.dist[0, 0]), float(s2.dist[0, 0])
+    assert h2 == h > 0
+    assert reward == pytest.approx(-0.01 - 0.1 + 0.1 * (h - 0.99 * h2))
     # a free move pays the step cost alone
     _, s3, reward, _, _, info = step(s, Action.UP)
     assert tuple(np.asarray(s3.pos)) == (0, 1) and not info["collided"]
@@ -581,24 +582,13 @@ def test_the_subgoal_follower_reaches_every_held_out_goal_without_a_collision():
         assert (r["steps"][rows] <= r["limit"][rows]).all(), family
 
 
-def test_the_followers_shaping_is_its_start_distance_plus_the_rises_under_it():
-    r = followed()
-    np.testing.assert_allclose(r["total"], r["h0"] + r["rises"], atol=1e-3)
-    assert (r["rises"] >= 0).all()
-    assert (r["rises"] > 0).any()  # so the sum is not D_0(p_0) alone (the xfail below)
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="navworld.py NavWorld.step: h_new is state.dist at the new cell (the belief "
-    "before the move), not the new state's dist, so the shaping is not potential-based: a "
-    "walk into a dead end gains shaping on the way in and again on the way out",
-)
 def test_the_shaping_is_potential_based_so_its_sum_is_the_start_distance():
     """With gamma = 1 a potential-based shaping F = Phi(s') - Phi(s), Phi(s) = -dist[pos] of
     the state, sums to D_0(p_0) over any episode that reaches the goal, whatever the path."""
     r = followed()
     np.testing.assert_allclose(r["total"], r["h0"], atol=1e-3)
+    # not for want of a changing belief: the belief distance rose under the robot on the way
+    assert (r["rises"] >= 0).all() and (r["rises"] > 0).any()
 
 
 @functools.cache
@@ -634,12 +624,6 @@ def test_the_subgoal_follower_walks_into_the_traps_dead_end():
     assert len(detours) >= len(rows) // 2
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="navworld.py NavWorld.step: the shaping uses the pre-move belief for the new cell "
-    "too, so under the default rewards the subgoal follower's detour into a trap earns more "
-    "than the shortest path (the design's rule: a reward must never make a detour optimal)",
-)
 def test_under_the_default_rewards_a_detour_into_a_trap_never_pays():
     for i, n_direct, g_direct, n_detour, g_detour in trap_episodes():
         assert g_direct >= g_detour, (
