@@ -53,12 +53,12 @@ def test_a_subcommand_added_later_appears_without_an_edit():
 
     parser = build_parser()
     subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    new = subparsers.add_parser("navigate", help="a command the docs were never told of")
+    new = subparsers.add_parser("teleport", help="a command the docs were never told of")
     new.add_argument("--goal-cell", metavar="X,Y", help="where <it> goes | somewhere")
     reference = hooks.cli_reference(parser)
-    assert "## gridnav navigate\n" in reference
+    assert "## gridnav teleport\n" in reference
     assert (
-        "| [`gridnav navigate`](#gridnav-navigate) | a command the docs were never told of |"
+        "| [`gridnav teleport`](#gridnav-teleport) | a command the docs were never told of |"
         in (reference)
     )
     assert "| `--goal-cell` `X,Y` |  | where &lt;it&gt; goes \\| somewhere |" in reference

@@ -61,6 +61,14 @@ def _subcommands(parser: argparse.ArgumentParser):
                 yield name, helps.get(name, ""), sub
 
 
+def _commands(parser: argparse.ArgumentParser, path: tuple = ()):
+    """``(path, summary, parser)`` of every subcommand, nested ones (``navigator train``) after
+    their parent, in the parser's order."""
+    for name, summary, sub in _subcommands(parser):
+        yield (*path, name), summary, sub
+        yield from _commands(sub, (*path, name))
+
+
 def _command(name: str, summary: str, sub: argparse.ArgumentParser, prog: str) -> list[str]:
     usage = sub.format_usage().removeprefix("usage: ").strip()
     # the continuation lines were indented under "usage: PROG NAME"; keep them under "PROG NAME"
@@ -95,9 +103,11 @@ def cli_reference(parser: argparse.ArgumentParser | None = None) -> str:
     lines += ["**global options**", ""]
     lines += _table(a for a in parser._actions if not isinstance(a, argparse._SubParsersAction))
     lines.append("")
-    commands = list(_subcommands(parser))
+    commands = [(" ".join(path), h, sub) for path, h, sub in _commands(parser)]
     lines += ["| command | what it does |", "| --- | --- |"]
-    lines += [f"| [`{prog} {n}`](#{prog}-{n}) | {_cell(h)} |" for n, h, _ in commands]
+    lines += [
+        f"| [`{prog} {n}`](#{prog}-{n.replace(' ', '-')}) | {_cell(h)} |" for n, h, _ in commands
+    ]
     lines.append("")
     for name, summary, sub in commands:
         lines += _command(name, summary, sub, prog)
