@@ -85,6 +85,87 @@ def draw_stream(key, config: NavigatorConfig, count: int) -> procgen.MapBatch:
     return jax.tree.map(lambda x: x[order], maps)
 
 
+def gae(roll: Rollout, last_value, gamma: float, lam: float):
+    """CALCULATE ADVANTAGE: GAE(lambda) over a ``[T, E]`` rollout, cut at every episode end.
+    Returns ``(advantages, returns)``."""
+
+    def back(carry, x):
+        adv, next_value = carry
+        reward, value, done = x
+        keep = 1.0 - done
+        delta = reward + gamma * next_value * keep - value
+        adv = delta + gamma * lam * keep * adv
+        return (adv, value), adv
+
+    xs = (roll.reward, roll.value, roll.done.astype(jnp.float32))
+    init = (jnp.zeros_like(last_value), last_value)
+    _, adv = jax.lax.scan(back, init, xs, reverse=True)
+    return adv, adv + roll.value
+
+
+def ppo_loss(params, batch, config: NavigatorConfig, window: int):
+    """The clipped surrogate, the value loss, the entropy bonus and the imitation term (the
+    cross-entropy to the belief planner's move, where it has one) on one minibatch."""
+    obs, action, old_logp, adv, returns, expert = batch
+    logits, value = net.apply(params, obs, window)
+    logp_all = jax.nn.log_softmax(logits)
+    logp = jnp.take_along_axis(logp_all, action[:, None], -1)[:, 0]
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    ratio = jnp.exp(logp - old_logp)
+    clipped = jnp.clip(ratio, 1 - config.clip, 1 + config.clip)
+    policy_loss = -jnp.minimum(ratio * adv, clipped * adv).mean()
+    value_loss = 0.5 * ((value - returns) ** 2).mean()
+    entropy = -(jnp.exp(logp_all) * logp_all).sum(-1).mean()
+    has = expert >= 0
+    expert_logp = jnp.take_along_axis(logp_all, jnp.maximum(expert, 0)[:, None], -1)[:, 0]
+    imitation = -jnp.where(has, expert_logp, 0.0).sum() / jnp.maximum(has.sum(), 1)
+    total = (
+        policy_loss
+        + config.vf_coef * value_loss
+        - config.ent_coef * entropy
+        + config.imitation * imitation
+    )
+    return total, (policy_loss, value_loss, entropy, imitation)
+
+
+def ppo_epochs(optimizer, config: NavigatorConfig, window: int, carry, data, key):
+    """``epochs`` passes over ``data`` (flat ``[E * T, ...]`` arrays) in ``minibatches``
+    random minibatches each; ``carry`` is ``(params, opt_state)``. Returns the new carry and
+    the loss terms of every minibatch."""
+    n = data[0].shape[0]
+    size = n // config.minibatches
+
+    def minibatch(carry, idx):
+        params, opt_state = carry
+        batch = jax.tree.map(lambda x: x[idx], data)
+        grads, terms = jax.grad(ppo_loss, has_aux=True)(params, batch, config, window)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        return (optax.apply_updates(params, updates), opt_state), terms
+
+    def epoch(carry, k):
+        idx = jax.random.permutation(k, n).reshape(config.minibatches, size)
+        return jax.lax.scan(minibatch, carry, idx)
+
+    return jax.lax.scan(epoch, carry, jax.random.split(key, config.epochs))
+
+
+def rollout_metrics(roll: Rollout, terms) -> dict:
+    """What one update logs: the episodes that ended in its rollout and its loss terms."""
+    per = jnp.maximum(roll.done.sum(), 1)
+    return {
+        "episodes": roll.done.sum(),
+        "success": roll.terminated.sum() / per,
+        "collisions_per_episode": (roll.ep_collisions * roll.done).sum() / per,
+        "steps_per_episode": (roll.length * roll.done).sum() / per,
+        "collision_rate": roll.collided.mean(),
+        "policy_loss": terms[0].mean(),
+        "value_loss": terms[1].mean(),
+        "entropy": terms[2].mean(),
+        "imitation_loss": terms[3].mean(),
+        "agrees_with_planner": (roll.action == roll.expert).mean(),
+    }
+
+
 def make_trainer(config: NavigatorConfig):
     """``(init, update)``: ``init(key) -> TrainState``; ``update(state) -> (state, metrics)``."""
     world, env_params = config.world, config.params
@@ -114,17 +195,9 @@ def make_trainer(config: NavigatorConfig):
         params = net.init(k_net, window, extras, config.conv, config.hidden)
         queue = new_queue(k_maps)
         obs, env = reset_from(queue, jnp.zeros(E, jnp.int32))
-        return TrainState(
-            params,
-            optimizer.init(params),
-            env,
-            obs,
-            queue,
-            jnp.ones(E, jnp.int32),
-            jnp.zeros(E, jnp.int32),
-            key,
-            jnp.int32(0),
-        )
+        ones, zeros = jnp.ones(E, jnp.int32), jnp.zeros(E, jnp.int32)
+        opt_state = optimizer.init(params)
+        return TrainState(params, opt_state, env, obs, queue, ones, zeros, key, jnp.int32(0))
 
     def env_step(carry, key):
         """COLLECT ONE STEP of every world (auto-reset onto its queue)."""
@@ -151,93 +224,24 @@ def make_trainer(config: NavigatorConfig):
         carry = (params, env2, obs2, queue, pos + done, jnp.where(done, 0, coll))
         return carry, step
 
-    def gae(roll: Rollout, last_value):
-        """CALCULATE ADVANTAGE: GAE(lambda), cut at every episode end."""
-
-        def back(carry, x):
-            adv, next_value = carry
-            reward, value, done = x
-            keep = 1.0 - done
-            delta = reward + config.gamma * next_value * keep - value
-            adv = delta + config.gamma * config.gae_lambda * keep * adv
-            return (adv, value), adv
-
-        xs = (roll.reward, roll.value, roll.done.astype(jnp.float32))
-        _, adv = jax.lax.scan(back, (jnp.zeros(E), last_value), xs, reverse=True)
-        return adv, adv + roll.value
-
-    def loss_fn(params, obs, action, old_logp, adv, returns, expert):
-        logits, value = policy(params, obs)
-        logp_all = jax.nn.log_softmax(logits)
-        logp = jnp.take_along_axis(logp_all, action[:, None], -1)[:, 0]
-        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        ratio = jnp.exp(logp - old_logp)
-        clipped = jnp.clip(ratio, 1 - config.clip, 1 + config.clip)
-        policy_loss = -jnp.minimum(ratio * adv, clipped * adv).mean()
-        value_loss = 0.5 * ((value - returns) ** 2).mean()
-        entropy = -(jnp.exp(logp_all) * logp_all).sum(-1).mean()
-        has = expert >= 0
-        imitation = -jnp.where(
-            has, jnp.take_along_axis(logp_all, jnp.maximum(expert, 0)[:, None], -1)[:, 0], 0.0
-        ).sum() / jnp.maximum(has.sum(), 1)
-        total = (
-            policy_loss
-            + config.vf_coef * value_loss
-            - config.ent_coef * entropy
-            + config.imitation * imitation
-        )
-        return total, (policy_loss, value_loss, entropy, imitation)
-
     def update(state: TrainState):
         key, k_maps, k_roll, k_perm = jax.random.split(state.key, 4)
         # Fresh maps for this update's resets (the running episodes keep their maps).
         queue = new_queue(k_maps)
-        carry = (
-            state.params,
-            state.env,
-            state.obs,
-            queue,
-            jnp.zeros(E, jnp.int32),
-            state.ep_collisions,
-        )
+        first = jnp.zeros(E, jnp.int32)
+        carry = (state.params, state.env, state.obs, queue, first, state.ep_collisions)
         carry, roll = jax.lax.scan(env_step, carry, jax.random.split(k_roll, T))
         _, env, obs, _, pos, ep_coll = carry
         _, last_value = policy(state.params, obs)
-        adv, returns = gae(roll, last_value)
+        adv, returns = gae(roll, last_value, config.gamma, config.gae_lambda)
 
         # UPDATE NETWORK: epochs x minibatches of the clipped surrogate.
         flat = lambda x: x.reshape(E * T, *x.shape[2:])  # noqa: E731
         data = tuple(flat(x) for x in (roll.obs, roll.action, roll.logp, adv, returns, roll.expert))
-        size = E * T // config.minibatches
-
-        def epoch(carry, k):
-            def minibatch(carry, idx):
-                params, opt_state = carry
-                batch = jax.tree.map(lambda x: x[idx], data)
-                grads, terms = jax.grad(loss_fn, has_aux=True)(params, *batch)
-                updates, opt_state = optimizer.update(grads, opt_state, params)
-                return (optax.apply_updates(params, updates), opt_state), terms
-
-            idx = jax.random.permutation(k, E * T).reshape(config.minibatches, size)
-            return jax.lax.scan(minibatch, carry, idx)
-
-        (params, opt_state), terms = jax.lax.scan(
-            epoch, (state.params, state.opt_state), jax.random.split(k_perm, config.epochs)
+        (params, opt_state), terms = ppo_epochs(
+            optimizer, config, window, (state.params, state.opt_state), data, k_perm
         )
-        ended = roll.done.sum()
-        per = jnp.maximum(ended, 1)
-        metrics = {
-            "episodes": ended,
-            "success": (roll.terminated.sum()) / per,
-            "collisions_per_episode": (roll.ep_collisions * roll.done).sum() / per,
-            "steps_per_episode": (roll.length * roll.done).sum() / per,
-            "collision_rate": roll.collided.mean(),
-            "policy_loss": terms[0].mean(),
-            "value_loss": terms[1].mean(),
-            "entropy": terms[2].mean(),
-            "imitation_loss": terms[3].mean(),
-            "agrees_with_planner": (roll.action == roll.expert).mean(),
-        }
+        metrics = rollout_metrics(roll, terms)
         new = TrainState(params, opt_state, env, obs, queue, pos, ep_coll, key, state.update + 1)
         return new, metrics
 
