@@ -199,12 +199,12 @@ def test_this_checkout_gives_its_own_head(study):
 
 def test_a_manifest_names_the_code_a_run_started_with_and_flags_a_change(tmp_path, monkeypatch):
     from gridnav.analysis.report import revision_text
-    from gridnav.experiments import study as study_module
+    from gridnav.experiments import provenance
 
     start = {"git_revision": "a" * 40, "git_dirty": False, "git_diff_sha256": None}
     later = {"git_revision": "b" * 40, "git_dirty": True, "git_diff_sha256": "c" * 64}
     states = iter([start, later])  # taken as the run starts, then as it writes its manifest
-    monkeypatch.setattr(study_module, "source_state", lambda: next(states))
+    monkeypatch.setattr(provenance, "source_state", lambda: next(states))
     config = tiny_config(write_map(tmp_path), methods=("random",))
     out = run_study(config, tmp_path / "run", progress=False, log=lambda _: None)
     manifest = json.loads((out / "manifest.json").read_text())
@@ -215,8 +215,8 @@ def test_a_manifest_names_the_code_a_run_started_with_and_flags_a_change(tmp_pat
     assert text.startswith("a" * 40) and "changed during the run" in text
     assert "b" * 40 + " with local changes to the package (diff sha256 cccccccccccc)" in text
     # unchanged: no flag, and the revision alone
-    monkeypatch.setattr(study_module, "source_state", lambda: dict(start))
-    same = study_module.manifest(config, {}, 0.0, dict(start))
+    monkeypatch.setattr(provenance, "source_state", lambda: dict(start))
+    same = provenance.manifest(config, {}, 0.0, dict(start))
     assert "source_changed_during_run" not in same and revision_text(same) == "a" * 40
 
 

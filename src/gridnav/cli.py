@@ -620,7 +620,7 @@ def main(argv=None) -> int:
         print("gridnav: interrupted; no results were written", file=sys.stderr)
         return 130
     except Exception as e:
-        from gridnav.experiments.study import StudyInterrupted
+        from gridnav.experiments.interrupts import StudyInterrupted
 
         if not isinstance(e, StudyInterrupted):
             raise

@@ -56,7 +56,7 @@ def evaluate_run(run_dir, map_spec: str | None = None, episodes: int = 1, seed: 
 
     from gridnav.agents.registry import learner_classes
     from gridnav.experiments import runner
-    from gridnav.experiments.study import evaluation_rows
+    from gridnav.experiments.results import evaluation_rows
     from gridnav.validation import positive_int
     from gridnav.world.env import GridNavEnv
     from gridnav.world.mapfiles import load_map
