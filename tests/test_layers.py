@@ -45,12 +45,33 @@ def _modules():
         yield name, path
 
 
+def _package_of(path: Path) -> list[str]:
+    """The package a module file sits in, as parts: ``.../gridnav/world/mapfiles/ros.py`` ->
+    ``["gridnav", "world", "mapfiles"]`` (a package's ``__init__.py`` sits in itself)."""
+    return list(path.resolve().parent.relative_to(PACKAGE.resolve().parent).parts)
+
+
+def _relative(path: Path, node: ast.ImportFrom):
+    """The absolute names of a relative import (``from . import x``, ``from ..maps import y``)
+    in ``path``, so that a split into packages cannot hide an upward import behind dots."""
+    parts = _package_of(path)
+    base = parts[: len(parts) - (node.level - 1)]  # each dot past the first climbs one
+    if node.module:
+        yield ".".join([*base, node.module])
+    else:
+        for alias in node.names:
+            yield ".".join([*base, alias.name])
+
+
 def _imports(path: Path):
     tree = ast.parse(path.read_text(encoding="utf-8"))
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 yield node.lineno, alias.name
+        elif isinstance(node, ast.ImportFrom) and node.level > 0:
+            for target in _relative(path, node):
+                yield node.lineno, target
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             if node.module == "gridnav":  # from gridnav import world, __version__, ...
                 for alias in node.names:
@@ -105,3 +126,30 @@ def test_the_check_catches_an_upward_import(tmp_path):
     targets = [t for _, t in _imports(bad)]
     assert targets == ["gridnav.experiments.study"]
     assert _rank(_layer(targets[0])) > _rank("world")
+
+
+def test_the_check_resolves_relative_imports(tmp_path, monkeypatch):
+    pkg = tmp_path / "gridnav" / "world" / "mapfiles"
+    pkg.mkdir(parents=True)
+    bad = pkg / "ros.py"
+    bad.write_text(
+        "from . import pgm\nfrom .._common import x\n"
+        "def f():\n    from ...experiments.study import run_study\n"
+    )
+    monkeypatch.setitem(globals(), "PACKAGE", tmp_path / "gridnav")
+    targets = [t for _, t in _imports(bad)]
+    assert targets == [
+        "gridnav.world.mapfiles.pgm",
+        "gridnav.world._common",
+        "gridnav.experiments.study",
+    ]
+    assert _rank(_layer(targets[2])) > _rank("world")
+
+
+def test_multimap_env_is_a_world():
+    """``MultiMapEnv`` lives in the world layer; the experiments re-export the same class."""
+    from gridnav.experiments import scenarios
+    from gridnav.world.multimap import MultiMapEnv
+
+    assert MultiMapEnv.__module__ == "gridnav.world.multimap"
+    assert scenarios.MultiMapEnv is MultiMapEnv
