@@ -177,7 +177,7 @@ def test_worker_problem_with_the_run_folder_is_one_line(built, tmp_path):
 
 def test_worker_crash_is_a_runtime_error_naming_its_status(built, tmp_path, monkeypatch):
     renderer = plots.Renderer(built[0], tmp_path / "figs", jobs=2)
-    monkeypatch.setattr(plots, "_WORKER_FIGURES", ("no_such_figure",))
+    monkeypatch.setattr(plots.render, "_WORKER_FIGURES", ("no_such_figure",))
     renderer.start()
     with pytest.raises(RuntimeError, match=r"figure worker: exited with status 1 \(KeyError"):
         renderer.finish()
@@ -272,7 +272,7 @@ def test_failure_while_drawing_leaves_the_old_report_untouched(built, tmp_path, 
     def broken(*args, **kwargs):
         raise RuntimeError("drawing failed")
 
-    monkeypatch.setitem(plots._DRAWERS, "fig5_success_length", broken)  # drawn here
+    monkeypatch.setitem(plots.render._DRAWERS, "fig5_success_length", broken)  # drawn here
     with pytest.raises(RuntimeError, match="drawing failed"):
         report.build_report(copy, now=T2)
     after = {p: (copy / p).read_bytes() for p in _listing(copy) if (copy / p).is_file()}

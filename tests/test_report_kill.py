@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 from fake_run import write_fake_run
 
-from gridnav.analysis import report
+from gridnav.analysis import report, stats
 
 T_OLD = datetime(2024, 1, 2, 3, 4, 5, tzinfo=UTC)
 PNG_END = b"IEND\xaeB`\x82"
@@ -43,7 +43,7 @@ def _command(run_dir: Path) -> list[str]:
 
 
 def _env(**extra) -> dict:
-    src = str(Path(report.__file__).resolve().parents[2])
+    src = str(Path(report.__file__).resolve().parents[3])  # the src above report/__init__.py
     env = {**os.environ, "PYTHONPATH": src, "JAX_PLATFORMS": "cpu", **extra}
     return env
 
@@ -58,7 +58,7 @@ def _whole(run_dir: Path) -> str:
     for name in re.findall(r"\(figures/([^)\s]+\.png)\)", md):
         data = (run_dir / "figures" / name).read_bytes()
         assert data.startswith(b"\x89PNG") and data.endswith(PNG_END), f"figures/{name} not whole"
-    rows = report.read_summary_csv(run_dir / "summary.csv")
+    rows = stats.read_summary_csv(run_dir / "summary.csv")
     assert rows, "summary.csv is empty"
     for name in ("summary.csv", "comparisons.csv"):
         assert (run_dir / name).read_text(encoding="utf-8").endswith("\n"), f"{name} cut short"

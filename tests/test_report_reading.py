@@ -6,7 +6,9 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from gridnav.analysis.report import PLANNER_KNOWLEDGE, _Facts, _reading_blocks
+from gridnav.analysis.report import PLANNER_KNOWLEDGE
+from gridnav.analysis.report.document import _reading_blocks
+from gridnav.analysis.report.findings import _Facts
 
 
 def _row(method, metric, mean, lo, hi, n=20):

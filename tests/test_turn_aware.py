@@ -143,7 +143,7 @@ def test_bad_turn_aware_values_are_refused_before_anything_trains(tmp_path, extr
 
 
 def test_the_warm_up_goes_into_the_companions_world_and_its_words():
-    from gridnav.analysis.report import _warmup_words
+    from gridnav.analysis.report.document import _warmup_words
     from gridnav.experiments.study import StudyConfig, turn_aware_config
 
     plain = turn_aware_config(StudyConfig(methods=("dqn",)), 0.05)

@@ -29,7 +29,7 @@ def main() -> int:
 
     # No JAX: no figure needs it (the run's world and its reward note come from
     # gridnav.world.config), and its import took seconds of a core the study was training on.
-    from gridnav.analysis.plots import _draw
+    from gridnav.analysis.plots.render import _draw
     from gridnav.analysis.stats import load_run, preload_arrow
 
     preload_arrow()

@@ -190,7 +190,8 @@ def draw_families(suite: Suite, out_dir: Path) -> Path:
     """Three panels, one point per method and family x size, with 95 % intervals."""
     import matplotlib
 
-    from gridnav.analysis.plots import STYLE, _figure, method_color
+    from gridnav.analysis.plots import STYLE, method_color
+    from gridnav.analysis.plots.canvas import _figure
 
     keys = _family_keys(suite)
     panels = (
@@ -245,7 +246,8 @@ def draw_maps(suite: Suite, out_dir: Path) -> Path:
     """Every map of the suite, its name and shortest length under it."""
     import matplotlib
 
-    from gridnav.analysis.plots import STYLE, _draw_map, _figure
+    from gridnav.analysis.plots import STYLE
+    from gridnav.analysis.plots.canvas import _draw_map, _figure
     from gridnav.world.mapfiles import read_ascii
 
     count = len(suite.maps)
@@ -440,8 +442,8 @@ def document(suite: Suite, stats: dict, stamp: str) -> list:
         Heading,
         Paragraph,
         Stamp,
-        _reward_blocks,
     )
+    from gridnav.analysis.report.document import _reward_blocks
 
     cfg = suite.config
     protocol = cfg.get("protocol", {})
