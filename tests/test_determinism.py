@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import bits
 
-from gridnav.experiments import runner
+from gridnav.experiments import chunks, runner
 from gridnav.world.env import GridNavEnv
 from gridnav.world.maps import paper_map
 
@@ -51,7 +51,7 @@ def test_compacting_the_stragglers_changes_no_result(monkeypatch):
     ):
         monkeypatch.setattr(runner._Compacting, "floor", floor)
         monkeypatch.setattr(runner._Compacting, "tail_fraction", 2)  # only below 64 rows
-        monkeypatch.setattr(runner, "SPLIT_MIN_ROWS", split)
+        monkeypatch.setattr(chunks, "SPLIT_MIN_ROWS", split)
         state = runner.init_states(learner, params, 64, 25, seed=1)
         runs[name] = runner.advance(learner, state, params, chunk_steps=40, compact=compact)
     down, once = runs["down"].batch_sizes, runs["once"].batch_sizes
@@ -85,13 +85,13 @@ def test_the_halves_give_the_same_bits_on_one_thread_as_on_two(monkeypatch):
     learner = cls(env, cfg())
     assert runner.parts_of(32) == 2 and runner.parts_of(31) == runner.parts_of(8) == 1
     parts = set()
-    run_parts = runner._run_parts
+    run_parts = chunks._run_parts
 
     def spy(program, subs, p):
         parts.add(len(subs))
         return run_parts(program, subs, p)
 
-    monkeypatch.setattr(runner, "_run_parts", spy)
+    monkeypatch.setattr(chunks, "_run_parts", spy)
     runs = {}
     for workers in ("1", "2"):
         monkeypatch.setenv("GRIDNAV_WORKERS", workers)
