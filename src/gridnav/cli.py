@@ -493,14 +493,8 @@ def _add_tensorboard_option(p) -> None:
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (exposed for tests and docs)."""
-    parser = _Parser(
-        prog="gridnav", description="Reinforcement-learning robot navigation on grids."
-    )
-    parser.add_argument("--debug", action="store_true", help="show tracebacks")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_study_parsers(sub) -> None:
+    """``reproduce`` and ``train``: the paper's protocol into a new run folder."""
     p = sub.add_parser("reproduce", help="the paper's study: every method, figures, report")
     _add_study_options(p, ",".join(METHODS))
     p.add_argument(
@@ -534,6 +528,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_tensorboard_option(p)
     p.set_defaults(func=_cmd_train)
 
+
+def _add_run_folder_parsers(sub) -> None:
+    """``report``, ``eval``, ``animate`` and ``export``: what is read from a saved run folder."""
     p = sub.add_parser("report", help="figures, tables and report of a saved run")
     p.add_argument("run_dir")
     p.set_defaults(func=_cmd_report)
@@ -562,6 +559,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="the file (default RUN_DIR/export/M-I.FORMAT)")
     p.set_defaults(func=_cmd_export)
 
+
+def _add_batch_parsers(sub) -> None:
+    """``scenario``, ``sweep``, ``suite`` and ``map``: many cells, or no learner at all."""
     p = sub.add_parser("scenario", help="beyond the paper: safe | unknown | dynamic | generalise")
     p.add_argument("scenario", help="safe, unknown, dynamic or generalise")
     _add_study_options(p, "")
@@ -586,6 +586,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connectivity", type=int, default=4)
     p.set_defaults(func=_cmd_map)
 
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (exposed for tests and docs)."""
+    parser = _Parser(
+        prog="gridnav", description="Reinforcement-learning robot navigation on grids."
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    _add_study_parsers(sub)
+    _add_run_folder_parsers(sub)
+    _add_batch_parsers(sub)
     from gridnav.experiments.navigator.commands import add_parsers
 
     add_parsers(sub, _field_docs)

@@ -15,19 +15,11 @@ import numpy as np
 OPSET = 17
 
 
-def onnx_bytes(policy) -> bytes:
-    """The serialized ONNX model of ``policy`` (a loaded NavigatorPolicy)."""
-    try:
-        import onnx
-        from onnx import TensorProto, helper, numpy_helper
-    except ModuleNotFoundError:
-        raise ValueError("format: onnx needs the onnx package (gridnav's export extra)") from None
-    p = {
-        k: {part: np.asarray(v, np.float32) for part, v in layer.items()}
-        for k, layer in policy.params.items()
-    }
-    side = 2 * policy.spec["radius"] + 1
-    d = policy.spec["observation_size"]
+def _weights(p: dict, side: int, d: int) -> list:
+    """The initializers: the network's weights (conv kernels HWIO -> OIHW) and the constant
+    shapes and slice bounds the graph uses."""
+    from onnx import numpy_helper
+
     n_image = 4 * side * side
 
     def const(name, array):
@@ -52,8 +44,16 @@ def onnx_bytes(policy) -> bytes:
         const("flat.shape", np.array([0, -1], np.int64)),
         const("value.shape", np.array([-1], np.int64)),
     ]
+    return weights
+
+
+def _nodes() -> list:
+    """The graph: split the observation into the 4-channel window and the extras, two 3x3
+    convolutions, the dense layer and the two heads (as :mod:`gridnav.agents.navigator_net`)."""
+    from onnx import helper
+
     node = helper.make_node
-    nodes = [
+    return [
         node("Slice", ["observation", "img.start", "img.end", "axis1"], ["img.flat"]),
         node("Slice", ["observation", "img.end", "extra.end", "axis1"], ["extras"]),
         node("Reshape", ["img.flat", "img.shape"], ["img"]),
@@ -88,6 +88,24 @@ def onnx_bytes(policy) -> bytes:
         node("Add", ["value.mm", "value.b"], ["value.col"]),
         node("Reshape", ["value.col", "value.shape"], ["value"]),
     ]
+
+
+def onnx_bytes(policy) -> bytes:
+    """The serialized ONNX model of ``policy`` (a loaded NavigatorPolicy)."""
+    try:
+        import onnx
+        from onnx import TensorProto, helper
+    except ModuleNotFoundError:
+        raise ValueError("format: onnx needs the onnx package (gridnav's export extra)") from None
+    p = {
+        k: {part: np.asarray(v, np.float32) for part, v in layer.items()}
+        for k, layer in policy.params.items()
+    }
+    side = 2 * policy.spec["radius"] + 1
+    d = policy.spec["observation_size"]
+
+    weights = _weights(p, side, d)
+    nodes = _nodes()
     graph = helper.make_graph(
         nodes,
         "gridnav_navigator",
