@@ -32,11 +32,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from gridnav import runfolder
 from gridnav.agents.registry import SUITE_METHODS
 from gridnav.experiments.config import StudyConfig, flatten, read_config_file
+from gridnav.experiments.suite_batch import (  # noqa: F401  (re-exported: the suite's API)
+    batch_params,
+    train_batch,
+)
 
 SIZES = ("10x10", "20x20")
 DENSITIES = (0.1, 0.2, 0.3)
@@ -321,151 +323,6 @@ def _free_distance(g) -> int:
 # ---------------------------------------------------------------------------------------------
 
 
-def batch_params(env, maps: list[SuiteMap], world, discount, experiments: int):
-    """``EnvParams`` with a leading axis of ``len(maps) * experiments``: map g's world in rows
-    ``g * experiments ... (g + 1) * experiments - 1``."""
-    import jax
-    import jax.numpy as jnp
-
-    params = [env.make_params(m.grid_map, world, discount=discount) for m in maps]
-    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *params)
-    return jax.tree.map(lambda x: jnp.repeat(x, experiments, axis=0), stacked)
-
-
-def _tile_keys(keys, times: int):
-    import jax.numpy as jnp
-
-    return jnp.concatenate([keys] * times)
-
-
-def train_batch(
-    learner,
-    maps: list[SuiteMap],
-    world,
-    experiments: int,
-    episodes: int,
-    seed: int = 0,
-    chunk_steps: int = 2000,
-    progress=None,
-    checkpoint=None,
-    checkpoint_every_s: float = 15.0,
-    stop=None,
-    done_file=None,
-) -> list:
-    """One learner on maps of one shape, in one compiled program; a ``runner.TrainResult`` per
-    map, equal to ``runner.train`` on that map alone (same keys, same program per experiment).
-
-    With ``done_file``, the finished batch's results (episode logs, greedy rollouts, policies:
-    megabytes, where the training state of a suite's DQN batch is about a gigabyte) are saved
-    there, and a later call that finds the file returns them without training again."""
-    if done_file is not None and Path(done_file).exists():
-        return _split(_load_done(done_file), len(maps), experiments, learner.name)
-    import jax
-
-    from gridnav.experiments import runner
-    from gridnav.experiments.study import discount_of
-
-    n, g = experiments, len(maps)
-    params = batch_params(learner.env, maps, world, discount_of(learner.config), n)
-    t0 = time.perf_counter()
-    keys = _tile_keys(runner.experiment_keys(seed, n), g)
-    state = runner.init_states(learner, params, n * g, episodes, keys=keys, params_axis=0)
-    init_s = time.perf_counter() - t0
-    done = runner.advance(
-        learner,
-        state,
-        params,
-        chunk_steps=chunk_steps,
-        progress=progress,
-        checkpoint=checkpoint,
-        checkpoint_every_s=checkpoint_every_s,
-        stop=stop,
-        params_axis=0,
-    )
-    eval_keys = _tile_keys(runner.evaluation_keys(seed, n), g)
-    greedy = runner.evaluate_greedy(learner, done.state, params, eval_keys, params_axis=0)
-    log = jax.tree.map(np.asarray, done.state.log)
-    arrays = {
-        "returns": log.returns,
-        "lengths": log.lengths,
-        "collisions": log.collisions,
-        "success": log.success,
-        "env_steps": log.steps,
-        "positions": greedy.positions,
-        "collided": greedy.collided,
-        "reached": greedy.reached,
-        "compile_s": np.array(init_s + done.compile_s),
-        "run_s": np.array(done.run_s),
-        "iterations": np.array(done.iterations),
-        "flops": np.array(float(learner.flops_per_iteration()) * done.iterations),
-        "flops_done": np.array(float(learner.flops_per_iteration()) * done.row_iterations),
-        "batch_sizes": np.array(done.batch_sizes, np.int64),
-    }
-    for key, value in runner.policy_arrays(learner.policy_params(done.state)).items():
-        arrays[f"policy{key}"] = value
-    if done_file is not None:
-        runfolder.write_npz(Path(done_file), arrays)
-        if checkpoint is not None:  # the training state is no longer needed
-            Path(checkpoint).unlink(missing_ok=True)
-    return _split(arrays, g, n, learner.name)
-
-
-def _load_done(path) -> dict:
-    import zipfile
-
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        raise ValueError(f"checkpoint: {path} cannot be read ({e}); delete it to rerun") from None
-
-
-def _split(arrays: dict, maps: int, experiments: int, name: str) -> list:
-    """Per-map ``TrainResult`` of a batch's arrays (rows ``g * N ... (g + 1) * N - 1``)."""
-    from gridnav.experiments.runner import Greedy, TrainResult
-
-    n = experiments
-    if arrays["returns"].shape[0] != maps * n:
-        raise ValueError(
-            f"checkpoint: a finished batch of {name} holds {arrays['returns'].shape[0]} "
-            f"experiments, this suite needs {maps * n}; delete the work folder to rerun"
-        )
-    out = []
-    for g in range(maps):
-        rows = slice(g * n, (g + 1) * n)
-        greedy = Greedy(
-            arrays["positions"][rows], arrays["collided"][rows], arrays["reached"][rows]
-        )
-        policy = {k[len("policy") :]: v[rows] for k, v in arrays.items() if k.startswith("policy")}
-        out.append(
-            TrainResult(
-                algorithm=name,
-                returns=arrays["returns"][rows],
-                lengths=arrays["lengths"][rows],
-                collisions=arrays["collisions"][rows],
-                success=arrays["success"][rows],
-                env_steps=arrays["env_steps"][rows],
-                paths=greedy.paths,
-                eval_collisions=greedy.collisions,
-                eval_success=greedy.success,
-                policy=None,
-                compile_s=float(arrays["compile_s"]),
-                run_s=float(arrays["run_s"]),
-                iterations=int(arrays["iterations"]),
-                flops_per_experiment=float(arrays["flops"]),
-                # the maps of a batch share its rows, so only the batch's work is known
-                extra={
-                    "policy_arrays": policy,
-                    "batch_sizes": arrays["batch_sizes"].tolist(),
-                    "batch_flops_done": float(arrays["flops_done"])
-                    if "flops_done" in arrays
-                    else None,
-                },
-            )
-        )
-    return out
-
-
 @dataclass
 class _Job:
     learner: str
@@ -486,7 +343,7 @@ def run_suite(
     chunk_steps: int = 2000,
 ) -> Path:
     """Run every method of ``config`` on every map into ``out`` (see the module docstring)."""
-    from gridnav.experiments.study import check_output
+    from gridnav.experiments.workfolder import check_output
 
     out = Path(out)
     state = check_output(out, config, "suite.json", runfolder.SUITE_FILES, kind="suite")
@@ -498,13 +355,8 @@ def run_suite(
 
 
 def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_steps) -> Path:
-    from gridnav.experiments.study import (
-        first_source,
-        move_into_place,
-        prepare_work,
-        source_state,
-        work_dir,
-    )
+    from gridnav.experiments.provenance import source_state
+    from gridnav.experiments.workfolder import first_source, move_into_place, prepare_work, work_dir
 
     t_start, source = time.perf_counter(), source_state()
     maps = resolve_maps(config)
@@ -526,7 +378,7 @@ def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_step
             per_map[m.folder][job.learner] = result
     import shutil
 
-    from gridnav.experiments.study import finishing
+    from gridnav.experiments.interrupts import finishing
 
     with finishing(log):  # every batch is trained: a Ctrl-C now no longer loses anything
         _write_suite(config, maps, per_map, work, timings, t_start, resumed, source)
@@ -538,7 +390,7 @@ def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_step
 def _check_suite(config: SuiteConfig, groups, log) -> None:
     """Every map's world passes the exact check and the batch fits in memory, before any
     training starts."""
-    from gridnav.experiments.study import check_before_training
+    from gridnav.experiments.preflight import check_before_training
     from gridnav.world.env import GridNavEnv
 
     quiet = config.study.oracles  # said once below, not once per map
@@ -561,7 +413,8 @@ def _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -
 
     from gridnav.agents.registry import learner_classes
     from gridnav.experiments import runner
-    from gridnav.experiments.study import StudyInterrupted, progress_bar, results_of
+    from gridnav.experiments.interrupts import StudyInterrupted, results_of
+    from gridnav.experiments.progress import progress_bar
     from gridnav.parallel import workers
     from gridnav.world.env import GridNavEnv
 
@@ -635,8 +488,9 @@ def _write_suite(
     source: dict | None = None,
 ) -> None:
     """Each map's run folder, the tidy table, maps.json and the manifest (``source``: the code
-    as the suite started, ``study.source_state``)."""
-    from gridnav.experiments.study import Results, manifest
+    as the suite started, ``provenance.source_state``)."""
+    from gridnav.experiments.provenance import manifest
+    from gridnav.experiments.results import Results
 
     (work / "maps").mkdir(exist_ok=True)
     tidy = {c: [] for c in runfolder.SUITE_EVALUATION_COLUMNS}
