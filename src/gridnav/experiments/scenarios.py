@@ -452,8 +452,7 @@ def run_scenario(
 
     from gridnav import runfolder
     from gridnav.agents.dqn import DQNConfig
-    from gridnav.experiments.config import ProtocolConfig, StudyConfig
-    from gridnav.experiments.study import manifest, source_state
+    from gridnav.experiments.provenance import source_state
     from gridnav.validation import choice
     from gridnav.world.env import WorldConfig
 
@@ -497,17 +496,29 @@ def run_scenario(
     if progress:
         print()
     runfolder.write_text(out / f"{name}.json", json.dumps(headline, indent=2, default=float) + "\n")
+    protocol = (experiments, episodes, seed)
+    _write_manifest(out, name, study, world, config, protocol, t_start, source)
+    return headline
+
+
+def _write_manifest(out: Path, name, study, world, config, protocol, t_start, source) -> None:
+    """``manifest.json`` of a scenario: a study's provenance with the resolved config (``study``
+    or, without one, DQN in ``world`` with ``config``) at the scenario's ``protocol``
+    (experiments, episodes, seed)."""
+    import dataclasses
+
+    from gridnav import runfolder
+    from gridnav.experiments.config import ProtocolConfig, StudyConfig
+    from gridnav.experiments.provenance import manifest
+
     if study is None:
         algos = {"dqn": config} if config is not None else {}
         study = StudyConfig(methods=("dqn",), world=world, algos=algos)
-    study = dataclasses.replace(
-        study, protocol=ProtocolConfig(experiments, episodes, seed), methods=("dqn",)
-    )
+    study = dataclasses.replace(study, protocol=ProtocolConfig(*protocol), methods=("dqn",))
     provenance = manifest(study, {}, t_start, source)
     provenance["config"] = study.to_dict()
     provenance["scenario"] = name
     runfolder.write_json(out / "manifest.json", provenance)
-    return headline
 
 
 def _printer(name: str):
