@@ -1,5 +1,6 @@
-"""What several test files share: tiny ASCII maps, the command line run in-process, the check
-that a bad input got exactly one error line, a pytree's bits, and the order the files run in.
+"""What several test files share: the Hypothesis profiles, tiny ASCII maps, the command line
+run in-process, the check that a bad input got exactly one error line, a pytree's bits, and the
+order the files run in.
 
 Test files import these names (``from conftest import run_cli``): pytest puts ``tests/`` on
 ``sys.path``, as it does for ``fake_run``.
@@ -8,8 +9,20 @@ Test files import these names (``from conftest import run_cli``): pytest puts ``
 from __future__ import annotations
 
 import io
+import os
 from contextlib import redirect_stderr, redirect_stdout
 from typing import NamedTuple
+
+from hypothesis import settings
+
+# --- Hypothesis ---------------------------------------------------------------------------------
+
+settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
+"""The default: every property test draws the same examples in every run (derandomized, so no
+database either), in CI and in ``make test`` alike; no deadline, since a first call compiles."""
+settings.register_profile("dev", derandomize=False, deadline=None)
+"""``HYPOTHESIS_PROFILE=dev pytest ...``: fresh random examples each run, to explore by hand."""
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 # --- tiny maps (top text line = highest y) ------------------------------------------------------
 

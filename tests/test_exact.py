@@ -207,6 +207,104 @@ def test_values_by_hand_on_a_corridor():
     assert result.values[0, 0] == pytest.approx(-0.01 + 0.95 * 0.99)
 
 
+# Hand-solved worlds. The default rewards (goal_reward 1, step_cost 0.01, collision_penalty 0.5),
+# no shaping, gamma 0.9. Moves are deterministic and the goal ends the episode, so the best a
+# cell d moves from the goal can do is walk a shortest path: d - 1 steps at -0.01, then the
+# goal step, which pays 1 - 0.01 = 0.99:
+#   V(d) = -0.01 (1 + 0.9 + ... + 0.9^(d-2)) + 0.99 * 0.9^(d-1)
+#        = -0.01 * 10 (1 - 0.9^(d-1)) + 0.99 * 0.9^(d-1) = 1.09 * 0.9^(d-1) - 0.1
+#   d:    1     2      3       4        5         6          7           8            9
+#   V: 0.99  0.881  0.7829  0.69461  0.615149  0.5436341  0.47927069  0.421343621  0.3692092589
+# A blocked move pays -0.01 - 0.5 and stays: Q = -0.51 + 0.9 V(here).
+# With shaping F = w (0.9 phi(s') - phi(s)), phi = -h and phi = 0 once the goal is reached, the
+# discounted sum of F along any walk from s telescopes to -w phi(s) = w h(s) (Ng et al. 1999), so
+# every value and every Q rises by exactly w h(s) and the best moves stay the same.
+V_BY_HAND = {
+    1: 0.99,
+    2: 0.881,
+    3: 0.7829,
+    4: 0.69461,
+    5: 0.615149,
+    6: 0.5436341,
+    7: 0.47927069,
+    8: 0.421343621,
+    9: 0.3692092589,
+}
+
+
+def _solved(layout: str, world: WorldConfig, gamma: float = 0.9):
+    grid_map = parse_ascii(layout)
+    result = check_world(grid_map, world, gamma)
+    q, _, converged = value_iteration(tables(grid_map, world, gamma), gamma)
+    assert converged and result.ok, result.problem
+    return grid_map, result.values, q
+
+
+def test_value_iteration_on_a_hand_solved_3x3_world():
+    from conftest import CENTRE_3X3
+
+    # ..G   y = 2     moves to the goal:  2 1 G
+    # .#.   y = 1                         3 # 1
+    # S..   y = 0                         4 3 2
+    grid_map, values, q = _solved(CENTRE_3X3, WorldConfig(shaping=0.0))
+    by_hand = {
+        (0, 2): 0.881,  # d 2
+        (1, 2): 0.99,  # d 1
+        (2, 1): 0.99,  # d 1
+        (0, 1): 0.7829,  # d 3
+        (2, 0): 0.881,  # d 2
+        (1, 0): 0.7829,  # d 3
+        (0, 0): 0.69461,  # d 4, the start
+    }
+    for (x, y), v in by_hand.items():
+        assert values[y, x] == pytest.approx(v, abs=1e-6), (x, y)
+    assert np.isnan(values[1, 1])  # the obstacle
+    start = 0  # cell (0, 0): y * 3 + x
+    # up and right both start a shortest path: -0.01 + 0.9 V(3) = V(4); down and left are
+    # blocked at the corner: -0.51 + 0.9 * 0.69461 = 0.115149
+    assert q[start] == pytest.approx([0.69461, 0.69461, 0.115149, 0.115149], abs=1e-6)
+
+
+# ...G   y = 3     moves to the goal:  3 2 1 G
+# .###   y = 2                         4 # # #
+# ....   y = 1                         5 6 7 8
+# S...   y = 0                         6 7 8 9
+# The wall leaves one gap, at x = 0: the cells right of it are far longer than their Manhattan
+# distance (3, 1) is 8 moves away, Manhattan 2.
+WALL_GAP_4X4 = "...G\n.###\n....\nS...\n"
+MOVES_4X4 = {
+    (0, 3): 3, (1, 3): 2, (2, 3): 1,
+    (0, 2): 4,
+    (0, 1): 5, (1, 1): 6, (2, 1): 7, (3, 1): 8,
+    (0, 0): 6, (1, 0): 7, (2, 0): 8, (3, 0): 9,
+}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("potential", "h"),
+    [
+        ("none", lambda x, y, d: 0.0),
+        ("manhattan", lambda x, y, d: (3 - x) + (3 - y)),  # h(3, 1) = 2 though 8 moves away
+        ("bfs", lambda x, y, d: d),
+    ],
+)
+def test_value_iteration_on_a_hand_solved_4x4_world(potential, h):
+    w = 0.5
+    world = WorldConfig(potential=potential, shaping=w)
+    grid_map, values, q = _solved(WALL_GAP_4X4, world)
+    assert grid_map.optimal_length == 6
+    for (x, y), d in MOVES_4X4.items():
+        # e.g. (3, 1), Manhattan: 0.421343621 + 0.5 * 2 = 1.421343621
+        assert values[y, x] == pytest.approx(V_BY_HAND[d] + w * h(x, y, d), abs=1e-5), (x, y)
+    assert np.isnan(values[2, 1:]).all()  # the wall
+    # At the start (0, 0), d 6: UP to (0, 1) is on the shortest path (-0.01 + 0.9 V(5) = V(6));
+    # RIGHT to (1, 0) is a detour (d 7: -0.01 + 0.9 * 0.47927069 = 0.421343621); DOWN and LEFT
+    # are blocked: -0.51 + 0.9 * 0.5436341 = -0.02072931. Shaped, each rises by w h(0, 0).
+    lift = w * h(0, 0, 6)
+    unshaped = [0.5436341, 0.421343621, -0.02072931, -0.02072931]
+    assert q[0] == pytest.approx([v + lift for v in unshaped], abs=1e-5)
+
+
 def test_a_time_limit_shorter_than_the_path_is_refused():
     grid_map = load_map("paper")
     result = check_world(grid_map, WorldConfig(max_steps=10), 0.95)

@@ -152,6 +152,20 @@ def test_the_check_with_a_heading_passes_only_shortest_collision_free_optima(see
         assert not check_world(grid_map, above, gamma).ok
 
 
+def test_the_heading_property_draws_the_same_examples_in_every_run():
+    """The property above takes its randomness from the suite's Hypothesis profile: "ci" (the
+    default, tests/conftest.py) derandomizes it, so CI meets no new example by chance;
+    ``HYPOTHESIS_PROFILE=dev`` draws fresh ones by hand."""
+    import os
+
+    test = test_the_check_with_a_heading_passes_only_shortest_collision_free_optima
+    used = test._hypothesis_internal_use_settings
+    assert used.max_examples == 12
+    if os.environ.get("HYPOTHESIS_PROFILE", "ci") == "ci":
+        assert used.derandomize is True
+        assert settings.default.derandomize is True
+
+
 # --- bad input ---------------------------------------------------------------------------------
 
 
