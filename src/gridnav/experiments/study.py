@@ -17,7 +17,7 @@ from pathlib import Path
 
 from gridnav import runfolder
 from gridnav.experiments import provenance
-from gridnav.experiments.config import StudyConfig
+from gridnav.experiments.config import MAX_STATE_BYTES, StudyConfig  # noqa: F401  (re-exported)
 from gridnav.experiments.interrupts import (  # noqa: F401  (re-exported: the study's API)
     StudyInterrupted,
     finishing,
