@@ -231,14 +231,14 @@ def test_a_short_training_beats_a_random_policy_on_held_out_maps(tmp_path):
         sizes=(8,),
         envs=32,
         n_steps=32,
-        updates=12,
+        updates=48,
         lr=1e-3,
         subgoal=True,
         imitation=1.0,
         conv=(8, 16),
         hidden=64,
     )
-    train(config, tmp_path / "run", eval_every=12, eval_maps=8, progress=False, log=lambda m: None)
+    train(config, tmp_path / "run", eval_every=48, eval_maps=8, progress=False, log=lambda m: None)
     policy = policyfile.load(tmp_path / "run" / "policy.npz")
     world = policy.world(8)
     n = 64
