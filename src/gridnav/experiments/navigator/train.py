@@ -153,7 +153,7 @@ def _train(config, out, eval_every, eval_maps, checkpoint_every, progress, log):
     from gridnav.agents.navigator import make_trainer
     from gridnav.experiments import checkpoint
     from gridnav.experiments.navigator import policyfile
-    from gridnav.experiments.study import _packages, source_state
+    from gridnav.experiments.provenance import _packages, source_state
 
     t_start = time.perf_counter()
     source = source_state()  # the code the run starts with (a change by its end is flagged)
