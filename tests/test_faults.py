@@ -57,7 +57,7 @@ def test_disk_full_or_read_only_gives_one_line_and_keeps_the_last_checkpoint(
 
     def failing(path, write):
         calls["n"] += 1
-        if calls["n"] == 4:  # after the config and two checkpoints were written
+        if calls["n"] == 4:  # after the config, the source record and a checkpoint
             raise OSError(code, text, str(path))
         return real(path, write)
 
@@ -67,8 +67,10 @@ def test_disk_full_or_read_only_gives_one_line_and_keeps_the_last_checkpoint(
     assert len(lines) == 1 and lines[0].startswith("gridnav: error: [Errno") and text in lines[0]
     assert not out.exists()  # no half-written results
     checkpoint = work_dir(out) / "checkpoints" / "qlearning.npz"
-    assert checkpoint.exists()
-    np.load(checkpoint, allow_pickle=False).close()  # the previous checkpoint is intact
+    with np.load(checkpoint, allow_pickle=False) as saved:  # the previous checkpoint, intact:
+        assert str(saved["__meta_learner__"]) == "qlearning"
+        # the first chunk's: the second chunk's save is the write that failed
+        assert int(saved["__iterations__"]) == int(saved["__meta_chunk__"]) == 5
     assert not list(work_dir(out).glob("**/.*.tmp"))  # and no temporary file is left
 
     monkeypatch.setattr(runfolder, "atomic_write", real)

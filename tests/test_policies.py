@@ -197,10 +197,18 @@ def test_report_embeds_one_animation_per_learner(run_dir, tmp_path):
 
 
 def test_cli_export_and_animate_write_their_files(run_dir, tmp_path):
+    """The command line writes what the functions tested above write: experiment 0's policy
+    and its greedy episode, frame for frame."""
     done = run_cli("export", str(run_dir), "--method", "dqn", "--out", str(tmp_path / "q.onnx"))
-    assert done.code == 0 and (tmp_path / "q.onnx").is_file()
+    assert done.code == 0, done.err
+    api = export_policy(run_dir, "dqn", 0, "onnx", tmp_path / "api.onnx")
+    assert (tmp_path / "q.onnx").read_bytes() == api.read_bytes()
     done = run_cli("animate", str(run_dir), "--method", "ppo", "--out", str(tmp_path / "p.gif"))
-    assert done.code == 0 and (tmp_path / "p.gif").is_file()
+    assert done.code == 0, done.err
+    frames, _, _ = episode_frames(gridnav.load(run_dir), "ppo", 0)
+    gif = read_gif(tmp_path / "p.gif")
+    assert len(gif) == len(frames)
+    assert all(np.array_equal(a, b) for a, b in zip(gif, frames, strict=True))
 
 
 @pytest.mark.parametrize(

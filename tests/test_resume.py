@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gridnav.experiments.study import work_dir
@@ -17,7 +18,9 @@ from gridnav.experiments.study import work_dir
 RESULTS = ("episodes.parquet", "evaluation.parquet", "paths.json", "training.parquet")
 
 
-def _command(out: Path) -> list[str]:
+def _command(out: Path, tensorboard: Path | None = None) -> list[str]:
+    """The run every test here interrupts; ``tensorboard``: its chunks' event file there."""
+    board = [] if tensorboard is None else ["--tensorboard", str(tensorboard)]
     return [
         sys.executable,
         "-m",
@@ -40,6 +43,7 @@ def _command(out: Path) -> list[str]:
         "0",
         "--chunk-steps",
         "100",
+        *board,
     ]
 
 
@@ -47,10 +51,21 @@ def _env(cache: Path) -> dict:
     return {**os.environ, "GRIDNAV_CACHE_DIR": str(cache)}
 
 
-def _run(out: Path, cache: Path) -> subprocess.CompletedProcess:
+def _run(out: Path, cache: Path, tensorboard: Path | None = None) -> subprocess.CompletedProcess:
     return subprocess.run(
-        _command(out), env=_env(cache), capture_output=True, text=True, timeout=300
+        _command(out, tensorboard), env=_env(cache), capture_output=True, text=True, timeout=300
     )
+
+
+def _chunks(tensorboard: Path) -> list[tuple[int, float]]:
+    """``(env step, episodes done)`` at every chunk boundary that the one run writing into
+    ``tensorboard`` ran (gridnav.experiments.tensorboard: one record per chunk it computed)."""
+    from tensorboard.backend.event_processing import event_accumulator
+
+    (events,) = (tensorboard / "dqn").glob("events.out.tfevents.*")
+    acc = event_accumulator.EventAccumulator(str(events), size_guidance={"scalars": 0})
+    acc.Reload()
+    return [(e.step, e.value) for e in acc.Scalars("dqn/episodes_done")]
 
 
 def _checkpoint(out: Path) -> Path:
@@ -79,8 +94,9 @@ def cache(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory, cache) -> Path:
+    """The uninterrupted run (its chunks' event file in ``tb`` beside it)."""
     out = tmp_path_factory.mktemp("ref") / "run"
-    done = _run(out, cache)
+    done = _run(out, cache, out.parent / "tb")
     assert done.returncode == 0, done.stderr
     return out
 
@@ -105,8 +121,18 @@ def test_sigkill_five_times_then_resume_gives_byte_identical_results(tmp_path, r
         kills.append(round(delay, 3))
         assert not (out / "manifest.json").exists() or proc.returncode == 0
     assert len(kills) >= 3, f"only {len(kills)} kills landed during training"
-    done = _run(out, cache)
+    with np.load(_checkpoint(out), allow_pickle=False) as saved:
+        done_iterations, chunk = int(saved["__iterations__"]), int(saved["__meta_chunk__"])
+    assert done_iterations > 0 and done_iterations % chunk == 0, (done_iterations, chunk)
+    done = _run(out, cache, tmp_path / "tb")
     assert done.returncode == 0, done.stderr
+    assert "resuming the unfinished run" in done.stderr
+    # The resumed run computed only the chunks after its checkpoint's: its first chunk is the
+    # uninterrupted run's chunk number done_iterations / chunk + 1, and it ran the rest.
+    finished = done_iterations // chunk
+    everything, resumed = _chunks(reference.parent / "tb"), _chunks(tmp_path / "tb")
+    assert 0 < finished < len(everything)
+    assert resumed == everything[finished:]
     for name in RESULTS:
         assert (out / name).read_bytes() == (reference / name).read_bytes(), name
     assert not work_dir(out).exists()

@@ -142,7 +142,10 @@ def test_masked_logits_give_probability_zero_and_finite_entropy():
     assert float(p[1]) == 0.0
     np.testing.assert_allclose(np.asarray(p[np.array([0, 2, 3])]).sum(), 1.0, rtol=1e-6)
     entropy = -jnp.sum(p * logp)
-    assert np.isfinite(float(entropy)) and float(entropy) > 0
+    # the entropy of the three allowed moves alone: the masked one adds 0 * log 0 = 0, not NaN
+    kept = np.array([0.3, -1.0, 2.0])
+    q = np.exp(kept - kept.max()) / np.exp(kept - kept.max()).sum()
+    assert float(entropy) == pytest.approx(-(q * np.log(q)).sum(), rel=1e-5)
 
 
 # ---------------------------------------------------------------------------------------------
