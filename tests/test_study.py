@@ -124,6 +124,32 @@ def test_evaluation_parquet_and_paths_json(study):
         assert ev["success"][row] == (tuple(path[-1]) == grid_map.goal)
 
 
+def test_each_experiment_s_training_collisions_are_its_episodes_sum(study):
+    """evaluation.parquet's ``train_collisions`` (the report's collision total, its headline and
+    figure 3) is the sum of the experiment's per-episode collisions in episodes.parquet, and the
+    first successful episode is the first training episode that reached the goal (-1: none)."""
+    _, out, _ = study
+    ep = pq.read_table(out / "episodes.parquet").to_pydict()
+    ev = pq.read_table(out / "evaluation.parquet").to_pydict()
+    for name in ("dqn", "random"):
+        for e in range(N):
+            rows = [
+                i
+                for i, (a, x) in enumerate(zip(ep["algorithm"], ep["experiment"], strict=True))
+                if a == name and x == e
+            ]
+            rows.sort(key=lambda i: ep["episode"][i])
+            j = next(
+                i
+                for i, (a, x) in enumerate(zip(ev["algorithm"], ev["experiment"], strict=True))
+                if a == name and x == e
+            )
+            assert ev["train_collisions"][j] == sum(ep["collisions"][i] for i in rows)
+            wins = [k for k, i in enumerate(rows) if ep["success"][i]]
+            assert ev["first_success_episode"][j] == (wins[0] if wins else -1)
+    assert sum(ev["train_collisions"][:4]) > 0  # some collisions: the sums above are not all 0
+
+
 def test_manifest_json(study):
     config, out, _ = study
     manifest = json.loads((out / "manifest.json").read_text())
