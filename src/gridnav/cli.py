@@ -13,7 +13,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from gridnav.agents.registry import DEFAULT_METHODS, LEARNERS, METHODS
+from gridnav.agents.registry import default_methods, learner_names, method_names, suite_methods
 from gridnav.validation import field_docs as _field_docs
 
 
@@ -103,7 +103,7 @@ def _add_run_options(p, out_help: str, per: str = ""):
         help="env steps per compiled chunk (progress and checkpoint granularity)",
     )
     _add_config_options(p, "world", WorldConfig)
-    for name in LEARNERS:
+    for name in learner_names():
         _add_config_options(p, name, config_class(name))
 
 
@@ -145,7 +145,7 @@ def _study_config(args, methods):
     world.update(_overrides(args, "world", WorldConfig))
     data["world"] = world
     algos = {k: dict(v) for k, v in dict(data.get("algos") or {}).items()}
-    for name in LEARNERS:
+    for name in learner_names():
         given = _overrides(args, name, config_class(name))
         if given:
             algos.setdefault(name, {}).update(given)
@@ -309,7 +309,7 @@ def _refuse_unused_scenario_options(args, name: str) -> None:
     from gridnav.agents.registry import config_class
 
     unused = [k for k in ("map", "connectivity", "observation") if getattr(args, k) is not None]
-    for learner in LEARNERS:
+    for learner in learner_names():
         if learner != "dqn" and _overrides(args, learner, config_class(learner)):
             unused.append(f"{learner}.*")
     if args.config:
@@ -368,7 +368,7 @@ def _suite_config(args):
     if args.methods is not None:
         data["methods"] = [m.strip() for m in args.methods.split(",") if m.strip()]
     data["world"].update(_overrides(args, "world", WorldConfig))
-    for name in LEARNERS:
+    for name in learner_names():
         data["algos"][name].update(_overrides(args, name, config_class(name)))
     return SuiteConfig.from_dict(data)
 
@@ -397,7 +397,6 @@ def _cmd_suite(args):
 
 
 def _add_suite_options(p):
-    from gridnav.agents.registry import SUITE_METHODS
 
     p.add_argument(
         "--suite",
@@ -409,8 +408,8 @@ def _add_suite_options(p):
     p.add_argument(
         "--methods",
         default=None,
-        help=f"comma-separated methods of {', '.join(METHODS)} "
-        f"(default: {','.join(SUITE_METHODS)})",
+        help=f"comma-separated methods of {', '.join(method_names())} "
+        f"(default: {','.join(suite_methods())})",
     )
     _add_run_options(p, "suite folder (default runs/suite-<name>)", per="per map ")
 
@@ -496,12 +495,12 @@ def _add_tensorboard_option(p) -> None:
 def _add_study_parsers(sub) -> None:
     """``reproduce`` and ``train``: the paper's protocol into a new run folder."""
     p = sub.add_parser("reproduce", help="the paper's study: every method, figures, report")
-    _add_study_options(p, ",".join(METHODS))
+    _add_study_options(p, ",".join(method_names()))
     p.add_argument(
         "--algos",
         default=None,
-        help=f"comma-separated methods of {', '.join(METHODS)} "
-        f"(default: {','.join(DEFAULT_METHODS)})",
+        help=f"comma-separated methods of {', '.join(method_names())} "
+        f"(default: {','.join(default_methods())})",
     )
     _add_tensorboard_option(p)
     p.add_argument(
@@ -523,7 +522,7 @@ def _add_study_parsers(sub) -> None:
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("train", help="one learner's N x M protocol into a run folder")
-    p.add_argument("--algo", required=True, help=f"one of {', '.join(LEARNERS)}")
+    p.add_argument("--algo", required=True, help=f"one of {', '.join(learner_names())}")
     _add_study_options(p, "")
     _add_tensorboard_option(p)
     p.set_defaults(func=_cmd_train)
@@ -618,7 +617,7 @@ def main(argv=None) -> int:
         if getattr(args, "command", None) == "train":
             from gridnav.validation import choice
 
-            choice("algo", args.algo, LEARNERS)
+            choice("algo", args.algo, learner_names())
         if args.command in JAX_COMMANDS:
             _enable_compilation_cache()
         code = args.func(args)

@@ -21,23 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from gridnav.agents.registry import LEARNERS, PLANNERS  # the house order of tables and figures
+from gridnav.agents.registry import PLANNERS, learner, learner_names
 
 # ---------------------------------------------------------------------------------------------
 # Methods and metrics
 # ---------------------------------------------------------------------------------------------
 
-METHOD_LABELS = {
-    "dqn": "DQN",
-    "ppo": "PPO",
-    "qlearning": "Q-learning",
-    "random": "Random",
-    "astar": "A*",
-    "fewest_turns": "Fewest turns",
-    "dqn_safe": "DQN+mask",
-    "ppo_safe": "PPO+mask",
-    "sensing": "Sensing A*",
-}
+PLANNER_LABELS = {"astar": "A*", "fewest_turns": "Fewest turns", "sensing": "Sensing A*"}
+"""The planners' display names (a learner's is its registry record's ``label``)."""
 
 
 TURN_AWARE = "turn-aware"
@@ -51,14 +42,16 @@ def method_label(method: str) -> str:
     """The display name of a method ("dqn" -> "DQN"); unknown methods are shown as given."""
     if method.endswith(TURN_AWARE_SUFFIX):
         return method_label(method[: -len(TURN_AWARE_SUFFIX)]) + " turn-aware"
-    return METHOD_LABELS.get(method, method)
+    if method in learner_names():
+        return learner(method).label
+    return PLANNER_LABELS.get(method, method)
 
 
 def order_methods(methods) -> list[str]:
     """``methods`` in the house order: learners (each followed by its turn-aware companion),
     then planners, then any others sorted."""
     known = []
-    for m in LEARNERS + PLANNERS:
+    for m in learner_names() + PLANNERS:  # the house order: the registry's
         known += [x for x in (m, m + TURN_AWARE_SUFFIX) if x in methods]
     return known + sorted(m for m in set(methods) if m not in known)
 

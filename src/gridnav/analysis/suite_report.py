@@ -82,9 +82,9 @@ class Suite:
 
 
 def _learner_names() -> set:
-    from gridnav.agents.registry import LEARNERS
+    from gridnav.agents.registry import learner_names
 
-    return set(LEARNERS)
+    return set(learner_names())
 
 
 # ---------------------------------------------------------------------------------------------

@@ -12,7 +12,7 @@ import json
 from dataclasses import dataclass, field
 
 from gridnav import validation as v
-from gridnav.agents.registry import DEFAULT_METHODS, LEARNERS, METHODS, config_class
+from gridnav.agents.registry import config_class, default_methods, learner_names, method_names
 from gridnav.world.config import OBSERVATION_MODES, WorldConfig, oracles_of
 
 # Above this estimated training-state size a run is refused before it starts.
@@ -39,7 +39,7 @@ class ProtocolConfig:
 
 
 def _default_algo_configs():
-    return {name: config_class(name)() for name in LEARNERS}
+    return {name: config_class(name)() for name in learner_names()}
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ class StudyConfig:
     observation: str = "local"
     """Observation encoding: `local` (position, goal offset, 8 neighbour sensors), `onehot`
     (the cell index) or `grid` (ORACLE: an image of the whole obstacle map)."""
-    methods: tuple[str, ...] = DEFAULT_METHODS
+    methods: tuple[str, ...] = field(default_factory=default_methods)
     """Learners and planners to run."""
     world: WorldConfig = field(default_factory=WorldConfig)
     """Reward and episode settings."""
@@ -77,15 +77,17 @@ class StudyConfig:
             )
         methods = tuple(self.methods)
         if not methods:
-            raise ValueError("methods: got none, allowed one or more of " + ", ".join(METHODS))
+            raise ValueError(
+                "methods: got none, allowed one or more of " + ", ".join(method_names())
+            )
         for m in methods:
-            v.choice("algos", m, METHODS)
+            v.choice("algos", m, method_names())
         if len(set(methods)) != len(methods):
             raise ValueError(f"methods: got {list(methods)}, allowed each method at most once")
         object.__setattr__(self, "methods", methods)
         algos = _default_algo_configs()
         for name, cfg in dict(self.algos).items():
-            v.choice("algos", name, LEARNERS)
+            v.choice("algos", name, learner_names())
             cls = config_class(name)
             if isinstance(cfg, dict):
                 cfg = v.from_dict(cls, cfg, where=name)
@@ -116,12 +118,12 @@ class StudyConfig:
     @property
     def learners(self) -> tuple[str, ...]:
         """The methods that are trained."""
-        return tuple(m for m in self.methods if m in LEARNERS)
+        return tuple(m for m in self.methods if m in learner_names())
 
     @property
     def planners(self) -> tuple[str, ...]:
         """The methods that are planned."""
-        return tuple(m for m in self.methods if m not in LEARNERS)
+        return tuple(m for m in self.methods if m not in learner_names())
 
     def to_dict(self) -> dict:
         """A JSON-ready nested dict (tuples become lists)."""
@@ -151,7 +153,7 @@ class StudyConfig:
                 )
             algos = {}
             for name, cfg in data["algos"].items():
-                v.choice("algos", name, LEARNERS)
+                v.choice("algos", name, learner_names())
                 if not isinstance(cfg, dict):
                     raise ValueError(f"algos.{name}: got {cfg!r}, allowed a table of settings")
                 cfg = dict(cfg)
@@ -165,7 +167,7 @@ class StudyConfig:
                 isinstance(m, str) for m in methods
             ):
                 raise ValueError(
-                    f"methods: got {methods!r}, allowed a list of " + ", ".join(METHODS)
+                    f"methods: got {methods!r}, allowed a list of " + ", ".join(method_names())
                 )
             data["methods"] = tuple(methods)
         return cls(**data)

@@ -20,9 +20,15 @@ import numpy as np
 from gridnav import __version__, runfolder
 
 FORMATS = ("onnx", "npz")
-EXPORTABLE = ("dqn", "ppo")
 OPSET = 17
 _LAYER = re.compile(r"^\['(\w+)'\]\[(\d+)\]\['([wb])'\]$")
+
+
+def exportable() -> tuple[str, ...]:
+    """The learners whose policy is an MLP this module writes (their records say so)."""
+    from gridnav.agents.registry import records
+
+    return tuple(r.name for r in records() if r.exportable)
 
 
 def layers(policy) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
@@ -135,7 +141,7 @@ def npz_arrays(policy) -> dict[str, np.ndarray]:
     """Layers as ``<head>.<i>.w`` / ``<head>.<i>.b`` plus ``metadata`` (a JSON string)."""
     arrays = {}
     for head, params in layers(policy).items():
-        if policy.method == "ppo" and head == "critic":
+        if head == "critic":
             continue  # the value function is not needed to act
         for i, (w, b) in enumerate(params):
             arrays[f"{head}.{i}.w"], arrays[f"{head}.{i}.b"] = w, b
@@ -149,7 +155,7 @@ def export_policy(run_dir, method: str, experiment: int = 0, fmt: str = "onnx", 
     from gridnav.validation import choice
 
     choice("format", fmt, FORMATS)
-    choice("method", method, EXPORTABLE)
+    choice("method", method, exportable())
     policy = Run(run_dir).policy(method, experiment)
     target = Path(out) if out is not None else policy.run.path / "export"
     if out is None or target.is_dir():

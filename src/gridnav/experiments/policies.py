@@ -21,10 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gridnav.agents.registry import learner
 from gridnav.experiments.config import StudyConfig
-
-TRAINED = ("dqn", "ppo", "qlearning")
-"""Learners whose saved policy scores actions."""
 
 
 class Run:
@@ -56,7 +54,7 @@ class Run:
         return tuple(
             m
             for m in self.config.learners
-            if m in TRAINED and (self.path / "policies" / f"{m}.npz").is_file()
+            if learner(m).scores and (self.path / "policies" / f"{m}.npz").is_file()
         )
 
     @property
@@ -105,6 +103,7 @@ class Policy:
         from gridnav.agents.registry import learner_classes
 
         cls, _ = learner_classes(self.method)
+        self.record = learner(self.method)
         self.learner = cls(self.run.env, self.run.config.algos[self.method])
         env_params = self.run.env_params()
         # the saved tree's structure, traced (eval_shape) rather than computed: no buffers built
@@ -121,15 +120,13 @@ class Policy:
             )
         self.params = jax.tree.unflatten(treedef, [self.arrays[n] for n in names])
         self._obstacles = env_params.obstacles
-        if self.method == "dqn":
-            self._network = jax.jit(self.learner.q_values)
-        elif self.method == "ppo":
-            self._network = jax.jit(self.learner.logits)
+        if self.record.network is not None:
+            self._network = jax.jit(getattr(self.learner, self.record.network))
 
     @property
     def kind(self) -> str:
         """``"q"`` (scores are Q values: DQN, Q-learning) or ``"logits"`` (PPO)."""
-        return "logits" if self.method == "ppo" else "q"
+        return self.record.scores
 
     @property
     def num_actions(self) -> int:
@@ -153,9 +150,9 @@ class Policy:
 
         batch = self._batch(obs)
         lead = np.asarray(obs).shape[: np.asarray(obs).ndim - len(self.run.env.observation_shape)]
-        if self.method in ("dqn", "ppo"):
+        if self.record.network is not None:
             out = self._network(self.params, jnp.asarray(batch.reshape(len(batch), -1)))
-        elif self.method == "qlearning":
+        else:  # a tabular policy: the robot's cell indexes its table
             cells = [y * self.run.env.width + x for x, y in map(self.cell_of, batch)]
             out = self.params["table"][np.asarray(cells, np.int64)]
         return np.asarray(jax.device_get(out), np.float32).reshape(*lead, self.num_actions)

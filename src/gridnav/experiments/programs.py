@@ -143,20 +143,24 @@ def _save(path: Path, program) -> bool:
     return True
 
 
-LEARNERS = {
-    "gridnav.agents.dqn.DQN",
-    "gridnav.agents.ppo.PPO",
-    "gridnav.agents.qlearning.QLearning",
-    "gridnav.agents.random_policy.RandomPolicy",
-}
-"""The learner classes this cache keys by class, env and config (their ``__init__`` keeps
-``env`` and ``config`` and builds the rest from them); any other learner compiles as usual."""
+def cached_classes() -> set[str]:
+    """The learner classes this cache keys by class, env and config: those whose registry
+    record says ``cached`` (their ``__init__`` keeps ``env`` and ``config`` and builds the rest
+    from them); any other learner compiles as usual."""
+    from gridnav.agents.registry import records
+
+    def path(agent) -> str:
+        if isinstance(agent, str):
+            return agent.replace(":", ".")
+        return f"{agent.__module__}.{agent.__qualname__}"
+
+    return {path(r.agent) for r in records() if r.cached}
 
 
 def _learner(learner) -> tuple:
     cls = type(learner)
     path = f"{cls.__module__}.{cls.__qualname__}"
-    if path not in LEARNERS:
+    if path not in cached_classes():
         raise Unkeyable(path)
     return (path, learner.env, learner.config)
 

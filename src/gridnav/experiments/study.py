@@ -140,8 +140,12 @@ def _run_study_locked(
     return out
 
 
-TURN_AWARE_LEARNERS = ("dqn", "ppo")
-"""The learners a turn-aware companion trains (network learners: the heading is an input)."""
+def turn_aware_learners() -> tuple[str, ...]:
+    """The learners a turn-aware companion trains (network learners: the heading is an input);
+    their records say ``turn_aware``."""
+    from gridnav.agents.registry import records
+
+    return tuple(r.name for r in records() if r.turn_aware)
 
 
 def turn_aware_config(config: StudyConfig, turn_cost, turn_warmup=0) -> StudyConfig:
@@ -163,11 +167,12 @@ def turn_aware_config(config: StudyConfig, turn_cost, turn_warmup=0) -> StudyCon
             "turn_aware: the study's world already has heading true; allowed with a world "
             "without heading (the companion adds it, and the study is the plain reference)"
         )
-    learners = tuple(m for m in TURN_AWARE_LEARNERS if m in config.learners)
+    aware = turn_aware_learners()
+    learners = tuple(m for m in aware if m in config.learners)
     if not learners:
         raise ValueError(
             f"turn_aware: the methods {', '.join(config.methods)} have no "
-            f"{' or '.join(TURN_AWARE_LEARNERS)}, allowed only with one of them"
+            f"{' or '.join(aware)}, allowed only with one of them"
         )
     world = dataclasses.replace(
         config.world, heading=True, turn_cost=float(turn_cost), turn_warmup=turn_warmup

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from gridnav import runfolder
-from gridnav.agents.registry import SUITE_METHODS
+from gridnav.agents.registry import suite_methods
 from gridnav.experiments.config import StudyConfig, flatten, read_config_file
 from gridnav.experiments.suite_batch import (  # noqa: F401  (re-exported: the suite's API)
     batch_params,
@@ -63,7 +63,7 @@ MAX_MAPS = 256
 
 
 def _default_study() -> StudyConfig:
-    return StudyConfig(methods=SUITE_METHODS)
+    return StudyConfig(methods=suite_methods())
 
 
 @dataclass(frozen=True)
@@ -127,7 +127,7 @@ class SuiteConfig:
         maps = data.pop("maps", DEFAULT_MAPS)
         if isinstance(maps, list | tuple):
             maps = tuple(m if isinstance(m, str) else map_entry_spec(m) for m in maps)
-        study = StudyConfig.from_dict({"methods": list(SUITE_METHODS), **data})
+        study = StudyConfig.from_dict({"methods": list(suite_methods()), **data})
         return cls(maps=maps, study=study, name=name)
 
     def fingerprint(self) -> str:

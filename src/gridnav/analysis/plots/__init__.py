@@ -35,9 +35,9 @@ from gridnav.analysis.plots.render import (
 from gridnav.analysis.plots.style import (
     DPI,
     MARKER_COLOR,
-    METHOD_COLORS,
     OBSTACLE_COLOR,
     OKABE_ITO,
+    PLANNER_COLORS,
     STYLE,
     method_color,
 )
@@ -51,7 +51,7 @@ from gridnav.analysis.plots.training import (
 
 __all__ = [
     "FIGURES",
-    "METHOD_COLORS",
+    "PLANNER_COLORS",
     "fig1_environment",
     "fig2_paths",
     "fig2b_visitation",

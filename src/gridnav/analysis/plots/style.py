@@ -18,17 +18,12 @@ OKABE_ITO = {
     "reddish_purple": "#CC79A7",
     "grey": "#999999",
 }
-METHOD_COLORS = {
-    "dqn": OKABE_ITO["vermillion"],
-    "ppo": OKABE_ITO["blue"],
-    "qlearning": OKABE_ITO["bluish_green"],
-    "random": OKABE_ITO["grey"],
+PLANNER_COLORS = {
     "astar": OKABE_ITO["black"],
     "fewest_turns": OKABE_ITO["reddish_purple"],
-    "dqn_safe": OKABE_ITO["orange"],
-    "ppo_safe": OKABE_ITO["sky_blue"],
     "sensing": "#5A5A5A",
 }
+"""The planners' colours (a learner's is its registry record's ``color``)."""
 _SPARE_COLORS = (OKABE_ITO["orange"], OKABE_ITO["sky_blue"], OKABE_ITO["yellow"])
 OBSTACLE_COLOR = "#4D4D4D"
 MARKER_COLOR = OKABE_ITO["yellow"]
@@ -60,8 +55,12 @@ DPI = 150
 
 def method_color(method: str) -> str:
     """The fixed colour of a method (unknown methods get a spare palette colour, stably)."""
-    if method in METHOD_COLORS:
-        return METHOD_COLORS[method]
+    from gridnav.agents.registry import learner, learner_names
+
+    if method in learner_names():
+        return learner(method).color
+    if method in PLANNER_COLORS:
+        return PLANNER_COLORS[method]
     if method.endswith(TURN_AWARE_SUFFIX):  # the plain learner's hue, darker
         base = method_color(method[: -len(TURN_AWARE_SUFFIX)]).lstrip("#")
         return "#" + "".join(f"{int(int(base[i : i + 2], 16) * 0.6):02x}" for i in (0, 2, 4))

@@ -33,6 +33,7 @@ from gridnav.analysis.stats import (
     TURN_AWARE_SUFFIX,
     Run,
     method_label,
+    order_methods,
     turn_aware_view,
 )
 
@@ -226,7 +227,7 @@ def _reading_blocks(run: Run, facts: _Facts, comparisons) -> list[Block]:
     """The honest reading: one verdict per metric, the main pair, what the tests are."""
     reading = (*HEADLINE_METRICS, "mean_return")
     items = [facts.verdict(k) for k in reading]
-    pair = ("dqn", "ppo") if {"dqn", "ppo"} <= set(run.learners) else tuple(run.learners[:2])
+    pair = tuple(order_methods(run.learners)[:2])  # the paper's DQN and PPO where both ran
     if len(pair) == 2:
         items.insert(0, facts.pair_reading(*pair, reading))
     n_tests = sum(1 for r in comparisons if math.isfinite(r["p_value"]))
