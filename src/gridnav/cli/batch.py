@@ -1,0 +1,183 @@
+"""The batch commands: ``scenario``, ``sweep``, ``suite`` and ``map`` (many cells, or no learner).
+
+The shared option helpers are looked up in :mod:`gridnav.cli` when a command runs (not bound at
+import), so the two modules import each other safely and a test that patches one of them there
+patches it here too.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from gridnav import cli
+from gridnav.agents.registry import learner_names, method_names, suite_methods
+
+SCENARIO_METHODS = {
+    "safe": ("dqn", "ppo", "dqn_safe", "ppo_safe", "astar"),
+    "unknown": ("dqn", "ppo", "astar", "sensing"),
+}
+
+
+def _cmd_scenario(args):
+    from gridnav.validation import choice
+
+    name = choice("scenario", args.scenario, ("safe", "unknown", "dynamic", "generalise"))
+    if name in SCENARIO_METHODS:  # a study with the methods the question needs, and its report
+        from gridnav.analysis.report import build_report, format_summary_table
+
+        config = cli._study_config(args, SCENARIO_METHODS[name])
+        out = cli._out_dir(args, f"scenario-{name}")
+        cli._run(config, out, args)
+        html = build_report(out)
+        print(format_summary_table(out))
+        print(f"report: {html}")
+        return
+    import json
+
+    from gridnav.experiments.scenarios import run_scenario
+    from gridnav.validation import positive_int
+
+    out = cli._out_dir(args, f"scenario-{name}")
+    _refuse_unused_scenario_options(args, name)
+    config = cli._study_config(args, ["dqn"])  # the world and DQN settings the options give
+    headline = run_scenario(
+        name,
+        out,
+        experiments=20
+        if args.experiments is None
+        else positive_int("experiments", args.experiments),
+        episodes=200 if args.episodes is None else positive_int("episodes", args.episodes),
+        seed=0 if args.seed is None else args.seed,
+        progress=not args.no_progress,
+        world=config.world,
+        config=config.algos["dqn"],
+        study=config,
+    )
+    from gridnav.analysis.report import write_scenario_report
+
+    html = write_scenario_report(out, headline)
+    print(json.dumps(headline, indent=2, default=float))
+    print(f"report: {html}")
+
+
+def _refuse_unused_scenario_options(args, name: str) -> None:
+    """dynamic and generalise train DQN on their own generated maps: an option they would
+    ignore is refused by name rather than silently dropped."""
+    from gridnav.agents.registry import config_class
+
+    unused = [k for k in ("map", "connectivity", "observation") if getattr(args, k) is not None]
+    for learner in learner_names():
+        if learner != "dqn" and cli._overrides(args, learner, config_class(learner)):
+            unused.append(f"{learner}.*")
+    if args.config:
+        from gridnav.experiments.config import read_config_file
+
+        data = read_config_file(args.config)
+        unused += [k for k in ("map", "connectivity", "observation") if k in data]
+    if unused:
+        raise ValueError(
+            f"{unused[0].split('.')[0]}: not used by scenario {name}, which trains DQN on its "
+            "own generated maps; allowed --world.*, --dqn.*, --experiments, --episodes, --seed "
+            "and --config (world and dqn settings)"
+        )
+
+
+def _cmd_sweep(args):
+    from gridnav.experiments import sweep
+
+    if args.sweep_file is None and not args.status:
+        raise ValueError("sweep_file: missing; allowed a sweep TOML (see examples/sweep.toml)")
+    out = args.out or str(Path("runs") / f"sweep-{Path(args.sweep_file or 'sweep').stem}")
+    if args.status:
+        status = sweep.sweep_status(out)
+        print(", ".join(f"{k} {v}" for k, v in status.items()))
+        return 0
+    result = sweep.run_sweep(
+        args.sweep_file,
+        out,
+        executor=args.executor,
+        address=args.address,
+        yes=args.yes,
+        progress=not args.no_progress,
+        log=cli._info,
+    )
+    print(
+        f"{result.done} cells done, {result.failed} failed, {result.skipped} skipped "
+        f"in {result.wall_s:.1f} s: {out}"
+    )
+    return 1 if result.failed else 0
+
+
+def _suite_config(args):
+    """The suite's config: ``--suite`` (default or a file), explicit options on top."""
+    from gridnav.agents.registry import config_class
+    from gridnav.experiments.suite import SuiteConfig, load_suite
+    from gridnav.world.config import WorldConfig
+
+    base = load_suite(args.suite)
+    data = base.to_dict()
+    for key in ("connectivity", "observation"):
+        if getattr(args, key) is not None:
+            data[key] = getattr(args, key)
+    for key in ("experiments", "episodes", "seed"):
+        if getattr(args, key) is not None:
+            data["protocol"][key] = getattr(args, key)
+    if args.methods is not None:
+        data["methods"] = [m.strip() for m in args.methods.split(",") if m.strip()]
+    data["world"].update(cli._overrides(args, "world", WorldConfig))
+    for name in learner_names():
+        data["algos"][name].update(cli._overrides(args, name, config_class(name)))
+    return SuiteConfig.from_dict(data)
+
+
+def _cmd_suite(args):
+    from gridnav.analysis.suite_report import build_suite_report, format_suite_table
+    from gridnav.experiments.suite import run_suite
+    from gridnav.validation import finite, positive_int
+
+    finite("checkpoint_every", args.checkpoint_every, 0)
+    positive_int("chunk_steps", args.chunk_steps)
+    config = _suite_config(args)
+    out = cli._out_dir(args, f"suite-{Path(args.suite).stem}")
+    run_suite(
+        config,
+        out,
+        progress=not args.no_progress,
+        log=cli._info,
+        checkpoint_every_s=args.checkpoint_every,
+        chunk_steps=args.chunk_steps,
+    )
+    html = build_suite_report(out)
+    print(format_suite_table(out))
+    print(f"report: {html}")
+    print(f"        {out / 'report.md'}")
+
+
+def _add_suite_options(p):
+
+    p.add_argument(
+        "--suite",
+        default="default",
+        metavar="FILE",
+        help="default (the families at 10x10 and 20x20, the paper map, maze, rooms, trap) or "
+        "a suite TOML (see examples/suite.toml)",
+    )
+    p.add_argument(
+        "--methods",
+        default=None,
+        help=f"comma-separated methods of {', '.join(method_names())} "
+        f"(default: {','.join(suite_methods())})",
+    )
+    cli._add_run_options(p, "suite folder (default runs/suite-<name>)", per="per map ")
+
+
+def _cmd_map(args):
+    from gridnav.world.mapfiles import format_ascii, load_map
+
+    grid_map = load_map(args.spec, connectivity=args.connectivity)
+    print(format_ascii(grid_map), end="")
+    print(
+        f"{grid_map.width}x{grid_map.height}, {grid_map.num_obstacles} obstacles, "
+        f"start {grid_map.start}, goal {grid_map.goal}, shortest path "
+        f"{grid_map.optimal_length} moves"
+    )
