@@ -286,11 +286,6 @@ def test_a_fuzzed_command_line_gets_its_class_s_one_line_refusal(tmp_path_factor
     assert _tree(where) == set(), (kind, argv, sorted(map(str, _tree(where))))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="an over-long --map or --config path surfaces the OS error ('[Errno 36] File name "
-    "too long: ...') without naming the option; kept out of the fuzz draws above",
-)
 @pytest.mark.parametrize("flag", ["--map", "--config"])
 def test_an_over_long_path_names_its_option(tmp_path, flag):
     result = run_cli("train", "--algo", "dqn", flag, LONG, "--out", tmp_path / "o")
@@ -298,11 +293,6 @@ def test_an_over_long_path_names_its_option(tmp_path, flag):
     assert result.err.startswith(f"gridnav: error: {flag[2:]}: "), result.err
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="scenario dynamic and generalise drop --checkpoint-every and --chunk-steps without a "
-    "word (run_scenario takes neither), though they refuse every other option they ignore",
-)
 @pytest.mark.parametrize("scenario", DQN_ONLY)
 @pytest.mark.parametrize("option", [("--checkpoint-every", "inf"), ("--chunk-steps", "100")])
 def test_a_scenario_refuses_the_chunk_options_it_ignores(tmp_path, monkeypatch, scenario, option):

@@ -18,6 +18,10 @@ from gridnav.cli import batch
 from gridnav.cli.batch import SCENARIO_METHODS, _suite_config  # noqa: F401  (re-exported)
 from gridnav.validation import field_docs as _field_docs
 
+CHECKPOINT_EVERY_S = 15.0
+CHUNK_STEPS = 2000
+"""The defaults of ``--checkpoint-every`` and ``--chunk-steps``."""
+
 
 def _parse_value(text: str, default):
     if isinstance(default, bool):
@@ -93,14 +97,14 @@ def _add_run_options(p, out_help: str, per: str = ""):
     p.add_argument(
         "--checkpoint-every",
         type=float,
-        default=15.0,
+        default=CHECKPOINT_EVERY_S,
         metavar="S",
         help="seconds between checkpoints of the training state (0 = every chunk)",
     )
     p.add_argument(
         "--chunk-steps",
         type=int,
-        default=2000,
+        default=CHUNK_STEPS,
         metavar="N",
         help="env steps per compiled chunk (progress and checkpoint granularity)",
     )

@@ -66,6 +66,11 @@ def _refuse_unused_scenario_options(args, name: str) -> None:
     from gridnav.agents.registry import config_class
 
     unused = [k for k in ("map", "connectivity", "observation") if getattr(args, k) is not None]
+    # run_scenario trains in one call, with no chunks to size or checkpoint
+    if args.checkpoint_every != cli.CHECKPOINT_EVERY_S:
+        unused.append("checkpoint_every")
+    if args.chunk_steps != cli.CHUNK_STEPS:
+        unused.append("chunk_steps")
     for learner in learner_names():
         if learner != "dqn" and cli._overrides(args, learner, config_class(learner)):
             unused.append(f"{learner}.*")

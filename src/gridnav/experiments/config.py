@@ -203,9 +203,13 @@ def read_config_file(path) -> dict:
     from pathlib import Path
 
     path = Path(path)
-    if not path.exists():
+    try:
+        exists, is_file = path.exists(), path.is_file()
+    except OSError as e:  # a name the OS refuses (too long, say)
+        raise ValueError(f"config: {path} cannot be read ({e.strerror})") from None
+    if not exists:
         raise ValueError(f"config: {path} does not exist")
-    if not path.is_file():
+    if not is_file:
         raise ValueError(f"config: {path} is not a file")
     if path.stat().st_size > MAX_CONFIG_BYTES:
         raise ValueError(f"config: {path} is larger than {MAX_CONFIG_BYTES} bytes")

@@ -194,7 +194,11 @@ def load_map(spec, connectivity: int | None = None) -> GridMap:
         return read_ascii(path, connectivity)
     if suffix in (".yaml", ".yml"):
         return read_ros_map(path, connectivity=connectivity)
-    if path.is_dir():
+    try:
+        is_dir = path.is_dir()
+    except OSError as e:  # a name the OS refuses (too long, say): no such file can exist
+        raise ValueError(f"{path}: cannot read ({e.strerror}); allowed {_SPEC_FORMS}") from None
+    if is_dir:
         raise ValueError(f"{path}: is a directory; allowed {_SPEC_FORMS}")
     by_header = _map_by_header(spec, 8 if given is None else given)
     if by_header is not None:
