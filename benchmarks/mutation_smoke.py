@@ -62,7 +62,8 @@ MUTATIONS = (
         "the report's collision total",
         "train = result.collisions.sum(1)",
         "train = result.collisions[:, 1:].sum(1)",
-        ("tests/test_study.py",),
+        # (not the whole file: its provenance tests need the package inside this checkout)
+        ("tests/test_study.py", "-k", "episodes_sum or evaluation_parquet"),
     ),
     Mutation(
         "the bootstrap CI",
@@ -116,7 +117,7 @@ def run_tests(tests: tuple[str, ...], src: Path) -> tuple[bool, str, float]:
     )
     if not probe.stdout.strip().startswith(str(src)):
         raise RuntimeError(f"gridnav loads from {probe.stdout.strip()!r}, not the copy {src}")
-    command = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
+    command = [sys.executable, "-m", "pytest", "-x", "-p", "no:cacheprovider", *tests]
     t0 = time.perf_counter()
     try:
         done = subprocess.run(
@@ -125,11 +126,10 @@ def run_tests(tests: tuple[str, ...], src: Path) -> tuple[bool, str, float]:
     except subprocess.TimeoutExpired:
         return False, f"timed out after {TIMEOUT_S} s", time.perf_counter() - t0
     lines = [line for line in done.stdout.splitlines() if line.strip()]
-    summary = next(
-        (s for s in reversed(lines) if re.search(r"\d+ (passed|failed|error)", s)),
-        lines[-1] if lines else done.stderr.strip()[-200:],
-    )
-    return done.returncode == 0, summary.strip("= "), time.perf_counter() - t0
+    counts = next((s for s in reversed(lines) if re.search(r"\d+ (passed|failed|error)", s)), "")
+    first = next((s.split(" - ")[0] for s in lines if s.startswith(("FAILED ", "ERROR "))), "")
+    summary = "; ".join(x.strip("= ") for x in (counts, first) if x)
+    return done.returncode == 0, summary or done.stderr.strip()[-200:], time.perf_counter() - t0
 
 
 def table(rows: list[tuple[str, ...]]) -> str:

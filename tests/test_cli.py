@@ -141,7 +141,17 @@ def test_reproduce_end_to_end(here):
     assert "Traceback" not in err
     run = here / "run"
     assert (run / "report.html").is_file() and (run / "report.md").is_file()
-    assert (run / "episodes.parquet").is_file() and (run / "manifest.json").is_file()
+    import json
+
+    import pyarrow.parquet as pq
+
+    learners = ["dqn", "ppo", "qlearning", "random"]
+    episodes = pq.read_table(run / "episodes.parquet").to_pydict()
+    assert sorted(set(episodes["algorithm"])) == sorted(learners)
+    assert len(episodes["algorithm"]) == len(learners) * 2 * 4  # 2 experiments x 4 episodes
+    manifest = json.loads((run / "manifest.json").read_text())
+    assert sorted(manifest["seeds"]) == sorted(learners)
+    assert manifest["seeds"]["dqn"]["experiment_keys"] == "fold_in(key(0), i) for i in 0..1"
     lines = out.splitlines()
     assert lines[0].split()[0] == "method" and set(lines[1]) <= {"-", " "}
     labels = [line.split("  ")[0].strip() for line in lines[2:8]]

@@ -58,6 +58,26 @@ def rows_of(grid_map):
 # --- the paper's map ---------------------------------------------------------------------------
 
 
+def test_an_ascii_map_s_top_line_is_its_highest_row():
+    """The text reads as drawn: the top line is the highest y, x runs to the right, and the
+    obstacle array is indexed [y, x] with row 0 at the bottom (gridnav.world.actions)."""
+    from conftest import LAYOUT_4X3
+
+    from gridnav.world.mapfiles import format_ascii, parse_ascii
+
+    # ..#G   y = 2
+    # .#..   y = 1
+    # S...   y = 0
+    m = parse_ascii(LAYOUT_4X3)
+    assert (m.width, m.height) == (4, 3)
+    assert m.start == (0, 0) and m.goal == (3, 2)
+    want = np.zeros((3, 4), bool)
+    want[1, 1] = want[2, 2] = True  # obstacles (1, 1) and (2, 2)
+    np.testing.assert_array_equal(m.obstacles, want)
+    assert m.optimal_length == 5  # (0,0) (1,0) (2,0) (3,0) (3,1) (3,2)
+    assert format_ascii(m) == LAYOUT_4X3
+
+
 def test_paper_map_shape_start_goal_seed():
     m = paper_map()
     assert (m.width, m.height) == (10, 10)

@@ -67,9 +67,22 @@ def test_describe_is_deterministic_and_ci_brackets_the_mean():
     assert a == b
     for name in ("mean", "median", "iqm"):
         assert getattr(a, f"{name}_lo") <= getattr(a, name) <= getattr(a, f"{name}_hi")
-    sem = x.std(ddof=1) / math.sqrt(x.size)
-    # A 95 % interval is about +/- 2 SEM wide; allow generous slack.
-    assert 2.5 * sem < a.mean_hi - a.mean_lo < 5.5 * sem
+    # The bootstrap's resampled means have the sd s / sqrt(n) (s the sample's own sd, ddof 0),
+    # and with n = 60 they are close to normal: the 95 % percentile interval is about
+    # mean +/- 1.96 s / sqrt(n). Its ends are quantiles of 1000 resamples, within a few per cent
+    # of that; a 90 % interval would be 1.645 / 1.96 = 0.84 of it.
+    sem = x.std() / math.sqrt(x.size)
+    assert a.mean_hi - a.mean_lo == pytest.approx(2 * 1.96 * sem, rel=0.07)
+
+
+def test_the_mean_s_interval_of_0_to_399_by_hand():
+    # 0, 1, ..., 399: mean 199.5, sd sqrt((400^2 - 1) / 12) = 115.47, so the resampled means have
+    # sd 115.47 / 20 = 5.774 and the 95 % interval is 199.5 +/- 1.96 * 5.774 = [188.18, 210.82]
+    # (a 90 % one: [190.0, 209.0]); 2000 resamples place each end within about 1.
+    d = stats.describe(np.arange(400.0))
+    assert d.n == 400 and d.mean == 199.5 and d.median == 199.5 and d.iqm == 199.5
+    assert d.mean_lo == pytest.approx(188.18, abs=1.0)
+    assert d.mean_hi == pytest.approx(210.82, abs=1.0)
 
 
 def test_describe_rejects_bad_n_resamples():
