@@ -52,6 +52,19 @@ def _check_cell(name: str, cell, width: int, height: int) -> tuple[int, int]:
     return x, y
 
 
+def _check_obstacles(obstacles, nonempty: bool = False) -> np.ndarray:
+    """``obstacles`` as a 2-D boolean array (0/1 values accepted); ``nonempty`` also refuses an
+    array with no cells. Shared by :class:`GridMap` and the planners' problem check."""
+    obs = np.asarray(obstacles)
+    if obs.ndim != 2 or (nonempty and 0 in obs.shape):
+        raise ValueError(f"obstacles: got an array of shape {obs.shape}, allowed a 2-D [H, W]")
+    if obs.dtype != bool:
+        if not np.isin(obs, (0, 1)).all():
+            raise ValueError("obstacles: got values other than 0/1, allowed a boolean array")
+        obs = obs.astype(bool)
+    return obs
+
+
 @dataclass(frozen=True, eq=False)
 class GridMap:
     """A navigation map: obstacles, start and goal. Validated at construction; always solvable."""
@@ -68,13 +81,7 @@ class GridMap:
     """A label for reports and figures."""
 
     def __post_init__(self):
-        obs = np.asarray(self.obstacles)
-        if obs.ndim != 2:
-            raise ValueError(f"obstacles: got an array of shape {obs.shape}, allowed a 2-D [H, W]")
-        if obs.dtype != bool:
-            if not np.isin(obs, (0, 1)).all():
-                raise ValueError("obstacles: got values other than 0/1, allowed a boolean array")
-            obs = obs.astype(bool)
+        obs = _check_obstacles(self.obstacles)
         _check_size("height", obs.shape[0])
         _check_size("width", obs.shape[1])
         _check_connectivity(self.connectivity)

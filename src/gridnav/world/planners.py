@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gridnav.world.actions import MOVES
-from gridnav.world.maps import _check_cell, neighbours
+from gridnav.world.maps import _check_cell, _check_obstacles, neighbours
 
 
 # One compiled program: called outside jit (the exact check, a map's BFS potential), its dozens of
@@ -91,13 +91,7 @@ PF_REASONS = (REACHED_GOAL, LOCAL_MINIMUM, OSCILLATION, STEP_LIMIT, BLOCKED)
 
 def _check_problem(obstacles, start, goal, connectivity):
     """Validated ``(obstacles bool[H, W], start, goal)``; raises ValueError naming the field."""
-    obs = np.asarray(obstacles)
-    if obs.ndim != 2 or 0 in obs.shape:
-        raise ValueError(f"obstacles: got an array of shape {obs.shape}, allowed a 2-D [H, W]")
-    if obs.dtype != bool:
-        if not np.isin(obs, (0, 1)).all():
-            raise ValueError("obstacles: got values other than 0/1, allowed a boolean array")
-        obs = obs.astype(bool)
+    obs = _check_obstacles(obstacles, nonempty=True)
     if isinstance(connectivity, bool) or connectivity not in (4, 8):
         raise ValueError(f"connectivity: got {connectivity!r}, allowed 4 or 8")
     h, w = obs.shape
