@@ -319,6 +319,21 @@ def write_npz(path: Path, arrays: dict) -> Path:
     return atomic_write(path, lambda f: np.savez(f, **arrays))
 
 
+def read_npz(path: Path, what: str, hint: str = "") -> dict:
+    """Every array of the ``.npz`` file ``path`` (``allow_pickle=False``), as ``{name: array}``;
+    a file that cannot be opened or unpacked is a ``ValueError``: ``WHAT: PATH cannot be read
+    (WHY)`` followed by ``hint``."""
+    import zipfile
+
+    import numpy as np
+
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise ValueError(f"{what}: {path} cannot be read ({e}){hint}") from None
+
+
 # ---------------------------------------------------------------------------------------------
 # One writer per run folder
 # ---------------------------------------------------------------------------------------------

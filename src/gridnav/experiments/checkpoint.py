@@ -10,7 +10,6 @@ online and target networks can never be swapped).
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
 import jax
@@ -65,11 +64,7 @@ def save_state(
 def load_state(path: Path, like, meta: dict | None = None):
     """``(state, iterations)`` from ``path``, shaped like the fresh state ``like``."""
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        raise ValueError(f"checkpoint: {path} cannot be read ({e})") from None
+    arrays = runfolder.read_npz(path, "checkpoint")
     if arrays.get("__format__", np.array(-1)).item() != FORMAT:
         raise ValueError(f"checkpoint: {path} is not a gridnav checkpoint of format {FORMAT}")
     for k, v in (meta or {}).items():

@@ -109,13 +109,7 @@ def train_batch(
 
 
 def _load_done(path) -> dict:
-    import zipfile
-
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        raise ValueError(f"checkpoint: {path} cannot be read ({e}); delete it to rerun") from None
+    return runfolder.read_npz(path, "checkpoint", "; delete it to rerun")
 
 
 def _split(arrays: dict, maps: int, experiments: int, name: str) -> list:

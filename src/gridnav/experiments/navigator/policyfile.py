@@ -10,7 +10,6 @@ observation or action set is refused in one line that names the differing field.
 from __future__ import annotations
 
 import json
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -81,14 +80,12 @@ def save(path: Path, params: dict, spec: dict, network: dict, config: dict) -> P
 
 def load(path) -> NavigatorPolicy:
     """Read and check a policy file (a ValueError naming the file and the problem)."""
+    from gridnav import runfolder
+
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"policy: {path} is not a file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        raise ValueError(f"policy: {path} cannot be read ({e})") from None
+    arrays = runfolder.read_npz(path, "policy")
     try:
         header = json.loads(str(arrays.pop("__header__")))
     except (KeyError, ValueError):
