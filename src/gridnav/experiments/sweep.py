@@ -18,6 +18,7 @@ a timeout.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from dataclasses import dataclass
@@ -257,16 +258,28 @@ def _bar(total: int, enabled: bool):
     return tqdm(total=total, desc="    cells", unit="cell", file=sys.stderr, dynamic_ncols=True)
 
 
-def _run_local(todo, out: Path, finished, progress: bool) -> None:
-    bar = _bar(len(todo), progress)
+@contextlib.contextmanager
+def _counted(finished, total: int, progress: bool):
+    """``finished``, also counting each cell on a progress bar of ``total`` cells (when
+    ``progress``); the bar is closed on the way out, whatever happened."""
+    bar = _bar(total, progress)
+
+    def done(c, rec) -> None:
+        finished(c, rec)
+        if bar is not None:
+            bar.update(1)
+
     try:
-        for c in todo:
-            finished(c, run_cell(c.config.to_dict(), str(_cells_dir(out) / c.cell_id)))
-            if bar is not None:
-                bar.update(1)
+        yield done
     finally:
         if bar is not None:
             bar.close()
+
+
+def _run_local(todo, out: Path, finished, progress: bool) -> None:
+    with _counted(finished, len(todo), progress) as done:
+        for c in todo:
+            done(c, run_cell(c.config.to_dict(), str(_cells_dir(out) / c.cell_id)))
 
 
 def check_ray_address(address: str) -> None:
@@ -319,8 +332,7 @@ def _ray_init(address: str | None):
 def _run_ray(ray, todo, out: Path, finished, progress: bool) -> None:
     task = ray.remote(num_cpus=1, max_retries=0)(run_cell)
     pending = {task.remote(c.config.to_dict(), str(_cells_dir(out) / c.cell_id)): c for c in todo}
-    bar = _bar(len(todo), progress)
-    try:
+    with _counted(finished, len(todo), progress) as done:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
@@ -330,12 +342,7 @@ def _run_ray(ray, todo, out: Path, finished, progress: bool) -> None:
                 except Exception as e:  # noqa: BLE001 - the worker died; record it
                     rec = {"status": "failed", "error": f"{type(e).__name__}: {e}"}
                     rec["wall_s"] = None
-                finished(c, rec)
-                if bar is not None:
-                    bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
+                done(c, rec)
 
 
 # --- status ---------------------------------------------------------------------------------
