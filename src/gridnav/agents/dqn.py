@@ -38,7 +38,7 @@ from gridnav.agents.episodes import (
     freeze,
     record_step,
 )
-from gridnav.agents.exploration import count_and_bonus, empty_counts
+from gridnav.agents.exploration import empty_counts, with_count_bonus
 from gridnav.agents.networks import count_macs, mlp_apply, mlp_init, mlp_inits
 from gridnav.world.env import GridNavEnv, auto_reset, for_episode, shaping_reward
 from gridnav.world.masks import (
@@ -420,10 +420,7 @@ class DQN:
             k_env, s.env_state, action, for_episode(env_params, s.log.count)
         )
         next_obs = next_obs.reshape(-1)
-        learned, visits = reward, s.visits
-        if c.count_bonus > 0:
-            visits, bonus = count_and_bonus(visits, info["position"], c.count_bonus)
-            learned = reward + bonus
+        learned, visits = with_count_bonus(reward, s.visits, info["position"], c.count_bonus)
         done = term | trunc
         next_allowed, felt = None, None
         if c.safe:  # the moves allowed in the true next state, before any reset

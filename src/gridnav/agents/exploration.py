@@ -28,3 +28,13 @@ def count_and_bonus(counts: jax.Array, position: jax.Array, coef: float):
     counts = counts.at[position[1], position[0]].add(1)
     n = counts[position[1], position[0]].astype(jnp.float32)
     return counts, coef * jax.lax.rsqrt(n)
+
+
+def with_count_bonus(reward, counts, position, coef: float):
+    """``(learned reward, counts)`` of a step that ends in ``position``: with ``coef > 0`` the
+    entry is counted and its bonus added to ``reward``; otherwise both come back unchanged
+    (``counts`` is then None: the learner keeps none)."""
+    if not coef > 0:
+        return reward, counts
+    counts, bonus = count_and_bonus(counts, position, coef)
+    return reward + bonus, counts

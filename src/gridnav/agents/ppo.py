@@ -31,7 +31,7 @@ from gridnav.agents.episodes import (
     freeze,
     record_step,
 )
-from gridnav.agents.exploration import count_and_bonus, empty_counts
+from gridnav.agents.exploration import empty_counts, with_count_bonus
 from gridnav.agents.networks import count_macs, mlp_apply, mlp_inits
 from gridnav.agents.shuffle import permutation
 from gridnav.world.env import GridNavEnv, auto_reset, for_episode
@@ -283,10 +283,7 @@ class PPO:
         )
         next_obs = next_obs.reshape(-1)
         done = term | trunc
-        learned, visits = reward, s.visits
-        if c.count_bonus > 0:
-            visits, bonus = count_and_bonus(visits, info["position"], c.count_bonus)
-            learned = reward + bonus
+        learned, visits = with_count_bonus(reward, s.visits, info["position"], c.count_bonus)
         step = (s.obs, action, logp, learned, next_obs, term, done, allowed)
         log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
         obs, env_state = auto_reset(self.env, k_reset, env_params, next_obs, env_state, done)
