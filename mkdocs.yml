@@ -32,6 +32,7 @@ nav:
       - Late collisions: studies/smoothness-late-collisions.md
       - Bump escape: studies/smoothness-bump-escape.md
       - Exploration with the escape: studies/smoothness-exploration.md
+  - Architecture: architecture.md
   - Contributing: contributing.md
 theme:
   name: material
