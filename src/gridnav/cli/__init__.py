@@ -286,9 +286,12 @@ def _enable_compilation_cache() -> None:
     """
     import os
 
-    folder = os.environ.get("GRIDNAV_CACHE_DIR", str(Path.home() / ".cache" / "gridnav" / "xla"))
-    if not folder:
+    from gridnav.cli.doctor import cache_folder
+
+    folder = cache_folder()
+    if folder is None:
         return
+    folder = str(folder)
     try:
         Path(folder).mkdir(parents=True, exist_ok=True)
     except OSError:
@@ -432,9 +435,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_study_parsers(sub)
     _add_run_folder_parsers(sub)
     _add_batch_parsers(sub)
+    from gridnav.cli import doctor
     from gridnav.experiments.navigator.commands import add_parsers
 
     add_parsers(sub, _field_docs)
+    doctor.add_parser(sub)
     return parser
 
 
