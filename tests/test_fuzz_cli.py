@@ -31,7 +31,8 @@ from gridnav.world.config import OBSERVATION_MODES
 SUBCOMMANDS = ("reproduce", "train", "suite", "scenario")
 SCENARIOS = ("safe", "unknown", "dynamic", "generalise")
 DQN_ONLY = ("dynamic", "generalise")  # scenarios that refuse the options they would ignore
-# Options and values every subcommand (and scenario) accepts: the valid rest of a draw.
+# Options and values every subcommand and scenario accepts (dynamic and generalise all but the
+# chunk options, which they refuse as unused): the valid rest of a draw.
 GOOD = (
     ("--experiments", "2"),
     ("--episodes", "3"),
@@ -121,7 +122,7 @@ def not_finite(draw):
     value = draw(st.sampled_from(("nan", "inf", "1e309", "NaN")))
     shown = float(value)  # what argparse made of it
     dest = _actions(sub)[flag].dest
-    # dynamic and generalise ignore it (test_a_scenario_refuses_the_chunk_options_it_ignores)
+    # dynamic and generalise refuse it as unused (ignored_by_the_scenario)
     scenario = draw(st.sampled_from(("safe", "unknown"))) if sub == "scenario" else None
     expected = _starts(f"gridnav: error: {dest}: got {shown}, allowed a finite ")
     return sub, scenario, [flag, value], expected
@@ -211,6 +212,8 @@ def ignored_by_the_scenario(draw):
                 ("--observation", "onehot", "observation"),
                 ("--ppo.lr", "0.001", "ppo"),
                 ("--qlearning.alpha", "0.5", "qlearning"),
+                ("--chunk-steps", "100", "chunk_steps"),
+                ("--checkpoint-every", "5", "checkpoint_every"),
             )
         )
     )
@@ -238,7 +241,12 @@ def command_lines(draw, which):
     options (an ``--algo`` for ``train``, a scenario's name for ``scenario``); none of them
     repeats the bad option (a later valid value would replace it)."""
     sub, scenario, bad, expected = draw(which())
-    good = [(f, v) for f, v in GOOD if f != bad[0]] if bad else GOOD
+    if sub == "scenario" and scenario is None:
+        scenario = draw(st.sampled_from(SCENARIOS if "." not in bad[0] else ("safe", "unknown")))
+    skip = set(bad[:1])
+    if scenario in DQN_ONLY:
+        skip |= {"--chunk-steps", "--checkpoint-every"}
+    good = [(f, v) for f, v in GOOD if f not in skip]
     options = []
     for flag, value in draw(st.lists(st.sampled_from(good), max_size=4, unique=True)):
         options.append([flag] if value is None else [flag, value])
@@ -246,8 +254,6 @@ def command_lines(draw, which):
         options.append(["--algo", draw(st.sampled_from(LEARNERS))])
     options.insert(draw(st.integers(0, len(options))), bad)
     head = [sub] if scenario is None else [sub, scenario]
-    if sub == "scenario" and scenario is None:
-        head.append(draw(st.sampled_from(SCENARIOS if "." not in bad[0] else ("safe", "unknown"))))
     argv = head + [token for group in options for token in group]
     return argv, expected
 
