@@ -46,6 +46,7 @@ def _setup(spec, connectivity):
     return grid_map, env, env.make_params(grid_map, BELIEF, discount=0.95)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("spec", "connectivity"), MAPS)
 def test_with_every_obstacle_known_the_sweeps_reach_the_shortest_path_distance(spec, connectivity):
     grid_map, env, params = _setup(spec, connectivity)
@@ -59,6 +60,7 @@ def test_with_every_obstacle_known_the_sweeps_reach_the_shortest_path_distance(s
     np.testing.assert_array_equal(np.asarray(h)[free], np.asarray(bfs)[free])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("spec", "connectivity"), MAPS)
 def test_on_a_walk_the_belief_is_a_lower_bound_and_remembers_across_episodes(spec, connectivity):
     grid_map, env, params = _setup(spec, connectivity)
@@ -149,6 +151,7 @@ def _relabelling_dqn(spec="maze", iterations=300):
     return learner, params, run(state)
 
 
+@pytest.mark.slow
 def test_relabelling_stores_each_reward_without_its_shaping_term():
     """What is left in the buffer is the unshaped reward: the step cost, the collision penalty
     and the goal reward, computed here from the stored move alone."""
@@ -163,6 +166,7 @@ def test_relabelling_stores_each_reward_without_its_shaping_term():
     assert blocked.any() and (~blocked).any()
 
 
+@pytest.mark.slow
 def test_a_sampled_transition_is_shaped_by_the_belief_as_it_stands_now():
     from gridnav.world.env import shaping_reward
 
@@ -193,6 +197,7 @@ def test_relabelling_needs_the_belief_potential():
         DQNConfig(relabel="yes")
 
 
+@pytest.mark.slow
 def test_dqns_update_shapes_its_minibatch_with_the_belief_it_has_now(monkeypatch):
     """The shaping ``DQN._update`` hands to ``Buffer.sample`` is the env's term on the
     experiment's current belief and the world's weight and gamma."""

@@ -508,6 +508,7 @@ def test_vector_env_benchmark_prints_both_modes_and_their_ratio(capsys):
     assert len(rows) == 2 and all(row.rstrip(" |").endswith("x") for row in rows)
 
 
+@pytest.mark.slow
 def test_dqn_breakdown_times_the_parts_it_is_asked_for(capsys):
     rows = load("dqn_breakdown").main(
         ["--experiments", "2", "--trips", "2", "--repeats", "1", "--parts", "env,write,whole"]
@@ -518,6 +519,7 @@ def test_dqn_breakdown_times_the_parts_it_is_asked_for(capsys):
     assert "| part | calls / iteration |" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_compile_time_lists_every_program_a_study_compiles(capsys):
     rows = load("compile_time").main(["--experiments", "2", "--episodes", "2", "--algos", "random"])
     assert [r["program"] for r in rows] == ["init", "chunk x2", "eval"]  # 2 < COMPACT_MIN_ROWS
@@ -547,6 +549,7 @@ def test_compile_time_counts_the_tail_programs_each_learner_compiles():
     assert bench.chunk_programs(ppo, 10, 8) == [("chunk x10", 10)]  # too few to compact
 
 
+@pytest.mark.slow
 def test_import_time_times_fresh_imports_and_a_folder_put_first(tmp_path, capsys):
     bench = load("import_time")
     shadow = tmp_path / "shadow"  # a stand-in for another version of a package
@@ -562,6 +565,7 @@ def test_import_time_times_fresh_imports_and_a_folder_put_first(tmp_path, capsys
         bench.main(["--compare", str(tmp_path / "missing")])
 
 
+@pytest.mark.slow
 def test_xla_threads_runs_each_count_with_both_pools_to_the_same_bits(capsys):
     import os
 
@@ -578,6 +582,7 @@ def test_xla_threads_runs_each_count_with_both_pools_to_the_same_bits(capsys):
         bench.main(["--programs", "0"])
 
 
+@pytest.mark.slow
 def test_xla_profile_splits_a_chunk_into_compile_phases_and_kinds(capsys):
     bench = load("xla_profile")
     (row,) = bench.main(
@@ -603,6 +608,7 @@ def test_xla_profile_names_kinds_and_refuses_bad_iterations():
         bench.parse_iterations("ppo=0")
 
 
+@pytest.mark.slow
 def test_threefry_lowering_compares_both_and_leaves_gridnavs_in_place(capsys):
     from gridnav.world import threefry
 
@@ -615,6 +621,7 @@ def test_threefry_lowering_compares_both_and_leaves_gridnavs_in_place(capsys):
     assert "| learner | compile wall s, loop |" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_report_time_times_both_modes_and_checks_their_figures(tmp_path, capsys):
     from fake_run import write_fake_run
 
@@ -628,6 +635,7 @@ def test_report_time_times_both_modes_and_checks_their_figures(tmp_path, capsys)
         load("report_time").main(["--run", str(tmp_path / "none")])
 
 
+@pytest.mark.slow
 def test_reproduce_time_runs_cold_then_warm_and_refuses_an_unknown_revision(capsys):
     bench = load("reproduce_time")
     protocol = ["--experiments", "2", "--episodes", "3", "--algos", "random", "--rounds", "1"]
@@ -646,6 +654,7 @@ def test_reproduce_time_runs_cold_then_warm_and_refuses_an_unknown_revision(caps
         bench.main([*protocol, "--baseline", "no-such-revision"])
 
 
+@pytest.mark.slow
 def test_reproduce_time_puts_a_folder_of_packages_first_on_the_baselines_path(tmp_path, capsys):
     bench = load("reproduce_time")
     protocol = ["--experiments", "2", "--episodes", "3", "--algos", "random", "--rounds", "1"]
@@ -660,6 +669,7 @@ def test_reproduce_time_puts_a_folder_of_packages_first_on_the_baselines_path(tm
         bench.main([*protocol, "--baseline-packages", str(tmp_path / "missing")])
 
 
+@pytest.mark.slow
 def test_compaction_benchmark_times_each_size_and_every_rule(capsys):
     cost, whole = load("compaction").main(
         [
@@ -697,6 +707,7 @@ def test_compaction_benchmark_times_each_size_and_every_rule(capsys):
     assert "| slowest (steps) | same episode logs | the runner's |" in out
 
 
+@pytest.mark.slow
 def test_chunk_level_runs_both_levels_and_names_the_runners(capsys):
     rows = load("chunk_level").main(
         ["--algos", "random", "--experiments", "4", "--episodes", "3", "--repeats", "1"]
@@ -779,6 +790,7 @@ def test_suite_bound_refuses_a_map_in_two_runs(tmp_path, capsys):
     assert "map paper is in more than one run" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_batch_invariance_finds_differing_leaves_and_checks_each_size(capsys):
     bench = load("batch_invariance")
     a = {"w": np.array([1.0, 2.0]), "b": np.array([0.5])}
@@ -870,6 +882,7 @@ def test_update_budget_refuses_a_folder_that_is_no_sweep(tmp_path):
         load("update_budget").main(["--sweep", str(tmp_path)])
 
 
+@pytest.mark.slow
 def test_env_rollout_counts_every_episode_of_every_env():
     """The throughput rollout's totals (kept per env, reduced at the end): with a time limit of
     5 steps, 20 steps of 3 envs end between 4 and 20 episodes per env, and the reward total
@@ -898,6 +911,7 @@ def test_env_rollout_counts_every_episode_of_every_env():
     assert np.isfinite(float(reward_sum)) and abs(float(reward_sum)) <= 60 * bound
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sampler,actions", [("bits", 4), ("bits", 8), ("randint", 4)])
 def test_action_sampler_draws_every_action_for_every_env(sampler, actions):
     import jax

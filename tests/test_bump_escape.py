@@ -91,12 +91,14 @@ def _dqn_walk(escape: bool):
     return np.asarray(actions), np.asarray(collided), np.asarray(masks), dqn, state
 
 
+@pytest.mark.slow
 def test_dqn_without_escape_repeats_a_bump():
     actions, collided, _, _, _ = _dqn_walk(escape=False)
     assert (actions == Action.UP).all()
     assert collided[2:].all()  # two moves up, then the top wall for ever
 
 
+@pytest.mark.slow
 def test_dqn_with_escape_never_repeats_a_move_felt_blocked():
     actions, collided, masks, _, _ = _dqn_walk(escape=True)
     _check_escape(actions, collided, masks)
@@ -107,6 +109,7 @@ def test_dqn_with_escape_never_repeats_a_move_felt_blocked():
     assert actions[10] not in (Action.UP, Action.RIGHT) and not collided[10]
 
 
+@pytest.mark.slow
 def test_dqn_escape_target_skips_the_moves_felt_blocked():
     _, _, _, dqn, state = _dqn_walk(escape=True)
     next_obs = jax.random.uniform(jax.random.key(3), (2, dqn.env.observation_size))
@@ -137,12 +140,14 @@ def _ppo_walk(escape: bool):
     return np.asarray(actions), np.asarray(logp), np.asarray(collided), allowed
 
 
+@pytest.mark.slow
 def test_ppo_without_escape_repeats_a_bump():
     actions, _, collided, allowed = _ppo_walk(escape=False)
     assert allowed is None
     assert (actions == Action.UP).all() and collided[2:].all()
 
 
+@pytest.mark.slow
 def test_ppo_with_escape_gives_the_moves_felt_blocked_probability_zero():
     actions, logp, collided, allowed = _ppo_walk(escape=True)
     allowed = np.asarray(allowed)  # the mask each step acted under: that of the step before
@@ -153,6 +158,7 @@ def test_ppo_with_escape_gives_the_moves_felt_blocked_probability_zero():
     assert np.isfinite(logp).all()
 
 
+@pytest.mark.slow
 def test_ppo_escape_loss_uses_the_rollout_mask():
     env = GridNavEnv.for_map(OPEN)
     obs = jax.random.uniform(jax.random.key(2), (4, env.observation_size))
@@ -177,6 +183,7 @@ def test_ppo_escape_loss_uses_the_rollout_mask():
     assert float(plain.loss(params, batch, adv, ret)) != float(plain.loss(moved, batch, adv, ret))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cls, config", [(DQN, DQNConfig), (PPO, PPOConfig)])
 def test_escape_trains_on_the_paper_map_and_repeats_itself(cls, config):
     grid_map = paper_map()

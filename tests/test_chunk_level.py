@@ -43,6 +43,7 @@ def _learner(name, overrides, world):
     return cls(env, dataclasses.replace(cfg(), **overrides))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", CASES, ids=str)
 def test_level1_chunk_gives_the_default_levels_bits(case):
     """Three chunks from the same fresh states (past the warm-up, the epsilon decay and

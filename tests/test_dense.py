@@ -30,6 +30,7 @@ def _plain_mlp(params, x):
     return x @ params[-1]["w"] + params[-1]["b"]
 
 
+@pytest.mark.slow
 def test_dense_is_a_matmul_forward_and_its_gradients_match_autodiff():
     keys = jax.random.split(jax.random.key(0), 7)
     params = jax.vmap(lambda k: mlp_init(k, (12, 32, 32, 4)))(keys)
@@ -59,6 +60,7 @@ def test_dense_is_a_matmul_forward_and_its_gradients_match_autodiff():
     np.testing.assert_allclose(gw, want, rtol=1e-5, atol=1e-6 * float(np.abs(want).max()))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["dqn", "ppo"])
 def test_learners_with_the_layer_agree_statistically_with_the_plain_matmul(algo, monkeypatch):
     grid = generate_map(3, 6, 6)

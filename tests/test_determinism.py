@@ -13,6 +13,7 @@ from gridnav.world.env import GridNavEnv
 from gridnav.world.maps import paper_map
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["dqn", "ppo"])
 def test_experiment_in_a_batch_equals_it_alone(name):
     from gridnav.agents.registry import learner_classes
@@ -30,6 +31,7 @@ def test_experiment_in_a_batch_equals_it_alone(name):
     assert not np.array_equal(batch.lengths[0], batch.lengths[1])  # and experiments differ
 
 
+@pytest.mark.slow
 def test_compacting_the_stragglers_changes_no_result(monkeypatch):
     """With 64 experiments the runner goes on with the unfinished few alone (a second, smaller
     compiled program), and with ``floor`` 1 and ``tail_fraction`` 2 again each time half of
@@ -71,6 +73,7 @@ def test_compacting_the_stragglers_changes_no_result(monkeypatch):
         np.testing.assert_allclose(np.asarray(a.returns), np.asarray(b.returns), atol=1e-5)
 
 
+@pytest.mark.slow
 def test_the_halves_give_the_same_bits_on_one_thread_as_on_two(monkeypatch):
     """A batch of 16 or more even rows runs as two halves of one program, on two threads
     (``GRIDNAV_WORKERS=2``) or one after the other (``1``): the same bits either way, PPO's
@@ -114,6 +117,7 @@ def assert_same_tables_and_logs(a, b):
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
+@pytest.mark.slow
 def test_q_learning_is_not_compacted_and_would_give_the_same_results(monkeypatch):
     """Q-learning says ``compacts = False`` (a second program would cost more than it saves);
     its experiments share no arithmetic, so compacting would give bit-identical logs and tables
@@ -133,6 +137,7 @@ def test_q_learning_is_not_compacted_and_would_give_the_same_results(monkeypatch
     assert_same_tables_and_logs(plain.state, compacted.state)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("part", [2, 3])
 def test_stragglers_in_parts_of_a_few_rows_change_no_result(part, monkeypatch):
     """A learner that says ``tail_part_rows`` runs its compacted stragglers as parts of that
@@ -163,6 +168,7 @@ def test_stragglers_in_parts_of_a_few_rows_change_no_result(part, monkeypatch):
     assert_same_tables_and_logs(plain.state, parts.state)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "part, then", [(None, None), (2, 2), (None, 3)], ids=["halves", "parts", "halves-then-parts"]
 )
@@ -242,6 +248,7 @@ ONE_SHOT_CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ONE_SHOT_CASES, ids=str)
 def test_one_shot_programs_give_the_default_levels_bits(case):
     """``runner.ONE_SHOT`` compiles the fresh states and the greedy evaluation at a cheaper

@@ -50,6 +50,7 @@ def _table(run_dir):
     return pq.read_table(run_dir / "training.parquet").to_pydict()
 
 
+@pytest.mark.slow
 def test_every_chunk_and_every_experiment_has_every_diagnostic(run_dir):
     t = _table(run_dir)
     algo, name = np.asarray(t["algorithm"]), np.asarray(t["name"])
@@ -80,6 +81,7 @@ def test_every_chunk_and_every_experiment_has_every_diagnostic(run_dir):
             assert total - chunk_env_steps - per_iteration < steps[-1] < total + per_iteration
 
 
+@pytest.mark.slow
 def test_the_values_are_what_they_say(run_dir):
     t = _table(run_dir)
     values = {}
@@ -99,12 +101,14 @@ def test_the_values_are_what_they_say(run_dir):
     assert max(values[("ppo", "explained_variance")]) <= 1.0
 
 
+@pytest.mark.slow
 def test_the_report_draws_them(run_dir):
     assert run_cli("report", str(run_dir)).code == 0
     assert (run_dir / "figures" / "fig7_training.png").is_file()
     assert "figures/fig7_training.png" in (run_dir / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_tensorboard_reads_the_event_files(run_dir):
     event_accumulator = pytest.importorskip(
         "tensorboard.backend.event_processing.event_accumulator"

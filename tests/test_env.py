@@ -601,6 +601,7 @@ def test_jit_matches_eager(observation):
         state_e, state_j = out_e[1], out_j[1]
 
 
+@pytest.mark.slow
 def test_vmap_over_actions_matches_single_calls():
     env, params = make(LAYOUT_4X3, connectivity=8)
     _, state = env.reset(KEY, params)
@@ -615,6 +616,7 @@ def test_vmap_over_actions_matches_single_calls():
         jax.tree.map(lambda b, s, i=i: same(b[i], s), batched, single)
 
 
+@pytest.mark.slow
 def test_vmap_over_maps_matches_single_calls():
     maps = [generate_map(seed, 6, 5, connectivity=8) for seed in range(4)]
     env = GridNavEnv.for_map(maps[0])

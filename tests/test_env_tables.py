@@ -108,6 +108,7 @@ def _maps():
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("grid_map", _maps(), ids=lambda m: f"{m.name}-c{m.connectivity}")
 def test_table_step_equals_the_reference_step_everywhere(grid_map):
     world = WorldConfig(heading=True, turn_cost=0.05, potential="bfs", shaping=0.5)
@@ -161,6 +162,7 @@ def test_with_obstacles_rebuilds_the_tables_inside_jit():
     np.testing.assert_array_equal(np.asarray(rebuilt.cell_obs), expected[1])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("connectivity", [4, 8])
 @pytest.mark.parametrize("observation", ["onehot", "grid"])
 def test_cell_index_observations_equal_the_reference(observation, connectivity):
@@ -193,6 +195,7 @@ def test_cell_index_observations_equal_the_reference(observation, connectivity):
     assert float(stepped.sum()) > 0  # the encodings are not empty
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("connectivity", [4, 8])
 def test_belief_shaping_equals_the_two_dimensional_reference(connectivity):
     """With the belief potential the step reads the robot's belief at the two cells by index;

@@ -84,6 +84,7 @@ gammas = st.sampled_from((0.8, 0.9, 0.95, 0.99))
 
 
 # derandomize: the same examples in every run, so CI never meets a new one by chance
+@pytest.mark.slow
 @settings(
     max_examples=60,
     deadline=None,
@@ -102,6 +103,7 @@ def test_every_allowed_world_makes_the_shortest_path_optimal(grid_map, world, ga
     assert reached and moves == grid_map.optimal_length and collisions == 0
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None, derandomize=True)
 @given(
     grid_map=maps,

@@ -45,6 +45,7 @@ def _train(tmp_path, out, extra=()):
     return code, err.getvalue().splitlines()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("code", "text"), [(errno.ENOSPC, "No space left on device"), (errno.EROFS, "Read-only")]
 )
@@ -140,6 +141,7 @@ def test_the_config_validator_only_ever_raises_value_error(data):
         assert StudyConfig.from_dict(config.to_dict()) == config
 
 
+@pytest.mark.slow
 @settings(derandomize=True, deadline=None, max_examples=60)
 @given(
     seed=st.integers(0, 10_000),

@@ -117,6 +117,7 @@ def check_one_map(seed, width, height, connectivity, observation, seen):
             assert info["position"] == grid_map.start
 
 
+@pytest.mark.slow
 def test_step_for_step_identity_with_the_jax_core():
     check_identity(FAST_CONFIGS, maps_per_config=2)
 
@@ -162,6 +163,7 @@ def test_gymnasium_check_env_eight_connected_with_shaping():
     no_warnings(check_env, env.unwrapped)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("observation", ["local", "onehot"])
 def test_stable_baselines3_check_env_has_no_warnings(observation):
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
@@ -170,6 +172,7 @@ def test_stable_baselines3_check_env_has_no_warnings(observation):
     no_warnings(sb3_checker.check_env, GridNavGymEnv(observation=observation), warn=True)
 
 
+@pytest.mark.slow
 def test_stable_baselines3_check_env_grid_only_warns_about_images():
     """SB3 treats a 3-D Box as an image and asks for uint8 pixels; the float grid is otherwise
     clean (the adapter keeps the core's float32 encoding)."""
@@ -425,6 +428,7 @@ def test_returned_observations_are_fresh_writable_arrays():
 
 
 # ---------------------------------------------------------------------------- import cost
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "code",
     [

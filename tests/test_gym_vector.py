@@ -62,6 +62,7 @@ def test_make_vec_builds_the_jax_vector_env_with_its_autoreset_mode():
     assert isinstance(paper.unwrapped, GridNavVectorEnv)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "kwargs",
     [{}, {"map": "maze", "connectivity": 8}, {"observation": "onehot", "max_steps": 30}],

@@ -48,6 +48,7 @@ def test_make_returns_a_gymnax_environment_and_its_params():
     assert float(params8.world.shaping_distance.sum()) == 0.0  # potential none: no shaping
 
 
+@pytest.mark.slow
 def test_step_equals_the_core_and_auto_resets_with_the_final_observation():
     env, params = gridnav.make("GridNav-v0")
     core, core_params = env.core, params.world

@@ -243,6 +243,7 @@ def test_for_episode_ramps_the_turn_cost_and_leaves_it_alone_without_a_warm_up()
         np.testing.assert_array_equal(np.asarray(getattr(same, name)), np.asarray(value))
 
 
+@pytest.mark.slow
 def test_the_warm_up_ramps_the_cost_over_each_experiments_episodes():
     """The random policy's moves do not depend on its rewards, so three runs with the same seed
     walk the same paths and differ only in what the turns cost: the warm-up's episode 0 pays
@@ -314,6 +315,7 @@ def test_the_adapters_refuse_the_warm_up_by_name():
         GridNavGymnax().make_params(world=world)
 
 
+@pytest.mark.slow
 def test_a_study_with_the_warm_up_and_the_belief_is_animated_and_reported(tmp_path):
     """The animation replays a greedy policy through the Gymnasium adapter, which refuses the
     warm-up and the belief: it replays in the world less them (rewards the policy never sees)."""
@@ -355,6 +357,7 @@ def _example(name: str):
     return script
 
 
+@pytest.mark.slow
 def test_the_ppo_heading_diagnostic_prints_its_three_rows(capsys):
     """examples/ppo_heading_collisions.py (the note's PPO table) on a tiny protocol: one row per
     observation, the zeroed one as wide as the heading one."""

@@ -268,6 +268,7 @@ def test_record_step_vmapped_experiments_are_independent():
     np.testing.assert_array_equal(log.count, [1, 1])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", LEARNER_NAMES)
 def test_episode_accounting_is_exact(runs, name):
     _, r = runs[name]
@@ -294,6 +295,7 @@ def test_episode_accounting_is_exact(runs, name):
     assert ((r.eval_collisions >= 0) & (r.eval_collisions <= MAX_STEPS)).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["dqn", "ppo"])
 def test_hundred_experiments_finish(runs, name):
     """The deadlock guard: 100 vmapped networks train to the end of their episodes."""
@@ -305,6 +307,7 @@ def test_hundred_experiments_finish(runs, name):
     assert all(np.isfinite(leaf).all() for leaf in policy_leaves)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", LEARNER_NAMES)
 def test_iterate_traced_once_over_many_chunks(runs, name):
     learner, r = runs[name]
@@ -313,6 +316,7 @@ def test_iterate_traced_once_over_many_chunks(runs, name):
     assert learner.traces == 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", LEARNER_NAMES)
 def test_experiments_in_one_run_differ(runs, name):
     _, r = runs[name]
@@ -322,6 +326,7 @@ def test_experiments_in_one_run_differ(runs, name):
     assert len(records) >= 10, f"only {len(records)} distinct records among {N_BIG} experiments"
 
 
+@pytest.mark.slow
 def test_initial_networks_differ_across_experiments():
     learner = make_learner("dqn")
     init = jax.jit(jax.vmap(learner.init, in_axes=(0, None, None)), static_argnums=2)
@@ -354,6 +359,7 @@ def _records(r):
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["random", "qlearning"])
 def test_same_seed_gives_identical_records(runs, name):
     _, first = runs[name]
@@ -365,6 +371,7 @@ def test_same_seed_gives_identical_records(runs, name):
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.slow
 def test_different_seed_gives_different_records(runs):
     _, first = runs["random"]
     _, other = run("random", seed=1)
@@ -530,6 +537,7 @@ def _init_per_layer(key, sizes, last_scale=1.0):
     return params
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "nets",
     [

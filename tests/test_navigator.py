@@ -29,6 +29,7 @@ def tiny_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_a_run_folder_holds_config_curve_policy_and_manifest(tiny_run):
     for name in ("config.json", "curve.csv", "curve.png", "policy.npz", "manifest.json"):
         assert (tiny_run / name).stat().st_size > 0, name
@@ -44,6 +45,7 @@ def test_a_run_folder_holds_config_curve_policy_and_manifest(tiny_run):
     assert config["sizes"] == [8] and config["updates"] == 2
 
 
+@pytest.mark.slow
 def test_a_finished_run_recomputes_nothing_and_another_config_is_refused(tiny_run):
     from gridnav.agents.navigator_config import NavigatorConfig
     from gridnav.experiments.navigator.train import train
@@ -57,6 +59,7 @@ def test_a_finished_run_recomputes_nothing_and_another_config_is_refused(tiny_ru
         train(NavigatorConfig(**{**TINY, "lr": 1e-4}), tiny_run, progress=False)
 
 
+@pytest.mark.slow
 def test_a_policy_file_round_trips_and_refuses_another_observation(tiny_run, tmp_path):
     from gridnav.experiments.navigator import policyfile
 
@@ -84,6 +87,7 @@ def test_a_policy_file_round_trips_and_refuses_another_observation(tiny_run, tmp
         policyfile.load(tmp_path / "other.npz")
 
 
+@pytest.mark.slow
 def test_onnx_gives_the_jax_policy_s_actions(tiny_run, tmp_path):
     pytest.importorskip("onnx")
     ort = pytest.importorskip("onnxruntime")
@@ -116,6 +120,7 @@ def test_onnx_gives_the_jax_policy_s_actions(tiny_run, tmp_path):
     assert (logits_onnx.argmax(1) == np.asarray(logits).argmax(1)).all()
 
 
+@pytest.mark.slow
 def test_navigate_writes_the_route_on_a_map_larger_than_the_training_canvas(tiny_run, tmp_path):
     # Trained on 8x8 maps; a 40x40 map runs with the same window sliding over it.
     result = run_cli(
@@ -141,6 +146,7 @@ def test_navigate_writes_the_route_on_a_map_larger_than_the_training_canvas(tiny
         assert (tmp_path / "go" / name).read_bytes()[:4] in (b"\x89PNG", b"GIF8")
 
 
+@pytest.mark.slow
 def test_navigate_refuses_an_unsolvable_map_in_one_line(tiny_run, tmp_path):
     (tmp_path / "walled.txt").write_text("S.#.\n..#.\n..#G\n")
     result = run_cli(
@@ -156,6 +162,7 @@ def test_navigate_refuses_an_unsolvable_map_in_one_line(tiny_run, tmp_path):
     assert not (tmp_path / "go").exists()
 
 
+@pytest.mark.slow
 def test_eval_writes_a_table_with_intervals_beside_sensing_astar(tiny_run, tmp_path):
     result = run_cli(
         "navigator",

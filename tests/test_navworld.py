@@ -212,6 +212,7 @@ def sensed_cells(case: Case, positions) -> np.ndarray:
     return near & (xs < w) & (ys < h)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(cases)
 def test_the_belief_window_shows_only_what_the_sensor_reported(case):
@@ -255,6 +256,7 @@ def test_the_belief_window_shows_only_what_the_sensor_reported(case):
         np.testing.assert_array_equal(hot, np.eye(4)[last] if last >= 0 else np.zeros(4))
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(cases)
 def test_what_the_robot_never_sensed_changes_no_observation_and_no_reward(case):
@@ -354,6 +356,7 @@ def subgoal_of(world, obs):
     return np.asarray(obs)[-4:]
 
 
+@pytest.mark.slow
 def test_a_move_into_an_obstacle_is_a_collision_that_stays_and_pays():
     _, s = start()
     _, s2, reward, term, trunc, info = step(s, Action.RIGHT)  # (1, 0) is an obstacle
@@ -571,6 +574,7 @@ def followed():
     return result
 
 
+@pytest.mark.slow
 def test_the_subgoal_follower_reaches_every_held_out_goal_without_a_collision():
     r = followed()
     assert len(r["reached"]) == PER_FAMILY * len(procgen.FAMILIES)

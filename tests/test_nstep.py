@@ -50,6 +50,7 @@ def _loop(b: Buffer, rows, n, gamma):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("capacity", "filled", "ptr"),
     [(16, 16, 5), (16, 16, 0), (16, 9, 9), (16, 1, 1), (7, 7, 3)],  # full and wrapped, filling
@@ -74,6 +75,7 @@ def test_n_step_rows_equal_a_plain_loop(capacity, filled, ptr, n):
     np.testing.assert_array_equal(action, np.asarray(b.action)[rows])
 
 
+@pytest.mark.slow
 def test_one_step_rows_equal_the_plain_sample():
     b = _buffer(16, 16, 5, seed=1)
     bits = jnp.arange(40, dtype=jnp.uint32) * jnp.uint32(104729)
@@ -84,6 +86,7 @@ def test_one_step_rows_equal_the_plain_sample():
     np.testing.assert_allclose(ones[6], np.full(40, 0.95), rtol=1e-7)
 
 
+@pytest.mark.slow
 def test_a_limit_of_one_gives_the_one_step_rows():
     b = _buffer(16, 16, 5, seed=3)
     bits = jnp.arange(40, dtype=jnp.uint32) * jnp.uint32(104729)
@@ -95,6 +98,7 @@ def test_a_limit_of_one_gives_the_one_step_rows():
         np.testing.assert_array_equal(got, want)
 
 
+@pytest.mark.slow
 def test_n_step_after_goal_starts_with_one_step_targets():
     """Before the experiment's first goal the learner's update equals the one-step learner's,
     bit for bit; after it, the plain n-step learner's."""
@@ -123,6 +127,7 @@ def test_n_step_after_goal_starts_with_one_step_targets():
     assert not all(np.array_equal(a, b) for a, b in pairs)  # the targets differ on this buffer
 
 
+@pytest.mark.slow
 def test_n_step_rows_stop_at_an_episode_end_by_hand():
     # Slots 0..5 hold: episode A = 0, 1 (time-out at 1); episode B = 2, 3, 4 (goal at 4); 5 is
     # the newest, of an episode still running. Rewards 1, 2, 3, 4, 5, 6.
@@ -143,6 +148,7 @@ def test_n_step_rows_stop_at_an_episode_end_by_hand():
     np.testing.assert_allclose(discount, [g**2, g, g**3, g**2, g, g], rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_n_step_target_uses_the_rows_discount():
     env = GridNavEnv.for_map(OPEN)
     dqn = DQN(env, DQNConfig(hidden=(4,), n_step=3))
@@ -162,6 +168,7 @@ def _dqn_run(n_step, episodes=40, experiments=4, **config):
     return learner, train(learner, env.make_params(OPEN, WorldConfig()), experiments, episodes)
 
 
+@pytest.mark.slow
 def test_the_stored_episode_ends_are_the_episodes_finished():
     learner, result = _dqn_run(3, episodes=20, buffer_size=10_000)
     buf = result.state.buffer
@@ -178,6 +185,7 @@ def test_the_stored_episode_ends_are_the_episodes_finished():
     np.testing.assert_array_equal(lengths, np.asarray(result.lengths[0, : count[0]]))
 
 
+@pytest.mark.slow
 def test_n_step_dqn_learns_the_open_grid():
     _, result = _dqn_run(3, episodes=150, experiments=8)
     lengths = result.lengths[:, -20:]

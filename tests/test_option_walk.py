@@ -92,6 +92,7 @@ def _resolved(sub: str, argv: list) -> dict:
     return flatten(_study_config(args, methods).to_dict())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sub", ["reproduce", "train", "suite"])
 def test_every_listed_option_changes_the_recorded_config(sub):
     base_argv = ["--algo", "dqn"] if sub == "train" else []

@@ -64,6 +64,7 @@ def test_the_figures_label_says_the_information_rule(potential, observation, not
     assert run.reward_note == note
 
 
+@pytest.mark.slow
 def test_the_report_states_the_oracles_under_the_reward(tmp_path):
     """The oracle paragraph, once, under the reward's heading (an honest run's label says
     "map-free learners", above)."""

@@ -57,6 +57,7 @@ def assert_valid_path(path, obstacles, start, goal, connectivity):
         assert b in set(neighbours(obstacles, *a, connectivity)), f"illegal move {a} -> {b}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("connectivity", [4, 8])
 def test_astar_and_fewest_turns_are_shortest_on_random_maps(connectivity):
     unreachable = 0
@@ -89,6 +90,7 @@ def _padded(problems, connectivity):
     return obs, starts, goals
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("connectivity", [4, 8])
 def test_distance_field_at_start_equals_astar_length(connectivity):
     import jax
@@ -102,6 +104,7 @@ def test_distance_field_at_start_equals_astar_length(connectivity):
         assert d == (-1 if path is None else len(path) - 1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("connectivity", [4, 8])
 def test_distance_field_vmapped_equals_per_map_calls(connectivity):
     import jax

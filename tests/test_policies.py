@@ -93,6 +93,7 @@ def _jax_greedy(policy, cells, obs):
     )
 
 
+@pytest.mark.slow
 def test_load_gives_every_learner_and_acts_like_its_greedy_action(run_dir):
     run = gridnav.load(run_dir)
     assert run.methods == ("dqn", "ppo", "qlearning") and run.experiments == N
@@ -106,6 +107,7 @@ def test_load_gives_every_learner_and_acts_like_its_greedy_action(run_dir):
             assert policy.scores(obs).shape == (len(cells), 4)
 
 
+@pytest.mark.slow
 def test_the_greedy_episode_replayed_through_load_is_the_saved_path(run_dir):
     run = gridnav.load(run_dir)
     paths = json.loads((run_dir / "paths.json").read_text())
@@ -115,6 +117,7 @@ def test_the_greedy_episode_replayed_through_load_is_the_saved_path(run_dir):
             assert [list(c) for c in cells] == paths[method][experiment], (method, experiment)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["dqn", "ppo"])
 def test_onnx_actions_equal_jax_greedy_actions_on_every_free_cell(run_dir, method, tmp_path):
     ort = pytest.importorskip("onnxruntime")
@@ -131,6 +134,7 @@ def test_onnx_actions_equal_jax_greedy_actions_on_every_free_cell(run_dir, metho
         assert meta["method"] == method and meta["observation"] == "local"
 
 
+@pytest.mark.slow
 def test_npz_export_holds_the_layers_and_its_metadata(run_dir, tmp_path):
     path = export_policy(run_dir, "ppo", 1, "npz", tmp_path)
     assert path == tmp_path / "ppo-1.npz"
@@ -151,6 +155,7 @@ def test_npz_export_holds_the_layers_and_its_metadata(run_dir, tmp_path):
     assert np.array_equal(x.argmax(axis=1), want)
 
 
+@pytest.mark.slow
 def test_gif_frames_are_the_rgb_array_frames(run_dir, tmp_path):
     run = gridnav.load(run_dir)
     out = animate(run_dir, "dqn", 2, tmp_path / "dqn.gif", cell_pixels=12)
@@ -170,6 +175,7 @@ def test_gif_frames_are_the_rgb_array_frames(run_dir, tmp_path):
         assert np.array_equal(a, b), f"frame {i} differs"
 
 
+@pytest.mark.slow
 def test_ansi_render_gives_text_of_the_same_episode(run_dir):
     run = gridnav.load(run_dir)
     env = GridNavGymEnv(run.grid_map, world=run.config.world, render_mode="ansi")
@@ -177,6 +183,7 @@ def test_ansi_render_gives_text_of_the_same_episode(run_dir):
     assert env.render().splitlines()[-1].startswith("R")  # the robot on the start cell
 
 
+@pytest.mark.slow
 def test_report_embeds_one_animation_per_learner(run_dir, tmp_path):
     import shutil
 
@@ -196,6 +203,7 @@ def test_report_embeds_one_animation_per_learner(run_dir, tmp_path):
     assert md.index("fig2_paths") < md.index("## Reading the results") < md.index("## The reward")
 
 
+@pytest.mark.slow
 def test_cli_export_and_animate_write_their_files(run_dir, tmp_path):
     """The command line writes what the functions tested above write: experiment 0's policy
     and its greedy episode, frame for frame."""
@@ -211,6 +219,7 @@ def test_cli_export_and_animate_write_their_files(run_dir, tmp_path):
     assert all(np.array_equal(a, b) for a, b in zip(gif, frames, strict=True))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("argv", "words"),
     [

@@ -365,6 +365,7 @@ def test_the_statistics_check_tells_a_wrong_generator_apart(control, monkeypatch
 # --- held-out seeds ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_training_seeds_stay_below_the_held_out_base_for_every_key():
     keys = jax.random.split(jax.random.key(3), 500)
     seeds = np.asarray(jax.jit(jax.vmap(lambda k: procgen.training_seeds(k, 400)))(keys))
@@ -378,6 +379,7 @@ def test_training_seeds_stay_below_the_held_out_base_for_every_key():
         assert np.asarray(procgen.training_seeds(jax.random.key(k), 1000)).max() < 2**31
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("offset", (0, 1, 123_456, procgen.HELD_OUT_BASE - 1000))
 def test_held_out_seeds_are_at_and_above_the_base_and_never_training_seeds(offset):
     held = np.asarray(procgen.held_out_seeds(1000, offset))

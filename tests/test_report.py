@@ -45,6 +45,7 @@ def _listing(path):
     return sorted(str(p.relative_to(path)) for p in path.rglob("*"))
 
 
+@pytest.mark.slow
 def test_every_file_is_written(built):
     run_dir, html_path = built
     assert html_path == run_dir / "report.html"
@@ -58,6 +59,7 @@ def test_every_file_is_written(built):
     assert not [p for p in run_dir.iterdir() if p.name.startswith(".report-")]
 
 
+@pytest.mark.slow
 def test_html_parses_embeds_every_figure_and_has_no_external_url(built):
     run_dir, html_path = built
     text = html_path.read_text(encoding="utf-8")
@@ -81,6 +83,7 @@ def test_html_parses_embeds_every_figure_and_has_no_external_url(built):
     assert "http" not in stripped and "url(" not in stripped
 
 
+@pytest.mark.slow
 def test_report_states_findings_from_the_data(built):
     run_dir, _ = built
     md = (run_dir / "report.md").read_text(encoding="utf-8")
@@ -99,6 +102,7 @@ def test_report_states_findings_from_the_data(built):
     assert "## Reading the results" in md and "DQN vs PPO" in md
 
 
+@pytest.mark.slow
 def test_summary_table_text(built):
     run_dir, _ = built
     text = report.format_summary_table(run_dir)
@@ -110,6 +114,7 @@ def test_summary_table_text(built):
     assert report.format_summary_table(rows) == text
 
 
+@pytest.mark.slow
 def test_rebuild_is_identical_apart_from_timestamp(built, tmp_path):
     run_dir, _ = built
     copy = tmp_path / "copy"
@@ -146,6 +151,7 @@ def _same_figure(a: Path, b: Path) -> None:
     assert xa.shape == xb.shape and np.all(np.abs(xa - xb) <= 1.5e-6), f"{a.name}.svg"
 
 
+@pytest.mark.slow
 def test_worker_figures_equal_those_drawn_in_one_process(built, tmp_path):
     run_dir, _ = built
     one = plots.render_all(run_dir, tmp_path / "one", jobs=1)
@@ -156,6 +162,7 @@ def test_worker_figures_equal_those_drawn_in_one_process(built, tmp_path):
         assert two[name] == [tmp_path / "two" / f"{name}.{ext}" for ext in ("png", "svg")]
 
 
+@pytest.mark.slow
 def test_svg_clip_paths_are_numbered_not_hashed(built):
     svg = (built[0] / "figures" / "fig2_paths.svg").read_text(encoding="utf-8")
     ids = re.findall(r'<clipPath id="([^"]+)">', svg)
@@ -163,6 +170,7 @@ def test_svg_clip_paths_are_numbered_not_hashed(built):
     assert set(re.findall(r"url\(#(clip\d+)\)", svg)) == set(ids)
 
 
+@pytest.mark.slow
 def test_worker_problem_with_the_run_folder_is_one_line(built, tmp_path):
     copy = tmp_path / "copy"
     shutil.copytree(built[0], copy)
@@ -175,6 +183,7 @@ def test_worker_problem_with_the_run_folder_is_one_line(built, tmp_path):
     assert renderer.worker is None
 
 
+@pytest.mark.slow
 def test_worker_crash_is_a_runtime_error_naming_its_status(built, tmp_path, monkeypatch):
     renderer = plots.Renderer(built[0], tmp_path / "figs", jobs=2)
     monkeypatch.setattr(plots.render, "_WORKER_FIGURES", ("no_such_figure",))
@@ -183,6 +192,7 @@ def test_worker_crash_is_a_runtime_error_naming_its_status(built, tmp_path, monk
         renderer.finish()
 
 
+@pytest.mark.slow
 def test_close_stops_a_running_worker(built, tmp_path):
     renderer = plots.Renderer(built[0], tmp_path / "figs", jobs=2).start()
     worker = renderer.worker
@@ -191,6 +201,7 @@ def test_close_stops_a_running_worker(built, tmp_path):
     renderer.close()  # twice is harmless
 
 
+@pytest.mark.slow
 def test_a_worker_started_ahead_draws_the_same_figures_and_one_unused_stops(built, tmp_path):
     """The CLI starts the figure worker before the study trains (spawn_worker): handed to the
     renderer, it draws what a worker started then would; one never given a job is stopped."""
@@ -213,6 +224,7 @@ def test_a_worker_started_ahead_draws_the_same_figures_and_one_unused_stops(buil
     assert plots.spawn_worker(1) is None
 
 
+@pytest.mark.slow
 def test_the_figure_worker_draws_its_figures_without_jax(built, tmp_path):
     """The worker starts while a study trains, on the same two cores: importing JAX there cost
     seconds of a training core, and no figure needs it (the reward note reads the world's
@@ -263,6 +275,7 @@ def test_corrupt_or_missing_file_leaves_no_partial_report(tmp_path, name):
     assert _listing(d) == before
 
 
+@pytest.mark.slow
 def test_failure_while_drawing_leaves_the_old_report_untouched(built, tmp_path, monkeypatch):
     run_dir, _ = built
     copy = tmp_path / "copy"
@@ -279,6 +292,7 @@ def test_failure_while_drawing_leaves_the_old_report_untouched(built, tmp_path, 
     assert after == before
 
 
+@pytest.mark.slow
 def test_main_prints_the_table_and_fails_cleanly(built, tmp_path, capsys):
     run_dir, _ = built
     copy = tmp_path / "copy"
@@ -290,6 +304,7 @@ def test_main_prints_the_table_and_fails_cleanly(built, tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_small_map_figures(tmp_path):
     import matplotlib
 
@@ -312,6 +327,7 @@ def test_most_common_path_and_visitation():
     assert share[1, 0] == pytest.approx(1 / 3) and share[1, 1] == 0.0
 
 
+@pytest.mark.slow
 def test_single_learner_without_planners(tmp_path):
     d = write_fake_run(
         tmp_path / "one", experiments=2, episodes=8, learners=("dqn",), planners=False

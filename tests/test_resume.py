@@ -262,6 +262,7 @@ def test_a_run_killed_while_making_its_work_folder_leaves_none_a_rerun_refuses(
     assert [p.name for p in work.parent.iterdir()] == [work.name]
 
 
+@pytest.mark.slow
 def test_a_corrupt_or_foreign_checkpoint_is_refused_naming_the_file(tmp_path):
     import numpy as np
 
@@ -287,6 +288,7 @@ def test_a_corrupt_or_foreign_checkpoint_is_refused_naming_the_file(tmp_path):
         runner.train(learner, params, 2, 3, checkpoint=bad)
 
 
+@pytest.mark.slow
 def test_eval_reloads_saved_policies_and_refuses_mismatched_files(tmp_path):
     import numpy as np
     import pyarrow.parquet as pq

@@ -28,6 +28,7 @@ def _at(state, finished):
     return state._replace(log=state.log._replace(count=jnp.int32(finished)))
 
 
+@pytest.mark.slow
 def test_epsilon_and_step_size_follow_the_share_of_episodes_finished():
     learner, _ = _learner(
         eps_decay_fraction=0.1, lr_decay_fraction=0.5, lr=0.01, lr_final_fraction=0.2
@@ -51,6 +52,7 @@ def test_epsilon_and_step_size_follow_the_share_of_episodes_finished():
     assert float(learner.step_size(late)) == pytest.approx(0.01)
 
 
+@pytest.mark.slow
 def test_scaled_adam_equals_optax_adam_bit_for_bit():
     """With a constant step (final fraction 1) the episode path's update, Adam's direction
     scaled by the step in ``_update``, is the one optax.adam makes."""
@@ -68,6 +70,7 @@ def test_scaled_adam_equals_optax_adam_bit_for_bit():
     assert not all(np.array_equal(x, y) for x, y in pairs)  # the network did learn
 
 
+@pytest.mark.slow
 def test_a_whole_run_ends_on_its_smallest_step():
     learner, params = _learner(
         lr_decay_fraction=1.0, lr_final_fraction=0.01, eps_decay_fraction=0.5

@@ -77,6 +77,7 @@ def worlds(draw):
     return obstacles, (x, y), connectivity
 
 
+@pytest.mark.slow
 @settings(derandomize=True, deadline=None, max_examples=200)
 @given(worlds())
 def test_mask_allows_exactly_the_moves_that_do_not_collide(world):
@@ -162,6 +163,7 @@ def _bump_last_bias(layers, actions, amount):
     return layers
 
 
+@pytest.mark.slow
 def test_safe_dqn_target_maximises_over_allowed_moves_only():
     next_obs = jax.random.uniform(jax.random.key(1), (6, 12))
     reward, terminated = jnp.zeros(6), jnp.zeros(6)
@@ -178,6 +180,7 @@ def test_safe_dqn_target_maximises_over_allowed_moves_only():
         assert np.all(np.asarray(plain) > np.asarray(masked) + 10)
 
 
+@pytest.mark.slow
 def test_safe_ppo_loss_does_not_depend_on_disallowed_logits():
     key = jax.random.key(2)
     obs = jax.random.uniform(key, (6, 12))

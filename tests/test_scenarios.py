@@ -77,6 +77,7 @@ def test_multimap_reset_picks_different_maps_and_observes_the_chosen_one():
     assert wrapped.num_actions == env.num_actions
 
 
+@pytest.mark.slow
 def test_multimap_with_one_map_is_step_identical_to_the_plain_env():
     import jax
     import jax.numpy as jnp
@@ -110,6 +111,7 @@ def test_multimap_with_one_map_is_step_identical_to_the_plain_env():
     assert bool(jnp.any(a[4]))  # the random walk did collide, so the comparison means something
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("potential", ["manhattan", "bfs", "none"])
 def test_stacked_maps_are_shaped_with_the_runs_potential(potential):
     from gridnav.world.env import GridNavEnv, WorldConfig, potential_table
@@ -128,6 +130,7 @@ def test_stacked_maps_are_shaped_with_the_runs_potential(potential):
         assert (tables != tables[0]).any()
 
 
+@pytest.mark.slow
 def test_dynamic_gives_phase_two_the_runs_map_free_potential(monkeypatch):
     from gridnav.world.env import GridNavEnv
 
@@ -278,6 +281,7 @@ def test_next_phase_resets_log_and_buffer_but_keeps_the_networks():
     assert (np.asarray(state.buffer.size) == 5).all()
 
 
+@pytest.mark.slow
 def test_next_phase_ends_the_newest_stored_episode_of_an_n_step_replay():
     """A kept n-step replay must not sum map A's last moves with map B's first: the newest
     stored move ends its episode, and its n-step row bootstraps from its own next obs."""

@@ -8,6 +8,7 @@ import pytest
 from gridnav.agents.shuffle import permutation, rounds, sort_by_key
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [1, 2, 3, 5, 64, 100, 128, 1625, 1626])
 def test_permutation_is_jax_permutation_bit_for_bit(n):
     keys = jax.random.split(jax.random.key(7), 300)
@@ -21,6 +22,7 @@ def test_rounds_follow_jax_rule():
     assert [rounds(n) for n in (1, 2, 1625, 1626)] == [0, 1, 1, 2]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [7, 64, 128])
 def test_ties_keep_their_order_as_a_stable_sort_does(n):
     rng = np.random.default_rng(0)

@@ -68,6 +68,7 @@ def study(tmp_path_factory):
 # ---------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_run_folder_holds_every_result_file(study):
     config, out, _ = study
     assert out.is_dir()
@@ -80,6 +81,7 @@ def test_run_folder_holds_every_result_file(study):
     assert [p.name for p in out.rglob(".*")] == []
 
 
+@pytest.mark.slow
 def test_config_json_and_map_txt(study):
     config, out, _ = study
     saved = json.loads((out / "config.json").read_text())
@@ -88,6 +90,7 @@ def test_config_json_and_map_txt(study):
     assert parse_ascii((out / "map.txt").read_text()) == parse_ascii(TINY)
 
 
+@pytest.mark.slow
 def test_episodes_parquet_has_n_times_m_rows_per_learner(study):
     _, out, _ = study
     table = pq.read_table(out / "episodes.parquet").to_pydict()
@@ -103,6 +106,7 @@ def test_episodes_parquet_has_n_times_m_rows_per_learner(study):
     assert "astar" not in table["algorithm"]
 
 
+@pytest.mark.slow
 def test_evaluation_parquet_and_paths_json(study):
     _, out, _ = study
     grid_map = parse_ascii(TINY)
@@ -124,6 +128,7 @@ def test_evaluation_parquet_and_paths_json(study):
         assert ev["success"][row] == (tuple(path[-1]) == grid_map.goal)
 
 
+@pytest.mark.slow
 def test_each_experiment_s_training_collisions_are_its_episodes_sum(study):
     """evaluation.parquet's ``train_collisions`` (the report's collision total, its headline and
     figure 3) is the sum of the experiment's per-episode collisions in episodes.parquet, and the
@@ -150,6 +155,7 @@ def test_each_experiment_s_training_collisions_are_its_episodes_sum(study):
     assert sum(ev["train_collisions"][:4]) > 0  # some collisions: the sums above are not all 0
 
 
+@pytest.mark.slow
 def test_manifest_json(study):
     config, out, _ = study
     manifest = json.loads((out / "manifest.json").read_text())
@@ -206,6 +212,7 @@ def test_the_source_state_names_the_revision_and_any_local_change_to_the_package
     assert source_state(outside) == unknown
 
 
+@pytest.mark.slow
 def test_this_checkout_gives_its_own_head(study):
     import subprocess
 
@@ -280,6 +287,7 @@ def test_the_cpu_record_reads_the_first_processor_and_keeps_only_vector_extensio
     assert _cpu("")["simd"] == ""
 
 
+@pytest.mark.slow
 def test_policy_npz_loads_without_pickle(study):
     config, out, _ = study
     with np.load(out / "policies" / "dqn.npz", allow_pickle=False) as npz:
@@ -300,6 +308,7 @@ def test_policy_npz_loads_without_pickle(study):
 # ---------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_rerun_of_same_config_recomputes_nothing(study, monkeypatch):
     config, out, _ = study
     before = snapshot(out)
@@ -318,6 +327,7 @@ def test_rerun_of_same_config_recomputes_nothing(study, monkeypatch):
     assert snapshot(out) == before
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("change", "field"),
     [
@@ -339,6 +349,7 @@ def test_rerun_with_different_config_is_refused(study, change, field):
     assert snapshot(out) == before
 
 
+@pytest.mark.slow
 def test_rerun_with_different_methods_is_refused(study):
     config, out, _ = study
     other = tiny_config(config.map, methods=("dqn", "astar"))
@@ -397,12 +408,14 @@ def seeded_runs(tmp_path_factory):
     return runs
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", DETERMINISTIC)
 def test_same_config_and_seed_give_byte_identical_files(seeded_runs, name):
     a, b = seeded_runs["a"], seeded_runs["b"]
     assert (a / name).read_bytes() == (b / name).read_bytes()
 
 
+@pytest.mark.slow
 def test_different_seed_gives_different_episodes(seeded_runs):
     a, c = seeded_runs["a"], seeded_runs["c"]
     assert (a / "episodes.parquet").read_bytes() != (c / "episodes.parquet").read_bytes()
@@ -412,6 +425,7 @@ def test_different_seed_gives_different_episodes(seeded_runs):
     assert ta["length"] != tc["length"]
 
 
+@pytest.mark.slow
 def test_seeded_runs_leave_no_staging_folders(seeded_runs):
     base = seeded_runs["a"].parent
     assert sorted(p.name for p in base.iterdir()) == ["a", "b", "c", "tiny.txt"]

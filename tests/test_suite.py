@@ -87,6 +87,7 @@ def test_the_suite_config_round_trips_and_names_what_differs():
     assert a.map_config(SMALL_MAPS[0]).map == SMALL_MAPS[0]
 
 
+@pytest.mark.slow
 def test_a_batched_map_equals_the_same_map_trained_alone(small_suite, tmp_path):
     """The suite's run folder of a map equals ``run_study`` on it: same keys, same program per
     experiment (episode lengths, collisions and greedy paths exactly; the README's tolerance)."""
@@ -115,6 +116,7 @@ def test_a_batched_map_equals_the_same_map_trained_alone(small_suite, tmp_path):
     assert lengths[SMALL_MAPS[0]] != lengths[SMALL_MAPS[1]]  # the maps really differ
 
 
+@pytest.mark.slow
 def test_the_tidy_table_has_every_map_method_and_experiment(small_suite):
     import pyarrow.parquet as pq
 
@@ -141,6 +143,7 @@ def test_the_tidy_table_has_every_map_method_and_experiment(small_suite):
     }
 
 
+@pytest.mark.slow
 def test_maps_json_names_the_trap_s_potential_minimum(small_suite):
     facts = {m["family"]: m for m in json.loads((small_suite / "maps.json").read_text())}
     assert facts["trap"]["potential_minima"] >= 1
@@ -157,6 +160,7 @@ def test_potential_minima_on_a_hand_made_u():
     assert potential_minima(parse_ascii("....G\nS....\n")) == []
 
 
+@pytest.mark.slow
 def test_a_finished_suite_is_not_recomputed(small_suite):
     said = []
     run_suite(_small_suite(), small_suite, progress=False, log=said.append)
@@ -166,6 +170,7 @@ def test_a_finished_suite_is_not_recomputed(small_suite):
         run_suite(other, small_suite, progress=False, log=lambda _: None)
 
 
+@pytest.mark.slow
 def test_the_suite_report_is_self_contained_and_reads_the_numbers(small_suite):
     from gridnav.analysis.suite_report import build_suite_report, format_suite_table
 

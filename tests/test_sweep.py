@@ -148,6 +148,7 @@ def test_ray_sweep_gives_the_same_table(local_sweep, tmp_path):
     assert same_table(remote, local)
 
 
+@pytest.mark.slow
 def test_unreachable_ray_address_fails_fast(tmp_path):
     pytest.importorskip("ray")
     import socket
@@ -179,6 +180,7 @@ def test_a_failed_cell_is_recorded_and_the_others_run(tmp_path):
     assert set(table.column("cell_id").to_pylist()) == {cells[0]["cell_id"]}
 
 
+@pytest.mark.slow
 def test_status_counts_a_partial_cell_as_running(local_sweep, tmp_path):
     path, _, _, _ = local_sweep
     sweep = load_sweep(path)

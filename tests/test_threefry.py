@@ -51,6 +51,7 @@ def test_the_lowering_is_written_out_on_this_jax():
     assert threefry.unroll_on_cpu()  # a second call changes nothing
 
 
+@pytest.mark.slow
 def test_written_out_and_loop_give_the_same_bits():
     unrolled = _draws()
     try:

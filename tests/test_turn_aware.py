@@ -32,6 +32,7 @@ def run_dir(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_the_companion_is_a_study_of_its_own_with_heading_and_the_turn_cost(run_dir):
     main = json.loads((run_dir / "config.json").read_text())
     companion = json.loads((run_dir / TURN_AWARE / "config.json").read_text())
@@ -44,6 +45,7 @@ def test_the_companion_is_a_study_of_its_own_with_heading_and_the_turn_cost(run_
     assert "+turns" not in summary and "dqn," in summary
 
 
+@pytest.mark.slow
 def test_figure_4_and_the_report_show_both_learners(run_dir):
     md = (run_dir / "report.md").read_text()
     assert "## Smooth paths, learned" in md
@@ -65,6 +67,7 @@ def test_figure_4_and_the_report_show_both_learners(run_dir):
     assert (run_dir / "figures" / "fig4_smoothness.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_merged_run_names_orders_labels_and_colours_the_companions(run_dir):
     run = load_run(run_dir)
     merged = with_turn_aware(run, turn_aware_run(run))
@@ -79,6 +82,7 @@ def test_merged_run_names_orders_labels_and_colours_the_companions(run_dir):
     assert merged.paths["dqn+turns"] == load_run(run_dir / TURN_AWARE).paths["dqn"]
 
 
+@pytest.mark.slow
 def test_rerunning_resumes_nothing_and_rebuilds_the_same_report(run_dir):
     before = (run_dir / TURN_AWARE / "evaluation.parquet").read_bytes()
     result = run_cli("reproduce", *ARGS, "--turn-aware", "0.05", "--out", run_dir)
@@ -87,6 +91,7 @@ def test_rerunning_resumes_nothing_and_rebuilds_the_same_report(run_dir):
     assert (run_dir / TURN_AWARE / "evaluation.parquet").read_bytes() == before
 
 
+@pytest.mark.slow
 def test_a_companion_of_another_protocol_is_refused(run_dir, tmp_path):
     import shutil
 
