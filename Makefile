@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: reproduce test lint bench docs docs-serve clean
+.PHONY: reproduce test test-fast lint bench docs docs-serve clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,11 @@ test: $(VENV)/.test-deps
 	$(BIN)/pytest -p no:cacheprovider -n auto --maxprocesses 4 --dist loadfile
 	$(BIN)/python -m gridnav.analysis.doctables
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir $(VENV)/site-check
+
+# While working: every test not marked slow (the learning runs, the studies, the heaviest
+# compiles; `make test` and CI run them too), a worker per core; about a minute on 2 cores.
+test-fast: $(VENV)/.test-deps
+	$(BIN)/pytest -p no:cacheprovider -m "not slow" -n auto --maxprocesses 4 --dist loadfile
 
 docs: $(VENV)/.docs-deps
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
