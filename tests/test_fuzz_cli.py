@@ -24,7 +24,7 @@ from conftest import run_cli
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gridnav.agents.registry import LEARNERS, METHODS
+from gridnav.agents.registry import learner_names, method_names
 from gridnav.cli import build_parser
 from gridnav.world.config import OBSERVATION_MODES
 
@@ -171,7 +171,7 @@ def an_unknown_name(draw):
         return sub, None, ["--observation", value], _choice(line + ", ".join(OBSERVATION_MODES))
     if kind == "methods":
         sub, flag = draw(st.sampled_from((("reproduce", "--algos"), ("suite", "--methods"))))
-        line = f"gridnav: error: algos: got {value!r}, allowed one of {', '.join(METHODS)}"
+        line = f"gridnav: error: algos: got {value!r}, allowed one of {', '.join(method_names())}"
         return sub, None, [flag, value], _choice(line)
     line = f"gridnav: error: suite: got {value!r}, allowed 'default' or a .toml or .json file"
     return "suite", None, ["--suite", value], _exact(line)
@@ -193,7 +193,7 @@ def an_unknown_option(draw):
 def an_unknown_learner_or_scenario(draw):
     value = draw(st.sampled_from(("nan", "", "dpn", "ünïcødé", "DQN")))
     if draw(st.booleans()):
-        line = f"gridnav: error: algo: got {value!r}, allowed one of {', '.join(LEARNERS)}"
+        line = f"gridnav: error: algo: got {value!r}, allowed one of {', '.join(learner_names())}"
         return "train", None, ["--algo", value], _choice(line)
     line = f"gridnav: error: scenario: got {value!r}, allowed one of {', '.join(SCENARIOS)}"
     return "scenario", value, [], _choice(line)
@@ -251,7 +251,7 @@ def command_lines(draw, which):
     for flag, value in draw(st.lists(st.sampled_from(good), max_size=4, unique=True)):
         options.append([flag] if value is None else [flag, value])
     if sub == "train" and bad[:1] != ["--algo"]:
-        options.append(["--algo", draw(st.sampled_from(LEARNERS))])
+        options.append(["--algo", draw(st.sampled_from(learner_names()))])
     options.insert(draw(st.integers(0, len(options))), bad)
     head = [sub] if scenario is None else [sub, scenario]
     argv = head + [token for group in options for token in group]
