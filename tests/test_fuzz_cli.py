@@ -173,7 +173,9 @@ def an_unknown_name(draw):
         sub, flag = draw(st.sampled_from((("reproduce", "--algos"), ("suite", "--methods"))))
         line = f"gridnav: error: algos: got {value!r}, allowed one of {', '.join(method_names())}"
         return sub, None, [flag, value], _choice(line)
-    line = f"gridnav: error: suite: got {value!r}, allowed 'default' or a .toml or .json file"
+    line = (
+        f"gridnav: error: suite: got {value!r}, allowed 'default', 'scale' or a .toml or .json file"
+    )
     return "suite", None, ["--suite", value], _exact(line)
 
 

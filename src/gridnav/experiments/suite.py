@@ -203,12 +203,21 @@ def read_suite_file(path) -> SuiteConfig:
         raise ValueError(f"{path} line {_line_of(text, key)}: {err}") from None
 
 
+BUNDLED_SUITES = ("scale",)
+"""Suite files shipped in ``gridnav/experiments/suites/`` (``--suite scale``)."""
+
+
 def load_suite(which: str) -> SuiteConfig:
-    """``default`` or a suite file (:func:`read_suite_file`)."""
+    """``default``, a bundled suite (``BUNDLED_SUITES``) or a suite file
+    (:func:`read_suite_file`)."""
     if which == "default":
         return SuiteConfig()
+    if which in BUNDLED_SUITES:
+        return read_suite_file(Path(__file__).with_name("suites") / f"{which}.toml")
     if not which.lower().endswith((".toml", ".json")):
-        raise ValueError(f"suite: got {which!r}, allowed 'default' or a .toml or .json file")
+        raise ValueError(
+            f"suite: got {which!r}, allowed 'default', 'scale' or a .toml or .json file"
+        )
     return read_suite_file(which)
 
 
