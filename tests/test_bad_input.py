@@ -63,7 +63,8 @@ CASES = [
             str(T / "o"),
         ],
         "gridnav: error: experiments: 100000 experiments x 500 episodes need about "
-        "10061.9 GiB of training state; allowed at most 8 GiB",
+        "10061.9 GiB of training state; allowed at most 8 GiB; lower it with --experiments or "
+        "--dqn.buffer_size (now 1000000)",
     ),
     (
         "lr nan",

@@ -63,6 +63,12 @@ class StudyConfig:
     """Experiments, episodes, seed."""
     algos: dict = field(default_factory=_default_algo_configs)
     """Per-learner hyper-parameters, by learner name."""
+    given: frozenset = field(default=frozenset(), compare=False, repr=False)
+    """Dotted names (``world.max_steps``, ``dqn.gamma``) of the settings the user gave: the
+    keys of the dict :meth:`from_dict` read (a config file, the command line's options). The
+    map's rule (``gridnav.experiments.scaling``) fills the settings it scales that are neither
+    given nor changed from their class default. Not saved: ``config.json`` holds the resolved
+    values, so a run's config.json, read back, gives them all."""
 
     def __post_init__(self):
         if not isinstance(self.map, str) or not self.map:
@@ -85,6 +91,12 @@ class StudyConfig:
         if len(set(methods)) != len(methods):
             raise ValueError(f"methods: got {list(methods)}, allowed each method at most once")
         object.__setattr__(self, "methods", methods)
+        given = self.given
+        if not isinstance(given, set | frozenset | tuple | list) or not all(
+            isinstance(g, str) for g in given
+        ):
+            raise ValueError(f"given: got {self.given!r}, allowed dotted setting names")
+        object.__setattr__(self, "given", frozenset(self.given))
         algos = _default_algo_configs()
         for name, cfg in dict(self.algos).items():
             v.choice("algos", name, learner_names())
@@ -128,6 +140,7 @@ class StudyConfig:
     def to_dict(self) -> dict:
         """A JSON-ready nested dict (tuples become lists)."""
         d = dataclasses.asdict(self)
+        del d["given"]  # what the user named is not a setting (the manifest's scaling says it)
         d["methods"] = list(self.methods)
         d["algos"] = {k: dataclasses.asdict(c) for k, c in self.algos.items()}
         return json.loads(json.dumps(d))
@@ -138,7 +151,12 @@ class StudyConfig:
         if not isinstance(data, dict):
             raise ValueError(f"config: got {type(data).__name__}, allowed a table of settings")
         data = dict(data)
-        names = [f.name for f in dataclasses.fields(cls)]
+        if "given" in data:
+            raise ValueError(
+                "given: not a setting; the settings a config names are the ones it gives"
+            )
+        given = _given_names(data)
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "given"]
         for key in data:
             if key not in names:
                 v.from_dict(cls, {key: None})
@@ -170,7 +188,7 @@ class StudyConfig:
                     f"methods: got {methods!r}, allowed a list of " + ", ".join(method_names())
                 )
             data["methods"] = tuple(methods)
-        return cls(**data)
+        return cls(**data, given=given)
 
     def fingerprint(self) -> str:
         """A short hash of the resolved config: equal configs, equal fingerprints."""
@@ -181,6 +199,20 @@ class StudyConfig:
         """Dotted names of the fields that differ from ``other``."""
         a, b = flatten(self.to_dict()), flatten(other.to_dict())
         return sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+
+
+def _given_names(data: dict) -> frozenset:
+    """The dotted names of the world, protocol and learner settings a config dict names
+    (learners by their own name: ``dqn.gamma``, as the command line's ``--dqn.gamma``)."""
+    names = set()
+    for part in ("world", "protocol"):
+        if isinstance(data.get(part), dict):
+            names |= {f"{part}.{k}" for k in data[part]}
+    algos = data.get("algos")
+    for learner, cfg in algos.items() if isinstance(algos, dict) else ():
+        if isinstance(cfg, dict):
+            names |= {f"{learner}.{k}" for k in cfg}
+    return frozenset(names)
 
 
 def flatten(d: dict, prefix: str = "") -> dict:

@@ -88,6 +88,7 @@ def run_study(
         from gridnav.experiments.tensorboard import check_logdir
 
         check_logdir(tensorboard)
+    config, scaling = scaled_study(config)
     if check_output(out, config) == "finished":
         log(f"{out} already holds this finished run; nothing to recompute")
         return out
@@ -96,12 +97,36 @@ def run_study(
             log(f"{out} already holds this finished run; nothing to recompute")
             return out
         return _run_study_locked(
-            config, out, progress, log, checkpoint_every_s, chunk_steps, tensorboard, meanwhile
+            config,
+            out,
+            progress,
+            log,
+            checkpoint_every_s,
+            chunk_steps,
+            tensorboard,
+            meanwhile,
+            scaling,
         )
 
 
+def scaled_study(config: StudyConfig):
+    """``(config, record)``: the study's config with the map's rule applied to the settings
+    the user did not give (:func:`gridnav.experiments.scaling.scaled_config`)."""
+    from gridnav.experiments.scaling import scaled_config
+
+    return scaled_config(config, study_map(config))
+
+
 def _run_study_locked(
-    config, out, progress, log, checkpoint_every_s, chunk_steps, tensorboard=None, meanwhile=None
+    config,
+    out,
+    progress,
+    log,
+    checkpoint_every_s,
+    chunk_steps,
+    tensorboard=None,
+    meanwhile=None,
+    scaling=None,
 ) -> Path:
     from gridnav.world.env import GridNavEnv
 
@@ -109,6 +134,11 @@ def _run_study_locked(
     grid_map = study_map(config)
     env = GridNavEnv.for_world(grid_map, config.world, config.observation)
     check_before_training(config, grid_map, env, log)
+    if scaling is not None:  # said once the study is known to fit and its world to be safe
+        from gridnav.experiments.scaling import changed_words
+
+        if words := changed_words(scaling, config):
+            log(words)
     work = work_dir(out)
     if prepare_work(work, config):
         log(f"resuming the unfinished run in {work}")
@@ -132,9 +162,10 @@ def _run_study_locked(
             results.add_planner(name)
         # A failure below leaves the work folder and its checkpoints for a resume.
         results.write(work, config)
-        runfolder.write_json(
-            work / "manifest.json", provenance.manifest(config, results.timings, t_start, source)
-        )
+        man = provenance.manifest(config, results.timings, t_start, source)
+        if scaling is not None:
+            man["scaling"] = scaling
+        runfolder.write_json(work / "manifest.json", man)
         shutil.rmtree(work / "checkpoints", ignore_errors=True)
         move_into_place(work, out)
     return out
@@ -180,8 +211,8 @@ def turn_aware_config(config: StudyConfig, turn_cost, turn_warmup=0) -> StudyCon
     companion = dataclasses.replace(config, world=world, methods=learners)
     grid_map = study_map(companion)
     env = GridNavEnv.for_world(grid_map, companion.world, companion.observation)
-    try:
-        check_before_training(companion, grid_map, env, log=lambda *_: None)
+    try:  # checked as it will run: with the map's rule applied
+        check_before_training(scaled_study(companion)[0], grid_map, env, log=lambda *_: None)
     except ValueError as err:  # name the option the cost came from
         raise ValueError(str(err).replace("turn_cost:", "turn_aware:", 1)) from None
     return companion

@@ -192,11 +192,45 @@ def _manifest_blocks(man: dict) -> list[Block]:
     return blocks
 
 
+def _scaling_blocks(man: dict) -> list[Block]:
+    """The settings the map's rule scales, each with its value, its source (the rule or the
+    user) and the rule (``manifest.json``'s ``scaling``, written by the study; none in a run
+    made before the rule)."""
+    scaling = man.get("scaling") or {}
+    if not scaling.get("settings"):
+        return []
+    m = scaling.get("map") or {}
+    rows = [
+        [
+            str(s.get("name")),
+            ", ".join(map(str, s["value"]))
+            if isinstance(s.get("value"), list)
+            else str(s["value"]),
+            "the map's rule" if s.get("source") == "rule" else "given by the user",
+            str(s.get("rule", "")),
+        ]
+        for s in scaling["settings"]
+    ]
+    return [
+        Heading(3, "Defaults from the map"),
+        Paragraph(
+            f"Settings that scale with the map ({scaling.get('rule', 'the rule')}): the paper "
+            f"map's default times area x{m.get('area', 'n/a')} (free cells "
+            f"{m.get('free_cells', 'n/a')} / 87) and reach x{m.get('reach', 'n/a')} (shortest "
+            f"path {m.get('shortest_path', 'n/a')} / 18), rounded to halves and at least 1. An "
+            "explicit value wins. The rule reads the whole map, as the experimenter choosing "
+            "hyper-parameters does; no observation or reward of the learners uses it."
+        ),
+        Table(["setting", "value", "from", "rule"], rows),
+    ]
+
+
 def _provenance_blocks(run: Run, caps: dict[str, str]) -> list[Block]:
     """What was run: the run table, the manifest and the resolved config (the report's end)."""
     return [
         Heading(2, "What was run"),
         _run_table(run),
+        *_scaling_blocks(run.manifest),
         *_manifest_blocks(run.manifest),
         Details("Resolved config (config.json)", json.dumps(run.config, indent=2)),
     ]

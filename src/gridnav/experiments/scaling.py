@@ -1,0 +1,219 @@
+"""Defaults that scale with the map: the one rule, and where a study's config meets its map.
+
+The learners' defaults were tuned on the paper's 10x10 map (87 free cells, a shortest path of
+18 moves). On another map each setting the user did not give is that default scaled by two
+factors of the map, both relative to the paper map's, never below 1 and rounded to halves (so
+a map about the paper's size keeps its defaults exactly):
+
+- ``area = F / 87``, F the map's free cells: how much there is to explore and remember;
+- ``reach = L / 18``, L the shortest start-goal path in moves: how far the reward lies.
+
++----------------------------+--------------------------------------+--------------------------+
+| setting                    | rule                                 | paper map                |
++============================+======================================+==========================+
+| ``world.max_steps``        | max(2 x width x height, 4 x L)       | 200 (recorded as null:   |
+|                            |                                      | the world's 2 x cells)   |
+| ``*.gamma``                | 1 - (1 - default) / reach            | the default (0.95, 0.99) |
+| ``*.eps_decay_steps``      | default x area x reach               | 1 000 (DQN), 3 000 (Q)   |
+| ``*.lr_decay_steps``       | default x area x reach (the update   | 10 000 (DQN)             |
+|                            | budget: env steps of large steps)    |                          |
+| ``*.buffer_size``          | default x area                       | 10 000 (DQN)             |
+| ``*.hidden``               | each width x 2^round(log2(area) / 2) | (32, 32) DQN, (64, 64)   |
++----------------------------+--------------------------------------+--------------------------+
+
+The rule reads the field names of a learner's config, so every learner with such a field (the
+masked variants, a registered one) follows it. The protocol's episodes are not scaled. An
+explicit value (a config file's key, a command-line option, a field that differs from its
+class default) always wins: :func:`scaled_config` fills only the others, and its record says
+which value came from where (the manifest keeps it, the report prints it).
+
+The factors use the whole map (its free cells and shortest path): the experimenter's knowledge
+when choosing hyper-parameters, never an input of the learner (no observation or reward uses
+them; the information rule is about those).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+REFERENCE_FREE = 87
+"""Free cells of the paper map, where the defaults were tuned."""
+REFERENCE_PATH = 18
+"""Shortest start-goal path of the paper map, in moves."""
+MAX_BUFFER = 10_000_000
+MAX_WIDTH = 4096
+MAX_STEPS = 10**9
+"""The largest replay, layer width and schedule the rule gives (the configs accept them; the
+step counters are 32-bit)."""
+
+RULES = {
+    "max_steps": "max(2 x width x height, 4 x shortest path)",
+    "gamma": "1 - (1 - default) / reach",
+    "eps_decay_steps": "default x area x reach",
+    "lr_decay_steps": "default x area x reach",
+    "buffer_size": "default x area",
+    "hidden": "default widths x 2^round(log2(area) / 2)",
+}
+"""Each scaled setting's rule in words (the report prints them)."""
+
+
+def _halves(x: float) -> float:
+    """``x`` rounded to the nearest half, never below 1."""
+    return max(1.0, math.floor(2 * x + 0.5) / 2)
+
+
+@dataclass(frozen=True)
+class MapScale:
+    """The map's quantities the rule reads, and its two factors."""
+
+    width: int
+    """Cells across."""
+    height: int
+    """Cells up."""
+    free_cells: int
+    """Cells that are not obstacles."""
+    shortest_path: int
+    """Moves of the shortest start-goal path."""
+
+    @classmethod
+    def of(cls, grid_map) -> MapScale:
+        """The scale of a ``GridMap``."""
+        free = grid_map.width * grid_map.height - int(grid_map.num_obstacles)
+        return cls(grid_map.width, grid_map.height, free, int(grid_map.optimal_length))
+
+    @property
+    def area(self) -> float:
+        """Free cells relative to the paper map's, rounded to halves, at least 1."""
+        return _halves(self.free_cells / REFERENCE_FREE)
+
+    @property
+    def reach(self) -> float:
+        """Shortest path relative to the paper map's, rounded to halves, at least 1."""
+        return _halves(self.shortest_path / REFERENCE_PATH)
+
+    @property
+    def width_factor(self) -> int:
+        """The factor of every hidden layer's width: 2^round(log2(area) / 2)."""
+        return 2 ** math.floor(math.log2(self.area) / 2 + 0.5)
+
+    def to_dict(self) -> dict:
+        return {
+            "width": self.width,
+            "height": self.height,
+            "free_cells": self.free_cells,
+            "shortest_path": self.shortest_path,
+            "area": self.area,
+            "reach": self.reach,
+        }
+
+
+def step_limit(scale: MapScale) -> int:
+    """The episode step limit of the rule: max(2 x width x height, 4 x shortest path)."""
+    return max(2 * scale.width * scale.height, 4 * scale.shortest_path)
+
+
+def scaled_value(field: str, default, scale: MapScale):
+    """The rule's value of a learner setting ``field`` whose class default is ``default`` (the
+    paper map's value); None for a setting the rule does not scale."""
+    if field == "gamma":
+        if scale.reach == 1:
+            return default
+        return round(1 - (1 - default) / scale.reach, 4)
+    if field in ("eps_decay_steps", "lr_decay_steps"):
+        return min(MAX_STEPS, int(round(default * scale.area * scale.reach)))
+    if field == "buffer_size":
+        return min(MAX_BUFFER, int(round(default * scale.area)))
+    if field == "hidden":
+        return tuple(min(MAX_WIDTH, w * scale.width_factor) for w in default)
+    return None
+
+
+def rule_values(config, scale: MapScale) -> dict:
+    """``{dotted name: value}`` of every setting the rule scales for ``config``'s learners
+    (``world.max_steps``, ``dqn.gamma``, ...), whoever gave the values in ``config``."""
+    out = {"world.max_steps": step_limit(scale)}
+    for name in config.learners:
+        algo = config.algos[name]
+        for f in dataclasses.fields(algo):
+            if f.default is dataclasses.MISSING:
+                continue
+            value = scaled_value(f.name, f.default, scale)
+            if value is not None:
+                out[f"{name}.{f.name}"] = value
+    return out
+
+
+def _explicit(config, name: str) -> bool:
+    """Whether the user gave setting ``name``: named in ``config.given`` (a config file's key or
+    an option), or a field whose value differs from its class default (a config built in
+    Python)."""
+    if name in config.given:
+        return True
+    prefix, field = name.split(".", 1)
+    obj = config.world if prefix == "world" else config.algos[prefix]
+    default = next(f.default for f in dataclasses.fields(obj) if f.name == field)
+    return getattr(obj, field) != default
+
+
+def scaled_config(config, grid_map):
+    """``(config, record)``: ``config`` with every setting the rule scales and the user did not
+    give set to the rule's value for ``grid_map``, and the record of it (the map's scale, the
+    rule, and each setting's value and source, ``"rule"`` or ``"user"``)."""
+    scale = MapScale.of(grid_map)
+    world, algos, settings = config.world, dict(config.algos), []
+    for name, value in rule_values(config, scale).items():
+        prefix, field = name.split(".", 1)
+        user = _explicit(config, name)
+        obj = world if prefix == "world" else algos[prefix]
+        if not user:
+            stored = value
+            if name == "world.max_steps" and value == 2 * scale.width * scale.height:
+                stored = None  # the world's own default: None means 2 x cells
+            obj = dataclasses.replace(obj, **{field: stored})
+            if prefix == "world":
+                world = obj
+            else:
+                algos[prefix] = obj
+        shown = getattr(obj, field)
+        if name == "world.max_steps" and shown is None:
+            shown = 2 * scale.width * scale.height
+        settings.append(
+            {
+                "name": name,
+                "value": list(shown) if isinstance(shown, tuple) else shown,
+                "source": "user" if user else "rule",
+                "rule": RULES[field],
+            }
+        )
+    resolved = dataclasses.replace(config, world=world, algos=algos)
+    record = {"rule": "gridnav.experiments.scaling", "map": scale.to_dict(), "settings": settings}
+    return resolved, record
+
+
+def changed_words(record: dict, config) -> str:
+    """The settings the rule set to a value other than the class default, as one line (empty
+    when the map keeps every default: the paper map's and those of about its size)."""
+    parts = []
+    for s in record["settings"]:
+        if s["source"] != "rule":
+            continue
+        prefix, field = s["name"].split(".", 1)
+        obj = config.world if prefix == "world" else config.algos[prefix]
+        default = next(f.default for f in dataclasses.fields(obj) if f.name == field)
+        value = tuple(s["value"]) if isinstance(s["value"], list) else s["value"]
+        if field == "max_steps" and default is None:
+            m = record["map"]
+            default = 2 * m["width"] * m["height"]
+        if value != default:
+            shown = ",".join(map(str, value)) if isinstance(value, tuple) else str(value)
+            parts.append(f"{s['name']} {shown}")
+    if not parts:
+        return ""
+    m = record["map"]
+    return (
+        f"defaults from the map ({m['width']}x{m['height']}, {m['free_cells']} free cells, "
+        f"shortest path {m['shortest_path']}; area x{m['area']:g}, reach x{m['reach']:g}): "
+        + ", ".join(parts)
+    )
