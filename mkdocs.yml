@@ -18,6 +18,7 @@ nav:
   - Beyond the paper: beyond.md
   - One navigator for every map: navigator.md
   - Speed: speed.md
+  - On a Ray cluster: cluster.md
   - Examples: examples.md
   - CLI reference: cli.md
   - API reference: api.md

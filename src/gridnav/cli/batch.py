@@ -151,6 +151,8 @@ def _cmd_suite(args):
         log=cli._info,
         checkpoint_every_s=args.checkpoint_every,
         chunk_steps=args.chunk_steps,
+        executor=args.executor,
+        address=args.address,
     )
     html = build_suite_report(out)
     print(format_suite_table(out))
@@ -173,7 +175,20 @@ def _add_suite_options(p):
         help=f"comma-separated methods of {', '.join(method_names())} "
         f"(default: {','.join(suite_methods())})",
     )
+    _add_executor_options(p, "batch (a learner on the maps of one shape)")
     cli._add_run_options(p, "suite folder (default runs/suite-<name>)", per="per map ")
+
+
+def _add_executor_options(p, unit: str) -> None:
+    p.add_argument(
+        "--executor", default="local", help=f"local (default) or ray: one Ray task per {unit}"
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="with --executor ray: auto (a cluster started on this machine) or HOST:PORT of a "
+        "Ray head (default: start Ray here)",
+    )
 
 
 def _cmd_map(args):

@@ -1,4 +1,5 @@
-"""The progress bar of a learner's training (episodes done, collisions so far), or none."""
+"""The progress bar of a learner's training (episodes done, collisions so far), or of cells
+done, or none."""
 
 from __future__ import annotations
 
@@ -7,6 +8,9 @@ import sys
 
 class _NoBar:
     def update_to(self, done, total, collisions):
+        pass
+
+    def update(self, n=1):
         pass
 
     def close(self):
@@ -35,3 +39,12 @@ def progress_bar(name: str, total: int, enabled: bool, position: int = 0):
 
     bar.update_to = update_to
     return bar
+
+
+def cells_bar(name: str, total: int, enabled: bool, unit: str = "cell"):
+    """A bar counting finished cells (``update(1)`` each), or none."""
+    if not enabled:
+        return _NoBar()
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=f"{name:>9}", unit=unit, dynamic_ncols=True, file=sys.stderr)

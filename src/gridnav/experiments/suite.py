@@ -350,20 +350,38 @@ def run_suite(
     log=print,
     checkpoint_every_s: float = 15.0,
     chunk_steps: int = 2000,
+    executor: str = "local",
+    address: str | None = None,
 ) -> Path:
-    """Run every method of ``config`` on every map into ``out`` (see the module docstring)."""
+    """Run every method of ``config`` on every map into ``out`` (see the module docstring).
+
+    ``executor="ray"`` trains each batch (one learner on the maps of one shape, the same unit
+    as local) as a Ray task on the cluster at ``address`` (``"auto"``, ``HOST:PORT``, or None
+    for a Ray started on this machine); each batch's results are written into the work folder
+    as its task returns, so a rerun skips it, and the suite's files equal the local
+    executor's."""
+    from gridnav.experiments.raycluster import check_executor
     from gridnav.experiments.workfolder import check_output
 
+    check_executor(executor, address)
     out = Path(out)
     state = check_output(out, config, "suite.json", runfolder.SUITE_FILES, kind="suite")
     if state == "finished":
         log(f"{out} already holds this finished suite; nothing to recompute")
         return out
     with runfolder.RunLock(out, log):
-        return _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_steps)
+        run = (config, out, progress, log, checkpoint_every_s, chunk_steps)
+        if executor == "local":
+            return _run_suite_locked(*run)
+        from gridnav.experiments.raycluster import connected
+
+        with connected(address) as ray:
+            return _run_suite_locked(*run, ray=ray)
 
 
-def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_steps) -> Path:
+def _run_suite_locked(
+    config, out, progress, log, checkpoint_every_s, chunk_steps, ray=None
+) -> Path:
     from gridnav.experiments.provenance import source_state
     from gridnav.experiments.workfolder import first_source, move_into_place, prepare_work, work_dir
 
@@ -377,7 +395,10 @@ def _run_suite_locked(config, out, progress, log, checkpoint_every_s, chunk_step
     if resumed:
         log(f"resuming the unfinished suite in {work}")
     jobs = [_Job(name, group) for group in groups for name in config.learners]
-    trained = _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps)
+    if ray is not None:  # then every batch is done, and the local pass below only loads them
+        _train_ray(ray, config, jobs, work, progress, chunk_steps)
+    local_bars = progress and ray is None
+    trained = _train_jobs(config, jobs, work, local_bars, checkpoint_every_s, chunk_steps)
     timings = {
         job.label: _job_timing(job, results) for job, results in zip(jobs, trained, strict=True)
     }
@@ -452,7 +473,7 @@ def _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -
                 checkpoint=work / "checkpoints" / f"{job.label}.npz",
                 checkpoint_every_s=checkpoint_every_s,
                 stop=stop,
-                done_file=work / "checkpoints" / f"{job.label}.done.npz",
+                done_file=_done_file(work, job),
             )
         finally:
             bar.close()
@@ -469,6 +490,37 @@ def _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -
         ) from None
     finally:
         pool.shutdown(wait=True)
+
+
+def _done_file(work: Path, job: _Job) -> Path:
+    return work / "checkpoints" / f"{job.label}.done.npz"
+
+
+def _train_ray(ray, config, jobs, work: Path, progress: bool, chunk_steps: int) -> None:
+    """Each batch without a done file as a Ray task; its done file written as it returns."""
+    from gridnav.experiments.interrupts import StudyInterrupted
+    from gridnav.experiments.progress import cells_bar
+    from gridnav.experiments.raycluster import stream
+    from gridnav.experiments.suite_batch import remote_batch, write_done
+
+    todo = {j.label: j for j in jobs if not _done_file(work, j).exists()}
+    (work / "checkpoints").mkdir(parents=True, exist_ok=True)
+    bar = cells_bar("on Ray", len(todo), progress, unit="batch")
+
+    def returned(label: str, arrays: dict) -> None:
+        write_done(_done_file(work, todo[label]), arrays)
+        bar.update(1)
+
+    calls = {k: (config.to_dict(), j.learner, j.maps, chunk_steps) for k, j in todo.items()}
+    try:
+        stream(ray, remote_batch, calls, returned)
+    except KeyboardInterrupt:
+        raise StudyInterrupted(
+            f"interrupted; finished batches are saved in {work}; run the same command again "
+            "to resume"
+        ) from None
+    finally:
+        bar.close()
 
 
 def _job_timing(job: _Job, results) -> dict:

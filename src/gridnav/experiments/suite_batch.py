@@ -58,6 +58,41 @@ def train_batch(
     there, and a later call that finds the file returns them without training again."""
     if done_file is not None and Path(done_file).exists():
         return _split(_load_done(done_file), len(maps), experiments, learner.name)
+    arrays = batch_arrays(
+        learner,
+        maps,
+        world,
+        experiments,
+        episodes,
+        seed,
+        chunk_steps,
+        progress,
+        checkpoint,
+        checkpoint_every_s,
+        stop,
+    )
+    if done_file is not None:
+        write_done(done_file, arrays)
+        if checkpoint is not None:  # the training state is no longer needed
+            Path(checkpoint).unlink(missing_ok=True)
+    return _split(arrays, len(maps), experiments, learner.name)
+
+
+def batch_arrays(
+    learner,
+    maps: list[SuiteMap],
+    world,
+    experiments: int,
+    episodes: int,
+    seed: int = 0,
+    chunk_steps: int = 2000,
+    progress=None,
+    checkpoint=None,
+    checkpoint_every_s: float = 15.0,
+    stop=None,
+) -> dict:
+    """The batch trained: its episode logs, greedy rollouts, policies and timings as arrays
+    (what a done file holds; :func:`train_batch` splits them per map)."""
     import jax
 
     from gridnav.experiments import runner
@@ -101,11 +136,39 @@ def train_batch(
     }
     for key, value in runner.policy_arrays(learner.policy_params(done.state)).items():
         arrays[f"policy{key}"] = value
-    if done_file is not None:
-        runfolder.write_npz(Path(done_file), arrays)
-        if checkpoint is not None:  # the training state is no longer needed
-            Path(checkpoint).unlink(missing_ok=True)
-    return _split(arrays, g, n, learner.name)
+    return arrays
+
+
+def write_done(path, arrays: dict) -> None:
+    """A finished batch's arrays, written whole (a later suite run loads them, not retrains)."""
+    runfolder.write_npz(Path(path), arrays)
+
+
+def remote_batch(config_dict: dict, learner: str, maps: list, chunk_steps: int) -> dict:
+    """One batch of a suite, on whichever machine runs it: the body of a Ray task. The maps
+    travel with the task (a map file need not exist there); the arrays come back to the
+    driver, which writes them."""
+    import os
+
+    from gridnav.agents.registry import learner_classes
+    from gridnav.experiments.suite import SuiteConfig
+    from gridnav.world.env import GridNavEnv
+
+    # a task holds one CPU: the runner's split of a batch over cores would oversubscribe it
+    os.environ["GRIDNAV_WORKERS"] = "1"
+    config = SuiteConfig.from_dict(config_dict)
+    cls, _ = learner_classes(learner)
+    env = GridNavEnv.for_world(maps[0].grid_map, config.study.world, config.study.observation)
+    protocol = config.protocol
+    return batch_arrays(
+        cls(env, config.study.algos[learner]),
+        maps,
+        config.study.world,
+        protocol.experiments,
+        protocol.episodes,
+        seed=protocol.seed,
+        chunk_steps=chunk_steps,
+    )
 
 
 def _load_done(path) -> dict:

@@ -10,10 +10,8 @@ the cells have run, :mod:`gridnav.experiments.sweep_report` merges their evaluat
 
 With ``executor="ray"`` every cell is a Ray task that writes its run folder itself, so the sweep
 folder must be on a filesystem that every Ray node sees at the same path (a shared or network
-filesystem; on a single machine any folder works). Recent Ray releases turn token
-authentication on by default: a driver joining a cluster started with ``ray start --head`` then
-needs the cluster's token (or ``RAY_AUTH_MODE=disabled`` set for both), else joining fails after
-a timeout.
+filesystem; on a single machine any folder works). Joining a cluster is
+:mod:`gridnav.experiments.raycluster`'s.
 """
 
 from __future__ import annotations
@@ -26,6 +24,13 @@ from pathlib import Path
 
 from gridnav import runfolder
 from gridnav.experiments.config import StudyConfig
+from gridnav.experiments.raycluster import (  # noqa: F401  (re-exported: used to live here)
+    CONNECT_TIMEOUT_S,
+    check_executor,
+    check_ray_address,
+    ray_init,
+    stream,
+)
 from gridnav.experiments.sweep_grid import (  # noqa: F401  (re-exported: the sweep's API)
     DEFAULT_METRIC,
     MAX_CELLS,
@@ -47,8 +52,6 @@ from gridnav.experiments.sweep_report import (  # noqa: F401  (re-exported: the 
     report_sweep,
     summarize,
 )
-
-CONNECT_TIMEOUT_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -177,10 +180,7 @@ def run_sweep(
     from gridnav.experiments.provenance import source_state
 
     t0, source = time.perf_counter(), source_state()
-    if executor not in ("local", "ray"):
-        raise ValueError(f"executor: got {executor!r}, allowed one of local, ray")
-    if address is not None and executor != "ray":
-        raise ValueError(f"address: got {address!r}, allowed only with executor ray")
+    check_executor(executor, address)
     sweep = load_sweep(sweep_file) if not isinstance(sweep_file, Sweep) else sweep_file
     if len(sweep.cells) > MAX_CELLS and not yes:
         raise ValueError(
@@ -188,7 +188,7 @@ def run_sweep(
             "without yes=True (--yes)"
         )
     out = Path(out_dir).resolve()
-    ray, started = _ray_init(address) if executor == "ray" else (None, False)
+    ray, started = ray_init(address) if executor == "ray" else (None, False)
     try:
         records, skipped = _run_cells(sweep, out, ray, progress, log)
     finally:
@@ -282,67 +282,16 @@ def _run_local(todo, out: Path, finished, progress: bool) -> None:
             done(c, run_cell(c.config.to_dict(), str(_cells_dir(out) / c.cell_id)))
 
 
-def check_ray_address(address: str) -> None:
-    """Refuse, within seconds, a ``HOST:PORT`` (or ``ray://HOST:PORT``) nobody listens on."""
-    import socket
-
-    hostport = address.split("://", 1)[1] if "://" in address else address
-    host, sep, port = hostport.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"address: got {address!r}, allowed auto or HOST:PORT of a Ray head")
-    try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S):
-            pass
-    except OSError as e:
-        raise ValueError(
-            f"address: got {address!r}, but nothing answers there ({e}); allowed auto or "
-            "HOST:PORT of a running Ray head (start one with `ray start --head`)"
-        ) from None
-
-
-def _ray_init(address: str | None):
-    """Connect to (or start) Ray; True when this call started it (so it shuts it down)."""
-    try:
-        import ray
-    except ImportError:
-        raise ValueError(
-            "executor: got 'ray', but Ray is not installed; allowed local, or install the "
-            "ray extra (pip install 'gridnav[ray]')"
-        ) from None
-    if ray.is_initialized():
-        return ray, False
-    if address is None:
-        import os
-
-        cpus = os.cpu_count() or 1  # a local Ray gets every core
-        ray.init(address="local", num_cpus=cpus, include_dashboard=False, log_to_driver=False)
-        return ray, True
-    if address != "auto":
-        check_ray_address(address)
-    try:
-        ray.init(address=address, log_to_driver=False)
-    except (ConnectionError, RuntimeError, ValueError) as e:
-        raise ValueError(
-            f"address: got {address!r}, but no Ray cluster could be joined ({e}); allowed auto "
-            "(a cluster started on this machine) or HOST:PORT of a running Ray head"
-        ) from None
-    return ray, True
-
-
 def _run_ray(ray, todo, out: Path, finished, progress: bool) -> None:
-    task = ray.remote(num_cpus=1, max_retries=0)(run_cell)
-    pending = {task.remote(c.config.to_dict(), str(_cells_dir(out) / c.cell_id)): c for c in todo}
+    cells = {c.cell_id: c for c in todo}
+    calls = {c.cell_id: (c.config.to_dict(), str(_cells_dir(out) / c.cell_id)) for c in todo}
     with _counted(finished, len(todo), progress) as done:
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            for ref in ready:
-                c = pending.pop(ref)
-                try:
-                    rec = ray.get(ref)
-                except Exception as e:  # noqa: BLE001 - the worker died; record it
-                    rec = {"status": "failed", "error": f"{type(e).__name__}: {e}"}
-                    rec["wall_s"] = None
-                done(c, rec)
+
+        def lost(cell_id, e) -> None:  # its worker died more often than Ray reruns it
+            rec = {"status": "failed", "error": f"{type(e).__name__}: {e}", "wall_s": None}
+            done(cells[cell_id], rec)
+
+        stream(ray, run_cell, calls, lambda cell_id, rec: done(cells[cell_id], rec), 3, lost)
 
 
 # --- status ---------------------------------------------------------------------------------
