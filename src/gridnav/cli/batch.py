@@ -180,15 +180,9 @@ def _add_suite_options(p):
 
 
 def _add_executor_options(p, unit: str) -> None:
-    p.add_argument(
-        "--executor", default="local", help=f"local (default) or ray: one Ray task per {unit}"
-    )
-    p.add_argument(
-        "--address",
-        default=None,
-        help="with --executor ray: auto (a cluster started on this machine) or HOST:PORT of a "
-        "Ray head (default: start Ray here)",
-    )
+    from gridnav.experiments.raycluster import add_options
+
+    add_options(p, unit)
 
 
 def _cmd_map(args):

@@ -20,6 +20,19 @@ EXECUTORS = ("local", "ray")
 CONNECT_TIMEOUT_S = 3.0
 
 
+def add_options(parser, unit: str) -> None:
+    """``--executor`` and ``--address`` on a command whose cells are ``unit``."""
+    parser.add_argument(
+        "--executor", default="local", help=f"local (default) or ray: one Ray task per {unit}"
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="with --executor ray: auto (a cluster started on this machine) or HOST:PORT of a "
+        "Ray head (default: start Ray here)",
+    )
+
+
 def check_executor(executor: str, address: str | None) -> None:
     """Refuse an unknown executor, or an address without Ray."""
     if executor not in EXECUTORS:

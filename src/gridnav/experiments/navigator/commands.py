@@ -7,6 +7,7 @@ train`` with its docstring as help (``--updates 300``, ``--sizes 10,20``, ``--su
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import sys
 import time
@@ -92,6 +93,9 @@ def add_parsers(sub, field_docs) -> None:
     p.add_argument("--maps", default=None, metavar="DIR", help="a folder of map files")
     p.add_argument("--no-baselines", action="store_true", help="leave Sensing A* out")
     p.add_argument("--out", default="runs/navigator-eval", help="the result folder")
+    from gridnav.experiments.raycluster import add_options
+
+    add_options(p, "family x size of held-out maps")
     p.set_defaults(func=cmd_eval)
 
     p = nsub.add_parser("export", help="a navigator policy as an ONNX model")
@@ -155,19 +159,24 @@ def cmd_eval(args) -> int:
     if args.placement not in procgen.PLACEMENTS:
         raise ValueError(f"placement: got {args.placement!r}, allowed family or random")
     from gridnav.experiments.navigator import evaluate
+    from gridnav.experiments.raycluster import check_executor, connected
 
+    check_executor(args.executor, args.address)
     policy = _policy(args.policy)
     baselines = () if args.no_baselines else (evaluate.SENSING,)
     t0 = time.perf_counter()
-    rows = evaluate.family_rows(
-        policy,
-        families,
-        sizes,
-        args.per_cell,
-        args.placement,
-        baselines,
-        progress=lambda c: print(f"  {c}", file=sys.stderr),
-    )
+    with contextlib.ExitStack() as stack:
+        ray = stack.enter_context(connected(args.address)) if args.executor == "ray" else None
+        rows = evaluate.family_rows(
+            policy,
+            families,
+            sizes,
+            args.per_cell,
+            args.placement,
+            baselines,
+            progress=lambda c: print(f"  {c}", file=sys.stderr),
+            ray=ray,
+        )
     for path in args.movingai:
         rows += evaluate.movingai_rows(policy, path, baselines)
     if args.maps:

@@ -85,34 +85,55 @@ def _cell_rows(policy, maps, limit, source, cell, family, size, baselines) -> li
 
 
 def family_rows(
-    policy, families, sizes, maps: int, placement="family", baselines=(SENSING,), progress=None
+    policy,
+    families,
+    sizes,
+    maps: int,
+    placement="family",
+    baselines=(SENSING,),
+    progress=None,
+    ray=None,
 ) -> list[dict]:
-    """Rows for ``maps`` held-out maps of each family at each size."""
+    """Rows for ``maps`` held-out maps of each family at each size, family by family; with
+    ``ray`` (a joined Ray), each family x size is a Ray task and the rows are the same."""
+    cells = [(family, size) for family in families for size in sizes]
+    if ray is None:
+        done = {}
+        for family, size in cells:
+            done[family, size] = family_cell(policy, family, size, maps, placement, baselines)
+            if progress:
+                progress(done[family, size][-1]["cell"])
+    else:
+        from gridnav.experiments.raycluster import stream
+
+        done = {}
+
+        def returned(cell, rows) -> None:
+            done[cell] = rows
+            if progress:
+                progress(rows[-1]["cell"])
+
+        calls = {cell: (policy, *cell, maps, placement, baselines) for cell in cells}
+        stream(ray, family_cell, calls, returned)
+    return [row for cell in cells for row in done[cell]]
+
+
+def family_cell(policy, family: str, size: int, maps: int, placement, baselines) -> list[dict]:
+    """The rows of one family at one size: the navigator's, then each baseline's."""
     import jax.numpy as jnp
 
     from gridnav.agents.navigator import time_limit
     from gridnav.world import procgen
 
     steps_per_cell = policy.header["config"]["steps_per_cell"]
-    rows = []
-    for family in families:
-        for size in sizes:
-            batch = procgen.draw(
-                procgen.held_out_seeds(maps),
-                family,
-                jnp.full((maps, 2), size, jnp.int32),
-                size,
-                placement,
-            )
-            if not bool(np.all(np.asarray(batch.optimal) >= 0)):
-                raise ValueError(f"{family} {size}: a held-out map came out unsolvable")
-            limit = np.asarray(time_limit(batch.size, steps_per_cell))
-            rows += _cell_rows(
-                policy, batch, limit, "family", f"{family} {size}x{size}", family, size, baselines
-            )
-            if progress:
-                progress(rows[-1]["cell"])
-    return rows
+    batch = procgen.draw(
+        procgen.held_out_seeds(maps), family, jnp.full((maps, 2), size, jnp.int32), size, placement
+    )
+    if not bool(np.all(np.asarray(batch.optimal) >= 0)):
+        raise ValueError(f"{family} {size}: a held-out map came out unsolvable")
+    limit = np.asarray(time_limit(batch.size, steps_per_cell))
+    cell = f"{family} {size}x{size}"
+    return _cell_rows(policy, batch, limit, "family", cell, family, size, baselines)
 
 
 def _single_map_batch(obstacles: np.ndarray, pairs, canvas: int | None = None):

@@ -94,6 +94,7 @@ def test_a_rerun_on_ray_skips_the_batches_already_done(local_suite, tmp_path, mo
     try:
         out = tmp_path / "suite"
         work = out.parent / f".{out.name}.partial" / "checkpoints"
+
         # a suite stopped after its first batch: run it on Ray with the others' tasks failing
         def first_only(ray_, fn, calls, on_done, *a, **k):
             key = sorted(calls)[0]
@@ -206,3 +207,32 @@ def test_a_suite_on_a_local_cluster_survives_a_lost_worker(local_suite, tmp_path
     assert driver.returncode == 0, stderr[-2000:]
     assert done_before < 4  # the worker was lost with work still to do
     assert _differences(local_suite, out) == []  # the CLI adds the report beside them
+
+
+# --- navigator eval ------------------------------------------------------------------------------
+
+
+def test_navigator_eval_on_ray_gives_the_local_table(tmp_path):
+    """Each family x size is a task; the table and its figure are the local executor's."""
+    ray = pytest.importorskip("ray")
+
+    args = ["navigator", "eval", "--families", "maze,trap", "--sizes", "8", "--per-cell", "6"]
+    local = run_cli(*args, "--out", tmp_path / "local")
+    assert local.code == 0, local.err
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = run_cli(*args, "--out", tmp_path / "ray", "--executor", "ray")
+    finally:
+        ray.shutdown()
+    assert remote.code == 0, remote.err
+    for name in ("eval.csv", "eval.png"):
+        assert (tmp_path / "ray" / name).read_bytes() == (tmp_path / "local" / name).read_bytes()
+    csv = (tmp_path / "local" / "eval.csv").read_text().splitlines()
+    assert len(csv) == 1 + 2 * 2  # a header, then navigator and Sensing A* per cell
+    assert [line.split(",")[1] for line in csv[1:]] == ["maze 8x8"] * 2 + ["trap 8x8"] * 2
+
+
+def test_navigator_eval_refuses_a_bad_executor(tmp_path):
+    r = run_cli("navigator", "eval", "--executor", "spark", "--out", tmp_path / "o")
+    assert_one_error_line(r, "executor: got 'spark', allowed one of local, ray")
+    assert not (tmp_path / "o").exists()
