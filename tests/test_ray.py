@@ -236,3 +236,31 @@ def test_navigator_eval_refuses_a_bad_executor(tmp_path):
     r = run_cli("navigator", "eval", "--executor", "spark", "--out", tmp_path / "o")
     assert_one_error_line(r, "executor: got 'spark', allowed one of local, ray")
     assert not (tmp_path / "o").exists()
+
+
+# --- scenario ----------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_scenario_generalise_on_ray_gives_the_local_numbers(tmp_path):
+    """Each map count is a task; generalise.json is the local executor's, byte for byte."""
+    from gridnav.experiments.scenarios import run_scenario
+
+    ray = pytest.importorskip("ray")
+    protocol = {"experiments": 2, "episodes": 6, "seed": 3, "train_maps": (2, 5)}
+    run_scenario("generalise", tmp_path / "local", **protocol)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        run_scenario("generalise", tmp_path / "ray", **protocol, ray=ray)
+    finally:
+        ray.shutdown()
+    local = (tmp_path / "local" / "generalise.json").read_bytes()
+    assert (tmp_path / "ray" / "generalise.json").read_bytes() == local
+    rows = __import__("json").loads(local)["by_train_maps"]
+    assert [r["train_maps"] for r in rows] == [2, 5]
+
+
+def test_scenario_refuses_a_bad_executor_before_any_work(tmp_path):
+    r = run_cli("scenario", "generalise", "--executor", "mpi", "--out", tmp_path / "o")
+    assert_one_error_line(r, "executor: got 'mpi', allowed one of local, ray")
+    assert not (tmp_path / "o").exists()

@@ -402,6 +402,7 @@ def _add_batch_parsers(sub) -> None:
     p = sub.add_parser("scenario", help="beyond the paper: safe | unknown | dynamic | generalise")
     p.add_argument("scenario", help="safe, unknown, dynamic or generalise")
     _add_study_options(p, "")
+    batch._add_executor_options(p, "map count of generalise, or the whole of the others")
     p.set_defaults(func=batch._cmd_scenario)
 
     p = sub.add_parser("sweep", help="many configurations x many experiments (local or Ray)")

@@ -7,6 +7,7 @@ patches it here too.
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 from gridnav import cli
@@ -19,15 +20,20 @@ SCENARIO_METHODS = {
 
 
 def _cmd_scenario(args):
+    from gridnav.experiments.raycluster import check_executor, connected
     from gridnav.validation import choice
 
     name = choice("scenario", args.scenario, ("safe", "unknown", "dynamic", "generalise"))
+    check_executor(args.executor, args.address)
     if name in SCENARIO_METHODS:  # a study with the methods the question needs, and its report
         from gridnav.analysis.report import build_report, format_summary_table
 
         config = cli._study_config(args, SCENARIO_METHODS[name])
         out = cli._out_dir(args, f"scenario-{name}")
-        cli._run(config, out, args)
+        if args.executor == "ray":
+            _study_on_ray(config, out, args.address)
+        else:
+            cli._run(config, out, args)
         html = build_report(out)
         print(format_summary_table(out))
         print(f"report: {html}")
@@ -40,24 +46,40 @@ def _cmd_scenario(args):
     out = cli._out_dir(args, f"scenario-{name}")
     _refuse_unused_scenario_options(args, name)
     config = cli._study_config(args, ["dqn"])  # the world and DQN settings the options give
-    headline = run_scenario(
-        name,
-        out,
-        experiments=20
-        if args.experiments is None
-        else positive_int("experiments", args.experiments),
-        episodes=200 if args.episodes is None else positive_int("episodes", args.episodes),
-        seed=0 if args.seed is None else args.seed,
-        progress=not args.no_progress,
-        world=config.world,
-        config=config.algos["dqn"],
-        study=config,
-    )
+    with contextlib.ExitStack() as stack:
+        ray = stack.enter_context(connected(args.address)) if args.executor == "ray" else None
+        headline = run_scenario(
+            name,
+            out,
+            experiments=20
+            if args.experiments is None
+            else positive_int("experiments", args.experiments),
+            episodes=200 if args.episodes is None else positive_int("episodes", args.episodes),
+            seed=0 if args.seed is None else args.seed,
+            progress=not args.no_progress and ray is None,
+            world=config.world,
+            config=config.algos["dqn"],
+            study=config,
+            ray=ray,
+        )
     from gridnav.analysis.report import write_scenario_report
 
     html = write_scenario_report(out, headline)
     print(json.dumps(headline, indent=2, default=float))
     print(f"report: {html}")
+
+
+def _study_on_ray(config, out: Path, address) -> None:
+    """A scenario's study as one Ray task (sweep's cell: the task writes the run folder, so
+    ``out`` must be on a filesystem the node sees)."""
+    from gridnav.experiments.raycluster import connected, stream
+    from gridnav.experiments.sweep import run_cell
+
+    with connected(address) as ray:
+        done = {}
+        stream(ray, run_cell, {"study": (config.to_dict(), str(out.resolve()))}, done.__setitem__)
+    if done["study"]["status"] != "done":
+        raise ValueError(f"study: failed on the Ray cluster ({done['study']['error']})")
 
 
 def _refuse_unused_scenario_options(args, name: str) -> None:

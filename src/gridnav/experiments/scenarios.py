@@ -439,6 +439,7 @@ def run_scenario(
     world=None,
     config=None,
     study=None,
+    ray=None,
 ) -> dict:
     """Run scenario ``name`` ("dynamic" or "generalise"), write ``<name>.json`` (and for dynamic
     ``dynamic_collisions.png``) and ``manifest.json`` into ``out_dir``; return the headline
@@ -446,7 +447,9 @@ def run_scenario(
 
     ``world`` (a ``WorldConfig``, default the default world) sets the reward of every map,
     its potential included; ``config`` is DQN's ``DQNConfig``; ``study`` (a ``StudyConfig``,
-    optional) is the resolved config the options gave, recorded with the manifest."""
+    optional) is the resolved config the options gave, recorded with the manifest. With ``ray``
+    (a joined Ray), each of generalise's map counts, and dynamic's whole protocol (its second
+    phases start from its first), is a Ray task; the numbers are the same."""
     import dataclasses
     import time
 
@@ -472,21 +475,18 @@ def run_scenario(
         "oracle": world.oracle,
     }
     if name == "dynamic":
-        result = dynamic(
-            experiments, episodes, change_at, seed, config=config, world=world, progress=report
-        )
+        args = (experiments, episodes, change_at, seed, None, config, world)
+        result = _cells(ray, dynamic, {"dynamic": args}, report)["dynamic"]
         headline = {**meta, **dynamic_summary(result)}
         plot_dynamic(result, out / "dynamic_collisions.png")
         headline["figure"] = "dynamic_collisions.png"
     else:
-        rows = [
-            generalise_summary(
-                generalise(
-                    k, experiments, episodes, seed, config=config, world=world, progress=report
-                )
-            )
+        calls = {
+            k: (k, experiments, episodes, seed, HELDOUT_COUNT, 200, config, world)
             for k in train_maps
-        ]
+        }
+        results = _cells(ray, generalise, calls, report)
+        rows = [generalise_summary(results[k]) for k in train_maps]
         headline = {
             **meta,
             "train_seed_range": [TRAIN_SEED_BASE, TRAIN_SEED_BASE + max(train_maps)],
@@ -499,6 +499,17 @@ def run_scenario(
     protocol = (experiments, episodes, seed)
     _write_manifest(out, name, study, world, config, protocol, t_start, source)
     return headline
+
+
+def _cells(ray, fn, calls: dict, progress) -> dict:
+    """``fn(*args)`` for each ``key: args``, here (with ``progress``) or as Ray tasks."""
+    if ray is None:
+        return {key: fn(*args, progress=progress) for key, args in calls.items()}
+    from gridnav.experiments.raycluster import stream
+
+    done = {}
+    stream(ray, fn, calls, done.__setitem__)
+    return done
 
 
 def _write_manifest(out: Path, name, study, world, config, protocol, t_start, source) -> None:
