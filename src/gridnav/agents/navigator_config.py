@@ -162,3 +162,32 @@ class NavigatorConfig:
 
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """How a trained navigator is fine-tuned on one fixed map (``gridnav train --init-from P``):
+    the sizes of its PPO updates. Everything else (the reward, the discount, the clip, the loss
+    weights, the imitation term, the time limit) is the policy's own training config."""
+
+    n_steps: int = 64
+    """Steps of each experiment per PPO update (the rollout crosses episode ends)."""
+    epochs: int = 2
+    """Passes over each rollout."""
+    minibatches: int = 2
+    """Minibatches per pass (a divisor of n_steps)."""
+    lr: float = 1e-4
+    """Adam's learning rate, constant (a fresh Adam state: the policy file holds none)."""
+
+    def __post_init__(self):
+        for name in ("n_steps", "epochs", "minibatches"):
+            _positive(name, getattr(self, name))
+        _positive("lr", self.lr, float)
+        if self.n_steps % self.minibatches:
+            raise ValueError(
+                f"minibatches: got {self.minibatches}, allowed a divisor of n_steps "
+                f"({self.n_steps})"
+            )
+
+    def to_dict(self) -> dict:
+        return asdict(self)

@@ -36,6 +36,13 @@ TURN_AWARE = "turn-aware"
 --turn-aware C``): the same protocol and seeds with the heading observed and a turn cost."""
 TURN_AWARE_SUFFIX = "+turns"
 """What a companion learner's name gets in a merged run (``dqn`` -> ``dqn+turns``)."""
+FINETUNED = "finetune"
+"""The folder, inside a run folder, of its fine-tuned navigator (``gridnav train|reproduce
+--init-from P``): a run folder of its own, the same map, protocol and seeds."""
+FINETUNED_METHOD = "navigator_finetuned"
+"""The fine-tuned navigator's method name in that folder's tables."""
+OTHER_LABELS = {FINETUNED_METHOD: "Navigator, fine-tuned"}
+"""Display names of methods that are neither a registered learner nor a planner."""
 
 
 def method_label(method: str) -> str:
@@ -44,7 +51,7 @@ def method_label(method: str) -> str:
         return method_label(method[: -len(TURN_AWARE_SUFFIX)]) + " turn-aware"
     if method in learner_names():
         return learner(method).label
-    return PLANNER_LABELS.get(method, method)
+    return PLANNER_LABELS.get(method) or OTHER_LABELS.get(method, method)
 
 
 def order_methods(methods) -> list[str]:

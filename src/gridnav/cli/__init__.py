@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from gridnav.agents.registry import default_methods, learner_names, method_names
-from gridnav.cli import batch
+from gridnav.cli import batch, finetune
 from gridnav.cli.batch import SCENARIO_METHODS, _suite_config  # noqa: F401  (re-exported)
 from gridnav.validation import field_docs as _field_docs
 
@@ -204,6 +204,7 @@ def _cmd_reproduce(args):
     companion = None
     if args.turn_aware is not None:
         companion = turn_aware_config(config, args.turn_aware, args.turn_warmup or 0)
+    target = finetune.check(args, config)
     # The figure worker imports its libraries on the core that the study's start leaves idle.
     worker = spawn_worker()
     try:
@@ -211,10 +212,13 @@ def _cmd_reproduce(args):
         if companion is not None:  # its own study (resumable, locked) inside the run folder
             _info(f"turn-aware companion: {', '.join(companion.learners)} in {out / TURN_AWARE}")
             _run(companion, out / TURN_AWARE, args)
+        tuned = finetune.run(args, target, config, out)
         html = build_report(out, meanwhile=lambda: animate_learners(out), worker=worker)
     finally:
         close_worker(worker)  # one the report did not take (a failed or interrupted study)
     print(format_summary_table(out))
+    if tuned is not None:
+        print(finetune.summary_line(tuned))
     print(f"report: {html}")
     print(f"        {out / 'report.md'}")
 
@@ -222,7 +226,11 @@ def _cmd_reproduce(args):
 def _cmd_train(args):
     config = _study_config(args, [args.algo])
     out = _out_dir(args, f"{args.algo}-{Path(config.map).stem.split(':')[0]}")
+    target = finetune.check(args, config)
     _run(config, out, args)
+    tuned = finetune.run(args, target, config, out)
+    if tuned is not None:
+        print(finetune.summary_line(tuned))
     print(f"run folder: {out}")
 
 
@@ -341,6 +349,7 @@ def _add_study_parsers(sub) -> None:
         f"(default: {','.join(default_methods())})",
     )
     _add_tensorboard_option(p)
+    finetune.add_option(p)
     p.add_argument(
         "--turn-aware",
         type=float,
@@ -360,10 +369,16 @@ def _add_study_parsers(sub) -> None:
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("train", help="one learner's N x M protocol into a run folder")
-    p.add_argument("--algo", required=True, help=f"one of {', '.join(learner_names())}")
+    p.add_argument(
+        "--algo",
+        default=None,
+        help=f"one of {', '.join(learner_names())} (required; with --init-from, default "
+        f"{finetune.DEFAULT_ALGO})",
+    )
     _add_study_options(p, "")
     _add_tensorboard_option(p)
-    p.set_defaults(func=_cmd_train)
+    finetune.add_option(p)
+    p.set_defaults(func=_cmd_train, usage_error=p.error)
 
 
 def _add_run_folder_parsers(sub) -> None:
@@ -451,6 +466,10 @@ def main(argv=None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        if getattr(args, "command", None) == "train" and args.algo is None:
+            if args.init_from is None:  # argparse's own refusal of a missing required option
+                args.usage_error("the following arguments are required: --algo")
+            args.algo = finetune.DEFAULT_ALGO
     except SystemExit as e:
         return int(e.code or 0)
     try:

@@ -13,6 +13,7 @@ from pathlib import Path
 from gridnav import __version__, runfolder
 from gridnav.analysis.report.blocks import Heading
 from gridnav.analysis.report.document import _document
+from gridnav.analysis.report.finetune import finetuned_run
 from gridnav.analysis.report.formatting import HEADLINE_METRICS, SHORT_LABELS, fmt_ci
 from gridnav.analysis.report.html import render_html
 from gridnav.analysis.report.markdown import render_markdown
@@ -77,8 +78,11 @@ def build_report(run_dir, *, now: datetime | None = None, meanwhile=None, worker
         write_csv(summary, tmp / "summary.csv", SUMMARY_COLUMNS)
         write_csv(comparisons, tmp / "comparisons.csv", COMPARISON_COLUMNS)
         aware = turn_aware_view(run)  # the companion, read and summarised once
+        tuned = finetuned_run(run)  # the fine-tuned navigator (--init-from), or None
         drawn = renderer.finish(summary, aware)
-        blocks = _document(run, summary, comparisons, stamp, "fig7_training" in drawn, aware)
+        blocks = _document(
+            run, summary, comparisons, stamp, "fig7_training" in drawn, aware, tuned=tuned
+        )
         (tmp / "report.md").write_text(render_markdown(blocks), encoding="utf-8")
         title = next(b.text for b in blocks if isinstance(b, Heading) and b.level == 1)
         (tmp / "report.html").write_text(

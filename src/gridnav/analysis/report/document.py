@@ -24,6 +24,7 @@ from gridnav.analysis.report.blocks import (
     figure_number,
 )
 from gridnav.analysis.report.findings import _episodes, _experiments, _Facts, captions
+from gridnav.analysis.report.finetune import finetune_blocks
 from gridnav.analysis.report.formatting import HEADLINE_METRICS, fmt_ci, fmt_p, fmt_value
 from gridnav.analysis.stats import (
     CONFIDENCE,
@@ -333,10 +334,11 @@ _IQM_NOTE = Paragraph(
 
 
 def _document(
-    run: Run, summary, comparisons, stamp: str, training: bool = False, aware=None
+    run: Run, summary, comparisons, stamp: str, training: bool = False, aware=None, tuned=None
 ) -> list[Block]:
     """The whole report, in reading order (``training``: the diagnostics figure was drawn;
-    ``aware``: :func:`turn_aware_view`'s, looked up when not given)."""
+    ``aware``: :func:`turn_aware_view`'s, looked up when not given; ``tuned``: the fine-tuned
+    navigator's run, :func:`~gridnav.analysis.report.finetune.finetuned_run`'s)."""
     from gridnav.analysis.plots import FIGURES
 
     facts = _Facts(run, summary, comparisons)
@@ -368,6 +370,7 @@ def _document(
         Heading(2, "More figures"),
         *_figure_blocks(rest, caps),
         *_turn_aware_blocks(run, aware),
+        *finetune_blocks(run, tuned),
         *_statistics_blocks(summary),
         *_comparison_blocks(comparisons),
         _IQM_NOTE,
