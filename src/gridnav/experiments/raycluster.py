@@ -118,8 +118,9 @@ def stream(ray, fn, calls: dict, on_done, retries: int = 3, on_error=None) -> No
     A task lost with its worker or node is rerun up to ``retries`` times by Ray. A task that
     raises, or is lost more often, goes to ``on_error(key, error)``; without ``on_error`` the
     error is raised after the tasks still running are cancelled."""
-    task = ray.remote(num_cpus=1, max_retries=retries)(fn)
-    pending = {task.remote(*args): key for key, args in calls.items()}
+    task = ray.remote(num_cpus=1, max_retries=retries)(_in_worker)
+    cache = _cache_folder()
+    pending = {task.remote(fn, cache, *args): key for key, args in calls.items()}
     try:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
@@ -139,3 +140,33 @@ def stream(ray, fn, calls: dict, on_done, retries: int = 3, on_error=None) -> No
     finally:
         for ref in pending:
             ray.cancel(ref, force=True)
+
+
+def _cache_folder() -> str | None:
+    """The driver's XLA cache folder, for its tasks to use too (None: the cache is off)."""
+    import os
+    import sys
+
+    if "jax" in sys.modules:
+        import jax
+
+        return jax.config.jax_compilation_cache_dir or None
+    return os.environ.get("JAX_COMPILATION_CACHE_DIR") or None
+
+
+def _in_worker(fn, cache: str | None, *args):
+    """``fn(*args)`` in a Ray worker, keeping compiled programs in the driver's cache folder:
+    a worker is a fresh process, and without it every task compiles its programs again."""
+    if cache is not None:
+        from pathlib import Path
+
+        import jax
+
+        try:
+            Path(cache).mkdir(parents=True, exist_ok=True)
+        except OSError:
+            cache = None  # a node that cannot write there only compiles
+        if cache is not None and jax.config.jax_compilation_cache_dir != cache:
+            jax.config.update("jax_compilation_cache_dir", cache)
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    return fn(*args)
