@@ -3,7 +3,8 @@
 It prints the versions, the JAX backend and its devices (with their memory where the backend
 reports it), the XLA and JAX settings read from the environment, the compilation cache folder
 and what it holds, the machine's cores and memory, and what the paper's study needs (its
-training state, as the study's own pre-flight check estimates it). ``--json`` prints the same
+training state, as the study's own pre-flight check estimates it), and what the device makes of
+a batch (:mod:`gridnav.experiments.device`). ``--json`` prints the same
 as one JSON object. It trains nothing and writes nothing.
 """
 
@@ -109,7 +110,14 @@ def report() -> dict:
         "environment": {k: os.environ.get(k) for k in ENV_SETTINGS},
         "cache": _cache_report(),
         "paper_study": _paper_study(),
+        "device_plan": _device_plan(),
     }
+
+
+def _device_plan() -> dict:
+    from gridnav.experiments.device import plan
+
+    return plan()
 
 
 def _lines(data: dict, indent: str = "") -> list[str]:

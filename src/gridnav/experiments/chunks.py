@@ -89,7 +89,12 @@ halving a few rows buys little."""
 
 
 def parts_of(rows: int) -> int:
-    """Equal parts a running batch of ``rows`` experiments is advanced as (1 or 2)."""
+    """Equal parts a running batch of ``rows`` experiments is advanced as (1 or 2; always 1 on
+    an accelerator, which runs the whole batch at once: :mod:`gridnav.experiments.device`)."""
+    from gridnav.experiments.device import on_accelerator
+
+    if on_accelerator():
+        return 1
     return 2 if rows >= SPLIT_MIN_ROWS and rows % 2 == 0 else 1
 
 

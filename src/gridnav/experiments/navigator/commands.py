@@ -124,7 +124,14 @@ def config_from_args(args):
         value = getattr(args, f.name, None)
         if value is not None:
             given[f.name] = value
-    return cls(**given)
+    config = cls(**given)
+    if "envs" not in given:  # the device's batch (the CPU's is the default; device.py)
+        from gridnav.experiments.device import navigator_envs
+
+        envs = navigator_envs(2 * len(config.families), config.envs)
+        if envs != config.envs:
+            config = dataclasses.replace(config, envs=envs)
+    return config
 
 
 def _policy(path):
