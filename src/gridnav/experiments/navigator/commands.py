@@ -92,6 +92,16 @@ def add_parsers(sub, field_docs) -> None:
     )
     p.add_argument("--maps", default=None, metavar="DIR", help="a folder of map files")
     p.add_argument("--no-baselines", action="store_true", help="leave Sensing A* out")
+    p.add_argument(
+        "--per-map",
+        default=None,
+        metavar="LEARNERS",
+        help="comma-separated learners (dqn,ppo,qlearning) also trained afresh on a sample of "
+        "each cell's maps, the paper's protocol per map (default: none; it takes minutes a cell)",
+    )
+    p.add_argument("--per-map-maps", type=int, default=20, help="maps of each cell's sample")
+    p.add_argument("--per-map-experiments", type=int, default=5, help="experiments per map")
+    p.add_argument("--per-map-episodes", type=int, default=500, help="episodes per experiment")
     p.add_argument("--out", default="runs/navigator-eval", help="the result folder")
     from gridnav.experiments.raycluster import add_options
 
@@ -169,6 +179,7 @@ def cmd_eval(args) -> int:
     from gridnav.experiments.raycluster import check_executor, connected
 
     check_executor(args.executor, args.address)
+    per_map = _per_map_options(args)
     policy = _policy(args.policy)
     baselines = () if args.no_baselines else (evaluate.SENSING,)
     t0 = time.perf_counter()
@@ -183,6 +194,7 @@ def cmd_eval(args) -> int:
             baselines,
             progress=lambda c: print(f"  {c}", file=sys.stderr),
             ray=ray,
+            per_map=per_map,
         )
     for path in args.movingai:
         rows += evaluate.movingai_rows(policy, path, baselines)
@@ -196,6 +208,29 @@ def cmd_eval(args) -> int:
     out = evaluate.write(rows, Path(args.out), policy, command.strip(), t0)
     print((out / "eval.md").read_text())
     return 0
+
+
+def _per_map_options(args) -> dict | None:
+    """``--per-map``'s options, checked before any work (None without it)."""
+    if args.per_map is None:
+        return None
+    from gridnav.agents.registry import learner_names
+    from gridnav.validation import choice, positive_int
+
+    learners = [choice("per-map", x.strip(), learner_names()) for x in args.per_map.split(",")]
+    if not learners or len(set(learners)) != len(learners):
+        raise ValueError(f"per-map: got {args.per_map!r}, allowed distinct learner names")
+    return {
+        "learners": learners,
+        "maps": positive_int("per-map-maps", args.per_map_maps),
+        "experiments": positive_int("per-map-experiments", args.per_map_experiments),
+        "episodes": positive_int("per-map-episodes", args.per_map_episodes),
+        "seed": 0,
+        "executor": args.executor,
+        "address": args.address,
+        "progress": not getattr(args, "no_progress", False),
+        "out": Path(args.out),
+    }
 
 
 def cmd_export(args) -> int:

@@ -93,9 +93,12 @@ def family_rows(
     baselines=(SENSING,),
     progress=None,
     ray=None,
+    per_map: dict | None = None,
 ) -> list[dict]:
     """Rows for ``maps`` held-out maps of each family at each size, family by family; with
-    ``ray`` (a joined Ray), each family x size is a Ray task and the rows are the same."""
+    ``ray`` (a joined Ray), each family x size is a Ray task and the rows are the same. With
+    ``per_map`` (:func:`gridnav.experiments.navigator.per_map.cell_rows`'s options and
+    ``out``), each cell's rows end with the per-map learners' on a sample of its maps."""
     cells = [(family, size) for family in families for size in sizes]
     if ray is None:
         done = {}
@@ -115,22 +118,38 @@ def family_rows(
 
         calls = {cell: (policy, *cell, maps, placement, baselines) for cell in cells}
         stream(ray, family_cell, calls, returned)
+    if per_map:
+        from gridnav.experiments.navigator.per_map import cell_rows
+
+        for family, size in cells:
+            batch = held_out(family, size, maps, placement)
+            cell = f"{family} {size}x{size}"
+            done[family, size] += cell_rows(batch, cell, family, size, per_map, per_map["out"])
+            if progress:
+                progress(f"{cell}: per-map learners")
     return [row for cell in cells for row in done[cell]]
 
 
-def family_cell(policy, family: str, size: int, maps: int, placement, baselines) -> list[dict]:
-    """The rows of one family at one size: the navigator's, then each baseline's."""
+def held_out(family: str, size: int, maps: int, placement):
+    """The cell's ``maps`` held-out maps (seeds ``HELD_OUT_BASE + i``), checked solvable."""
     import jax.numpy as jnp
 
-    from gridnav.agents.navigator import time_limit
     from gridnav.world import procgen
 
-    steps_per_cell = policy.header["config"]["steps_per_cell"]
     batch = procgen.draw(
         procgen.held_out_seeds(maps), family, jnp.full((maps, 2), size, jnp.int32), size, placement
     )
     if not bool(np.all(np.asarray(batch.optimal) >= 0)):
         raise ValueError(f"{family} {size}: a held-out map came out unsolvable")
+    return batch
+
+
+def family_cell(policy, family: str, size: int, maps: int, placement, baselines) -> list[dict]:
+    """The rows of one family at one size: the navigator's, then each baseline's."""
+    from gridnav.agents.navigator import time_limit
+
+    steps_per_cell = policy.header["config"]["steps_per_cell"]
+    batch = held_out(family, size, maps, placement)
     limit = np.asarray(time_limit(batch.size, steps_per_cell))
     cell = f"{family} {size}x{size}"
     return _cell_rows(policy, batch, limit, "family", cell, family, size, baselines)
