@@ -305,3 +305,17 @@ def test_the_turn_goal_view_refuses_what_it_cannot_pair(tmp_path):
         doctables.render("sweep_cells.csv#turn-goal", tmp_path)
     with pytest.raises(ValueError, match="allowed views of a sweep_cells.csv: turn-goal"):
         doctables.render("sweep_cells.csv#other", tmp_path)
+
+
+def test_a_few_collisions_per_experiment_keep_their_decimals(tmp_path):
+    head = "method,metric,n,mean,mean_lo,mean_hi,median,median_lo,median_hi,iqm,iqm_lo,iqm_hi\n"
+    rows = (
+        "navigator_finetuned,train_collisions,100,0.51,0.39,0.64,0,0,0,0,0,0\n"
+        "dqn,train_collisions,100,188.7,178.6,200.3,177,170,182,177,170,185\n"
+        "astar,train_collisions,1,0,0,0,0,0,0,0,0,0\n"
+    )
+    (tmp_path / "summary.csv").write_text(head + rows)
+    lines = doctables.render("summary.csv", tmp_path).splitlines()
+    assert lines[2].startswith("| Navigator, fine-tuned | 0.51 [0.39, 0.64] |")  # not "1 [0, 1]"
+    assert lines[3].startswith("| DQN | 189 [179, 200] |")
+    assert lines[4].startswith("| A* | 0 |")

@@ -210,7 +210,9 @@ def _stat(row: dict | None, kind) -> str:
     if row is None or math.isnan(_num(row["mean"])):
         return "–"
     mean, lo, hi = _num(row["mean"]), _num(row["mean_lo"]), _num(row["mean_hi"])
-    if kind == "count":
+    if kind == "count" and abs(mean) < 10 and not all(v == round(v) for v in (mean, lo, hi)):
+        text = [f"{v:.2f}" for v in (mean, lo, hi)]  # a few counts: rounding would hide them
+    elif kind == "count":
         text = [_count(v) for v in (mean, lo, hi)]
     elif kind == "percent":
         text = [f"{100 * v:.0f} %" for v in (mean, lo, hi)]
