@@ -66,7 +66,7 @@ def test_the_paper_map_gives_the_10x10_defaults_exactly():
     assert got["world.max_steps"] == (200, "rule")
     assert got["dqn.gamma"] == (0.95, "rule") and got["ppo.gamma"] == (0.99, "rule")
     assert got["dqn.eps_decay_steps"] == (1000, "rule")
-    assert got["qlearning.eps_decay_steps"] == (3000, "rule")
+    assert "qlearning.gamma" not in got  # a table learner keeps its defaults
     assert got["dqn.buffer_size"] == (10_000, "rule")
     assert got["dqn.lr_decay_steps"] == (10_000, "rule")
     assert got["dqn.hidden"] == ([32, 32], "rule") and got["ppo.hidden"] == ([64, 64], "rule")
@@ -82,9 +82,10 @@ def test_an_empty_30x30_map_by_hand():
     resolved, record = scaled_config(StudyConfig(methods=METHODS), _open(30))
     dqn, ppo, q = (resolved.algos[n] for n in METHODS)
     assert dqn.hidden == (128, 128) and ppo.hidden == (256, 256)
-    assert dqn.gamma == 0.9833 and ppo.gamma == 0.9967 and q.gamma == 0.9833
+    assert dqn.gamma == 0.9833 and ppo.gamma == 0.9967
     assert dqn.eps_decay_steps == 1000 * 10.5 * 3 == 31_500
-    assert dqn.lr_decay_steps == 315_000 and q.eps_decay_steps == 94_500
+    assert dqn.lr_decay_steps == 315_000
+    assert q == QLearningConfig()  # a table learner keeps its defaults
     assert dqn.buffer_size == 105_000
     assert resolved.world.max_steps is None  # 2 x 900 = 1800 > 4 x 58
     assert _settings(record)["world.max_steps"] == (1800, "rule")
@@ -169,25 +170,26 @@ def test_a_map_too_large_for_the_scaled_replay_is_refused_in_one_line(tmp_path):
 
 @pytest.mark.slow
 def test_a_20x20_cell_trains_to_the_goal_with_the_rule_s_defaults(tmp_path):
-    """Tabular Q-learning on the 20x20 random map (density 0.1), 4 experiments of the
-    protocol's 500 episodes (about 10 s): every experiment's greedy path reaches the goal, and
-    the run says where its settings came from."""
+    """DQN on the 20x20 random map (density 0.1), 8 experiments of the protocol's 500 episodes
+    (about 30 s on 2 cores): with the rule's defaults at least 6 greedy paths reach the goal
+    (7 here; with the 10x10 defaults 6 of 20 did, docs/studies/scaling.md), and the run says
+    where its settings came from."""
     import pyarrow.parquet as pq
 
     out = tmp_path / "run"
-    argv = ["train", "--algo", "qlearning", "--map", "family:random:20x20:0:density=0.1"]
-    argv += ["--experiments", "4", "--episodes", "500", "--out", str(out), "--no-progress"]
+    argv = ["train", "--algo", "dqn", "--map", "family:random:20x20:0:density=0.1"]
+    argv += ["--experiments", "8", "--out", str(out), "--no-progress"]
     result = run_cli(*argv)
     assert result.code == 0, result.err
     assert "defaults from the map (20x20, 360 free cells, shortest path 38" in result.err
-    config = json.loads((out / "config.json").read_text())
-    assert config["algos"]["qlearning"]["gamma"] == 0.975
-    assert config["algos"]["qlearning"]["eps_decay_steps"] == 24_000
+    config = json.loads((out / "config.json").read_text())["algos"]["dqn"]
+    assert (config["gamma"], config["eps_decay_steps"], config["hidden"]) == (0.975, 8000, [64, 64])
     evaluation = pq.read_table(out / "evaluation.parquet").to_pydict()
-    rows = [i for i, a in enumerate(evaluation["algorithm"]) if a == "qlearning"]
-    assert len(rows) == 4 and all(evaluation["success"][i] for i in rows)
+    pairs = zip(evaluation["algorithm"], evaluation["success"], strict=True)
+    success = [s for a, s in pairs if a == "dqn"]
+    assert len(success) == 8 and sum(success) >= 6, success
     scaling = json.loads((out / "manifest.json").read_text())["scaling"]
-    assert {s["name"]: s["source"] for s in scaling["settings"]}["qlearning.gamma"] == "rule"
+    assert {s["name"]: s["source"] for s in scaling["settings"]}["dqn.gamma"] == "rule"
 
 
 def test_the_bundled_scale_suite():

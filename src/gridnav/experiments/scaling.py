@@ -13,16 +13,19 @@ a map about the paper's size keeps its defaults exactly):
 +============================+======================================+==========================+
 | ``world.max_steps``        | max(2 x width x height, 4 x L)       | 200 (recorded as null:   |
 |                            |                                      | the world's 2 x cells)   |
-| ``*.gamma``                | 1 - (1 - default) / reach            | the default (0.95, 0.99) |
-| ``*.eps_decay_steps``      | default x area x reach               | 1 000 (DQN), 3 000 (Q)   |
+| ``*.gamma``                | 1 - (1 - default) / reach            | 0.95 DQN, 0.99 PPO       |
+| ``*.eps_decay_steps``      | default x area x reach               | 1 000 (DQN)              |
 | ``*.lr_decay_steps``       | default x area x reach (the update   | 10 000 (DQN)             |
 |                            | budget: env steps of large steps)    |                          |
 | ``*.buffer_size``          | default x area                       | 10 000 (DQN)             |
 | ``*.hidden``               | each width x 2^round(log2(area) / 2) | (32, 32) DQN, (64, 64)   |
 +----------------------------+--------------------------------------+--------------------------+
 
-The rule reads the field names of a learner's config, so every learner with such a field (the
-masked variants, a registered one) follows it. The protocol's episodes are not scaled. An
+The rule reads the field names of a learner's config, so every network learner (a config with
+``hidden``: DQN, PPO, the masked variants, a registered one) follows it. A table learner keeps
+its defaults: tabular Q-learning explores by its optimistic start values, and with its γ and ε
+schedule scaled it did worse on the 20x20 rooms (1/20 greedy successes against 7/20) and no
+better elsewhere (``docs/studies/scaling.md``). The protocol's episodes are not scaled. An
 explicit value (a config file's key, a command-line option, a field that differs from its
 class default) always wins: :func:`scaled_config` fills only the others, and its record says
 which value came from where (the manifest keeps it, the report prints it).
@@ -136,6 +139,8 @@ def rule_values(config, scale: MapScale) -> dict:
     out = {"world.max_steps": step_limit(scale)}
     for name in config.learners:
         algo = config.algos[name]
+        if not hasattr(algo, "hidden"):
+            continue  # a table (Q-learning): its optimistic start explores; see below
         for f in dataclasses.fields(algo):
             if f.default is dataclasses.MISSING:
                 continue
