@@ -67,6 +67,8 @@ def main(argv=None) -> int:
         )
 
     finish(env_step(env))
+    expert = jax.jit(jax.vmap(world.subgoal_move))  # the planner's move, for imitation
+    finish(expert(env))
     params = state.params
     rollout_obs = jnp.zeros((E * T, world.observation_size))
     forward = jax.jit(lambda p, o: net.apply(p, o, world.window))
@@ -90,6 +92,7 @@ def main(argv=None) -> int:
     r = args.repeats
     t_maps = median_seconds(lambda: draw(jax.random.key(1)), r, finish=finish)
     t_env = median_seconds(lambda: env_step(env), r, finish=finish)
+    t_expert = median_seconds(lambda: expert(env), r, finish=finish)
     t_fwd = median_seconds(lambda: forward(params, rollout_obs), r, finish=finish)
     t_sgd = median_seconds(lambda: sgd(params, opt_state), r, finish=finish)
     t_update = median_seconds(lambda: step_update(state), r, finish=finish)
@@ -106,6 +109,12 @@ def main(argv=None) -> int:
             f"{E} x {T}",
             f"{t_env * 1000:.2f} ms",
             f"{t_env * T:.3f}",
+        ],
+        [
+            "planner's move (imitation), every world",
+            f"{E} x {T}",
+            f"{t_expert * 1000:.2f} ms",
+            f"{t_expert * T:.3f}",
         ],
         ["policy forward over the rollout", f"{samples} x 2", f"{t_fwd:.3f}", f"{2 * t_fwd:.3f}"],
         ["minibatch gradient + Adam", f"{size} x {n_sgd}", f"{t_sgd:.3f}", f"{t_sgd * n_sgd:.3f}"],
@@ -130,6 +139,11 @@ def main(argv=None) -> int:
             f"the default run: {config.updates * t_update / 60:.1f} min at the measured update, "
             f"{config.updates * flops / rate / 60:.1f} min at the FLOP bound.",
             md_table(headers, rows),
+            "The world's part of an update (its maps, env steps and the planner's moves): "
+            f"{(t_maps + T * (t_env + t_expert)) / t_update:.0%} of the measured update. The "
+            "second forward pass (the value of the true next observation) runs only in rollout "
+            "steps where some world timed out, so the update does less than the table's "
+            "two forwards per step.",
         ]
     )
     print(body)

@@ -20,6 +20,15 @@ learning rate, clip, entropy and value coefficients, discount, GAE lambda and 64
 layers. What still differs is the example's own style: tanh layers (scaled-normal init with
 PureJaxRL's gains) and one optimiser for one actor-critic module, value clipping, advantage
 normalisation, gymnax's wrappers around the env. With ``--write`` the tables go into BENCHMARKS.md.
+
+    python benchmarks/vs_jax_peers.py --navigator [--navigator-updates 10] [--repeats 3] [--write]
+
+Navigator: env steps per second of training, compile excluded, median of ``--repeats``:
+gridnav's navigator trainer (``make_trainer``'s jitted update called once per update, as
+``gridnav navigator train`` runs it) against ``benchmarks/navigator_peer.py`` (PureJaxRL's
+shape: the whole of ``--navigator-updates`` updates in one jitted ``lax.scan``) at the
+navigator's default settings, on the same env, maps and network. ``--write`` puts that table
+into its own section of BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -164,6 +173,75 @@ def ppo_seconds(experiments: int, updates: int, repeats: int) -> tuple[float, fl
     return statistics.median(ours[1:]), statistics.median(theirs[1:])
 
 
+def navigator_rates(updates: int, repeats: int, **given) -> dict:
+    """Env steps per second of training: gridnav's navigator trainer and the PureJaxRL-style
+    peer."""
+    import jax
+    from navigator_peer import make_train
+
+    from gridnav.agents.navigator import NavigatorConfig, make_trainer
+
+    rates = {}
+    for name in ("gridnav",):
+        config = NavigatorConfig(updates=updates, **given)
+        init, update = make_trainer(config)
+        step = jax.jit(update)
+        state = jax.block_until_ready(jax.jit(init)(jax.random.key(0)))
+        jax.block_until_ready(step(state))  # compiled
+
+        def run(state=state, step=step):
+            for _ in range(updates):
+                state, _ = step(state)
+            return state
+
+        walls = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(run())
+            walls.append(time.perf_counter() - t0)
+        rates[name] = config.envs * config.n_steps * updates / statistics.median(walls)
+    config = NavigatorConfig(updates=updates, **given)
+    train = jax.jit(make_train(config, updates))
+    jax.block_until_ready(train(jax.random.key(0)))  # compiled
+    walls = []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(train(jax.random.key(i + 1)))
+        walls.append(time.perf_counter() - t0)
+    rates["peer"] = config.envs * config.n_steps * updates / statistics.median(walls)
+    return rates
+
+
+def navigator_main(args) -> None:
+    rates = navigator_rates(args.navigator_updates, args.repeats)
+    peer = rates["peer"]
+    rows = [
+        ["gridnav navigator trainer (jitted update per call)", f"{rates['gridnav']:,.0f}",
+         f"{rates['gridnav'] / peer:.2f}x"],
+        ["PureJaxRL-style peer (benchmarks/navigator_peer.py, one scan)", f"{peer:,.0f}",
+         "1.00x"],
+    ]  # fmt: skip
+    table = md_table(["navigator training", "env steps / s", "/ peer"], rows)
+    body = "\n".join(
+        [
+            "## The navigator's trainer beside a PureJaxRL-style PPO",
+            "",
+            f"`python benchmarks/vs_jax_peers.py --navigator --navigator-updates "
+            f"{args.navigator_updates} --repeats {args.repeats}{' --write' if args.write else ''}"
+            "`: env steps per second of training at the navigator's default settings (128 "
+            "worlds x 64 steps an update, 4 epochs x 4 minibatches), compile excluded, median; "
+            "the same env, maps and network on both sides (see the script's docstring).",
+            "",
+            table,
+            "",
+            f"{machine_line()}. Load average at the end: {load_average()}. {versions_line()}.",
+        ]
+    )
+    print(body)
+    if args.write:
+        update_section(_HERE.parent / "BENCHMARKS.md", "vs-jax-peers-navigator", body)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", default="1,100,10000")
@@ -171,7 +249,11 @@ def main(argv=None):
     parser.add_argument("--ppo-updates", type=int, default=20)
     parser.add_argument("--ppo-experiments", type=int, default=100)
     parser.add_argument("--write", action="store_true", help="update BENCHMARKS.md")
+    parser.add_argument("--navigator", action="store_true", help="only the navigator's table")
+    parser.add_argument("--navigator-updates", type=int, default=10)
     args = parser.parse_args(argv)
+    if args.navigator:
+        return navigator_main(args)
 
     from gridnav.world.mapfiles import parse_ascii
     from gridnav.world.maps import paper_map

@@ -166,15 +166,33 @@ def rollout_metrics(roll: Rollout, terms) -> dict:
     }
 
 
+def timeout_value(policy, params, next_obs, trunc):
+    """f32[E]: the value of each world's true next observation where it timed out (``trunc``),
+    0 elsewhere. Most rollout steps end no world's time, so the forward pass runs only in a
+    step where one does; the rewards are the same as with it every step (elsewhere it is
+    multiplied by zero)."""
+    return jax.lax.cond(
+        trunc.any(),
+        lambda o: policy(params, o)[1],
+        lambda o: jnp.zeros(trunc.shape, jnp.float32),
+        next_obs,
+    )
+
+
+def make_optimizer(config: NavigatorConfig):
+    """Global-norm clipping, then Adam with the rate annealed linearly to 0 over the run."""
+    total = config.updates * config.epochs * config.minibatches
+    schedule = optax.linear_schedule(config.lr, 0.0, total)
+    return optax.chain(
+        optax.clip_by_global_norm(config.max_grad_norm), optax.adam(schedule, eps=1e-5)
+    )
+
+
 def make_trainer(config: NavigatorConfig):
     """``(init, update)``: ``init(key) -> TrainState``; ``update(state) -> (state, metrics)``."""
     world, env_params = config.world, config.params
     window, extras = world.window, world.extras
-    total = config.updates * config.epochs * config.minibatches
-    schedule = optax.linear_schedule(config.lr, 0.0, total)
-    optimizer = optax.chain(
-        optax.clip_by_global_norm(config.max_grad_norm), optax.adam(schedule, eps=1e-5)
-    )
+    optimizer = make_optimizer(config)
     E, T, Q = config.envs, config.n_steps, config.queue
 
     def policy(params, obs):
@@ -210,8 +228,7 @@ def make_trainer(config: NavigatorConfig):
             env, action, env_params
         )
         # A time-out is not an end: bootstrap from the value of the true next observation.
-        _, v_next = policy(params, next_obs)
-        reward = reward + config.gamma * trunc * v_next
+        reward = reward + config.gamma * trunc * timeout_value(policy, params, next_obs, trunc)
         done = term | trunc
         coll = ep_coll + info["collided"]
         reset_obs, reset_env = reset_from(queue, pos)

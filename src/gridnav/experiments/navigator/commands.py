@@ -73,6 +73,28 @@ def add_parsers(sub, field_docs) -> None:
             p.add_argument(flag, type=type(default), default=None, help=helptext)
     p.set_defaults(func=cmd_train)
 
+    _add_eval_parser(nsub)
+
+    p = nsub.add_parser("export", help="a navigator policy as an ONNX model")
+    p.add_argument("--policy", default=None, help="a policy file (default: the pretrained one)")
+    p.add_argument("--out", default="navigator.onnx", help="the ONNX file")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("navigate", help="the pretrained navigator on one map: route.json, PNG, GIF")
+    p.add_argument("--map", required=True, help="a map spec or file (any format --map reads)")
+    p.add_argument("--policy", default=None, help="a policy file (default: the pretrained one)")
+    p.add_argument("--out", default="runs/navigate", help="the result folder")
+    p.add_argument(
+        "--limit",
+        type=int,
+        default=None,
+        help="step limit (default: the policy's training rule, steps_per_cell x cells)",
+    )
+    p.set_defaults(func=cmd_navigate)
+
+
+def _add_eval_parser(nsub) -> None:
+    """``navigator eval`` and its options."""
     p = nsub.add_parser("eval", help="a navigator policy on held-out maps, MovingAI files, folders")
     p.add_argument("--policy", default=None, help="a policy file (default: the pretrained one)")
     p.add_argument("--families", default="all", help="'all' or comma-separated family names")
@@ -107,23 +129,6 @@ def add_parsers(sub, field_docs) -> None:
 
     add_options(p, "family x size of held-out maps")
     p.set_defaults(func=cmd_eval)
-
-    p = nsub.add_parser("export", help="a navigator policy as an ONNX model")
-    p.add_argument("--policy", default=None, help="a policy file (default: the pretrained one)")
-    p.add_argument("--out", default="navigator.onnx", help="the ONNX file")
-    p.set_defaults(func=cmd_export)
-
-    p = sub.add_parser("navigate", help="the pretrained navigator on one map: route.json, PNG, GIF")
-    p.add_argument("--map", required=True, help="a map spec or file (any format --map reads)")
-    p.add_argument("--policy", default=None, help="a policy file (default: the pretrained one)")
-    p.add_argument("--out", default="runs/navigate", help="the result folder")
-    p.add_argument(
-        "--limit",
-        type=int,
-        default=None,
-        help="step limit (default: the policy's training rule, steps_per_cell x cells)",
-    )
-    p.set_defaults(func=cmd_navigate)
 
 
 def config_from_args(args):
