@@ -13,7 +13,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from gridnav.agents.registry import default_methods, learner_names, method_names
+from gridnav.agents.registry import default_methods, learner_names, method_names, records
 from gridnav.cli import batch, finetune
 from gridnav.cli.batch import SCENARIO_METHODS, _suite_config  # noqa: F401  (re-exported)
 from gridnav.validation import field_docs as _field_docs
@@ -405,7 +405,12 @@ def _add_run_folder_parsers(sub) -> None:
 
     p = sub.add_parser("export", help="a trained policy as an ONNX or npz file")
     p.add_argument("run_dir")
-    p.add_argument("--method", required=True, help="dqn or ppo")
+    p.add_argument(
+        "--method",
+        required=True,
+        help="a learner with an exportable policy: "
+        + ", ".join(r.name for r in records() if r.exportable),
+    )
     p.add_argument("--experiment", type=int, default=0, help="which experiment's policy")
     p.add_argument("--format", default="onnx", help="onnx (default) or npz")
     p.add_argument("--out", default=None, help="the file (default RUN_DIR/export/M-I.FORMAT)")
