@@ -29,6 +29,7 @@ nav:
       - Count bonus and exploration: studies/suite-exploration.md
       - Belief potential and relabelling: studies/suite-belief.md
       - n-step targets: studies/nstep.md
+      - Defaults that scale with the map: studies/scaling.md
       - Turn cost and warm-up: studies/smoothness-turn-cost.md
       - Late collisions: studies/smoothness-late-collisions.md
       - Bump escape: studies/smoothness-bump-escape.md
