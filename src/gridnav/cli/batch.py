@@ -188,8 +188,9 @@ def _add_suite_options(p):
         "--suite",
         default="default",
         metavar="FILE",
-        help="default (the families at 10x10 and 20x20, the paper map, maze, rooms, trap) or "
-        "a suite TOML (see examples/suite.toml)",
+        help="default (the families at 10x10 and 20x20, the paper map, maze, rooms, trap), "
+        "scale (issue 40's cells: the paper map, the 10x10 families, the 11x11 maze, four "
+        "20x20 maps; 20 experiments) or a suite TOML (see examples/suite.toml)",
     )
     p.add_argument(
         "--methods",
