@@ -8,6 +8,7 @@ patches it here too.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from pathlib import Path
 
 from gridnav import cli
@@ -77,7 +78,8 @@ def _study_on_ray(config, out: Path, address) -> None:
 
     with connected(address) as ray:
         done = {}
-        stream(ray, run_cell, {"study": (config.to_dict(), str(out.resolve()))}, done.__setitem__)
+        call = (config.to_dict(), str(out.resolve()), sorted(config.given))
+        stream(ray, run_cell, {"study": call}, done.__setitem__)
     if done["study"]["status"] != "done":
         raise ValueError(f"study: failed on the Ray cluster ({done['study']['error']})")
 
@@ -151,10 +153,21 @@ def _suite_config(args):
             data["protocol"][key] = getattr(args, key)
     if args.methods is not None:
         data["methods"] = [m.strip() for m in args.methods.split(",") if m.strip()]
-    data["world"].update(cli._overrides(args, "world", WorldConfig))
+    given = set(base.study.given)  # what the suite file names, then what the options do
+    given |= {
+        f"protocol.{k}" for k in ("experiments", "episodes", "seed") if getattr(args, k) is not None
+    }
+    world = cli._overrides(args, "world", WorldConfig)
+    data["world"].update(world)
+    given |= {f"world.{k}" for k in world}
     for name in learner_names():
-        data["algos"][name].update(cli._overrides(args, name, config_class(name)))
-    return SuiteConfig.from_dict(data)
+        options = cli._overrides(args, name, config_class(name))
+        data["algos"][name].update(options)
+        given |= {f"{name}.{k}" for k in options}
+    # every setting is in data now, so from_dict would take them all as given: the map's
+    # scaled defaults apply to the others (gridnav.experiments.scaling)
+    config = SuiteConfig.from_dict(data)
+    return dataclasses.replace(config, study=dataclasses.replace(config.study, given=given))
 
 
 def _cmd_suite(args):

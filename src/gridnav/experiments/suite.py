@@ -1,10 +1,13 @@
 """The paper's protocol on every map of a suite: N experiments x M episodes per learner per map.
 
-Maps of one shape (width, height, connectivity) train together: their worlds are stacked on a
-map axis that is folded into the experiment axis (experiment ``i`` of map ``g`` is row
-``g * N + i``), so a learner compiles one program per shape, not per map. Experiment ``i`` of
-every map starts from the key of experiment ``i`` of a single-map study, ``fold_in(key(seed),
-i)``, so a suite's results on a map are the results of ``gridnav train`` on that map.
+Each map gets the settings ``gridnav train --map SPEC`` with the same options would give it: the
+suite's, with the map's scaled defaults (:mod:`gridnav.experiments.scaling`) where the suite
+does not set them. Maps of one shape (width, height, connectivity) whose settings agree train
+together (:mod:`gridnav.experiments.suite_jobs`): their worlds are stacked on a map axis that
+is folded into the experiment axis (experiment ``i`` of map ``g`` is row ``g * N + i``), so a
+learner compiles one program per shape and setting, not per map. Experiment ``i`` of every map
+starts from the key of experiment ``i`` of a single-map study, ``fold_in(key(seed), i)``, so a
+suite's results on a map are the results of ``gridnav train`` on that map.
 
 ``run_suite(config, out)`` writes, into ``out``:
 
@@ -27,7 +30,6 @@ import dataclasses
 import hashlib
 import json
 import re
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -332,17 +334,6 @@ def _free_distance(g) -> int:
 # ---------------------------------------------------------------------------------------------
 
 
-@dataclass
-class _Job:
-    learner: str
-    maps: list
-
-    @property
-    def label(self) -> str:
-        w, h, c = self.maps[0].shape
-        return f"{self.learner}-{w}x{h}-c{c}"
-
-
 def run_suite(
     config: SuiteConfig,
     out,
@@ -382,25 +373,28 @@ def run_suite(
 def _run_suite_locked(
     config, out, progress, log, checkpoint_every_s, chunk_steps, ray=None
 ) -> Path:
+    from gridnav.experiments import suite_jobs
     from gridnav.experiments.provenance import source_state
     from gridnav.experiments.workfolder import first_source, move_into_place, prepare_work, work_dir
 
     t_start, source = time.perf_counter(), source_state()
     maps = resolve_maps(config)
     groups = shape_groups(maps)
-    _check_suite(config, groups, log)
+    resolved = suite_jobs.resolved_configs(config, maps)
+    _check_suite(config, groups, resolved, log)
     work = work_dir(out)
     resumed = prepare_work(work, config, "suite.json")
     source = first_source(work, source)
     if resumed:
         log(f"resuming the unfinished suite in {work}")
-    jobs = [_Job(name, group) for group in groups for name in config.learners]
+    jobs = suite_jobs.make_jobs(config, groups, resolved)
     if ray is not None:  # then every batch is done, and the local pass below only loads them
-        _train_ray(ray, config, jobs, work, progress, chunk_steps)
+        suite_jobs.train_ray(ray, jobs, work, progress, chunk_steps)
     local_bars = progress and ray is None
-    trained = _train_jobs(config, jobs, work, local_bars, checkpoint_every_s, chunk_steps)
+    trained = suite_jobs.train_jobs(config, jobs, work, local_bars, checkpoint_every_s, chunk_steps)
     timings = {
-        job.label: _job_timing(job, results) for job, results in zip(jobs, trained, strict=True)
+        job.label: suite_jobs.job_timing(job, results)
+        for job, results in zip(jobs, trained, strict=True)
     }
     per_map = {m.folder: {} for m in maps}
     for job, results in zip(jobs, trained, strict=True):
@@ -411,13 +405,13 @@ def _run_suite_locked(
     from gridnav.experiments.interrupts import finishing
 
     with finishing(log):  # every batch is trained: a Ctrl-C now no longer loses anything
-        _write_suite(config, maps, per_map, work, timings, t_start, resumed, source)
+        _write_suite(config, maps, per_map, work, timings, t_start, resumed, source, resolved)
         shutil.rmtree(work / "checkpoints", ignore_errors=True)
         move_into_place(work, out)
     return out
 
 
-def _check_suite(config: SuiteConfig, groups, log) -> None:
+def _check_suite(config: SuiteConfig, groups, resolved: dict, log) -> None:
     """Every map's world passes the exact check and the batch fits in memory, before any
     training starts."""
     from gridnav.experiments.preflight import check_before_training
@@ -426,116 +420,14 @@ def _check_suite(config: SuiteConfig, groups, log) -> None:
     quiet = config.study.oracles  # said once below, not once per map
     for group in groups:
         for m in group:
-            env = GridNavEnv.for_world(m.grid_map, config.study.world, config.study.observation)
+            study = resolved[m.folder][0]
+            env = GridNavEnv.for_world(m.grid_map, study.world, study.observation)
             try:
-                check_before_training(
-                    config.map_config(m.spec), m.grid_map, env, lambda _: None, len(group)
-                )
+                check_before_training(study, m.grid_map, env, lambda _: None, len(group))
             except ValueError as err:
                 raise ValueError(f"map {m.spec!r}: {err}") from None
     for oracle in quiet:
         log(f"note: ORACLE information for the learners: {oracle}")
-
-
-def _train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -> list:
-    """Every job's per-map results, in ``jobs`` order, a few jobs at a time."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from gridnav.agents.registry import learner_classes
-    from gridnav.experiments import runner
-    from gridnav.experiments.interrupts import StudyInterrupted, results_of
-    from gridnav.experiments.progress import progress_bar
-    from gridnav.parallel import workers
-    from gridnav.world.env import GridNavEnv
-
-    n, m, seed = config.protocol.experiments, config.protocol.episodes, config.protocol.seed
-    stop = threading.Event()
-
-    def train_one(position, job):
-        cls, _ = learner_classes(job.learner)
-        env = GridNavEnv.for_world(
-            job.maps[0].grid_map, config.study.world, config.study.observation
-        )
-        learner = cls(env, config.study.algos[job.learner])
-        w, h, _ = job.maps[0].shape
-        label = f"{job.learner} {w}x{h}x{len(job.maps)}"
-        bar = progress_bar(label, n * m * len(job.maps), progress, position)
-        try:
-            return train_batch(
-                learner,
-                job.maps,
-                config.study.world,
-                n,
-                m,
-                seed=seed,
-                chunk_steps=chunk_steps,
-                progress=bar.update_to,
-                checkpoint=work / "checkpoints" / f"{job.label}.npz",
-                checkpoint_every_s=checkpoint_every_s,
-                stop=stop,
-                done_file=_done_file(work, job),
-            )
-        finally:
-            bar.close()
-
-    pool = ThreadPoolExecutor(max_workers=workers(len(jobs)))
-    futures = [pool.submit(train_one, i, job) for i, job in enumerate(jobs)]
-    try:
-        return results_of(futures)
-    except (KeyboardInterrupt, runner.Interrupted):
-        stop.set()
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise StudyInterrupted(
-            f"interrupted; checkpoints are saved in {work}; run the same command again to resume"
-        ) from None
-    finally:
-        pool.shutdown(wait=True)
-
-
-def _done_file(work: Path, job: _Job) -> Path:
-    return work / "checkpoints" / f"{job.label}.done.npz"
-
-
-def _train_ray(ray, config, jobs, work: Path, progress: bool, chunk_steps: int) -> None:
-    """Each batch without a done file as a Ray task; its done file written as it returns."""
-    from gridnav.experiments.interrupts import StudyInterrupted
-    from gridnav.experiments.progress import cells_bar
-    from gridnav.experiments.raycluster import stream
-    from gridnav.experiments.suite_batch import remote_batch, write_done
-
-    todo = {j.label: j for j in jobs if not _done_file(work, j).exists()}
-    (work / "checkpoints").mkdir(parents=True, exist_ok=True)
-    bar = cells_bar("on Ray", len(todo), progress, unit="batch")
-
-    def returned(label: str, arrays: dict) -> None:
-        write_done(_done_file(work, todo[label]), arrays)
-        bar.update(1)
-
-    calls = {k: (config.to_dict(), j.learner, j.maps, chunk_steps) for k, j in todo.items()}
-    try:
-        stream(ray, remote_batch, calls, returned)
-    except KeyboardInterrupt:
-        raise StudyInterrupted(
-            f"interrupted; finished batches are saved in {work}; run the same command again "
-            "to resume"
-        ) from None
-    finally:
-        bar.close()
-
-
-def _job_timing(job: _Job, results) -> dict:
-    first = results[0]
-    done = first.extra.get("batch_flops_done")  # None: a batch finished before it was kept
-    return {
-        "learner": job.learner,
-        "maps": [m.folder for m in job.maps],
-        "compile_s": round(first.compile_s, 3),
-        "run_s": round(first.run_s, 3),
-        "iterations": int(first.iterations),
-        "batch_sizes": [int(b) for b in first.extra.get("batch_sizes", [])],
-        "env_steps_max": int(max(r.env_steps.max() for r in results)),
-        "gflop_done": None if done is None else done / 1e9,
-    }
 
 
 def _write_suite(
@@ -547,6 +439,7 @@ def _write_suite(
     t_start: float,
     resumed: bool = False,
     source: dict | None = None,
+    resolved: dict | None = None,
 ) -> None:
     """Each map's run folder, the tidy table, maps.json and the manifest (``source``: the code
     as the suite started, ``provenance.source_state``)."""
@@ -563,9 +456,10 @@ def _write_suite(
             results.add_planner(name)
         folder = work / "maps" / m.folder
         folder.mkdir(exist_ok=True)
-        map_config = config.map_config(m.spec)
+        map_config, scaling = resolved[m.folder]  # the map's config, its scaled defaults set
         results.write(folder, map_config)
         map_manifest = manifest(map_config, results.timings, t_start, source)
+        map_manifest["scaling"] = scaling
         map_manifest["suite"] = {"fingerprint": config.fingerprint(), "batched": True}
         runfolder.write_json(folder / "manifest.json", map_manifest)
         for row in results.evaluation:

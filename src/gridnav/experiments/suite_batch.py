@@ -144,26 +144,27 @@ def write_done(path, arrays: dict) -> None:
     runfolder.write_npz(Path(path), arrays)
 
 
-def remote_batch(config_dict: dict, learner: str, maps: list, chunk_steps: int) -> dict:
-    """One batch of a suite, on whichever machine runs it: the body of a Ray task. The maps
-    travel with the task (a map file need not exist there); the arrays come back to the
-    driver, which writes them."""
+def remote_batch(study_dict: dict, learner: str, maps: list, chunk_steps: int) -> dict:
+    """One batch of a suite, on whichever machine runs it: the body of a Ray task. ``study_dict``
+    is the batch's resolved study config (its maps' rule already applied); the maps travel with
+    the task (a map file need not exist there); the arrays come back to the driver, which
+    writes them."""
     import os
 
     from gridnav.agents.registry import learner_classes
-    from gridnav.experiments.suite import SuiteConfig
+    from gridnav.experiments.config import StudyConfig
     from gridnav.world.env import GridNavEnv
 
     # a task holds one CPU: the runner's split of a batch over cores would oversubscribe it
     os.environ["GRIDNAV_WORKERS"] = "1"
-    config = SuiteConfig.from_dict(config_dict)
+    study = StudyConfig.from_dict(study_dict)
     cls, _ = learner_classes(learner)
-    env = GridNavEnv.for_world(maps[0].grid_map, config.study.world, config.study.observation)
-    protocol = config.protocol
+    env = GridNavEnv.for_world(maps[0].grid_map, study.world, study.observation)
+    protocol = study.protocol
     return batch_arrays(
-        cls(env, config.study.algos[learner]),
+        cls(env, study.algos[learner]),
         maps,
-        config.study.world,
+        study.world,
         protocol.experiments,
         protocol.episodes,
         seed=protocol.seed,

@@ -17,6 +17,7 @@ filesystem; on a single machine any folder works). Joining a cluster is
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -82,9 +83,11 @@ def _is_finished(run: Path, config: StudyConfig) -> bool:
         return False
 
 
-def run_cell(config_dict: dict, out: str) -> dict:
+def run_cell(config_dict: dict, out: str, given=None) -> dict:
     """Run one cell's study into ``out``; ``{"status": "done" | "failed", "error", "wall_s"}``.
 
+    ``given``: the settings the user named (``StudyConfig.given``), which a dict of every
+    setting cannot tell apart from the rest; the map's scaled defaults apply to the others.
     Never raises on a failing study (the error is returned), so one bad cell does not stop the
     sweep; this is also the body of the Ray task.
     """
@@ -94,6 +97,8 @@ def run_cell(config_dict: dict, out: str) -> dict:
     t0 = time.perf_counter()
     try:
         config = StudyConfig.from_dict(config_dict)
+        if given is not None:
+            config = dataclasses.replace(config, given=frozenset(given))
         run_study(config, Path(out), progress=False, log=lambda *a, **k: None)
     except StudyInterrupted:  # Ctrl-C stops the sweep (the cell's checkpoints are kept)
         raise
@@ -276,15 +281,19 @@ def _counted(finished, total: int, progress: bool):
             bar.close()
 
 
+def _cell_args(out: Path, c: Cell) -> tuple:
+    return c.config.to_dict(), str(_cells_dir(out) / c.cell_id), sorted(c.config.given)
+
+
 def _run_local(todo, out: Path, finished, progress: bool) -> None:
     with _counted(finished, len(todo), progress) as done:
         for c in todo:
-            done(c, run_cell(c.config.to_dict(), str(_cells_dir(out) / c.cell_id)))
+            done(c, run_cell(*_cell_args(out, c)))
 
 
 def _run_ray(ray, todo, out: Path, finished, progress: bool) -> None:
     cells = {c.cell_id: c for c in todo}
-    calls = {c.cell_id: (c.config.to_dict(), str(_cells_dir(out) / c.cell_id)) for c in todo}
+    calls = {c.cell_id: _cell_args(out, c) for c in todo}
     with _counted(finished, len(todo), progress) as done:
 
         def lost(cell_id, e) -> None:  # its worker died more often than Ray reruns it

@@ -18,6 +18,7 @@ overrides. :mod:`gridnav.experiments.sweep` runs the cells.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -178,7 +179,7 @@ def parse_sweep(data: dict, here: Path | None = None) -> Sweep:
         )
     names = tuple(n for group, _ in grid for n in group) + tuple(sampled_names)
     base_dict = base_config.to_dict()
-    cells = _build_cells(base_dict, grid, names, points, sampled_names)
+    cells = _build_cells(base_dict, grid, names, points, sampled_names, base_config.given)
     return Sweep(base_dict, names, cells, metric)
 
 
@@ -225,8 +226,17 @@ def _parse_sample(sample: dict, grid, fields: dict) -> tuple[list[str], list[tup
     return names, list(zip(*columns, strict=True))
 
 
-def _build_cells(base_dict: dict, grid, names, points, sampled_names) -> tuple[Cell, ...]:
-    """Every cell of the grid x sample, each with its validated config (duplicates dropped)."""
+def _given(name: str) -> str:
+    """A swept field's name as ``StudyConfig.given`` names it (``algos.dqn.lr`` -> ``dqn.lr``)."""
+    return name.removeprefix("algos.")
+
+
+def _build_cells(
+    base_dict: dict, grid, names, points, sampled_names, given=frozenset()
+) -> tuple[Cell, ...]:
+    """Every cell of the grid x sample, each with its validated config (duplicates dropped).
+    A cell's given settings (``StudyConfig.given``) are the base's and the ones it sweeps; the
+    map's scaled defaults apply to the rest."""
     cells, seen = [], set()
     for combo in itertools.product(*(v for _, v in grid), points):
         values = [v for group in combo[:-1] for v in group] + list(combo[-1])
@@ -242,6 +252,7 @@ def _build_cells(base_dict: dict, grid, names, points, sampled_names) -> tuple[C
             raise ValueError(
                 f"{where}.{name}: value {overrides.get(name)!r} is refused ({e})"
             ) from None
+        config = dataclasses.replace(config, given=given | {_given(n) for n in overrides})
         cid = cell_id(overrides)
         if cid in seen:  # two samples rounded to the same point
             continue
