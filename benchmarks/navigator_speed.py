@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from common import machine_line, matmul_gflops, md_table, median_seconds, update_section
 
@@ -148,7 +149,9 @@ def main(argv=None) -> int:
     )
     print(body)
     if args.write:
-        update_section("BENCHMARKS.md", "navigator-speed", body)
+        update_section(
+            Path(__file__).resolve().parent.parent / "BENCHMARKS.md", "navigator-speed", body
+        )
     return 0
 
 
