@@ -22,6 +22,9 @@ RUN_CONTROLS = {
     "tensorboard",  # where live curves go, like --out (tests/test_diagnostics.py checks it)
     "turn_aware",  # a companion study with its own recorded config (tests/test_turn_aware.py)
     "turn_warmup",  # the companion's warm-up (tests/test_turn_aware.py)
+    "init_from",  # a fine-tuned navigator beside the study, its own config (test_finetune.py)
+    "executor",  # where the cells run, not what they run (tests/test_ray.py: the same files)
+    "address",  # the Ray cluster the cells run on (tests/test_ray.py)
 }
 # Values for fields whose generic non-default would be invalid or need a partner.
 SPECIAL = {
