@@ -435,18 +435,25 @@ def load_run(run_dir) -> Run:
 def turn_aware_run(run: Run) -> Run | None:
     """The turn-aware companion study inside ``run`` (its :data:`TURN_AWARE` folder), or None
     when there is none; a companion with a different protocol is refused."""
-    folder = run.path / TURN_AWARE
+    return inner_run(run, TURN_AWARE, "a companion")
+
+
+def inner_run(run: Run, name: str, what: str) -> Run | None:
+    """The run folder ``name`` inside ``run`` (a study beside it: the turn-aware companion, the
+    fine-tuned navigator), or None when there is none; one of another map or protocol is
+    refused, naming ``what`` it should be."""
+    folder = run.path / name
     if not (folder / "evaluation.parquet").is_file():
         return None
-    companion = load_run(folder)
-    mine, theirs = run.config.get("protocol"), companion.config.get("protocol")
-    if mine != theirs or run.config.get("map") != companion.config.get("map"):
+    inner = load_run(folder)
+    mine, theirs = run.config.get("protocol"), inner.config.get("protocol")
+    if mine != theirs or run.config.get("map") != inner.config.get("map"):
         raise ValueError(
-            f"{folder}: its map or protocol ({companion.config.get('map')}, {theirs}) differs "
-            f"from the run's ({run.config.get('map')}, {mine}); allowed a companion of the "
+            f"{folder}: its map or protocol ({inner.config.get('map')}, {theirs}) differs "
+            f"from the run's ({run.config.get('map')}, {mine}); allowed {what} of the "
             "same study (remove the folder or rerun it)"
         )
-    return companion
+    return inner
 
 
 def with_turn_aware(run: Run, companion: Run) -> Run:

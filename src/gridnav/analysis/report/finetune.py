@@ -15,7 +15,6 @@ from gridnav.analysis.stats import (
     Run,
     compare,
     describe,
-    load_run,
     method_label,
     metric_values,
 )
@@ -27,18 +26,9 @@ COLUMNS = ("train_collisions", "success", "length_ratio", "first_success_episode
 def finetuned_run(run: Run) -> Run | None:
     """The fine-tuned navigator's folder inside ``run``, or None when there is none; one of
     another map or protocol is refused (it would not answer the run's question)."""
-    folder = run.path / FINETUNED
-    if not (folder / "evaluation.parquet").is_file():
-        return None
-    tuned = load_run(folder)
-    mine, theirs = run.config.get("protocol"), tuned.config.get("protocol")
-    if mine != theirs or run.config.get("map") != tuned.config.get("map"):
-        raise ValueError(
-            f"{folder}: its map or protocol ({tuned.config.get('map')}, {theirs}) differs from "
-            f"the run's ({run.config.get('map')}, {mine}); allowed a fine-tuning of the same "
-            "study (remove the folder or rerun it)"
-        )
-    return tuned
+    from gridnav.analysis.stats import inner_run
+
+    return inner_run(run, FINETUNED, "a fine-tuning")
 
 
 def _ci(values, metric: str) -> str:
