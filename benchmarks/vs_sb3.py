@@ -183,7 +183,8 @@ def dqn_rows(c, total_steps: int) -> list[list[str]]:
         ("hidden", "policy_kwargs net_arch (ReLU)", "[64, 64] ReLU", list(c.hidden)),
         ("q_init", "-", "0 (torch init)", "not translated (no SB3 setting)"),
         ("loss", "-", "Huber (smooth L1)", "not translated (SB3 fixes Huber)"),
-        ["weight init", "He normal", "-", "torch default", "not translated"],
+        ("init", "-", "torch (nn.Linear's uniform draw)", "not translated (SB3 fixes torch's)"),
+        ("bump_escape", "-", "-", "not translated (SB3 has no such rule)"),
     ]
     return _rows(c, specs)
 
@@ -241,6 +242,7 @@ def ppo_rows(c, total_steps: int) -> list[list[str]]:
             f"pi {hidden}, vf {hidden}, ReLU",
         ),
         ["weight init", "He normal, actor head x0.01", "ortho_init", True, "not translated"],
+        ("bump_escape", "-", "-", "not translated (SB3 has no such rule)"),
     ]
     return _rows(c, specs)
 

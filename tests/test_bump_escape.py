@@ -179,7 +179,7 @@ def test_ppo_escape_loss_uses_the_rollout_mask():
     moved = dict(params, actor=_favour(params["actor"], {2: 5.0}))  # the masked move's logit
     adv, ret = jnp.arange(4.0), jnp.ones(4)
     assert float(ppo.loss(params, batch, adv, ret)) == float(ppo.loss(moved, batch, adv, ret))
-    plain = PPO(env, PPOConfig())  # acted without a mask: every logit counts
+    plain = PPO(env, PPOConfig(bump_escape=False))  # acted without a mask: every logit counts
     assert float(plain.loss(params, batch, adv, ret)) != float(plain.loss(moved, batch, adv, ret))
 
 
@@ -201,8 +201,21 @@ def test_escape_trains_on_the_paper_map_and_repeats_itself(cls, config):
 
 
 @pytest.mark.parametrize("config", [DQNConfig, PPOConfig])
-def test_escape_is_refused_with_safe_and_must_be_a_bool(config):
-    with pytest.raises(ValueError, match=r"^bump_escape: got true with safe true, allowed only"):
-        config(bump_escape=True, safe=True)
+def test_escape_is_on_by_default_moot_under_safe_and_must_be_a_bool(config):
+    assert config().bump_escape and config().escapes
+    assert not config(bump_escape=False).escapes
+    assert not config(safe=True).escapes  # a safe learner never bumps: its mask decides
     with pytest.raises(ValueError, match=r"^bump_escape: got 1, allowed true or false"):
         config(bump_escape=1)
+
+
+@pytest.mark.parametrize("cls, config", [(DQN, DQNConfig), (PPO, PPOConfig)])
+def test_safe_with_the_escape_named_trains_as_safe_alone(cls, config):
+    grid_map = paper_map()
+    env = GridNavEnv.for_map(grid_map)
+    params = env.make_params(grid_map)
+    alone = train(cls(env, config(safe=True, bump_escape=False)), params, 2, 3, seed=1)
+    named = train(cls(env, config(safe=True, bump_escape=True)), params, 2, 3, seed=1)
+    np.testing.assert_array_equal(alone.lengths, named.lengths)
+    np.testing.assert_array_equal(alone.returns, named.returns)
+    assert alone.collisions.sum() == 0

@@ -319,3 +319,21 @@ def test_a_few_collisions_per_experiment_keep_their_decimals(tmp_path):
     assert lines[2].startswith("| Navigator, fine-tuned | 0.51 [0.39, 0.64] |")  # not "1 [0, 1]"
     assert lines[3].startswith("| DQN | 189 [179, 200] |")
     assert lines[4].startswith("| A* | 0 |")
+
+
+def test_the_suite_collisions_view_gives_each_learner_its_interval(tmp_path):
+    head = "map,family,size,method,metric,n,value,lo,hi\n"
+    rows = (
+        "paper,paper,10x10,dqn,success,100,0.99,0.94,0.99\n"
+        "paper,paper,10x10,dqn,train_collisions,100,1188.7,1178.6,1200.3\n"
+        "paper,paper,10x10,astar,train_collisions,1,0,0,0\n"
+        "maze,maze,11x11,dqn,train_collisions,100,41.2,39.5,43\n"
+    )
+    (tmp_path / "suite_summary.csv").write_text(head + rows)
+    table = doctables.render("suite_summary.csv#collisions", tmp_path)
+    lines = table.splitlines()
+    assert lines[0] == "| map | DQN: train collisions / experiment |"
+    assert lines[2] == "| paper | 1\u202f189 [1\u202f179, 1\u202f200] |"
+    assert lines[3] == "| maze | 41 [40, 43] |"
+    with pytest.raises(ValueError, match="allowed views of a suite_summary.csv: collisions"):
+        doctables.render("suite_summary.csv#other", tmp_path)

@@ -504,7 +504,10 @@ def test_ppo_smallest_clip_bounds_the_ratio_and_gamma_one_is_allowed():
     )
     adv = jnp.array([1.0, 2.0, 3.0])  # mean 2
     ppos = [
-        PPO(ENV, PPOConfig(gamma=1.0, clip_eps=clip_eps, normalize_advantages=False))
+        PPO(
+            ENV,
+            PPOConfig(gamma=1.0, clip_eps=clip_eps, normalize_advantages=False, bump_escape=False),
+        )
         for clip_eps in (1e-3, 0.2)
     ]
 
@@ -561,3 +564,29 @@ def test_one_sampler_draws_the_bits_of_a_sampler_per_layer(nets):
     assert jax.tree.structure(got) == jax.tree.structure(want)
     for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.parametrize("dueling", [False, True])
+def test_torch_init_draws_uniform_within_the_fan_in_bound(dueling):
+    """``init = "torch"`` draws weights and biases as PyTorch's nn.Linear does: uniform in
+    +-1/sqrt(fan_in), the output biases shifted by q_init; He init's hidden weights spread
+    wider."""
+    from gridnav.agents.dqn import DQN, DQNConfig
+
+    torch = DQN(ENV, DQNConfig(init="torch", dueling=dueling, hidden=(64, 64), q_init=2.0))
+    he = DQN(ENV, DQNConfig(dueling=dueling, hidden=(64, 64), q_init=2.0))
+    params = torch.init_params(jax.random.key(0))
+    layers = [layer for net in params.values() for layer in net]
+    for layer in layers:
+        fan_in = layer["w"].shape[0]
+        bound = 1.0 / np.sqrt(fan_in)
+        w = np.asarray(layer["w"])
+        assert np.abs(w).max() <= bound and np.abs(w).max() > 0.9 * bound
+        assert abs(w.std() - bound / np.sqrt(3)) < 0.15 * bound  # uniform's spread
+    head = params["value" if dueling else "q"][-1]["b"]
+    assert np.all(np.abs(np.asarray(head) - 2.0) <= 1.0 / np.sqrt(64))
+    hidden_he = np.asarray(he.init_params(jax.random.key(0))["trunk" if dueling else "q"][0]["w"])
+    hidden_torch = np.asarray(params["trunk" if dueling else "q"][0]["w"])
+    assert hidden_he.std() > 2 * hidden_torch.std()  # sqrt(2 / m) against 1 / sqrt(3 m)
+    with pytest.raises(ValueError, match=r"^init: got 'xavier', allowed "):
+        DQNConfig(init="xavier")

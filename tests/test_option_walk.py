@@ -51,7 +51,8 @@ PAIRS = {
         ["--dqn_safe.n_step", "3"],
         ["--dqn_safe.n_step_after_goal", "true"],
     ),
-    # the masked methods refuse bump_escape while their mask is on (nothing to escape)
+    # the masked methods leave bump_escape off: walked with their mask off (with it on there is
+    # no bump to escape)
     "dqn_safe.bump_escape": (["--dqn_safe.safe", "false"], ["--dqn_safe.bump_escape", "true"]),
     "ppo_safe.bump_escape": (["--ppo_safe.safe", "false"], ["--ppo_safe.bump_escape", "true"]),
 }
@@ -82,7 +83,13 @@ def _value(dest: str, default_config: dict) -> str:
         return repr(default / 2 if default else 0.125)
     if default is None:
         return {"world.gamma": "0.9", "world.max_steps": "77"}[dest]
-    return {"world.potential": "bfs", "dqn.loss": "huber", "dqn_safe.loss": "huber"}[dest]
+    return {
+        "world.potential": "bfs",
+        "dqn.loss": "huber",
+        "dqn_safe.loss": "huber",
+        "dqn.init": "torch",
+        "dqn_safe.init": "torch",
+    }[dest]
 
 
 def _resolved(sub: str, argv: list) -> dict:

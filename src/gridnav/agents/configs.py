@@ -12,14 +12,6 @@ from dataclasses import dataclass
 from gridnav import validation as v
 
 
-def _escape_without_safe(bump_escape: bool, safe: bool) -> None:
-    if bump_escape and safe:
-        raise ValueError(
-            "bump_escape: got true with safe true, allowed only without safe (a safe learner "
-            "never collides, so there is no bump to escape)"
-        )
-
-
 @dataclass(frozen=True)
 class DQNConfig:
     """Hyper-parameters of DQN (defaults tuned for the paper's protocol; see the README)."""
@@ -42,8 +34,10 @@ class DQNConfig:
     """Env steps between hard copies of the online network into the target network."""
     eps_start: float = 1.0
     """Initial exploration rate."""
-    eps_end: float = 0.02
-    """Final exploration rate."""
+    eps_end: float = 0.01
+    """Final exploration rate (0.01: with the bump escape a low floor no longer leaves a greedy
+    bump looping for 1 / eps_end steps, and every exploring step costs collisions; see
+    docs/studies/dqn-vs-sb3.md)."""
     eps_decay_steps: int = 1_000
     """Env steps of the linear decay from eps_start to eps_end."""
     loss: str = "mse"
@@ -52,6 +46,10 @@ class DQNConfig:
     """Double DQN: the online network picks a', the target network values it."""
     dueling: bool = False
     """Dueling head: Q = V + A - mean(A)."""
+    init: str = "he"
+    """Weight init of the Q-network: `he` (He normal hidden layers, a 1/sqrt(fan_in) normal
+    output layer, zero biases) or `torch` (PyTorch's own ``nn.Linear`` draw, uniform in
+    +-1/sqrt(fan_in), as Stable-Baselines3's networks start)."""
     max_grad_norm: float = 10.0
     """Global gradient-norm clip (0 = off)."""
     lr_final_fraction: float = 0.1
@@ -79,14 +77,16 @@ class DQNConfig:
     """Mask moves the robot senses as blocked: act (greedy and exploring) only among the moves its
     8 neighbour sensors allow and bootstrap from the best allowed move in s', so no training or
     evaluation move collides (see ``gridnav.world.masks``)."""
-    bump_escape: bool = False
+    bump_escape: bool = True
     """Never repeat a move felt blocked: until a move goes through, pick moves (greedy or
     exploring) among those that have not collided since the robot last moved, and bootstrap a
     bump's target from the best of them. The robot felt the bump, and a move that collided
     collides again while the robot stays where it is (map-free: no sensing of what lies
     ahead, unlike ``safe``). Without it one greedy bump repeats until an exploring move breaks
-    the loop, about 1 / eps_end collisions (the README's "Smooth paths, learned"). Training
-    only: the greedy evaluation is the network's own argmax."""
+    the loop, about 1 / eps_end collisions (docs/studies/smoothness-bump-escape.md). On by
+    default: it cuts the paper map's training collisions by a third (docs/studies/
+    dqn-vs-sb3.md). Training only: the greedy evaluation is the network's own argmax. With
+    ``safe`` it has no effect (a safe learner never bumps)."""
     count_bonus: float = 0.0
     """Map-free exploration aid: add b / sqrt(n) to the learned reward of a step into a cell the
     robot has now entered n times in this experiment (its own odometry; gridnav.agents.exploration);
@@ -108,6 +108,12 @@ class DQNConfig:
     computed from the belief of its time, which the robot has corrected since (map-free: the
     belief is the robot's own)."""
 
+    @property
+    def escapes(self) -> bool:
+        """Whether the bump escape runs: ``bump_escape`` without ``safe`` (a safe learner never
+        bumps, so its mask alone decides)."""
+        return self.bump_escape and not self.safe
+
     def __post_init__(self):
         object.__setattr__(self, "hidden", v.layer_widths("hidden", self.hidden))
         v.finite("lr", self.lr, 0, 1, low_open=True)
@@ -126,10 +132,10 @@ class DQNConfig:
         v.finite("eps_end", self.eps_end, 0, 1)
         v.positive_int("eps_decay_steps", self.eps_decay_steps)
         v.choice("loss", self.loss, ("mse", "huber"))
+        v.choice("init", self.init, ("he", "torch"))
         for name in ("double", "dueling", "safe", "bump_escape", "relabel", "n_step_after_goal"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
-        _escape_without_safe(self.bump_escape, self.safe)
         v.finite("max_grad_norm", self.max_grad_norm, 0)
         v.finite("lr_final_fraction", self.lr_final_fraction, 0, 1, low_open=True)
         v.positive_int("lr_decay_steps", self.lr_decay_steps)
@@ -150,6 +156,8 @@ class SafeDQNConfig(DQNConfig):
 
     safe: bool = True
     """Mask moves the robot senses as blocked (on for this method)."""
+    bump_escape: bool = False
+    """No bump to escape: the mask keeps every move clear."""
 
 
 @dataclass(frozen=True)
@@ -184,12 +192,13 @@ class PPOConfig:
     """Mask moves the robot senses as blocked: the policy gives probability 0 to every move its
     8 neighbour sensors report as blocked, so no training or evaluation move collides (see
     ``gridnav.world.masks``)."""
-    bump_escape: bool = False
+    bump_escape: bool = True
     """Never repeat a move felt blocked: until a move goes through, the moves that collided
     since the robot last moved get probability 0 (acting and in the update's log-probabilities,
     like ``safe``'s mask). The robot felt the bump, and a move that collided collides again
-    while the robot stays where it is (map-free: no sensing of what lies ahead). Training
-    only: the greedy evaluation is the policy's own most probable move."""
+    while the robot stays where it is (map-free: no sensing of what lies ahead). On by default
+    (docs/studies/dqn-vs-sb3.md). Training only: the greedy evaluation is the policy's own most
+    probable move. With ``safe`` it has no effect (a safe learner never bumps)."""
     lr_final_fraction: float = 1.0
     """Step size at the last episode as a fraction of ``lr``: the Adam step is scaled linearly
     from 1 to this fraction as the experiment's episodes finish (1 keeps it constant; PPO's
@@ -198,6 +207,12 @@ class PPOConfig:
     """Map-free exploration aid: add b / sqrt(n) to the learned reward of a step into a cell the
     robot has now entered n times in this experiment (its own odometry; gridnav.agents.exploration);
     0 = off. Episode records report the world's reward alone."""
+
+    @property
+    def escapes(self) -> bool:
+        """Whether the bump escape runs: ``bump_escape`` without ``safe`` (a safe learner never
+        bumps, so its mask alone decides)."""
+        return self.bump_escape and not self.safe
 
     def __post_init__(self):
         object.__setattr__(self, "hidden", v.layer_widths("hidden", self.hidden))
@@ -221,7 +236,6 @@ class PPOConfig:
         for name in ("normalize_advantages", "safe", "bump_escape"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
-        _escape_without_safe(self.bump_escape, self.safe)
 
 
 @dataclass(frozen=True)
@@ -230,6 +244,8 @@ class SafePPOConfig(PPOConfig):
 
     safe: bool = True
     """Mask moves the robot senses as blocked (on for this method)."""
+    bump_escape: bool = False
+    """No bump to escape: the mask keeps every move clear."""
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,13 @@ from gridnav.agents.episodes import (
     record_step,
 )
 from gridnav.agents.exploration import empty_counts, with_count_bonus
-from gridnav.agents.networks import count_macs, mlp_apply, mlp_init, mlp_inits
+from gridnav.agents.networks import (
+    count_macs,
+    mlp_apply,
+    mlp_init,
+    mlp_inits,
+    uniform_mlp_init,
+)
 from gridnav.world.env import GridNavEnv, auto_reset, for_episode, shaping_reward
 from gridnav.world.masks import (
     allowed_actions,
@@ -221,6 +227,8 @@ class DQN:
     def init_params(self, key):
         """Online-network parameters for one experiment."""
         c, d, a = self.config, self.env.observation_size, self.env.num_actions
+        if c.init == "torch":
+            return self._torch_params(key)
         if not c.dueling:
             q = mlp_init(key, (d, *c.hidden, a))
             q[-1]["b"] = q[-1]["b"] + c.q_init
@@ -229,6 +237,22 @@ class DQN:
         trunk, value, advantage = mlp_inits(key, nets)  # one sampler for the three
         value[-1]["b"] = value[-1]["b"] + c.q_init
         return {"trunk": trunk, "value": value, "advantage": advantage}
+
+    def _torch_params(self, key):
+        """:meth:`init_params` with PyTorch's draw (``init = "torch"``)."""
+        c, d, a = self.config, self.env.observation_size, self.env.num_actions
+        if not c.dueling:
+            q = uniform_mlp_init(key, (d, *c.hidden, a))
+            q[-1]["b"] = q[-1]["b"] + c.q_init
+            return {"q": q}
+        k_trunk, k_value, k_adv = jax.random.split(key, 3)
+        value = uniform_mlp_init(k_value, (c.hidden[-1], 1))
+        value[-1]["b"] = value[-1]["b"] + c.q_init
+        return {
+            "trunk": uniform_mlp_init(k_trunk, (d, *c.hidden)),
+            "value": value,
+            "advantage": uniform_mlp_init(k_adv, (c.hidden[-1], a)),
+        }
 
     def q_values(self, params, obs):
         """f32[..., D] -> f32[..., A]."""
@@ -263,7 +287,7 @@ class DQN:
             size=jnp.zeros((), jnp.int32),
             next_allowed=(
                 jnp.zeros((c.buffer_size, self.env.num_actions), bool)
-                if c.safe or c.bump_escape
+                if c.safe or c.escapes
                 else None
             ),
         )
@@ -287,7 +311,7 @@ class DQN:
             obstacles=env_params.obstacles if c.safe else None,
             visits=empty_counts(self.env.height, self.env.width) if c.count_bonus > 0 else None,
             diag=empty_diag(self.diagnostics),
-            felt=no_bumps(self.env.num_actions) if c.bump_escape else None,
+            felt=no_bumps(self.env.num_actions) if c.escapes else None,
         )
 
     def epsilon(self, step, progress=None):
@@ -389,7 +413,7 @@ class DQN:
         bits = jax.random.bits(k_bits, (c.train_freq * 2 + c.batch_size,), jnp.uint32)
         uniforms = (bits[: c.train_freq] >> 8).astype(jnp.float32) * (2.0**-24)
         randoms = bits[c.train_freq : 2 * c.train_freq]
-        if not (c.safe or c.bump_escape):  # with a mask the raw bits pick an allowed move
+        if not (c.safe or c.escapes):  # with a mask the raw bits pick an allowed move
             randoms = (randoms % self.env.num_actions).astype(jnp.int32)
 
         # COLLECT TRANSITIONS
@@ -410,7 +434,7 @@ class DQN:
         allowed = None
         if c.safe:
             allowed = allowed_actions(self.env, s.obs, s.env_state, env_params)
-        elif c.bump_escape:
+        elif c.escapes:
             allowed = not_felt(s.felt)
         if allowed is not None:
             action = jnp.where(explore, random_allowed(rand, allowed), masked_argmax(q, allowed))
@@ -425,7 +449,7 @@ class DQN:
         next_allowed, felt = None, None
         if c.safe:  # the moves allowed in the true next state, before any reset
             next_allowed = allowed_actions(self.env, next_obs, env_state, env_params)
-        elif c.bump_escape:  # s' after a bump is s: its target skips the moves felt blocked
+        elif c.escapes:  # s' after a bump is s: its target skips the moves felt blocked
             felt = felt_blocked(s.felt, action, info["collided"])
             next_allowed = not_felt(felt)
             felt = felt & ~done  # a new episode starts with no bump felt

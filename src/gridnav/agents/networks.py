@@ -61,6 +61,25 @@ def mlp_inits(key, nets: list[tuple[tuple[int, ...], float]]) -> list[list[dict]
     return out
 
 
+def uniform_mlp_init(key, sizes: tuple[int, ...]) -> list[dict]:
+    """Parameters for an MLP drawn as PyTorch's ``nn.Linear`` draws its own: weights and biases
+    uniform in +-1/sqrt(fan_in). It stands for Stable-Baselines3's networks where gridnav's
+    learner is set beside them (``DQNConfig.init``); a ReLU layer's weights come out at about
+    0.4 times the He init's standard deviation."""
+    pairs = list(zip(sizes[:-1], sizes[1:], strict=True))
+    keys = jax.random.split(key, 2 * len(pairs))
+    params = []
+    for i, (m, n) in enumerate(pairs):
+        bound = 1.0 / m**0.5
+        params.append(
+            {
+                "w": jax.random.uniform(keys[2 * i], (m, n), jnp.float32, -bound, bound),
+                "b": jax.random.uniform(keys[2 * i + 1], (n,), jnp.float32, -bound, bound),
+            }
+        )
+    return params
+
+
 @jax.custom_vjp
 def dense(x: jax.Array, w: jax.Array) -> jax.Array:
     """``x @ w`` whose weight gradient contracts a transposed copy of ``x``.

@@ -168,7 +168,7 @@ class PPO:
             if self.config.count_bonus > 0
             else None,
             diag=empty_diag(self.diagnostics),
-            felt=no_bumps(self.env.num_actions) if self.config.bump_escape else None,
+            felt=no_bumps(self.env.num_actions) if self.config.escapes else None,
         )
 
     def greedy_action(self, state: PPOState, obs, env_state, key):
@@ -196,7 +196,7 @@ class PPO:
         """(the loss, f32[5]: policy loss, value loss, entropy, approximate KL, clip fraction)."""
         c = self.config
         logits = self.logits(params, batch.obs)
-        if c.safe or c.bump_escape:  # the mask the rollout acted under
+        if c.safe or c.escapes:  # the mask the rollout acted under
             logits = mask_logits(logits, batch.allowed)
         logp_all = jax.nn.log_softmax(logits)
         logp = jnp.take_along_axis(logp_all, batch.action[:, None], axis=-1)[:, 0]
@@ -272,7 +272,7 @@ class PPO:
         allowed = None
         if c.safe:
             allowed = allowed_actions(self.env, s.obs, s.env_state, env_params)
-        elif c.bump_escape:
+        elif c.escapes:
             allowed = not_felt(s.felt)
         if allowed is not None:
             logits = mask_logits(logits, allowed)
@@ -288,7 +288,7 @@ class PPO:
         log = record_step(s.log, reward, info["collided"], info["reached_goal"], done)
         obs, env_state = auto_reset(self.env, k_reset, env_params, next_obs, env_state, done)
         new = s._replace(env_state=env_state, obs=obs.reshape(-1), log=log, key=key, visits=visits)
-        if c.bump_escape:  # a new episode starts with no bump felt
+        if c.escapes:  # a new episode starts with no bump felt
             new = new._replace(felt=felt_blocked(s.felt, action, info["collided"]) & ~done)
         return new, step
 

@@ -22,7 +22,9 @@ Five kinds of file are understood: a navigator evaluation's ``eval.csv``, a swee
 and metric), a run's ``manifest.json`` (its timings) and a suite's ``suite_summary.csv`` (one
 row per map, method and metric). A
 source may name a view of its file after ``#``: ``sweep_cells.csv#turn-goal`` checks a sweep
-over turn costs against issue 17's goal (:func:`render_turn_goal`).
+over turn costs against issue 17's goal (:func:`render_turn_goal`), and
+``suite_summary.csv#collisions`` gives a suite's training collisions per map and learner
+(:func:`render_suite_collisions`).
 """
 
 from __future__ import annotations
@@ -282,6 +284,37 @@ def render_suite(path: Path) -> str:
     return _markdown(headers, out)
 
 
+def render_suite_collisions(path: Path) -> str:
+    """A suite's ``suite_summary.csv`` (its ``#collisions`` view): one line per map; per
+    learner the training collisions per experiment, mean [95 % interval] (planners train
+    nothing)."""
+    from gridnav.agents.registry import learner_names
+
+    learners = learner_names()
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = [
+            r
+            for r in csv.DictReader(f)
+            if r["metric"] == "train_collisions" and r["method"] in learners
+        ]
+    by = {(r["map"], r["method"]): r for r in rows}
+    maps = list(dict.fromkeys(r["map"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    headers = ["map", *(f"{_label(m)}: train collisions / experiment" for m in methods)]
+    out = []
+    for name in maps:
+        cells = [name]
+        for m in methods:
+            r = by.get((name, m))
+            v, lo, hi = (_num(r[k]) for k in ("value", "lo", "hi")) if r else (math.nan,) * 3
+            cells.append("–" if math.isnan(v) else f"{_count(v)} [{_count(lo)}, {_count(hi)}]")
+        out.append(cells)
+    return _markdown(headers, out)
+
+
+SUITE_VIEWS = {"collisions": render_suite_collisions}
+
+
 def _suite_timings(manifest: dict) -> str:
     """A suite's manifest: per compiled batch (learner x map shape) its maps, compile and
     training seconds and the slowest experiment's env steps, then the suite's wall time."""
@@ -345,6 +378,13 @@ def render(source, root: Path | None = None) -> str:
     path = (root or Path.cwd()) / source
     if not path.is_file():
         raise ValueError(f"table: {source} does not exist")
+    if view and path.name == "suite_summary.csv":
+        if view not in SUITE_VIEWS:
+            raise ValueError(
+                f"table: {source}#{view}: allowed views of a suite_summary.csv: "
+                + ", ".join(SUITE_VIEWS)
+            )
+        return SUITE_VIEWS[view](path)
     if view:
         if path.name != "sweep_cells.csv" or view not in VIEWS:
             raise ValueError(
