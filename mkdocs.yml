@@ -30,6 +30,7 @@ nav:
       - Belief potential and relabelling: studies/suite-belief.md
       - n-step targets: studies/nstep.md
       - Defaults that scale with the map: studies/scaling.md
+      - DQN against Stable-Baselines3: studies/dqn-vs-sb3.md
       - Turn cost and warm-up: studies/smoothness-turn-cost.md
       - Late collisions: studies/smoothness-late-collisions.md
       - Bump escape: studies/smoothness-bump-escape.md
