@@ -51,10 +51,6 @@ PAIRS = {
         ["--dqn_safe.n_step", "3"],
         ["--dqn_safe.n_step_after_goal", "true"],
     ),
-    # the masked methods leave bump_escape off: walked with their mask off (with it on there is
-    # no bump to escape)
-    "dqn_safe.bump_escape": (["--dqn_safe.safe", "false"], ["--dqn_safe.bump_escape", "true"]),
-    "ppo_safe.bump_escape": (["--ppo_safe.safe", "false"], ["--ppo_safe.bump_escape", "true"]),
 }
 
 

@@ -16,7 +16,7 @@ from gridnav.world.env import GridNavEnv, WorldConfig
 from gridnav.world.maps import GridMap
 
 OPEN = GridMap(np.zeros((5, 5), bool), (0, 0), (4, 4))
-SMALL = {"hidden": (8,), "learning_starts": 8, "batch_size": 8, "buffer_size": 256}
+SMALL = {"hidden": (8,), "learning_starts": 8, "batch_size": 8, "buffer_size": 256, "eps_end": 0.02}
 
 
 def _learner(**kw):

@@ -198,7 +198,7 @@ def test_safe_ppo_loss_does_not_depend_on_disallowed_logits():
     adv, ret = jnp.arange(6.0) - 2.5, jnp.ones(6)
     losses = {}
     for safe in (True, False):
-        ppo = PPO(ENV, PPOConfig(safe=safe))
+        ppo = PPO(ENV, PPOConfig(safe=safe, bump_escape=False))  # no mask but safe's
         params = ppo.init_params(jax.random.key(3))
         bumped = dict(params, actor=_bump_last_bias(params["actor"], [2, 3], 3.0))
         loss = jax.jit(ppo.loss)

@@ -156,8 +156,6 @@ class SafeDQNConfig(DQNConfig):
 
     safe: bool = True
     """Mask moves the robot senses as blocked (on for this method)."""
-    bump_escape: bool = False
-    """No bump to escape: the mask keeps every move clear."""
 
 
 @dataclass(frozen=True)
@@ -244,8 +242,6 @@ class SafePPOConfig(PPOConfig):
 
     safe: bool = True
     """Mask moves the robot senses as blocked (on for this method)."""
-    bump_escape: bool = False
-    """No bump to escape: the mask keeps every move clear."""
 
 
 @dataclass(frozen=True)
