@@ -80,8 +80,10 @@ class Part:
 
 
 def build(experiments: int, seed: int = 0):
-    """``(learner, env params, batched state)``: default DQN on the paper map, the state in the
-    steady state of a run (replay buffer full of random transitions, epsilon decayed)."""
+    """``(learner, env params, batched state)``: default DQN on the paper map without the bump
+    escape (the parts below are the plain epsilon-greedy lines; the escape adds a mask), the
+    state in the steady state of a run (replay buffer full of random transitions, epsilon
+    decayed)."""
     import jax.numpy as jnp
     import numpy as np
 
@@ -93,7 +95,7 @@ def build(experiments: int, seed: int = 0):
     grid_map = load_map("paper")
     env = GridNavEnv.for_map(grid_map)
     cls, cfg = learner_classes("dqn")
-    config = cfg()
+    config = cfg(bump_escape=False)
     learner = cls(env, config)
     params = env.make_params(grid_map, WorldConfig(), discount=config.gamma)
     state = runner.init_states(learner, params, experiments, EPISODES, seed)
@@ -567,7 +569,8 @@ def main(argv=None):
                 "",
                 f"`python benchmarks/dqn_breakdown.py --experiments {n} --trips {args.trips} "
                 f"--repeats {args.repeats} --parts {','.join(args.parts)} --write`: each part "
-                "of `DQN.iterate` (default config, paper map) vmapped over the experiments and "
+                "of `DQN.iterate` (default config without the bump escape, paper map) "
+                "vmapped over the experiments and "
                 f"run {args.trips} times inside one jitted loop, from a state with a full "
                 f"replay buffer; median of {args.repeats} calls after a warm-up, in "
                 "microseconds per experiment (per call, and per iteration: times the calls "
