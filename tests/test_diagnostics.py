@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import assert_one_error_line, run_cli
 
-from gridnav.agents.dqn import DQN
+from gridnav.agents.dqn import DQN, DQNConfig
 from gridnav.agents.ppo import PPO
 from gridnav.experiments.config import ProtocolConfig, StudyConfig
 from gridnav.experiments.study import run_study
@@ -89,9 +89,10 @@ def test_the_values_are_what_they_say(run_dir):
         values.setdefault((a, n), []).append(v)
     assert all(math.isfinite(x) for vs in values.values() for x in vs)
     eps = np.asarray(values[("dqn", "epsilon")])
-    assert np.all((eps >= 0.02 - 1e-6) & (eps <= 1.0)) and eps[0] > eps[-1]
+    default = DQNConfig()
+    assert np.all((eps >= default.eps_end - 1e-6) & (eps <= 1.0)) and eps[0] > eps[-1]
     lr = np.asarray(values[("dqn", "learning_rate")])
-    assert np.all((lr > 0) & (lr <= 5e-3 + 1e-9))
+    assert np.all((lr > 0) & (lr <= default.lr + 1e-9))
     assert min(values[("dqn", "td_loss")]) >= 0
     clip = np.asarray(values[("ppo", "clip_fraction")])
     assert np.all((clip >= 0) & (clip <= 1))
