@@ -261,27 +261,32 @@ def render_timings(path: Path) -> str:
     return _markdown(headers, rows)
 
 
-def render_suite(path: Path) -> str:
-    """A suite's ``suite_summary.csv``: one line per map; per method the greedy successes out
-    of the experiments and the mean length ratio of the successful paths."""
+def _suite_table(path: Path, column: str, keep, cell) -> str:
+    """A ``suite_summary.csv`` as one line per map and one column per method: ``keep(row)``
+    picks the rows read, ``cell(by, map, method)`` writes a cell from them (``by`` keyed by
+    map, method and metric), ``column`` follows each method's label in its header."""
     with open(path, newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
+        rows = [r for r in csv.DictReader(f) if keep(r)]
     by = {(r["map"], r["method"], r["metric"]): r for r in rows}
     maps = list(dict.fromkeys(r["map"] for r in rows))
     methods = list(dict.fromkeys(r["method"] for r in rows))
-    headers = ["map", *(f"{_label(m)}: successes (length ratio)" for m in methods)]
-    out = []
-    for name in maps:
-        cells = [name]
-        for m in methods:
-            success, ratio = by[(name, m, "success")], by[(name, m, "length_ratio")]
-            n, rate = int(success["n"]), _num(success["value"])
-            text = f"{round(rate * n)}/{n}"
-            if not math.isnan(_num(ratio["value"])):
-                text += f" ({_num(ratio['value']):.2f})"
-            cells.append(text)
-        out.append(cells)
-    return _markdown(headers, out)
+    headers = ["map", *(f"{_label(m)}: {column}" for m in methods)]
+    return _markdown(headers, [[name, *(cell(by, name, m) for m in methods)] for name in maps])
+
+
+def render_suite(path: Path) -> str:
+    """A suite's ``suite_summary.csv``: one line per map; per method the greedy successes out
+    of the experiments and the mean length ratio of the successful paths."""
+
+    def cell(by, name, m):
+        success, ratio = by[(name, m, "success")], by[(name, m, "length_ratio")]
+        n, rate = int(success["n"]), _num(success["value"])
+        text = f"{round(rate * n)}/{n}"
+        if not math.isnan(_num(ratio["value"])):
+            text += f" ({_num(ratio['value']):.2f})"
+        return text
+
+    return _suite_table(path, "successes (length ratio)", lambda r: True, cell)
 
 
 def render_suite_collisions(path: Path) -> str:
@@ -291,25 +296,16 @@ def render_suite_collisions(path: Path) -> str:
     from gridnav.agents.registry import learner_names
 
     learners = learner_names()
-    with open(path, newline="", encoding="utf-8") as f:
-        rows = [
-            r
-            for r in csv.DictReader(f)
-            if r["metric"] == "train_collisions" and r["method"] in learners
-        ]
-    by = {(r["map"], r["method"]): r for r in rows}
-    maps = list(dict.fromkeys(r["map"] for r in rows))
-    methods = list(dict.fromkeys(r["method"] for r in rows))
-    headers = ["map", *(f"{_label(m)}: train collisions / experiment" for m in methods)]
-    out = []
-    for name in maps:
-        cells = [name]
-        for m in methods:
-            r = by.get((name, m))
-            v, lo, hi = (_num(r[k]) for k in ("value", "lo", "hi")) if r else (math.nan,) * 3
-            cells.append("–" if math.isnan(v) else f"{_count(v)} [{_count(lo)}, {_count(hi)}]")
-        out.append(cells)
-    return _markdown(headers, out)
+
+    def cell(by, name, m):
+        r = by.get((name, m, "train_collisions"))
+        v, lo, hi = (_num(r[k]) for k in ("value", "lo", "hi")) if r else (math.nan,) * 3
+        return "–" if math.isnan(v) else f"{_count(v)} [{_count(lo)}, {_count(hi)}]"
+
+    def keep(r):
+        return r["metric"] == "train_collisions" and r["method"] in learners
+
+    return _suite_table(path, "train collisions / experiment", keep, cell)
 
 
 SUITE_VIEWS = {"collisions": render_suite_collisions}
