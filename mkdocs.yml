@@ -35,6 +35,7 @@ nav:
       - Late collisions: studies/smoothness-late-collisions.md
       - Bump escape: studies/smoothness-bump-escape.md
       - Exploration with the escape: studies/smoothness-exploration.md
+      - "The navigator's act rule": studies/navigator-act.md
   - Architecture: architecture.md
   - Contributing: contributing.md
 theme:

@@ -95,6 +95,7 @@ def test_onnx_gives_the_jax_policy_s_actions(tiny_run, tmp_path):
     import jax.numpy as jnp
 
     from gridnav.agents import navigator_net as net
+    from gridnav.agents.navigator_act import allowed_logits, neighbour_indices
     from gridnav.experiments.navigator import policyfile
     from gridnav.world import procgen
 
@@ -112,12 +113,20 @@ def test_onnx_gives_the_jax_policy_s_actions(tiny_run, tmp_path):
     )
     rng = np.random.default_rng(0)
     batch = np.concatenate([np.asarray(obs), rng.random((48, obs.shape[1]))]).astype(np.float32)
-    logits_onnx, value_onnx = session.run(None, {"observation": batch})
+    # Random windows with a cell or all four of the robot's neighbours blocked, for the mask.
+    batch[16:32, neighbour_indices(world.radius)] = 1.0
+    batch[32:40, neighbour_indices(world.radius)] = [1.0, 0.0, 0.0, 0.0]
+    logits_onnx, value_onnx, allowed_onnx = session.run(None, {"observation": batch})
     params = jax.tree.map(jnp.asarray, policy.params)
     logits, value = net.apply(params, jnp.asarray(batch), world.window)
     np.testing.assert_allclose(logits_onnx, np.asarray(logits), atol=1e-5)
     np.testing.assert_allclose(value_onnx, np.asarray(value), atol=1e-5)
     assert (logits_onnx.argmax(1) == np.asarray(logits).argmax(1)).all()
+    allowed = np.asarray(allowed_logits(logits, jnp.asarray(batch), world.radius))
+    np.testing.assert_allclose(allowed_onnx, allowed, atol=1e-5)
+    assert (allowed_onnx.argmax(1) == allowed.argmax(1)).all()
+    assert (allowed_onnx[16:32] == np.asarray(logits_onnx)[16:32]).all()  # all four: unmasked
+    assert (allowed_onnx[32:40, 0] == -1e9).all()
 
 
 @pytest.mark.slow
@@ -216,7 +225,16 @@ def test_bad_navigator_options_get_one_line(tmp_path):
     assert_one_error_line(
         run_cli("navigator", "eval", "--policy", tmp_path / "none.npz"), "is not a file"
     )
+    assert_one_error_line(
+        run_cli("navigator", "eval", "--act", "sample", "--out", tmp_path / "e"),
+        "act: got 'sample', allowed one of revisit, masked, greedy",
+    )
+    assert_one_error_line(
+        run_cli("navigate", "--map", "paper", "--act", "argmax", "--out", tmp_path / "n"),
+        "act: got 'argmax'",
+    )
     assert not (tmp_path / "x").exists()
+    assert not (tmp_path / "e").exists() and not (tmp_path / "n").exists()
 
 
 @pytest.mark.slow

@@ -8,6 +8,17 @@ from dataclasses import asdict, dataclass
 
 from gridnav.world.procgen_spec import FAMILIES, check_families, check_sizes
 
+ACT_RULES = ("revisit", "masked", "greedy")
+"""How a trained navigator picks its move (:mod:`gridnav.agents.navigator_act`), default first."""
+DEFAULT_ACT = ACT_RULES[0]
+
+
+def check_act(act) -> str:
+    """``act`` if it names a rule; a ValueError naming the allowed ones otherwise."""
+    if act not in ACT_RULES:
+        raise ValueError(f"act: got {act!r}, allowed one of " + ", ".join(ACT_RULES))
+    return act
+
 
 def _positive(name, value, kind=int, allow_zero=False):
     ok = isinstance(value, kind) and not isinstance(value, bool)

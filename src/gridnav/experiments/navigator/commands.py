@@ -90,6 +90,13 @@ def add_parsers(sub, field_docs) -> None:
         default=None,
         help="step limit (default: the policy's training rule, steps_per_cell x cells)",
     )
+    p.add_argument(
+        "--act",
+        default=None,
+        help="how the policy picks its move: revisit (default: the most probable move not "
+        "shown blocked, and a draw from the policy on a cell stood on before), masked (never "
+        "a draw) or greedy (the most probable move, blocked or not)",
+    )
     p.set_defaults(func=cmd_navigate)
 
 
@@ -114,6 +121,13 @@ def _add_eval_parser(nsub) -> None:
     )
     p.add_argument("--maps", default=None, metavar="DIR", help="a folder of map files")
     p.add_argument("--no-baselines", action="store_true", help="leave Sensing A* out")
+    p.add_argument(
+        "--act",
+        default=None,
+        help="how the policy picks its move: revisit (default: the most probable move not "
+        "shown blocked, and a draw from the policy on a cell stood on before), masked (never "
+        "a draw) or greedy (the most probable move, blocked or not)",
+    )
     p.add_argument(
         "--per-map",
         default=None,
@@ -147,6 +161,12 @@ def config_from_args(args):
         if envs != config.envs:
             config = dataclasses.replace(config, envs=envs)
     return config
+
+
+def _act(args) -> str:
+    from gridnav.agents.navigator_config import DEFAULT_ACT, check_act
+
+    return check_act(DEFAULT_ACT if args.act is None else args.act)
 
 
 def _policy(path):
@@ -184,6 +204,7 @@ def cmd_eval(args) -> int:
     from gridnav.experiments.raycluster import check_executor, connected
 
     check_executor(args.executor, args.address)
+    act = _act(args)
     per_map = _per_map_options(args)
     policy = _policy(args.policy)
     baselines = () if args.no_baselines else (evaluate.SENSING,)
@@ -200,17 +221,18 @@ def cmd_eval(args) -> int:
             progress=lambda c: print(f"  {c}", file=sys.stderr),
             ray=ray,
             per_map=per_map,
+            act=act,
         )
     for path in args.movingai:
-        rows += evaluate.movingai_rows(policy, path, baselines)
+        rows += evaluate.movingai_rows(policy, path, baselines, act=act)
     if args.maps:
-        rows += evaluate.folder_rows(policy, args.maps, baselines)
+        rows += evaluate.folder_rows(policy, args.maps, baselines, act=act)
     command = (
         "gridnav navigator eval " + " ".join(sys.argv[3:])
         if sys.argv[1:3] == ["navigator", "eval"]
         else "gridnav navigator eval"
     )
-    out = evaluate.write(rows, Path(args.out), policy, command.strip(), t0)
+    out = evaluate.write(rows, Path(args.out), policy, command.strip(), t0, act)
     print((out / "eval.md").read_text())
     return 0
 
@@ -254,6 +276,7 @@ def cmd_navigate(args) -> int:
     from gridnav.experiments.navigator import navigate
     from gridnav.world.mapfiles import load_map
 
+    act = _act(args)
     policy = _policy(args.policy)
     try:
         grid_map = load_map(args.map, connectivity=4)
@@ -263,7 +286,7 @@ def cmd_navigate(args) -> int:
         raise
     if args.limit is not None and args.limit < 1:
         raise ValueError(f"limit: got {args.limit}, allowed an integer >= 1")
-    route = navigate.run(policy, grid_map, args.limit)
+    route = navigate.run(policy, grid_map, args.limit, act)
     out = navigate.write(route, grid_map, Path(args.out))
     verdict = "reached the goal" if route["reached_goal"] else "did NOT reach the goal"
     print(

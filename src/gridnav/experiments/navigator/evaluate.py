@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gridnav.agents.navigator_config import DEFAULT_ACT
+
 NAVIGATOR, SENSING = "navigator", "sensing_astar"
 METRICS = ("success", "spl", "collisions", "steps")
 COLUMNS = ("source", "cell", "family", "size", "method", "maps") + tuple(
@@ -69,12 +71,12 @@ def _sensing(maps, limit) -> tuple:
     return reached, steps, coll
 
 
-def _cell_rows(policy, maps, limit, source, cell, family, size, baselines) -> list[dict]:
-    from gridnav.experiments.navigator.rollout import greedy_episodes
+def _cell_rows(policy, maps, limit, source, cell, family, size, baselines, act) -> list[dict]:
+    from gridnav.experiments.navigator.rollout import episodes
 
     canvas = int(maps.obstacles.shape[-1])
     world = policy.world(canvas)
-    ep = greedy_episodes(world, policy.params, maps, limit, int(np.max(limit)))
+    ep = episodes(world, policy.params, maps, limit, int(np.max(limit)), act=act)
     optimal = np.asarray(maps.optimal)
     rows = [
         _row(source, cell, family, size, NAVIGATOR, ep.reached, ep.steps, ep.collisions, optimal)
@@ -94,6 +96,7 @@ def family_rows(
     progress=None,
     ray=None,
     per_map: dict | None = None,
+    act: str = DEFAULT_ACT,
 ) -> list[dict]:
     """Rows for ``maps`` held-out maps of each family at each size, family by family; with
     ``ray`` (a joined Ray), each family x size is a Ray task and the rows are the same. With
@@ -103,7 +106,7 @@ def family_rows(
     if ray is None:
         done = {}
         for family, size in cells:
-            done[family, size] = family_cell(policy, family, size, maps, placement, baselines)
+            done[family, size] = family_cell(policy, family, size, maps, placement, baselines, act)
             if progress:
                 progress(done[family, size][-1]["cell"])
     else:
@@ -116,7 +119,7 @@ def family_rows(
             if progress:
                 progress(rows[-1]["cell"])
 
-        calls = {cell: (policy, *cell, maps, placement, baselines) for cell in cells}
+        calls = {cell: (policy, *cell, maps, placement, baselines, act) for cell in cells}
         stream(ray, family_cell, calls, returned)
     if per_map:
         from gridnav.experiments.navigator.per_map import cell_rows
@@ -144,7 +147,9 @@ def held_out(family: str, size: int, maps: int, placement):
     return batch
 
 
-def family_cell(policy, family: str, size: int, maps: int, placement, baselines) -> list[dict]:
+def family_cell(
+    policy, family: str, size: int, maps: int, placement, baselines, act=DEFAULT_ACT
+) -> list[dict]:
     """The rows of one family at one size: the navigator's, then each baseline's."""
     from gridnav.agents.navigator import time_limit
 
@@ -152,7 +157,7 @@ def family_cell(policy, family: str, size: int, maps: int, placement, baselines)
     batch = held_out(family, size, maps, placement)
     limit = np.asarray(time_limit(batch.size, steps_per_cell))
     cell = f"{family} {size}x{size}"
-    return _cell_rows(policy, batch, limit, "family", cell, family, size, baselines)
+    return _cell_rows(policy, batch, limit, "family", cell, family, size, baselines, act)
 
 
 def _single_map_batch(obstacles: np.ndarray, pairs, canvas: int | None = None):
@@ -188,6 +193,7 @@ def movingai_rows(
     baselines=(SENSING,),
     limit_factor: float = 4.0,
     max_scenarios: int | None = None,
+    act: str = DEFAULT_ACT,
 ) -> list[dict]:
     """Rows for every scenario of a MovingAI map (its ``.scen`` beside it), 4-connected, each
     with a step limit of ``limit_factor`` times its shortest 4-connected length."""
@@ -207,11 +213,11 @@ def movingai_rows(
         raise ValueError(f"{scen}: line {bad.line}: unsolvable (no 4-connected path)")
     limit = np.ceil(limit_factor * np.maximum(optimal, 1)).astype(np.int32)
     return _cell_rows(
-        policy, batch, limit, "movingai", map_path.name, "", max(obstacles.shape), baselines
+        policy, batch, limit, "movingai", map_path.name, "", max(obstacles.shape), baselines, act
     )
 
 
-def folder_rows(policy, folder, baselines=(SENSING,)) -> list[dict]:
+def folder_rows(policy, folder, baselines=(SENSING,), act: str = DEFAULT_ACT) -> list[dict]:
     """Rows for every map file in ``folder`` (any format ``--map`` reads), one map each."""
     from gridnav.world.mapfiles import load_map
 
@@ -228,12 +234,14 @@ def folder_rows(policy, folder, baselines=(SENSING,)) -> list[dict]:
         batch = _single_map_batch(m.obstacles, [(m.start, m.goal)])
         limit = np.asarray([int(np.ceil(steps_per_cell * m.width * m.height))], np.int32)
         rows += _cell_rows(
-            policy, batch, limit, "folder", path.name, "", max(m.width, m.height), baselines
+            policy, batch, limit, "folder", path.name, "", max(m.width, m.height), baselines, act
         )
     return rows
 
 
-def write(rows: list[dict], out: Path, policy, command: str, t_start: float) -> Path:
+def write(
+    rows: list[dict], out: Path, policy, command: str, t_start: float, act: str = DEFAULT_ACT
+) -> Path:
     """``eval.csv``, ``eval.md``, ``eval.png`` and ``eval.json`` into ``out``."""
     import csv
     import io
@@ -255,6 +263,7 @@ def write(rows: list[dict], out: Path, policy, command: str, t_start: float) -> 
             "policy": str(policy.path),
             "planner_assisted": policy.planner_assisted,
             "spec": policy.spec,
+            "act": act,
             "held_out_seeds": "family maps: HELD_OUT_BASE + i (2**31 + i), i < maps",
             "wall_s": round(time.perf_counter() - t_start, 2),
         },

@@ -12,16 +12,18 @@ from pathlib import Path
 
 import numpy as np
 
+from gridnav.agents.navigator_config import DEFAULT_ACT
+
 FREE, UNKNOWN_FREE = (255, 255, 255), (236, 236, 236)
 WALL, UNKNOWN_WALL = (40, 40, 40), (190, 190, 190)
 TRAIL, ROBOT, GOAL, START = (70, 130, 220), (220, 50, 50), (40, 170, 80), (250, 190, 40)
 MAX_FRAMES = 240
 
 
-def run(policy, grid_map, limit: int | None = None) -> dict:
-    """The greedy route of ``policy`` on ``grid_map`` (4-connected moves) as a dict."""
+def run(policy, grid_map, limit: int | None = None, act: str = DEFAULT_ACT) -> dict:
+    """The route of ``policy`` on ``grid_map`` (4-connected moves, rule ``act``) as a dict."""
     from gridnav.experiments.navigator.evaluate import _single_map_batch
-    from gridnav.experiments.navigator.rollout import greedy_episodes
+    from gridnav.experiments.navigator.rollout import episodes
 
     batch = _single_map_batch(np.asarray(grid_map.obstacles), [(grid_map.start, grid_map.goal)])
     optimal = int(batch.optimal[0])
@@ -34,8 +36,8 @@ def run(policy, grid_map, limit: int | None = None) -> dict:
         per_cell = policy.header["config"]["steps_per_cell"]
         limit = math.ceil(per_cell * grid_map.width * grid_map.height)
     world = policy.world(int(batch.obstacles.shape[-1]))
-    ep = greedy_episodes(
-        world, policy.params, batch, np.asarray([limit], np.int32), limit, record=True
+    ep = episodes(
+        world, policy.params, batch, np.asarray([limit], np.int32), limit, record=True, act=act
     )
     steps = int(ep.steps[0])
     path = np.asarray(ep.path[0])[: steps + 1].tolist()
@@ -54,6 +56,7 @@ def run(policy, grid_map, limit: int | None = None) -> dict:
         "limit": int(limit),
         "policy": str(policy.path),
         "planner_assisted": policy.planner_assisted,
+        "act": act,
         "path": path,
     }
 

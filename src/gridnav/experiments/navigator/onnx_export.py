@@ -2,8 +2,12 @@
 
 Input ``observation`` f32[N, D] (built exactly as :meth:`gridnav.world.navworld.NavWorld.observe`
 builds it: the 4 x S x S window flattened channel-major, then the goal offset, heading and
-subgoal); outputs ``logits`` f32[N, 4] (the greedy action is their argmax, in Action order) and
-``value`` f32[N]. The policy file's header travels in the model's metadata.
+subgoal); outputs ``logits`` f32[N, 4] (the greedy action is their argmax, in Action order),
+``value`` f32[N] and ``allowed_logits`` f32[N, 4]: the logits with every move into a cell the
+observation shows blocked set to -1e9, as :func:`gridnav.agents.navigator_act.allowed_logits`
+gives them. Their argmax is the ``masked`` act rule's move; the default rule, ``revisit``, draws
+from their softmax instead on a cell the robot has stood on before (the runtime keeps that
+memory). The policy file's header travels in the model's metadata.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ import numpy as np
 OPSET = 17
 
 
-def _weights(p: dict, side: int, d: int) -> list:
+def _weights(p: dict, side: int, d: int, neighbours) -> list:
     """The initializers: the network's weights (conv kernels HWIO -> OIHW) and the constant
     shapes and slice bounds the graph uses."""
     from onnx import numpy_helper
@@ -43,6 +47,9 @@ def _weights(p: dict, side: int, d: int) -> list:
         const("img.shape", np.array([-1, 4, side, side], np.int64)),
         const("flat.shape", np.array([0, -1], np.int64)),
         const("value.shape", np.array([-1], np.int64)),
+        const("neighbours", np.asarray(neighbours, np.int64)),
+        const("half", np.array(0.5, np.float32)),
+        const("masked", np.array(-1e9, np.float32)),
     ]
     return weights
 
@@ -87,6 +94,14 @@ def _nodes() -> list:
         node("MatMul", ["h", "value.w"], ["value.mm"]),
         node("Add", ["value.mm", "value.b"], ["value.col"]),
         node("Reshape", ["value.col", "value.shape"], ["value"]),
+        # The obstacle channel at the four neighbours: those moves are masked, unless all are.
+        node("Gather", ["observation", "neighbours"], ["ahead"], axis=1),
+        node("Greater", ["ahead", "half"], ["blocked"]),
+        node("Cast", ["blocked"], ["blocked.f"], to=1),
+        node("ReduceMin", ["blocked.f"], ["all.f"], axes=[1], keepdims=1),
+        node("Greater", ["all.f", "half"], ["all"]),
+        node("Where", ["blocked", "masked", "logits"], ["logits.masked"]),
+        node("Where", ["all", "logits", "logits.masked"], ["allowed_logits"]),
     ]
 
 
@@ -104,7 +119,9 @@ def onnx_bytes(policy) -> bytes:
     side = 2 * policy.spec["radius"] + 1
     d = policy.spec["observation_size"]
 
-    weights = _weights(p, side, d)
+    from gridnav.agents.navigator_act import neighbour_indices
+
+    weights = _weights(p, side, d, neighbour_indices(policy.spec["radius"]))
     nodes = _nodes()
     graph = helper.make_graph(
         nodes,
@@ -113,6 +130,7 @@ def onnx_bytes(policy) -> bytes:
         [
             helper.make_tensor_value_info("logits", TensorProto.FLOAT, ["N", 4]),
             helper.make_tensor_value_info("value", TensorProto.FLOAT, ["N"]),
+            helper.make_tensor_value_info("allowed_logits", TensorProto.FLOAT, ["N", 4]),
         ],
         weights,
     )
