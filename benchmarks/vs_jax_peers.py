@@ -23,12 +23,13 @@ normalisation, gymnax's wrappers around the env. With ``--write`` the tables go 
 
     python benchmarks/vs_jax_peers.py --navigator [--navigator-updates 10] [--repeats 3] [--write]
 
-Navigator: env steps per second of training, compile excluded, median of ``--repeats``:
-gridnav's navigator trainer (``make_trainer``'s jitted update called once per update, as
-``gridnav navigator train`` runs it) against ``benchmarks/navigator_peer.py`` (PureJaxRL's
-shape: the whole of ``--navigator-updates`` updates in one jitted ``lax.scan``) at the
-navigator's default settings, on the same env, maps and network. ``--write`` puts that table
-into its own section of BENCHMARKS.md.
+Navigator: env steps per second of training, compile excluded, ``--repeats`` rounds in which
+the two sides alternate (a change of the machine's load falls on both), the ratio the median
+of the rounds' ratios: gridnav's navigator trainer (``make_trainer``'s jitted update called
+once per update, as ``gridnav navigator train`` runs it) against
+``benchmarks/navigator_peer.py`` (PureJaxRL's shape: the whole of ``--navigator-updates``
+updates in one jitted ``lax.scan``) at the navigator's default settings, on the same env, maps
+and network. ``--write`` puts that table into its own section of BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -175,53 +176,58 @@ def ppo_seconds(experiments: int, updates: int, repeats: int) -> tuple[float, fl
 
 def navigator_rates(updates: int, repeats: int, **given) -> dict:
     """Env steps per second of training: gridnav's navigator trainer and the PureJaxRL-style
-    peer."""
+    peer, both compiled first and then timed in alternating rounds (gridnav, peer, gridnav,
+    ...), so a change in the machine's load falls on both sides alike. Returns each side's
+    median rate, every round's rates, and the median of the rounds' ratios."""
     import jax
     from navigator_peer import make_train
 
     from gridnav.agents.navigator import NavigatorConfig, make_trainer
 
-    rates = {}
-    for name in ("gridnav",):
-        config = NavigatorConfig(updates=updates, **given)
-        init, update = make_trainer(config)
-        step = jax.jit(update)
-        state = jax.block_until_ready(jax.jit(init)(jax.random.key(0)))
-        jax.block_until_ready(step(state))  # compiled
-
-        def run(state=state, step=step):
-            for _ in range(updates):
-                state, _ = step(state)
-            return state
-
-        walls = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            jax.block_until_ready(run())
-            walls.append(time.perf_counter() - t0)
-        rates[name] = config.envs * config.n_steps * updates / statistics.median(walls)
     config = NavigatorConfig(updates=updates, **given)
+    init, update = make_trainer(config)
+    step = jax.jit(update)
+    state = jax.block_until_ready(jax.jit(init)(jax.random.key(0)))
+    jax.block_until_ready(step(state))  # compiled
     train = jax.jit(make_train(config, updates))
     jax.block_until_ready(train(jax.random.key(0)))  # compiled
-    walls = []
+
+    def ours():
+        s = state
+        for _ in range(updates):
+            s, _ = step(s)
+        return s
+
+    steps = config.envs * config.n_steps * updates
+    rounds = {"gridnav": [], "peer": []}
     for i in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(train(jax.random.key(i + 1)))
-        walls.append(time.perf_counter() - t0)
-    rates["peer"] = config.envs * config.n_steps * updates / statistics.median(walls)
-    return rates
+        for name, call in (("gridnav", ours), ("peer", lambda i=i: train(jax.random.key(i + 1)))):
+            t0 = time.perf_counter()
+            jax.block_until_ready(call())
+            rounds[name].append(steps / (time.perf_counter() - t0))
+    ratios = [g / p for g, p in zip(rounds["gridnav"], rounds["peer"], strict=True)]
+    return {
+        "gridnav": statistics.median(rounds["gridnav"]),
+        "peer": statistics.median(rounds["peer"]),
+        "rounds": rounds,
+        "ratio": statistics.median(ratios),
+        "ratios": ratios,
+    }
 
 
 def navigator_main(args) -> None:
     rates = navigator_rates(args.navigator_updates, args.repeats)
     peer = rates["peer"]
+    rounds = lambda name: ", ".join(f"{r:,.0f}" for r in rates["rounds"][name])  # noqa: E731
     rows = [
         ["gridnav navigator trainer (jitted update per call)", f"{rates['gridnav']:,.0f}",
-         f"{rates['gridnav'] / peer:.2f}x"],
+         rounds("gridnav"), f"{rates['ratio']:.2f}x"],
         ["PureJaxRL-style peer (benchmarks/navigator_peer.py, one scan)", f"{peer:,.0f}",
-         "1.00x"],
+         rounds("peer"), "1.00x"],
     ]  # fmt: skip
-    table = md_table(["navigator training", "env steps / s", "/ peer"], rows)
+    headers = ["navigator training", "median env steps / s", "rounds", "/ peer"]
+    table = md_table(headers, rows)
+    ratios = ", ".join(f"{r:.2f}" for r in rates["ratios"])
     body = "\n".join(
         [
             "## The navigator's trainer beside a PureJaxRL-style PPO",
@@ -229,8 +235,10 @@ def navigator_main(args) -> None:
             f"`python benchmarks/vs_jax_peers.py --navigator --navigator-updates "
             f"{args.navigator_updates} --repeats {args.repeats}{' --write' if args.write else ''}"
             "`: env steps per second of training at the navigator's default settings (128 "
-            "worlds x 64 steps an update, 4 epochs x 4 minibatches), compile excluded, median; "
-            "the same env, maps and network on both sides (see the script's docstring).",
+            "worlds x 64 steps an update, 4 epochs x 4 minibatches), compile excluded; the same "
+            "env, maps and network on both sides (see the script's docstring). The two sides "
+            "run in alternating rounds; `/ peer` is the median of the rounds' ratios "
+            f"({ratios}).",
             "",
             table,
             "",
