@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from gridnav.agents import navigator_net as net
-from gridnav.agents.navigator_act import blocked_moves, neighbour_indices
+from gridnav.agents.navigator_act import allowed_logits, blocked_moves, neighbour_indices
 from gridnav.experiments.navigator.evaluate import _single_map_batch
-from gridnav.experiments.navigator.rollout import episodes, greedy_episodes
+from gridnav.experiments.navigator.rollout import episodes
 from gridnav.world.actions import Action
 from gridnav.world.navworld import NavWorld, make_params
 
@@ -83,17 +83,28 @@ def test_revisit_breaks_a_cycle_that_the_masked_rule_walks_for_ever():
     assert len({r[1] for r in results}) > 1
 
 
-def test_the_greedy_rule_is_the_policy_s_argmax():
-    params = fixed_policy([0.0, 3.0, 0.0, 1.0])
+def test_the_greedy_rule_takes_the_argmax_into_a_wall_and_stays_there():
+    params = fixed_policy([0.0, 3.0, 0.0, 1.0])  # RIGHT, then LEFT
     obstacles = np.zeros((8, 8), bool)
-    obstacles[0, 4] = True  # a wall on the bottom row: greedy bumps into it
-    batch = _single_map_batch(obstacles, [((0, 0), (7, 0))], canvas=8)
-    lim = jnp.asarray([30], jnp.int32)
-    a = greedy_episodes(WORLD, params, batch, lim, 30, record=True)
-    b = episodes(WORLD, params, batch, lim, 30, record=True, act="greedy", seed=7)
-    for x, y in zip(a, b, strict=True):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    assert int(a.collisions[0]) == 30 - 3  # three moves RIGHT, then the wall
+    obstacles[0, 3] = True  # a wall on the bottom row, three cells from the start
+    reached, steps, collisions, path = run(params, obstacles, (0, 0), (7, 0), 30, "greedy")
+    assert not reached and steps == 30 and collisions == 28
+    assert path[:4].tolist() == [[0, 0], [1, 0], [2, 0], [2, 0]]
+    assert (path[2:] == [2, 0]).all()
+    # Masked, it never bumps: LEFT is the best allowed move there, then RIGHT again.
+    reached, _, collisions, path = run(params, obstacles, (0, 0), (7, 0), 30, "masked")
+    assert not reached and collisions == 0
+    assert path[:5].tolist() == [[0, 0], [1, 0], [2, 0], [1, 0], [2, 0]]
+
+
+def test_a_cell_with_every_move_shown_blocked_keeps_the_policy_s_logits():
+    logits = jnp.asarray([[0.5, 2.0, -1.0, 0.0], [0.5, 2.0, -1.0, 0.0]])
+    obs = jnp.zeros((2, WORLD.observation_size))
+    obs = obs.at[0, neighbour_indices(WORLD.radius)].set(1.0)  # all four blocked
+    obs = obs.at[1, neighbour_indices(WORLD.radius)[1]].set(1.0)  # RIGHT blocked
+    out = np.asarray(allowed_logits(logits, obs, WORLD.radius))
+    np.testing.assert_array_equal(out[0], np.asarray(logits[0]))
+    assert out[1, 1] == np.float32(-1e9) and out[1].argmax() == 0
 
 
 def test_an_unknown_rule_is_refused_by_name():

@@ -13,11 +13,12 @@ memoryless policy under partial observation can need randomness to reach its goa
   never bumps);
 - ``revisit`` (the default): ``masked``, and on a cell the robot has stood on before (it came
   back, or it bumped) a move drawn from the policy's own distribution over the allowed moves.
-  The first visit of every cell is greedy, so a route that does not cycle is the greedy route.
+  A first visit takes the masked argmax, so a greedy route that never bumps and never comes
+  back to a cell is unchanged.
 
 All three read only the observation and the robot's own memory of where it has stood: the
-rule is map-free, and it never calls a planner. Draws come from a key the caller seeds, so an
-evaluation is reproducible.
+rule is map-free, and it never calls a planner. Draws come from a fixed key per map (its place
+in the evaluated batch) and step, so an evaluation is reproducible.
 """
 
 from __future__ import annotations

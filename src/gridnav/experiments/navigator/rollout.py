@@ -37,8 +37,9 @@ def episodes(
 ):
     """Run ``params`` on every map of ``maps`` (a MapBatch on ``world.canvas``) for at most
     ``limit`` i32[N] steps each (``length``, static, is the largest limit), moving by rule
-    ``act``. Map ``i`` draws (rule ``revisit`` only) from ``fold_in(PRNGKey(seed), i)``, so a
-    map's episode does not depend on the batch around it beyond its place in it."""
+    ``act``. Map ``i`` draws (rule ``revisit`` only) at step ``t`` from
+    ``fold_in(fold_in(PRNGKey(seed), i), t)``, so a map's episode depends on nothing of the
+    batch around it but its place in it."""
     env_params = make_params()
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(
         jnp.arange(limit.shape[0])
@@ -47,10 +48,13 @@ def episodes(
     def one(m, lim, key):
         obs, state = world.reset(m.obstacles, m.size, m.start, m.goal, m.optimal, lim)
 
-        def body(carry, key):
+        def body(carry, t):
             state, obs, again, done, steps, coll = carry
             logits, _ = net.apply(params, obs, world.window)
-            action = choose(act, logits, obs, world.radius, again, key)
+            # Step t's key is fold_in(key, t), not split(key, length)[t]: the draw at a step
+            # must not depend on the longest limit of the batch (it would, on a JAX where
+            # threefry is not partitionable).
+            action = choose(act, logits, obs, world.radius, again, jax.random.fold_in(key, t))
             o2, s2, _, term, trunc, info = world.step(state, action, env_params)
             live = ~done
             # Stood here before this arrival (a bump keeps the robot where it stood).
@@ -62,7 +66,7 @@ def episodes(
             return (state, obs, again, done | term | trunc, steps, coll), state.pos
 
         init = (state, obs, jnp.array(False), jnp.array(False), jnp.int32(0), jnp.int32(0))
-        carry, cells = jax.lax.scan(body, init, jax.random.split(key, length))
+        carry, cells = jax.lax.scan(body, init, jnp.arange(length))
         state, steps, coll = carry[0], carry[4], carry[5]
         reached = (state.pos == state.goal).all()
         path = jnp.concatenate([m.start[None], cells]) if record else None
