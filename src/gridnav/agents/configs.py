@@ -107,6 +107,13 @@ class DQNConfig:
     the transition is sampled, so one minibatch is shaped by one potential. A stored term was
     computed from the belief of its time, which the robot has corrected since (map-free: the
     belief is the robot's own)."""
+    greedy_average: float = 0.0
+    """Decay d of an exponential moving average of the online network, kept beside it and
+    updated after every gradient step (avg = d * avg + (1 - d) * online); with d > 0 the greedy
+    policy (evaluation, the saved policy) is the average's argmax, while training acts and
+    learns with the online network as before. The last updates of a run can flip a near-tie
+    between two moves and leave a greedy loop that the training episodes never walked ("policy
+    churn", docs/studies/suite-dqn.md); the average moves slower. 0 = off (the online network)."""
 
     @property
     def escapes(self) -> bool:
@@ -143,6 +150,7 @@ class DQNConfig:
         v.finite("lr_decay_fraction", self.lr_decay_fraction, 0, 1)
         v.finite("q_init", self.q_init)
         v.finite("count_bonus", self.count_bonus, 0, 10)
+        v.finite("greedy_average", self.greedy_average, 0, 1, high_open=True)
         v.positive_int("n_step", self.n_step, 100)
         if self.n_step_after_goal and self.n_step == 1:
             raise ValueError(

@@ -180,6 +180,7 @@ class DQNState(NamedTuple):
     visits: jax.Array | None = None  # i32[H, W] entries per cell (only with a count bonus)
     diag: jax.Array | None = None  # f32[K + 2] diagnostics since the chunk began (episodes.py)
     felt: jax.Array | None = None  # bool[A], moves felt blocked since the last move (bump_escape)
+    average: list | None = None  # moving average of the online network (greedy_average > 0)
 
 
 class DQN:
@@ -312,6 +313,7 @@ class DQN:
             visits=empty_counts(self.env.height, self.env.width) if c.count_bonus > 0 else None,
             diag=empty_diag(self.diagnostics),
             felt=no_bumps(self.env.num_actions) if c.escapes else None,
+            average=params if c.greedy_average > 0 else None,
         )
 
     def epsilon(self, step, progress=None):
@@ -334,19 +336,22 @@ class DQN:
         return self.lr_schedule(_update_count(state.opt_state))
 
     def greedy_action(self, state: DQNState, obs, env_state, key):
-        """argmax_a Q(obs, a) under the online network (over the allowed moves when safe)."""
+        """argmax_a Q(obs, a) under the greedy network (over the allowed moves when safe): the
+        online one, or its moving average with ``greedy_average``."""
         del key
-        q = self.q_values(state.params, obs.reshape(-1))
+        q = self.q_values(self.policy_params(state), obs.reshape(-1))
         if self.config.safe:
             return masked_argmax(q, allowed_at(self.env, env_state.pos, state.obstacles))
         return jnp.argmax(q)
 
     def policy_params(self, state: DQNState):
-        """What a saved policy needs: the online network."""
-        return state.params
+        """What a saved policy needs: the greedy network (online, or its moving average)."""
+        return state.params if state.average is None else state.average
 
     def with_policy(self, state: DQNState, policy) -> DQNState:
         """``state`` acting with a saved ``policy`` (the inverse of :meth:`policy_params`)."""
+        if state.average is not None:
+            return state._replace(params=policy, average=policy)
         return state._replace(params=policy)
 
     # ------------------------------------------------------------------ loss
@@ -507,7 +512,14 @@ class DQN:
         if diag is not None:
             values = (loss, max_q, self.epsilon(new.step, _progress(new.log)), step_size)
             diag = add_diag(diag, values, learn, active(before.log))
-        return new._replace(params=params, target=target, opt_state=opt_state, diag=diag)
+        average = new.average
+        if average is not None:
+            d = c.greedy_average
+            moved = jax.tree.map(lambda a, p: d * a + (1.0 - d) * p, average, params)
+            average = freeze(learn, moved, average)
+        return new._replace(
+            params=params, target=target, opt_state=opt_state, diag=diag, average=average
+        )
 
 
 def _progress(log):
