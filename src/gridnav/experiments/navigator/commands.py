@@ -90,6 +90,12 @@ def add_parsers(sub, field_docs) -> None:
         default=None,
         help="step limit (default: the policy's training rule, steps_per_cell x cells)",
     )
+    _add_act_option(p)
+    p.set_defaults(func=cmd_navigate)
+
+
+def _add_act_option(p) -> None:
+    """``--act``: the act rule (gridnav.agents.navigator_act) of ``eval`` and ``navigate``."""
     p.add_argument(
         "--act",
         default=None,
@@ -97,7 +103,6 @@ def add_parsers(sub, field_docs) -> None:
         "shown blocked, and a draw from the policy on a cell stood on before), masked (never "
         "a draw) or greedy (the most probable move, blocked or not)",
     )
-    p.set_defaults(func=cmd_navigate)
 
 
 def _add_eval_parser(nsub) -> None:
@@ -121,13 +126,7 @@ def _add_eval_parser(nsub) -> None:
     )
     p.add_argument("--maps", default=None, metavar="DIR", help="a folder of map files")
     p.add_argument("--no-baselines", action="store_true", help="leave Sensing A* out")
-    p.add_argument(
-        "--act",
-        default=None,
-        help="how the policy picks its move: revisit (default: the most probable move not "
-        "shown blocked, and a draw from the policy on a cell stood on before), masked (never "
-        "a draw) or greedy (the most probable move, blocked or not)",
-    )
+    _add_act_option(p)
     p.add_argument(
         "--per-map",
         default=None,
