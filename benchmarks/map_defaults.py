@@ -43,7 +43,7 @@ def _given(config: dict, manifest: dict, every: bool = False) -> list[str]:
             continue
         if name not in ruled:
             out.append(f"{name} {value}")
-        elif every:
+        elif every and parts[-1] not in REWARD_SETTINGS:  # those: _rule_reward
             out.append(f"{name} {value} (rule)")
     return out
 
@@ -55,7 +55,22 @@ def _label(run: Path, config: dict, manifest: dict, every: bool = False) -> str:
 
     name = load_map(config["map"], connectivity=config.get("connectivity", 4)).name
     words = [name, "map rule" if "scaling" in manifest else "10x10 defaults"]
-    return ", ".join(words + _given(config, manifest, every))
+    return ", ".join(words + _rule_reward(manifest) + _given(config, manifest, every))
+
+
+REWARD_SETTINGS = ("potential", "count_bonus", "episodes")
+"""The settings the rule gives on a misleading map (``gridnav.experiments.scaling``)."""
+
+
+def _rule_reward(manifest: dict) -> list[str]:
+    """The reward and episodes the rule gave the run (a misleading map's), as ``name value
+    (rule)``: they tell its rows from those of a run under the default reward."""
+    settings = (manifest.get("scaling") or {}).get("settings", [])
+    return [
+        f"{s['name']} {s['value']} (rule)"
+        for s in settings
+        if s["source"] == "rule" and s["name"].split(".")[-1] in REWARD_SETTINGS
+    ]
 
 
 def run_rows(run: Path, every: bool = False) -> tuple[str, list[dict]]:

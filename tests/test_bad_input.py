@@ -318,6 +318,8 @@ CASES = [
             "maze",
             "--world.gamma",
             "1",
+            "--world.potential",
+            "manhattan",
             "--no-progress",
             "--out",
             str(T / "o"),

@@ -121,9 +121,20 @@ def test_map_paper_prints_the_map_and_its_shortest_path():
     text = format_ascii(paper_map())
     assert out.startswith(text)
     rest = out[len(text) :].strip().splitlines()
-    assert len(rest) == 1
+    assert len(rest) == 2
     assert "shortest path 18 moves" in rest[0]
     assert "10x10" in rest[0] and "start (0, 0)" in rest[0] and "goal (9, 9)" in rest[0]
+    assert "area x1, reach x1" in rest[1] and rest[1].endswith(": the default reward")
+
+
+def test_map_says_when_the_rule_picks_the_sparse_reward():
+    code, out, _ = run_cli("map", "maze")
+    assert code == 0
+    assert (
+        out.strip()
+        .splitlines()[-1]
+        .endswith("the sparse reward with the count bonus, twice the episodes")
+    )
 
 
 def test_map_of_an_ascii_file(here):

@@ -107,6 +107,50 @@ def test_a_snake_corridor_by_hand():
     assert resolved.algos["dqn"].buffer_size == 10_000 and resolved.algos["dqn"].hidden == (32, 32)
 
 
+def test_the_share_of_misleading_cells_by_hand():
+    from gridnav.world.misleading import misleading_fraction
+
+    # The snake's rows 2 and 6 (from the bottom) run left to their gaps: on their cells x = 1,
+    # 2, 3 the only move that lowers the empty-grid distance (right) lengthens the true way.
+    # 6 of the 28 cells other than the goal; every other cell has a move that is right both
+    # ways, or no move that lowers the empty-grid distance at all (the rows' right ends).
+    assert misleading_fraction(parse_ascii(SNAKE)) == 6 / 28
+    assert misleading_fraction(_open(5)) == 0.0
+    assert MapScale.of(parse_ascii(SNAKE)).misleading == round(6 / 28, 3)
+    assert not MapScale.of(parse_ascii(SNAKE)).sparse  # 0.214 < MISLEADING
+
+
+def test_a_misleading_map_trains_under_the_sparse_reward_with_the_count_bonus():
+    from gridnav.experiments.scaling import MISLEADING, SPARSE_BONUS
+    from gridnav.world.mapfiles import load_map
+
+    maze = load_map("maze")
+    scale = MapScale.of(maze)
+    assert scale.misleading >= MISLEADING and MapScale.of(paper_map()).misleading < MISLEADING
+    resolved, record = scaled_config(StudyConfig(map="maze", methods=METHODS), maze)
+    got = _settings(record)
+    assert resolved.world.potential == "none" and got["world.potential"] == ("none", "rule")
+    assert resolved.protocol.episodes == 1000 and got["protocol.episodes"] == (1000, "rule")
+    for name in ("dqn", "ppo"):
+        assert resolved.algos[name].count_bonus == SPARSE_BONUS
+    assert "qlearning.count_bonus" not in got  # a table has none: its optimism explores
+    assert "misleading" in changed_words(record, StudyConfig(map="maze", methods=METHODS))
+    # what the user gives wins, one setting at a time
+    config = StudyConfig.from_dict(
+        {
+            "map": "maze",
+            "methods": list(METHODS),
+            "world": {"potential": "manhattan"},
+            "protocol": {"episodes": 500},
+        }
+    )
+    resolved, record = scaled_config(config, maze)
+    got = _settings(record)
+    assert resolved.world.potential == "manhattan" and got["world.potential"][1] == "user"
+    assert resolved.protocol.episodes == 500 and got["protocol.episodes"] == (500, "user")
+    assert resolved.algos["dqn"].count_bonus == SPARSE_BONUS  # not given: still the rule's
+
+
 def test_an_explicit_value_wins_even_when_it_equals_the_default():
     data = {
         "map": "family:maze:20x20:0",

@@ -44,7 +44,10 @@ def test_maps_of_one_shape_batch_only_when_their_settings_agree():
     assert by_label == {
         "dqn-20x20-c4": [OPEN],
         "dqn-20x20-c4-2": [MAZE],
-        "qlearning-20x20-c4": [OPEN, MAZE],  # the table keeps its defaults: one batch
+        # the table keeps its hyper-parameters, but the maze's reward is the sparse one
+        # (its share of misleading cells is above the rule's threshold): two batches
+        "qlearning-20x20-c4": [OPEN],
+        "qlearning-20x20-c4-2": [MAZE],
         "dqn-10x10-c4": [SMALL],
         "qlearning-10x10-c4": [SMALL],
     }

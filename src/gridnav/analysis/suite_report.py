@@ -288,6 +288,7 @@ def _map_table(suite: Suite):
             str(m["optimal_length"]),
             f"{m['detour']:.2f}",
             str(m["potential_minima"]),
+            f"{m['misleading']:.2f}" if "misleading" in m else "n/a",  # made before the rule
         ]
         for m in suite.maps
     ]
@@ -300,6 +301,7 @@ def _map_table(suite: Suite):
         "shortest",
         "detour",
         "potential minima",
+        "misleading",
     ]
     return Table(headers, rows)
 

@@ -231,3 +231,15 @@ def _cmd_map(args):
         f"start {grid_map.start}, goal {grid_map.goal}, shortest path "
         f"{grid_map.optimal_length} moves"
     )
+    from gridnav.experiments.scaling import MISLEADING, MapScale
+
+    scale = MapScale.of(grid_map)
+    reward = (
+        "the sparse reward with the count bonus, twice the episodes"
+        if scale.sparse
+        else "the default reward"
+    )
+    print(
+        f"map rule: area x{scale.area:g}, reach x{scale.reach:g}, misleading "
+        f"{scale.misleading:g} (the sparse reward from {MISLEADING:g}): {reward}"
+    )

@@ -25,14 +25,25 @@ The rule reads the field names of a learner's config, so every network learner (
 ``hidden``: DQN, PPO, the masked variants, a registered one) follows it. A table learner keeps
 its defaults: tabular Q-learning explores by its optimistic start values, and with its γ and ε
 schedule scaled it did worse on the 20x20 rooms (1/20 greedy successes against 7/20) and no
-better elsewhere (``docs/studies/scaling.md``). The protocol's episodes are not scaled. An
-explicit value (a config file's key, a command-line option, a field that differs from its
-class default) always wins: :func:`scaled_config` fills only the others, and its record says
-which value came from where (the manifest keeps it, the report prints it).
+better elsewhere (``docs/studies/scaling.md``). The protocol's episodes are scaled only with
+the reward (below). An explicit value (a config file's key, a command-line option, a field
+that differs from its class default) always wins: :func:`scaled_config` fills only the
+others, and its record says which value came from where (the manifest keeps it, the report
+prints it).
 
-The factors use the whole map (its free cells and shortest path): the experimenter's knowledge
-when choosing hyper-parameters, never an input of the learner (no observation or reward uses
-them; the information rule is about those).
+A third quantity chooses the reward: ``misleading``, the share of reachable cells where every
+move that the default ``manhattan`` potential rewards lengthens the true way to the goal
+(:func:`gridnav.world.misleading.misleading_fraction`; 0.02 on the paper map). From
+``MISLEADING`` on (a maze: the bundled 11x11 one is at 0.43), that shaping pulls a learner into
+dead ends again and again, so the rule trains under the sparse reward instead
+(``world.potential none``), with the count bonus on the robot's own visits
+(``*.count_bonus 0.1``, the learners that have one) and twice the protocol's episodes, since
+without the shaping the only reward left is the goal's (``docs/studies/scaling.md``).
+
+The quantities use the whole map (its free cells, shortest path and distances): the
+experimenter's knowledge when choosing hyper-parameters and the reward, never an input of the
+learner (no observation uses them, and the rewards the rule picks are map-free; the
+information rule is about those).
 """
 
 from __future__ import annotations
@@ -40,6 +51,8 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+
+from gridnav.experiments.config import MAX_EPISODES
 
 REFERENCE_FREE = 87
 """Free cells of the paper map, where the defaults were tuned."""
@@ -51,8 +64,20 @@ MAX_STEPS = 10**9
 """The largest replay, layer width and schedule the rule gives (the configs accept them; the
 step counters are 32-bit)."""
 
+MISLEADING = 0.25
+"""The share of misleading cells from which the rule trains under the sparse reward (the
+scale suite's maps: the 10x10 maze 0.19, the 20x20 rooms 0.18, the 20x20 maze 0.29; the
+11x11 maze 0.43)."""
+SPARSE_BONUS = 0.1
+"""The count bonus the rule gives with the sparse reward (``docs/studies/scaling.md``)."""
+SPARSE_EPISODES = 2
+"""The factor of the protocol's episodes under the rule's sparse reward."""
+
 RULES = {
     "max_steps": "max(2 x width x height, 4 x shortest path)",
+    "potential": f"none where misleading >= {MISLEADING}",
+    "count_bonus": f"{SPARSE_BONUS} where misleading >= {MISLEADING}",
+    "episodes": f"default x {SPARSE_EPISODES} where misleading >= {MISLEADING}",
     "gamma": "1 - (1 - default) / reach",
     "eps_decay_steps": "default x area x reach",
     "lr_decay_steps": "default x area x reach",
@@ -79,12 +104,23 @@ class MapScale:
     """Cells that are not obstacles."""
     shortest_path: int
     """Moves of the shortest start-goal path."""
+    misleading: float = 0.0
+    """The share of reachable cells where the ``manhattan`` potential misleads
+    (:func:`gridnav.world.misleading.misleading_fraction`)."""
 
     @classmethod
     def of(cls, grid_map) -> MapScale:
         """The scale of a ``GridMap``."""
+        from gridnav.world.misleading import misleading_fraction
+
         free = grid_map.width * grid_map.height - int(grid_map.num_obstacles)
-        return cls(grid_map.width, grid_map.height, free, int(grid_map.optimal_length))
+        misleading = round(misleading_fraction(grid_map), 3)
+        return cls(grid_map.width, grid_map.height, free, int(grid_map.optimal_length), misleading)
+
+    @property
+    def sparse(self) -> bool:
+        """Whether the rule trains under the sparse reward: ``misleading >= MISLEADING``."""
+        return self.misleading >= MISLEADING
 
     @property
     def area(self) -> float:
@@ -109,6 +145,7 @@ class MapScale:
             "shortest_path": self.shortest_path,
             "area": self.area,
             "reach": self.reach,
+            "misleading": self.misleading,
         }
 
 
@@ -137,8 +174,13 @@ def rule_values(config, scale: MapScale) -> dict:
     """``{dotted name: value}`` of every setting the rule scales for ``config``'s learners
     (``world.max_steps``, ``dqn.gamma``, ...), whoever gave the values in ``config``."""
     out = {"world.max_steps": step_limit(scale)}
+    if scale.sparse:
+        out["world.potential"] = "none"
+        out["protocol.episodes"] = min(MAX_EPISODES, _default(config, "protocol.episodes") * 2)
     for name in config.learners:
         algo = config.algos[name]
+        if scale.sparse and hasattr(algo, "count_bonus"):
+            out[f"{name}.count_bonus"] = SPARSE_BONUS
         if not hasattr(algo, "hidden"):
             continue  # a table (Q-learning): its optimistic start explores; see below
         for f in dataclasses.fields(algo):
@@ -150,6 +192,19 @@ def rule_values(config, scale: MapScale) -> dict:
     return out
 
 
+def _part(config, prefix: str):
+    """The config object that holds the settings named ``prefix.*``."""
+    if prefix in ("world", "protocol"):
+        return getattr(config, prefix)
+    return config.algos[prefix]
+
+
+def _default(config, name: str):
+    """The class default of setting ``name`` (``world.max_steps``, ``dqn.gamma``)."""
+    prefix, field = name.split(".", 1)
+    return next(f.default for f in dataclasses.fields(_part(config, prefix)) if f.name == field)
+
+
 def _explicit(config, name: str) -> bool:
     """Whether the user gave setting ``name``: named in ``config.given`` (a config file's key or
     an option), or a field whose value differs from its class default (a config built in
@@ -157,9 +212,7 @@ def _explicit(config, name: str) -> bool:
     if name in config.given:
         return True
     prefix, field = name.split(".", 1)
-    obj = config.world if prefix == "world" else config.algos[prefix]
-    default = next(f.default for f in dataclasses.fields(obj) if f.name == field)
-    return getattr(obj, field) != default
+    return getattr(_part(config, prefix), field) != _default(config, name)
 
 
 def scaled_config(config, grid_map):
@@ -167,20 +220,17 @@ def scaled_config(config, grid_map):
     give set to the rule's value for ``grid_map``, and the record of it (the map's scale, the
     rule, and each setting's value and source, ``"rule"`` or ``"user"``)."""
     scale = MapScale.of(grid_map)
-    world, algos, settings = config.world, dict(config.algos), []
+    parts = {"world": config.world, "protocol": config.protocol, **config.algos}
+    settings = []
     for name, value in rule_values(config, scale).items():
         prefix, field = name.split(".", 1)
         user = _explicit(config, name)
-        obj = world if prefix == "world" else algos[prefix]
         if not user:
             stored = value
             if name == "world.max_steps" and value == 2 * scale.width * scale.height:
                 stored = None  # the world's own default: None means 2 x cells
-            obj = dataclasses.replace(obj, **{field: stored})
-            if prefix == "world":
-                world = obj
-            else:
-                algos[prefix] = obj
+            parts[prefix] = dataclasses.replace(parts[prefix], **{field: stored})
+        obj = parts[prefix]
         shown = getattr(obj, field)
         if name == "world.max_steps" and shown is None:
             shown = 2 * scale.width * scale.height
@@ -192,8 +242,14 @@ def scaled_config(config, grid_map):
                 "rule": RULES[field],
             }
         )
-    resolved = dataclasses.replace(config, world=world, algos=algos)
-    record = {"rule": "gridnav.experiments.scaling", "map": scale.to_dict(), "settings": settings}
+    world, protocol = parts.pop("world"), parts.pop("protocol")
+    resolved = dataclasses.replace(config, world=world, protocol=protocol, algos=parts)
+    record = {
+        "rule": "gridnav.experiments.scaling",
+        "map": scale.to_dict(),
+        "sparse_from": MISLEADING,
+        "settings": settings,
+    }
     return resolved, record
 
 
@@ -204,9 +260,8 @@ def changed_words(record: dict, config) -> str:
     for s in record["settings"]:
         if s["source"] != "rule":
             continue
-        prefix, field = s["name"].split(".", 1)
-        obj = config.world if prefix == "world" else config.algos[prefix]
-        default = next(f.default for f in dataclasses.fields(obj) if f.name == field)
+        field = s["name"].split(".", 1)[1]
+        default = _default(config, s["name"])
         value = tuple(s["value"]) if isinstance(s["value"], list) else s["value"]
         if field == "max_steps" and default is None:
             m = record["map"]
@@ -219,6 +274,6 @@ def changed_words(record: dict, config) -> str:
     m = record["map"]
     return (
         f"defaults from the map ({m['width']}x{m['height']}, {m['free_cells']} free cells, "
-        f"shortest path {m['shortest_path']}; area x{m['area']:g}, reach x{m['reach']:g}): "
-        + ", ".join(parts)
+        f"shortest path {m['shortest_path']}; area x{m['area']:g}, reach x{m['reach']:g}, "
+        f"misleading {m.get('misleading', 0):g}): " + ", ".join(parts)
     )

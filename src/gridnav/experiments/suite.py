@@ -301,7 +301,10 @@ def map_facts(m: SuiteMap) -> dict:
     learner may find it hard, computed from the whole map for the report only (the learners
     never see them): ``detour`` (shortest length over the obstacle-free distance) and
     ``potential_minima`` (free cells other than the goal from which no move lowers the
-    world's map-free potential: where greedy descent on it gets stuck)."""
+    world's map-free potential: where greedy descent on it gets stuck) and ``misleading``
+    (the share of cells where that potential points away from the true way,
+    :func:`gridnav.world.misleading.misleading_fraction`: the map's rule reads it)."""
+    from gridnav.world.misleading import misleading_fraction
     from gridnav.world.planners import potential_minima
 
     g = m.grid_map
@@ -321,6 +324,7 @@ def map_facts(m: SuiteMap) -> dict:
         "optimal_length": int(g.optimal_length),
         "detour": round(g.optimal_length / max(free_distance, 1), 4),
         "potential_minima": len(potential_minima(g)),
+        "misleading": round(misleading_fraction(g), 3),
     }
 
 
