@@ -1,4 +1,4 @@
-"""The training chunk's LLVM level: XLA's default against ``runner.ONE_SHOT``'s level 1.
+"""The training chunk's LLVM level: XLA's default against ``runner.LEVEL1``.
 
     python benchmarks/chunk_level.py [--algos dqn,ppo,qlearning,random] [--experiments 100]
                                      [--episodes 500] [--repeats 3] [--write]
@@ -120,7 +120,7 @@ def main(argv=None) -> list[list]:
                 f"--experiments {args.experiments} --episodes {args.episodes} "
                 f"--repeats {args.repeats} --write`: the protocol ({args.experiments} x "
                 f"{args.episodes}, paper map, seed 0) with the training chunks compiled at XLA's "
-                "default level and at LLVM's level 1 (`runner.ONE_SHOT`), the two alternating, "
+                "default level and at LLVM's level 1 (`runner.LEVEL1`), the two alternating, "
                 f"{args.repeats} runs each (medians; no persistent XLA cache, so every run "
                 'compiles, as a first study does). "same results": every episode and greedy '
                 "path equal bit for bit between the two levels; GFLOP done: the first run's, "

@@ -64,7 +64,7 @@ def programs(algo: str, experiments: int, episodes: int, stragglers: int) -> lis
     init = jax.jit(
         jax.vmap(learner.init, in_axes=(0, None, None)),
         static_argnums=2,
-        compiler_options=runner.ONE_SHOT,  # as runner.init_states compiles it
+        compiler_options=runner.one_shot(),  # as runner.init_states compiles it
     )
     rows = [measure("init", init, (keys, params, episodes))]
     state = init(keys, params, episodes)
@@ -207,8 +207,9 @@ def main(argv=None) -> list[dict]:
             "(the paper map, every default; each program lowered and compiled with the XLA "
             "cache off, then loaded from a warm persistent cache). Rows are the programs a "
             "study compiles per learner; `all` is their sum with lowering. `init` and `eval` "
-            "run once, so they compile at LLVM's level 1 (`runner.ONE_SHOT`); the chunks "
-            "too where the learner says `level1_chunk` (DQN, Q-learning, random; PPO's at "
+            "run once, so they compile at LLVM's level 1 with XLA:CPU's older loop emitters "
+            "(`runner.ONE_SHOT`); the chunks at level 1 "
+            "where the learner says `level1_chunk` (DQN, Q-learning, random; PPO's at "
             "XLA's default, `benchmarks/chunk_level.py`). The last column loads the program "
             "as `gridnav.experiments.programs` does (a warm study's way): no tracing, no "
             "lowering, where the warm XLA cache still needs both.\n\n"

@@ -66,7 +66,7 @@ def lowered_programs(algo: str, experiments: int, lowering: str):
     init = jax.jit(
         jax.vmap(learner.init, in_axes=(0, None, None)),
         static_argnums=2,
-        compiler_options=runner.ONE_SHOT,  # as runner.init_states compiles it
+        compiler_options=runner.one_shot(),  # as runner.init_states compiles it
     )
     keys = runner.experiment_keys(0, experiments)
     chunk = runner.make_chunk(learner, max(1, 2000 // learner.steps_per_iteration))

@@ -219,7 +219,7 @@ class DQN:
 
     @property
     def level1_chunk(self) -> bool:
-        """Whether the runner compiles the training chunk at LLVM's level 1 (``runner.ONE_SHOT``):
+        """Whether the runner compiles the training chunk at LLVM's level 1 (``runner.LEVEL1``):
         measured faster to compile and to run, with the default level's bits (tested), except
         with the dueling head, whose bits it moves, so that one keeps XLA's default."""
         return not self.config.dueling

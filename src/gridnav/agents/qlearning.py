@@ -40,7 +40,7 @@ class QLearning:
     would cost more than the steps it saves. Each experiment's updates are its own, so the
     results are the same either way."""
     level1_chunk = True
-    """The runner compiles the training chunk at LLVM's level 1 (``runner.ONE_SHOT``): a little
+    """The runner compiles the training chunk at LLVM's level 1 (``runner.LEVEL1``): a little
     faster to compile, the same bits as XLA's default level (tested)."""
 
     def __init__(self, env: GridNavEnv, config: QLearningConfig | None = None):

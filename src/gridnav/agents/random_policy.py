@@ -27,7 +27,7 @@ class RandomPolicy:
     name = "random"
     steps_per_iteration = 16
     level1_chunk = True
-    """The runner compiles the training chunk at LLVM's level 1 (``runner.ONE_SHOT``): a little
+    """The runner compiles the training chunk at LLVM's level 1 (``runner.LEVEL1``): a little
     faster to compile, the same bits as XLA's default level (tested)."""
 
     def __init__(self, env: GridNavEnv, config: RandomConfig | None = None):

@@ -18,16 +18,38 @@ import numpy as np
 
 from gridnav.agents.episodes import active
 
-ONE_SHOT = {"xla_backend_optimization_level": 1}
+LEVEL1 = {"xla_backend_optimization_level": 1}
+"""LLVM's cheaper level. The training chunks of the learners that say ``level1_chunk`` compile
+with it (:func:`make_chunk`): DQN's compiled and ran faster at level 1 when measured
+(``benchmarks/chunk_level.py``), with the same bits (tested); PPO's chunk computed no faster
+per unit of work and its bits moved, so it stays at the default, as does DQN's dueling head
+(whose bits moved too)."""
+
+ONE_SHOT = {**LEVEL1, "xla_cpu_use_fusion_emitters": False}
 """XLA options of the programs a run calls once (the fresh states, the greedy evaluation), where
-run time hardly counts: LLVM's cheaper level about halved the fresh states' compile time when
-measured (``benchmarks/compile_time.py`` before and after), the evaluation's hardly changed.
-Their results are the same bits as at the default level (tested); level 0's are not (it changed
-the initial weights). The training chunks of the learners that say ``level1_chunk`` compile
-with them too (:func:`make_chunk`): DQN's compiled and ran faster at level 1 when measured
-(``benchmarks/chunk_level.py``), with the same bits (tested); PPO's chunk computed no
-faster per unit of work and its bits moved, so it stays at the default, as does DQN's dueling
-head (whose bits moved too)."""
+run time hardly counts: LLVM's level 1 about halved the fresh states' compile time when
+measured (``benchmarks/compile_time.py`` before and after), and XLA:CPU's older loop emitters
+in place of its fusion emitters took off about a third more, for every learner's fresh states
+and evaluation. Their results are the same bits as at the default options (tested:
+``tests/test_determinism.py``); level 0's are not (it changed the initial weights). A training
+chunk keeps the fusion emitters: DQN's bits move without them, and the tabular learners'
+chunks compiled faster but ran slower. On a jaxlib without the emitters' switch only the level
+applies (:func:`one_shot`)."""
+
+
+def one_shot() -> dict:
+    """``ONE_SHOT``, less the options this jaxlib does not know (probed once per process)."""
+    global _ONE_SHOT
+    if _ONE_SHOT is None:
+        try:
+            jax.jit(lambda x: x + 1).lower(np.float32(0)).compile(ONE_SHOT)
+            _ONE_SHOT = dict(ONE_SHOT)
+        except Exception:  # an unknown option: XLA refuses the whole set
+            _ONE_SHOT = dict(LEVEL1)
+    return _ONE_SHOT
+
+
+_ONE_SHOT = None
 
 
 def make_chunk(learner, chunk: int, params_axis: int | None = None, level1: bool | None = None):
@@ -37,7 +59,7 @@ def make_chunk(learner, chunk: int, params_axis: int | None = None, level1: bool
     finished, so the last chunk does not run on for nothing. ``params_axis`` is None when every
     experiment acts on the same ``env_params``, 0 when ``env_params`` carries one world per
     experiment (a suite batches the maps of one shape this way). ``level1``: compile with
-    ``ONE_SHOT``'s options (None: where the learner says ``level1_chunk``; False: XLA's default,
+    ``LEVEL1``'s options (None: where the learner says ``level1_chunk``; False: XLA's default,
     what the tests compare it with).
     """
     step_all = jax.vmap(learner.iterate, in_axes=(0, params_axis))
@@ -58,7 +80,7 @@ def make_chunk(learner, chunk: int, params_axis: int | None = None, level1: bool
 
     if level1 is None:
         level1 = bool(getattr(learner, "level1_chunk", False))
-    return jax.jit(run, donate_argnums=0, compiler_options=ONE_SHOT if level1 else None)
+    return jax.jit(run, donate_argnums=0, compiler_options=LEVEL1 if level1 else None)
 
 
 COMPACT_FRACTION = 8

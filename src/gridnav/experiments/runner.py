@@ -21,12 +21,14 @@ import numpy as np
 from gridnav.experiments.chunks import (  # noqa: F401  (re-exported: the runner's API)
     COMPACT_FRACTION,
     COMPACT_MIN_ROWS,
+    LEVEL1,
     ONE_SHOT,
     SPLIT_MIN_ROWS,
     _Compacting,
     _run_parts,
     concat_rows,
     make_chunk,
+    one_shot,
     parts_of,
     put_rows,
     take_rows,
@@ -114,7 +116,7 @@ def init_states(
                 keys, env_params, episodes
             )
 
-        return jax.jit(init, compiler_options=ONE_SHOT)
+        return jax.jit(init, compiler_options=one_shot())
 
     if keys is None:
         keys = experiment_keys(seed, experiments)
@@ -279,7 +281,7 @@ def _rollouts(learner, max_steps: int, params_axis: int | None = None):
     def one(state, env_params, key):
         return greedy_rollout(learner, state, env_params, key, max_steps)
 
-    return jax.jit(jax.vmap(one, in_axes=(0, params_axis, 0)), compiler_options=ONE_SHOT)
+    return jax.jit(jax.vmap(one, in_axes=(0, params_axis, 0)), compiler_options=one_shot())
 
 
 def evaluate_greedy(
