@@ -58,7 +58,7 @@ def _label(run: Path, config: dict, manifest: dict, every: bool = False) -> str:
     return ", ".join(words + _rule_reward(manifest) + _given(config, manifest, every))
 
 
-REWARD_SETTINGS = ("potential", "count_bonus", "episodes")
+REWARD_SETTINGS = ("potential", "count_bonus", "lr_final_fraction", "episodes")
 """The settings the rule gives on a misleading map (``gridnav.experiments.scaling``)."""
 
 

@@ -133,7 +133,9 @@ def test_map_says_when_the_rule_picks_the_sparse_reward():
     assert (
         out.strip()
         .splitlines()[-1]
-        .endswith("the sparse reward with the count bonus, twice the episodes")
+        .endswith(
+            "the sparse reward with the count bonus, an annealed step size, twice the episodes"
+        )
     )
 
 

@@ -133,6 +133,8 @@ def test_a_misleading_map_trains_under_the_sparse_reward_with_the_count_bonus():
     assert resolved.protocol.episodes == 1000 and got["protocol.episodes"] == (1000, "rule")
     for name in ("dqn", "ppo"):
         assert resolved.algos[name].count_bonus == SPARSE_BONUS
+        assert resolved.algos[name].lr_final_fraction == 0.1  # DQN's default, PPO annealed
+    assert got["ppo.lr_final_fraction"] == (0.1, "rule")
     assert "qlearning.count_bonus" not in got  # a table has none: its optimism explores
     assert "misleading" in changed_words(record, StudyConfig(map="maze", methods=METHODS))
     # what the user gives wins, one setting at a time

@@ -235,7 +235,7 @@ def _cmd_map(args):
 
     scale = MapScale.of(grid_map)
     reward = (
-        "the sparse reward with the count bonus, twice the episodes"
+        "the sparse reward with the count bonus, an annealed step size, twice the episodes"
         if scale.sparse
         else "the default reward"
     )

@@ -37,8 +37,10 @@ move that the default ``manhattan`` potential rewards lengthens the true way to 
 ``MISLEADING`` on (a maze: the bundled 11x11 one is at 0.43), that shaping pulls a learner into
 dead ends again and again, so the rule trains under the sparse reward instead
 (``world.potential none``), with the count bonus on the robot's own visits
-(``*.count_bonus 0.1``, the learners that have one) and twice the protocol's episodes, since
-without the shaping the only reward left is the goal's (``docs/studies/scaling.md``).
+(``*.count_bonus 0.1``, the learners that have one), a step size that ends at a tenth of its
+start (``*.lr_final_fraction 0.1``: DQN's default, PPO's annealed) and twice the protocol's
+episodes, since without the shaping the only reward left is the goal's
+(``docs/studies/scaling.md``).
 
 The quantities use the whole map (its free cells, shortest path and distances): the
 experimenter's knowledge when choosing hyper-parameters and the reward, never an input of the
@@ -72,12 +74,19 @@ SPARSE_BONUS = 0.1
 """The count bonus the rule gives with the sparse reward (``docs/studies/scaling.md``)."""
 SPARSE_EPISODES = 2
 """The factor of the protocol's episodes under the rule's sparse reward."""
+SPARSE_LR_FINAL = 0.1
+"""The step size at a run's end, as a fraction of ``lr``, under the rule's sparse reward (DQN's
+default; PPO's default step is constant). The count bonus shrinks as the robot's counts grow,
+so the learned reward drifts to the end, and a full last step keeps moving the policy with
+each rollout's noise: at a junction whose two ways both reach the goal, PPO's greedy move then
+swung between them and the greedy route looped, while its sampled episodes still arrived."""
 
 RULES = {
     "max_steps": "max(2 x width x height, 4 x shortest path)",
     "potential": f"none where misleading >= {MISLEADING}",
     "count_bonus": f"{SPARSE_BONUS} where misleading >= {MISLEADING}",
     "episodes": f"default x {SPARSE_EPISODES} where misleading >= {MISLEADING}",
+    "lr_final_fraction": f"{SPARSE_LR_FINAL} where misleading >= {MISLEADING}",
     "gamma": "1 - (1 - default) / reach",
     "eps_decay_steps": "default x area x reach",
     "lr_decay_steps": "default x area x reach",
@@ -179,8 +188,11 @@ def rule_values(config, scale: MapScale) -> dict:
         out["protocol.episodes"] = min(MAX_EPISODES, _default(config, "protocol.episodes") * 2)
     for name in config.learners:
         algo = config.algos[name]
-        if scale.sparse and hasattr(algo, "count_bonus"):
-            out[f"{name}.count_bonus"] = SPARSE_BONUS
+        if scale.sparse:
+            if hasattr(algo, "count_bonus"):
+                out[f"{name}.count_bonus"] = SPARSE_BONUS
+            if hasattr(algo, "lr_final_fraction"):
+                out[f"{name}.lr_final_fraction"] = SPARSE_LR_FINAL
         if not hasattr(algo, "hidden"):
             continue  # a table (Q-learning): its optimistic start explores; see below
         for f in dataclasses.fields(algo):

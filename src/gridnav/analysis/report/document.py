@@ -220,8 +220,9 @@ def _scaling_blocks(man: dict) -> list[Block]:
             f"{m.get('free_cells', 'n/a')} / 87) and reach x{m.get('reach', 'n/a')} (shortest "
             f"path {m.get('shortest_path', 'n/a')} / 18), rounded to halves and at least 1; "
             f"the reward by the share of cells where the Manhattan potential misleads "
-            f"({m.get('misleading', 'n/a')}): the sparse reward with the count bonus and twice "
-            f"the episodes from {scaling.get('sparse_from', 'n/a')} on. An explicit value wins. "
+            f"({m.get('misleading', 'n/a')}): the sparse reward with the count bonus, an "
+            f"annealed step size and twice the episodes from {scaling.get('sparse_from', 'n/a')} "
+            "on. An explicit value wins. "
             "The rule reads the whole map, as the experimenter choosing hyper-parameters does; "
             "no observation of the learners uses it, and the rewards it picks are map-free."
         ),
