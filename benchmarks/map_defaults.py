@@ -26,8 +26,9 @@ from pathlib import Path
 
 
 def _given(config: dict, manifest: dict, every: bool = False) -> list[str]:
-    """The run's world and learner settings that are not their class defaults, as ``name
-    value``: those the user gave, or with ``every`` also the rule's (marked ``(rule)``)."""
+    """The run's world, learner and episode settings that are not their class defaults, as
+    ``name value``: those the user gave, or with ``every`` also the rule's (marked
+    ``(rule)``)."""
     from gridnav.experiments.config import StudyConfig, flatten
 
     settings = (manifest.get("scaling") or {}).get("settings", [])
@@ -39,7 +40,9 @@ def _given(config: dict, manifest: dict, every: bool = False) -> list[str]:
         if parts[0] == "algos" and parts[1] not in config.get("methods", []):
             continue
         name = ".".join(parts[-2:])
-        if parts[0] not in ("world", "algos") or value == default.get(key):
+        if key == "protocol.episodes" and value != default.get(key):
+            name = "protocol.episodes"  # a longer or shorter protocol: another row
+        elif parts[0] not in ("world", "algos") or value == default.get(key):
             continue
         if name not in ruled:
             out.append(f"{name} {value}")
@@ -64,12 +67,16 @@ REWARD_SETTINGS = ("potential", "count_bonus", "lr_final_fraction", "episodes")
 
 def _rule_reward(manifest: dict) -> list[str]:
     """The reward and episodes the rule gave the run (a misleading map's), as ``name value
-    (rule)``: they tell its rows from those of a run under the default reward."""
+    (rule)``: they tell its rows from those of a run under the default reward. The world's
+    and the protocol's only, which every learner of a map shares (its count bonus and step
+    size go with them)."""
     settings = (manifest.get("scaling") or {}).get("settings", [])
     return [
         f"{s['name']} {s['value']} (rule)"
         for s in settings
-        if s["source"] == "rule" and s["name"].split(".")[-1] in REWARD_SETTINGS
+        if s["source"] == "rule"
+        and s["name"].split(".")[0] in ("world", "protocol")
+        and s["name"].split(".")[-1] in REWARD_SETTINGS
     ]
 
 
