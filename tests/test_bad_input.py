@@ -318,8 +318,6 @@ CASES = [
             "maze",
             "--world.gamma",
             "1",
-            "--world.potential",
-            "manhattan",
             "--no-progress",
             "--out",
             str(T / "o"),

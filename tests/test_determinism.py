@@ -286,3 +286,10 @@ def test_one_shot_programs_give_the_default_levels_bits(case):
     )
     for a, b in zip(bits(fast), bits(jax.jit(one)(state, params, eval_keys)), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_one_shot_options_are_all_known_to_this_jaxlib():
+    # the pinned jaxlib takes every option: otherwise one_shot() falls back to the level alone
+    # and the one-shot bit checks above would compare level 1 only
+    assert runner.one_shot() == runner.ONE_SHOT
+    assert runner.ONE_SHOT["xla_cpu_use_fusion_emitters"] is False

@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gridnav.experiments.config import StudyConfig
+from gridnav.experiments.config import ProtocolConfig, StudyConfig
 from gridnav.world.env import POTENTIALS, EnvState, GridNavEnv, WorldConfig
 from gridnav.world.exact import Tables, check_world, judge, tables, value_iteration
 from gridnav.world.mapfiles import load_map, parse_ascii
@@ -170,15 +170,11 @@ def test_a_fixed_shaping_gamma_of_one_makes_detours_optimal_on_the_maze():
 def test_a_study_refuses_a_world_whose_optimum_detours(tmp_path):
     from gridnav.experiments.study import run_study
 
-    # the potential given, so the map's rule keeps it (on this maze the rule's own reward is the
-    # sparse one, which has no shaping to check)
-    config = StudyConfig.from_dict(
-        {
-            "map": "maze",
-            "methods": ["qlearning"],
-            "world": {"gamma": 1.0, "potential": "manhattan"},
-            "protocol": {"experiments": 2, "episodes": 2},
-        }
+    config = StudyConfig(
+        map="maze",
+        methods=("qlearning",),
+        world=WorldConfig(gamma=1.0),
+        protocol=ProtocolConfig(experiments=2, episodes=2),
     )
     with pytest.raises(ValueError, match=r"world: refused for qlearning \(gamma 0.95\)"):
         run_study(config, tmp_path / "run", progress=False, log=lambda *_: None)

@@ -34,22 +34,24 @@ from conftest import bits
 grid_map = paper_map()
 env = GridNavEnv.for_map(grid_map)
 out = {}
+rows = int(sys.argv[4])
 for name in ("dqn", "qlearning"):
     cls, cfg = learner_classes(name)
     learner = cls(env, cfg())
-    result = runner.train(learner, env.make_params(grid_map), 4, 6, seed=3, chunk_steps=400)
+    result = runner.train(learner, env.make_params(grid_map), rows, 6, seed=3, chunk_steps=400)
     leaves = bits(result.state) + [result.lengths, result.collisions, result.eval_success]
     out[name] = [np.asarray(x).tobytes().hex() for x in leaves]
 json.dump({"bits": out, "counts": programs.COUNTS}, open(sys.argv[2], "w"))
 """
 
 
-def _train(tmp_path, cache, tag):
+def _train(tmp_path, cache, tag, rows=4):
     out = tmp_path / f"{tag}.json"
     script = tmp_path / "train.py"
     script.write_text(TRAIN)
     tests = str(Path(__file__).parent)
-    subprocess.run([sys.executable, str(script), cache, str(out), tests], check=True, timeout=600)
+    call = [sys.executable, str(script), cache, str(out), tests, str(rows)]
+    subprocess.run(call, check=True, timeout=600)
     return json.loads(out.read_text())
 
 
@@ -66,6 +68,13 @@ def test_loaded_programs_give_the_compiled_bits_and_xla_hits_are_not_kept(tmp_pa
     assert len(kept) == first["counts"]["saved"]
     warm = _train(tmp_path, cache, "warm")  # every program loaded, none traced or compiled
     assert warm["counts"] == {"loaded": len(kept), "compiled": 0, "saved": 0}
+    # a new shape in a later process: whatever XLA's warm cache hands back to it beforehand
+    # (the one-shot options' probe), each program it compiles is kept
+    wider = _train(tmp_path, cache, "wider", rows=5)
+    assert wider["counts"]["saved"] == wider["counts"]["compiled"] > 0
+    for path in folder.iterdir():
+        if path.name not in kept:
+            path.unlink()
     for path in folder.iterdir():
         path.unlink()
     # XLA's cache alone: JAX hands its programs back, which serialise without their kernels

@@ -136,21 +136,26 @@ def test_a_misleading_map_trains_under_the_sparse_reward_with_the_count_bonus():
         assert resolved.algos[name].lr_final_fraction == 0.1  # DQN's default, PPO annealed
     assert got["ppo.lr_final_fraction"] == (0.1, "rule")
     assert "qlearning.count_bonus" not in got  # a table has none: its optimism explores
-    assert "misleading" in changed_words(record, StudyConfig(map="maze", methods=METHODS))
-    # what the user gives wins, one setting at a time
+    words = changed_words(record, StudyConfig(map="maze", methods=METHODS))
+    assert "misleading 0.426" in words and "world.potential none" in words
+    assert "protocol.episodes 1000" in words and "ppo.lr_final_fraction 0.1" in words
+    # an episode count given wins, the rest of the sparse reward's settings stay
     config = StudyConfig.from_dict(
-        {
-            "map": "maze",
-            "methods": list(METHODS),
-            "world": {"potential": "manhattan"},
-            "protocol": {"episodes": 500},
-        }
+        {"map": "maze", "methods": list(METHODS), "protocol": {"episodes": 500}}
     )
     resolved, record = scaled_config(config, maze)
-    got = _settings(record)
-    assert resolved.world.potential == "manhattan" and got["world.potential"][1] == "user"
-    assert resolved.protocol.episodes == 500 and got["protocol.episodes"] == (500, "user")
-    assert resolved.algos["dqn"].count_bonus == SPARSE_BONUS  # not given: still the rule's
+    assert _settings(record)["protocol.episodes"] == (500, "user")
+    assert resolved.world.potential == "none" and resolved.algos["ppo"].count_bonus == 0.1
+    # a reward given (any of its settings) keeps the user's reward and none of the rule's
+    # sparse settings: they were measured together
+    for world in ({"potential": "manhattan"}, {"shaping": 0.2}, {"gamma": 1.0}):
+        config = StudyConfig.from_dict({"map": "maze", "methods": list(METHODS), "world": world})
+        resolved, record = scaled_config(config, maze)
+        got = _settings(record)
+        assert resolved.world.potential == "manhattan" and "world.potential" not in got
+        assert resolved.protocol.episodes == 500 and "protocol.episodes" not in got
+        assert resolved.algos["dqn"].count_bonus == 0.0 and resolved.algos["ppo"].count_bonus == 0
+        assert resolved.algos["ppo"].lr_final_fraction == 1.0
 
 
 def test_an_explicit_value_wins_even_when_it_equals_the_default():

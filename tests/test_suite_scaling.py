@@ -84,3 +84,28 @@ def test_suite_options_are_given_and_the_rest_follow_the_map():
     sources = {s["name"]: s["source"] for s in record["settings"]}
     assert sources["dqn.gamma"] == "user" and study.algos["dqn"].gamma == 0.9
     assert sources["dqn.buffer_size"] == "rule"
+
+
+def test_a_misleading_map_trains_the_episodes_the_rule_gives_it(monkeypatch, tmp_path):
+    # the suite names no episodes: the maze (misleading) gets twice the default, the open map
+    # the default, and a batch never mixes the two
+    from gridnav.experiments.scaling import SPARSE_EPISODES
+
+    study = StudyConfig.from_dict({"methods": ["qlearning"], "protocol": {"experiments": 2}})
+    config = _suite(study)
+    maps = resolve_maps(config)
+    resolved = suite_jobs.resolved_configs(config, maps)
+    jobs = suite_jobs.make_jobs(config, shape_groups(maps), resolved)
+    episodes = {j.maps[0].spec: j.study.protocol.episodes for j in jobs}
+    default = ProtocolConfig().episodes
+    assert episodes == {OPEN: default, MAZE: SPARSE_EPISODES * default, SMALL: default}
+    trained = {}
+
+    def fake_batch(learner, batch_maps, world, n, m, **_):
+        trained[batch_maps[0].spec] = (n, m, world.potential)
+        return []
+
+    monkeypatch.setattr(suite_jobs, "train_batch", fake_batch)
+    suite_jobs.train_jobs(config, jobs, tmp_path, False, 0, 1000)
+    assert trained[MAZE] == (2, SPARSE_EPISODES * default, "none")
+    assert trained[OPEN] == (2, default, "manhattan")

@@ -29,24 +29,30 @@ ONE_SHOT = {**LEVEL1, "xla_cpu_use_fusion_emitters": False}
 """XLA options of the programs a run calls once (the fresh states, the greedy evaluation), where
 run time hardly counts: LLVM's level 1 about halved the fresh states' compile time when
 measured (``benchmarks/compile_time.py`` before and after), and XLA:CPU's older loop emitters
-in place of its fusion emitters took off about a third more, for every learner's fresh states
-and evaluation. Their results are the same bits as at the default options (tested:
-``tests/test_determinism.py``); level 0's are not (it changed the initial weights). A training
-chunk keeps the fusion emitters: DQN's bits move without them, and the tabular learners'
-chunks compiled faster but ran slower. On a jaxlib without the emitters' switch only the level
-applies (:func:`one_shot`)."""
+in place of its fusion emitters cut the compile of every learner's fresh states and
+evaluation further (a cold ``gridnav reproduce`` spent about an eighth fewer CPU seconds,
+``benchmarks/reproduce_time.py`` against the commit before). Their results are the same bits
+as at the default options (tested: ``tests/test_determinism.py``); level 0's are not (it
+changed the initial weights). A training chunk keeps the fusion emitters: without them DQN's
+bits move, and in a probe the tabular learners' chunks compiled faster but ran slower. On a
+jaxlib without the emitters' switch only the level applies (:func:`one_shot`)."""
 
 
 def one_shot() -> dict:
-    """``ONE_SHOT``, less the options this jaxlib does not know (probed once per process)."""
+    """``ONE_SHOT``, less the options this jaxlib does not know (probed once per process, by
+    compiling a trivial program with them). Call it before
+    :func:`gridnav.experiments.programs.compiled`, never inside its ``build``: the probe's
+    compile is an XLA cache event, which ``compiled`` would take for its program's own."""
     global _ONE_SHOT
     if _ONE_SHOT is None:
         try:
             jax.jit(lambda x: x + 1).lower(np.float32(0)).compile(ONE_SHOT)
-            _ONE_SHOT = dict(ONE_SHOT)
-        except Exception:  # an unknown option: XLA refuses the whole set
-            _ONE_SHOT = dict(LEVEL1)
-    return _ONE_SHOT
+            _ONE_SHOT = ONE_SHOT
+        except Exception as e:  # XLA refuses the whole set for one unknown option
+            if "No such compile option" not in str(e):
+                raise
+            _ONE_SHOT = LEVEL1
+    return dict(_ONE_SHOT)
 
 
 _ONE_SHOT = None

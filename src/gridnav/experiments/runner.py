@@ -110,13 +110,15 @@ def init_states(
     overrides them; ``params_axis`` as in :func:`make_chunk`)."""
     from gridnav.experiments import programs
 
+    options = one_shot()  # probed before ``compiled`` counts XLA's cache events (see there)
+
     def build():
         def init(keys, env_params):
             return jax.vmap(learner.init, in_axes=(0, params_axis, None))(
                 keys, env_params, episodes
             )
 
-        return jax.jit(init, compiler_options=one_shot())
+        return jax.jit(init, compiler_options=options)
 
     if keys is None:
         keys = experiment_keys(seed, experiments)
@@ -295,6 +297,7 @@ def evaluate_greedy(
     from gridnav.experiments import programs
 
     args = (state, env_params, keys)
+    one_shot()  # probed before ``compiled`` counts XLA's cache events (see init_states)
     rollouts = programs.compiled(
         "rollouts",
         learner,

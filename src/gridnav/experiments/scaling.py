@@ -31,16 +31,18 @@ that differs from its class default) always wins: :func:`scaled_config` fills on
 others, and its record says which value came from where (the manifest keeps it, the report
 prints it).
 
-A third quantity chooses the reward: ``misleading``, the share of reachable cells where every
-move that the default ``manhattan`` potential rewards lengthens the true way to the goal
+A third quantity chooses the reward: ``misleading``, the share of reachable cells where some
+move lowers the empty-grid distance to the goal (what the default ``manhattan`` potential
+rewards) and none of those moves lowers the true one
 (:func:`gridnav.world.misleading.misleading_fraction`; 0.02 on the paper map). From
 ``MISLEADING`` on (a maze: the bundled 11x11 one is at 0.43), that shaping pulls a learner into
-dead ends again and again, so the rule trains under the sparse reward instead
-(``world.potential none``), with the count bonus on the robot's own visits
-(``*.count_bonus 0.1``, the learners that have one), a step size that ends at a tenth of its
-start (``*.lr_final_fraction 0.1``: DQN's default, PPO's annealed) and twice the protocol's
-episodes, since without the shaping the only reward left is the goal's
-(``docs/studies/scaling.md``).
+dead ends again and again, so the rule trains under the sparse reward instead (``world.potential
+none``), with the count bonus on the robot's own visits (``*.count_bonus 0.1``, the learners
+that have one), a step size that ends at a tenth of its start (``*.lr_final_fraction 0.1``:
+DQN's default, PPO's annealed) and twice the protocol's episodes, since without the shaping
+the only reward left is the goal's (``docs/studies/scaling.md``). Where the user gives any
+setting of the reward (``REWARD_GIVEN``), the rule gives none of these: they were measured
+together, with that reward.
 
 The quantities use the whole map (its free cells, shortest path and distances): the
 experimenter's knowledge when choosing hyper-parameters and the reward, never an input of the
@@ -179,16 +181,29 @@ def scaled_value(field: str, default, scale: MapScale):
     return None
 
 
+REWARD_GIVEN = ("world.potential", "world.shaping", "world.gamma")
+"""Settings of the reward: where the user gives any of them, the reward is the user's, and the
+rule gives none of its sparse reward's settings (its count bonus, step size and episodes were
+measured with that reward only)."""
+
+
+def sparse_reward(config, scale: MapScale) -> bool:
+    """Whether the rule gives ``config`` its sparse reward on a map of ``scale``: the map
+    misleads (``scale.sparse``) and the user chose nothing of the reward (``REWARD_GIVEN``)."""
+    return scale.sparse and not any(_explicit(config, name) for name in REWARD_GIVEN)
+
+
 def rule_values(config, scale: MapScale) -> dict:
     """``{dotted name: value}`` of every setting the rule scales for ``config``'s learners
     (``world.max_steps``, ``dqn.gamma``, ...), whoever gave the values in ``config``."""
     out = {"world.max_steps": step_limit(scale)}
-    if scale.sparse:
+    sparse = sparse_reward(config, scale)
+    if sparse:
         out["world.potential"] = "none"
         out["protocol.episodes"] = min(MAX_EPISODES, _default(config, "protocol.episodes") * 2)
     for name in config.learners:
         algo = config.algos[name]
-        if scale.sparse:
+        if sparse:
             if hasattr(algo, "count_bonus"):
                 out[f"{name}.count_bonus"] = SPARSE_BONUS
             if hasattr(algo, "lr_final_fraction"):

@@ -45,8 +45,8 @@ def resolved_configs(config, maps) -> dict:
 
 
 def make_jobs(config, groups, resolved: dict) -> list[Job]:
-    """Per shape group and learner, one job per distinct resolved (world, learner) setting, in
-    the order of the maps."""
+    """Per shape group and learner, one job per distinct resolved (world, protocol, learner)
+    setting, in the order of the maps (the map's rule may give a map more episodes)."""
     jobs = []
     for group in groups:
         for name in config.learners:
@@ -54,7 +54,11 @@ def make_jobs(config, groups, resolved: dict) -> list[Job]:
             for m in group:
                 study = resolved[m.folder][0]
                 key = json.dumps(
-                    [dataclasses.asdict(study.world), dataclasses.asdict(study.algos[name])],
+                    [
+                        dataclasses.asdict(study.world),
+                        dataclasses.asdict(study.protocol),
+                        dataclasses.asdict(study.algos[name]),
+                    ],
                     sort_keys=True,
                     default=str,
                 )
@@ -87,10 +91,13 @@ def train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) ->
     from gridnav.experiments.progress import progress_bar
     from gridnav.parallel import workers
 
-    n, m, seed = config.protocol.experiments, config.protocol.episodes, config.protocol.seed
     stop = threading.Event()
 
     def train_one(position, job):
+        # the job's own protocol: the map's rule may give its maps more episodes than the
+        # suite's (as the Ray path does, from the job's study)
+        protocol = job.study.protocol
+        n, m, seed = protocol.experiments, protocol.episodes, protocol.seed
         w, h, _ = job.maps[0].shape
         label = f"{job.learner} {w}x{h}x{len(job.maps)}"
         bar = progress_bar(label, n * m * len(job.maps), progress, position)

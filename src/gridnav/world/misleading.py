@@ -4,8 +4,9 @@ The world's default shaping (``potential = manhattan``) rewards every move that 
 distance to the goal on an empty grid. On a map whose walls mostly run across that direction
 (a maze) most such moves lead into corridors that end before the goal, and the shaping pulls a
 learner into them episode after episode. :func:`misleading_fraction` counts the reachable cells
-where that happens: some move lowers the empty-grid distance, and every such move raises the
-true distance to the goal. It reads the whole map, so it is the experimenter's knowledge (the
+where that happens: some move lowers the empty-grid distance, and none of those moves lowers
+the true distance to the goal (4-connected, each of them then lengthens the way; 8-connected, a
+move may also keep it). It reads the whole map, so it is the experimenter's knowledge (the
 map's rule of ``gridnav.experiments.scaling`` reads it to choose the reward), never an input of a
 learner.
 """

@@ -212,19 +212,24 @@ def _scaling_blocks(man: dict) -> list[Block]:
         ]
         for s in scaling["settings"]
     ]
+    reward = ""
+    if "sparse_from" in scaling:  # a run made before the rule chose the reward has none
+        reward = (
+            f"; the reward by the share of cells where the Manhattan potential misleads "
+            f"({m.get('misleading', 'n/a')}): the sparse reward with the count bonus, an "
+            f"annealed step size and twice the episodes from {scaling['sparse_from']} on, "
+            "unless a setting of the reward is given"
+        )
     return [
         Heading(3, "Defaults from the map"),
         Paragraph(
             f"Settings that scale with the map ({scaling.get('rule', 'the rule')}): the paper "
             f"map's default times area x{m.get('area', 'n/a')} (free cells "
             f"{m.get('free_cells', 'n/a')} / 87) and reach x{m.get('reach', 'n/a')} (shortest "
-            f"path {m.get('shortest_path', 'n/a')} / 18), rounded to halves and at least 1; "
-            f"the reward by the share of cells where the Manhattan potential misleads "
-            f"({m.get('misleading', 'n/a')}): the sparse reward with the count bonus, an "
-            f"annealed step size and twice the episodes from {scaling.get('sparse_from', 'n/a')} "
-            "on. An explicit value wins. "
-            "The rule reads the whole map, as the experimenter choosing hyper-parameters does; "
-            "no observation of the learners uses it, and the rewards it picks are map-free."
+            f"path {m.get('shortest_path', 'n/a')} / 18), rounded to halves and at least 1"
+            f"{reward}. An explicit value wins. The rule reads the whole map, as the "
+            "experimenter choosing hyper-parameters does; no observation of the learners uses "
+            "it, and the rewards it picks are map-free."
         ),
         Table(["setting", "value", "from", "rule"], rows),
     ]
