@@ -116,6 +116,18 @@ def test_the_share_of_misleading_cells_by_hand():
     # ways, or no move that lowers the empty-grid distance at all (the rows' right ends).
     assert misleading_fraction(parse_ascii(SNAKE)) == 6 / 28
     assert misleading_fraction(_open(5)) == 0.0
+    # 8-connected (Chebyshev, no cut corners), by hand. The goal at the top left behind a wall
+    # open at the right end; true distances (moves to the goal) below each row:
+    #   G . . . .     0 1 2 3 4
+    #   # # # # .             5
+    #   . . . . .     10 9 8 7 6
+    #   S . . . .     10 9 8 7 7
+    # Misled: (2, 0), (3, 0), (4, 0), (3, 1), (4, 1), whose moves that lower the Chebyshev
+    # distance all lead left, away from the way round. The rest of the two bottom rows have a
+    # move that lowers both, or none that lowers the Chebyshev distance; (4, 2)'s diagonal to
+    # (3, 3) would cut the wall's corner. 5 of the 15 cells other than the goal.
+    pocket = parse_ascii("G....\n####.\n.....\nS....\n", connectivity=8)
+    assert misleading_fraction(pocket) == 5 / 15
     assert MapScale.of(parse_ascii(SNAKE)).misleading == round(6 / 28, 3)
     assert not MapScale.of(parse_ascii(SNAKE)).sparse  # 0.214 < MISLEADING
 
