@@ -70,6 +70,9 @@ def test_the_paper_map_gives_the_10x10_defaults_exactly():
     assert got["dqn.buffer_size"] == (10_000, "rule")
     assert got["dqn.lr_decay_steps"] == (10_000, "rule")
     assert got["dqn.hidden"] == ([32, 32], "rule") and got["ppo.hidden"] == ([64, 64], "rule")
+    # PPO's constant step stays (area x reach = 1), DQN's default already ends at a tenth
+    assert got["ppo.lr_final_fraction"] == (1.0, "rule")
+    assert got["dqn.lr_final_fraction"] == (0.1, "rule")
     assert changed_words(record, resolved) == ""
 
 
@@ -87,6 +90,8 @@ def test_an_empty_30x30_map_by_hand():
     assert dqn.lr_decay_steps == 315_000
     assert q == QLearningConfig()  # a table learner keeps its defaults
     assert dqn.buffer_size == 105_000
+    # a map larger than the paper's: PPO's step ends at a tenth of lr, DQN's default
+    assert ppo.lr_final_fraction == 0.1 and dqn.lr_final_fraction == DQNConfig().lr_final_fraction
     assert resolved.world.max_steps is None  # 2 x 900 = 1800 > 4 x 58
     assert _settings(record)["world.max_steps"] == (1800, "rule")
     # the settings the rule does not scale keep their defaults
@@ -105,6 +110,7 @@ def test_a_snake_corridor_by_hand():
     assert resolved.algos["dqn"].gamma == 0.9667 and resolved.algos["ppo"].gamma == 0.9933
     assert resolved.algos["dqn"].eps_decay_steps == 1500
     assert resolved.algos["dqn"].buffer_size == 10_000 and resolved.algos["dqn"].hidden == (32, 32)
+    assert resolved.algos["ppo"].lr_final_fraction == 0.1  # area 1 x reach 1.5 > 1
 
 
 def test_the_share_of_misleading_cells_by_hand():

@@ -19,6 +19,8 @@ a map about the paper's size keeps its defaults exactly):
 |                            | budget: env steps of large steps)    |                          |
 | ``*.buffer_size``          | default x area                       | 10 000 (DQN)             |
 | ``*.hidden``               | each width x 2^round(log2(area) / 2) | (32, 32) DQN, (64, 64)   |
+| ``*.lr_final_fraction``    | min(default, 0.1) where area x reach | 0.1 DQN, 1 PPO           |
+|                            | > 1 (``FINAL_STEP``)                 |                          |
 +----------------------------+--------------------------------------+--------------------------+
 
 The rule reads the field names of a learner's config, so every network learner (a config with
@@ -38,8 +40,8 @@ rewards) and none of those moves lowers the true one
 ``MISLEADING`` on (a maze: the bundled 11x11 one is at 0.43), that shaping pulls a learner into
 dead ends again and again, so the rule trains under the sparse reward instead (``world.potential
 none``), with the count bonus on the robot's own visits (``*.count_bonus 0.1``, the learners
-that have one), a step size that ends at a tenth of its start (``*.lr_final_fraction 0.1``:
-DQN's default, PPO's annealed) and twice the protocol's episodes, since without the shaping
+that have one), a step size that ends at a tenth of its start (``FINAL_STEP``, as on a larger
+map) and twice the protocol's episodes, since without the shaping
 the only reward left is the goal's (``docs/studies/scaling.md``). Where the user gives any
 setting of the reward (``REWARD_GIVEN``), the rule gives none of these: they were measured
 together, with that reward.
@@ -76,19 +78,24 @@ SPARSE_BONUS = 0.1
 """The count bonus the rule gives with the sparse reward (``docs/studies/scaling.md``)."""
 SPARSE_EPISODES = 2
 """The factor of the protocol's episodes under the rule's sparse reward."""
-SPARSE_LR_FINAL = 0.1
-"""The step size at a run's end, as a fraction of ``lr``, under the rule's sparse reward (DQN's
-default; PPO's default step is constant). The count bonus shrinks as the robot's counts grow,
-so the learned reward drifts to the end, and a full last step keeps moving the policy with
-each rollout's noise: at a junction whose two ways both reach the goal, PPO's greedy move then
-swung between them and the greedy route looped, while its sampled episodes still arrived."""
+FINAL_STEP = 0.1
+"""The step size at a run's end, as a fraction of ``lr`` (``*.lr_final_fraction``), on a map
+larger than the paper's (area x reach above 1) and under the rule's sparse reward: DQN's default
+already; PPO's default step is constant, and the rule anneals it there. A full last step keeps
+moving the policy with each rollout's noise: at a junction whose two ways both reach the goal,
+PPO's greedy move then swung between them and its greedy route looped between two cells, while
+its sampled episodes still arrived (the 20x20 rooms, the 20x20 random map at density 0.3, and
+the 11x11 maze under the sparse reward, whose count bonus also drifts to the end;
+``docs/studies/scaling.md``)."""
 
 RULES = {
     "max_steps": "max(2 x width x height, 4 x shortest path)",
     "potential": f"none where misleading >= {MISLEADING}",
     "count_bonus": f"{SPARSE_BONUS} where misleading >= {MISLEADING}",
     "episodes": f"default x {SPARSE_EPISODES} where misleading >= {MISLEADING}",
-    "lr_final_fraction": f"{SPARSE_LR_FINAL} where misleading >= {MISLEADING}",
+    "lr_final_fraction": (
+        f"min(default, {FINAL_STEP}) where area x reach > 1 or misleading >= {MISLEADING}"
+    ),
     "gamma": "1 - (1 - default) / reach",
     "eps_decay_steps": "default x area x reach",
     "lr_decay_steps": "default x area x reach",
@@ -178,6 +185,8 @@ def scaled_value(field: str, default, scale: MapScale):
         return min(MAX_BUFFER, int(round(default * scale.area)))
     if field == "hidden":
         return tuple(min(MAX_WIDTH, w * scale.width_factor) for w in default)
+    if field == "lr_final_fraction":
+        return min(default, FINAL_STEP) if scale.area * scale.reach > 1 else default
     return None
 
 
@@ -197,17 +206,8 @@ def rule_values(config, scale: MapScale) -> dict:
     """``{dotted name: value}`` of every setting the rule scales for ``config``'s learners
     (``world.max_steps``, ``dqn.gamma``, ...), whoever gave the values in ``config``."""
     out = {"world.max_steps": step_limit(scale)}
-    sparse = sparse_reward(config, scale)
-    if sparse:
-        out["world.potential"] = "none"
-        out["protocol.episodes"] = min(MAX_EPISODES, _default(config, "protocol.episodes") * 2)
     for name in config.learners:
         algo = config.algos[name]
-        if sparse:
-            if hasattr(algo, "count_bonus"):
-                out[f"{name}.count_bonus"] = SPARSE_BONUS
-            if hasattr(algo, "lr_final_fraction"):
-                out[f"{name}.lr_final_fraction"] = SPARSE_LR_FINAL
         if not hasattr(algo, "hidden"):
             continue  # a table (Q-learning): its optimistic start explores; see below
         for f in dataclasses.fields(algo):
@@ -216,6 +216,16 @@ def rule_values(config, scale: MapScale) -> dict:
             value = scaled_value(f.name, f.default, scale)
             if value is not None:
                 out[f"{name}.{f.name}"] = value
+    if sparse_reward(config, scale):  # after the scaled ones: it may set the final step too
+        out["world.potential"] = "none"
+        out["protocol.episodes"] = min(MAX_EPISODES, _default(config, "protocol.episodes") * 2)
+        for name in config.learners:
+            algo = config.algos[name]
+            if hasattr(algo, "count_bonus"):
+                out[f"{name}.count_bonus"] = SPARSE_BONUS
+            if hasattr(algo, "lr_final_fraction"):
+                field = f"{name}.lr_final_fraction"
+                out[field] = min(_default(config, field), FINAL_STEP)
     return out
 
 
