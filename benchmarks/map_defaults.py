@@ -33,6 +33,9 @@ def _given(config: dict, manifest: dict, every: bool = False) -> list[str]:
 
     settings = (manifest.get("scaling") or {}).get("settings", [])
     ruled = {s["name"] for s in settings if s["source"] == "rule"}
+    # a setting the rule would set that the user gave: shown even at its class default (the
+    # rule's value differs from it there)
+    pinned = {s["name"] for s in settings if s["source"] == "user"}
     default = flatten(StudyConfig().to_dict())
     out = []
     for key, value in flatten(config).items():
@@ -42,7 +45,9 @@ def _given(config: dict, manifest: dict, every: bool = False) -> list[str]:
         name = ".".join(parts[-2:])
         if key == "protocol.episodes" and value != default.get(key):
             name = "protocol.episodes"  # a longer or shorter protocol: another row
-        elif parts[0] not in ("world", "algos") or value == default.get(key):
+        elif parts[0] not in ("world", "algos") or (
+            value == default.get(key) and name not in pinned
+        ):
             continue
         if name not in ruled:
             out.append(f"{name} {value}")
