@@ -73,6 +73,7 @@ def test_the_paper_map_gives_the_10x10_defaults_exactly():
     # PPO's constant step stays (area x reach = 1), DQN's default already ends at a tenth
     assert got["ppo.lr_final_fraction"] == (1.0, "rule")
     assert got["dqn.lr_final_fraction"] == (0.1, "rule")
+    assert got["dqn.greedy_average"] == (0.0, "rule")  # off on the paper map
     assert changed_words(record, resolved) == ""
 
 
@@ -92,6 +93,7 @@ def test_an_empty_30x30_map_by_hand():
     assert dqn.buffer_size == 105_000
     # a map larger than the paper's: PPO's step ends at a tenth of lr, DQN's default
     assert ppo.lr_final_fraction == 0.1 and dqn.lr_final_fraction == DQNConfig().lr_final_fraction
+    assert dqn.greedy_average == 0.999  # the greedy policy averaged over the last updates
     assert resolved.world.max_steps is None  # 2 x 900 = 1800 > 4 x 58
     assert _settings(record)["world.max_steps"] == (1800, "rule")
     # the settings the rule does not scale keep their defaults

@@ -21,6 +21,8 @@ a map about the paper's size keeps its defaults exactly):
 | ``*.hidden``               | each width x 2^round(log2(area) / 2) | (32, 32) DQN, (64, 64)   |
 | ``*.lr_final_fraction``    | min(default, 0.1) where area x reach | 0.1 DQN, 1 PPO           |
 |                            | > 1 (``FINAL_STEP``)                 |                          |
+| ``*.greedy_average``       | 0.999 where area x reach > 1         | 0 (off, DQN)             |
+|                            | (``GREEDY_AVERAGE``)                 |                          |
 +----------------------------+--------------------------------------+--------------------------+
 
 The rule reads the field names of a learner's config, so every network learner (a config with
@@ -88,11 +90,19 @@ its sampled episodes still arrived (the 20x20 rooms, the 20x20 random map at den
 the 11x11 maze under the sparse reward, whose count bonus also drifts to the end;
 ``docs/studies/scaling.md``)."""
 
+GREEDY_AVERAGE = 0.999
+"""DQN's ``greedy_average`` on a map larger than the paper's (area x reach above 1): the greedy
+policy (evaluation, saved policy) is a moving average of the online network over about the
+last thousand updates; training is unchanged. DQN's greedy failures on the 20x20 maps were,
+like PPO's, two-cell loops of experiments that had trained to the goal: the last updates flip
+near-tied action values (``docs/studies/scaling.md``)."""
+
 RULES = {
     "max_steps": "max(2 x width x height, 4 x shortest path)",
     "potential": f"none where misleading >= {MISLEADING}",
     "count_bonus": f"{SPARSE_BONUS} where misleading >= {MISLEADING}",
     "episodes": f"default x {SPARSE_EPISODES} where misleading >= {MISLEADING}",
+    "greedy_average": f"{GREEDY_AVERAGE} where area x reach > 1",
     "lr_final_fraction": (
         f"min(default, {FINAL_STEP}) where area x reach > 1 or misleading >= {MISLEADING}"
     ),
@@ -187,6 +197,8 @@ def scaled_value(field: str, default, scale: MapScale):
         return tuple(min(MAX_WIDTH, w * scale.width_factor) for w in default)
     if field == "lr_final_fraction":
         return min(default, FINAL_STEP) if scale.area * scale.reach > 1 else default
+    if field == "greedy_average":
+        return GREEDY_AVERAGE if scale.area * scale.reach > 1 else default
     return None
 
 
