@@ -77,3 +77,12 @@ def test_off_keeps_no_average_and_a_decay_of_one_is_refused():
         ValueError, match=r"^greedy_average: got 1, allowed a finite number in \[0, 1\)"
     ):
         DQNConfig(greedy_average=1)
+
+
+def test_the_state_estimate_counts_the_averaged_network():
+    # one more copy of the Q-network's parameters per experiment: 12 inputs, (32, 32), 4 moves
+    from gridnav.experiments.preflight import _learner_state_bytes
+
+    params = (12 * 32 + 32) + (32 * 32 + 32) + (32 * 4 + 4)
+    plain = _learner_state_bytes(DQNConfig(), 12, 4)
+    assert _learner_state_bytes(DQNConfig(greedy_average=0.999), 12, 4) - plain == 4 * params

@@ -52,8 +52,10 @@ def _learner_state_bytes(algo, obs_size: int, actions: int) -> int:
         moves = 17 if getattr(algo, "relabel", False) else 0  # two cells and a flag
         moves += 1 if getattr(algo, "n_step", 1) > 1 else 0  # the episode-end flag
         per = algo.buffer_size * ((2 * obs_size + 3) * 4 + mask + moves)
-        # online and target networks, Adam's two moments, the gradient
-        per += 5 * 4 * _mlp_params((obs_size, *hidden, actions))
+        # online and target networks, Adam's two moments, the gradient (and the greedy
+        # policy's moving average where it is kept)
+        copies = 5 + (getattr(algo, "greedy_average", 0) > 0)
+        per += copies * 4 * _mlp_params((obs_size, *hidden, actions))
     elif hasattr(algo, "n_steps"):  # PPO: the rollout and its copies in the update
         per = algo.n_steps * ((obs_size + 8) * 4 * 4 + mask)
         nets = _mlp_params((obs_size, *hidden, actions)) + _mlp_params((obs_size, *hidden, 1))
