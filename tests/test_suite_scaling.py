@@ -106,6 +106,6 @@ def test_a_misleading_map_trains_the_episodes_the_rule_gives_it(monkeypatch, tmp
         return []
 
     monkeypatch.setattr(suite_jobs, "train_batch", fake_batch)
-    suite_jobs.train_jobs(config, jobs, tmp_path, False, 0, 1000)
+    suite_jobs.train_jobs(jobs, tmp_path, False, 0, 1000)
     assert trained[MAZE] == (2, SPARSE_EPISODES * default, "none")
     assert trained[OPEN] == (2, default, "manhattan")

@@ -40,9 +40,7 @@ jaxlib without the emitters' switch only the level applies (:func:`one_shot`).""
 
 def one_shot() -> dict:
     """``ONE_SHOT``, less the options this jaxlib does not know (probed once per process, by
-    compiling a trivial program with them). Call it before
-    :func:`gridnav.experiments.programs.compiled`, never inside its ``build``: the probe's
-    compile is an XLA cache event, which ``compiled`` would take for its program's own."""
+    compiling a trivial program with them)."""
     global _ONE_SHOT
     if _ONE_SHOT is None:
         try:

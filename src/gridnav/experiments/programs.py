@@ -67,8 +67,9 @@ def compiled(name: str, learner, static: tuple, build, args: tuple, *, jitted: b
         COUNTS["loaded"] += program is not None
     if program is None:
         _listen()
+        fn = build()  # first: whatever build() compiles itself is not this program's event
         _EVENTS.hits = _EVENTS.misses = 0
-        program = build().lower(*args).compile()
+        program = fn.lower(*args).compile()
         COUNTS["compiled"] += 1
         if _EVENTS.misses and not _EVENTS.hits:  # XLA compiled it here (see _listen)
             COUNTS["saved"] += _save(path, program)

@@ -110,15 +110,13 @@ def init_states(
     overrides them; ``params_axis`` as in :func:`make_chunk`)."""
     from gridnav.experiments import programs
 
-    options = one_shot()  # probed before ``compiled`` counts XLA's cache events (see there)
-
     def build():
         def init(keys, env_params):
             return jax.vmap(learner.init, in_axes=(0, params_axis, None))(
                 keys, env_params, episodes
             )
 
-        return jax.jit(init, compiler_options=options)
+        return jax.jit(init, compiler_options=one_shot())
 
     if keys is None:
         keys = experiment_keys(seed, experiments)
@@ -297,7 +295,6 @@ def evaluate_greedy(
     from gridnav.experiments import programs
 
     args = (state, env_params, keys)
-    one_shot()  # probed before ``compiled`` counts XLA's cache events (see init_states)
     rollouts = programs.compiled(
         "rollouts",
         learner,

@@ -230,7 +230,8 @@ def rule_values(config, scale: MapScale) -> dict:
                 out[f"{name}.{f.name}"] = value
     if sparse_reward(config, scale):  # after the scaled ones: it may set the final step too
         out["world.potential"] = "none"
-        out["protocol.episodes"] = min(MAX_EPISODES, _default(config, "protocol.episodes") * 2)
+        episodes = _default(config, "protocol.episodes") * SPARSE_EPISODES
+        out["protocol.episodes"] = min(MAX_EPISODES, episodes)
         for name in config.learners:
             algo = config.algos[name]
             if hasattr(algo, "count_bonus"):

@@ -395,7 +395,7 @@ def _run_suite_locked(
     if ray is not None:  # then every batch is done, and the local pass below only loads them
         suite_jobs.train_ray(ray, jobs, work, progress, chunk_steps)
     local_bars = progress and ray is None
-    trained = suite_jobs.train_jobs(config, jobs, work, local_bars, checkpoint_every_s, chunk_steps)
+    trained = suite_jobs.train_jobs(jobs, work, local_bars, checkpoint_every_s, chunk_steps)
     timings = {
         job.label: suite_jobs.job_timing(job, results)
         for job, results in zip(jobs, trained, strict=True)

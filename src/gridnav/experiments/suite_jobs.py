@@ -82,7 +82,7 @@ def _learner(job: Job):
     return cls(env, study.algos[job.learner])
 
 
-def train_jobs(config, jobs, work, progress, checkpoint_every_s, chunk_steps) -> list:
+def train_jobs(jobs, work, progress, checkpoint_every_s, chunk_steps) -> list:
     """Every job's per-map results, in ``jobs`` order, a few jobs at a time."""
     from concurrent.futures import ThreadPoolExecutor
 
