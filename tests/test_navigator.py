@@ -6,6 +6,7 @@ test (``slow``) trains a real one and asserts it beats a random policy on held-o
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
@@ -211,7 +212,35 @@ def test_eval_writes_a_table_with_intervals_beside_sensing_astar(tiny_run, tmp_p
     assert "Made by `gridnav navigator eval" in (tmp_path / "ev" / "eval.md").read_text()
 
 
+def test_eval_of_only_a_movingai_map_names_the_packaged_policy_by_its_place(tmp_path):
+    import json
+
+    out = tmp_path / "only"
+    result = run_cli(
+        "navigator", "eval", "--families", "none", "--movingai", "tests/data/sample.map",
+        "--out", out,
+    )  # fmt: skip
+    assert result.code == 0, result.err
+    import csv
+
+    with (out / "eval.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["cell"], r["method"]) for r in rows] == [
+        ("sample.map", "navigator"),
+        ("sample.map", "sensing_astar"),
+    ]
+    meta = json.loads((out / "eval.json").read_text())
+    assert meta["policy"] == "gridnav/policies/navigator.npz (packaged)"
+    from gridnav.experiments.navigator.policyfile import packaged
+
+    assert meta["policy_sha256"] == hashlib.sha256(packaged().read_bytes()).hexdigest()
+
+
 def test_bad_navigator_options_get_one_line(tmp_path):
+    assert_one_error_line(
+        run_cli("navigator", "eval", "--families", "none", "--out", tmp_path / "e"),
+        "families: got 'none' with no --movingai and no --maps",
+    )
     assert_one_error_line(
         run_cli("navigator", "train", "--envs", "12", "--out", tmp_path / "x"), "envs: got 12"
     )

@@ -109,3 +109,42 @@ def test_a_misleading_map_trains_the_episodes_the_rule_gives_it(monkeypatch, tmp
     suite_jobs.train_jobs(jobs, tmp_path, False, 0, 1000)
     assert trained[MAZE] == (2, SPARSE_EPISODES * default, "none")
     assert trained[OPEN] == (2, default, "manhattan")
+
+
+def _jobs_of(config):
+    maps = resolve_maps(config)
+    resolved = suite_jobs.resolved_configs(config, maps)
+    return maps, resolved, suite_jobs.make_jobs(config, shape_groups(maps), resolved)
+
+
+def test_the_memory_check_counts_the_batches_that_train_at_once(monkeypatch):
+    from gridnav.experiments import preflight, suite
+    from gridnav.world.env import GridNavEnv
+
+    study = StudyConfig(methods=("dqn",), protocol=ProtocolConfig(4, 5, 0))
+    config = SuiteConfig(maps=(OPEN, MAZE, SMALL), study=study, name="memory")
+    maps, resolved, jobs = _jobs_of(config)
+    need = {}
+    for job in jobs:
+        env = GridNavEnv.for_world(job.maps[0].grid_map, job.study.world, job.study.observation)
+        need[job.label] = preflight.batch_state_bytes(
+            job.study, "dqn", env.observation_size, len(job.maps)
+        )
+    largest = sorted(need.values(), reverse=True)
+    # one batch at a time: the largest batch is the peak, and it fits exactly
+    monkeypatch.setenv("GRIDNAV_WORKERS", "1")
+    monkeypatch.setattr(preflight, "MAX_STATE_BYTES", largest[0])
+    monkeypatch.setattr(preflight, "machine_bytes", lambda: None)
+    suite._check_suite(config, maps, jobs, resolved, lambda _: None)
+    # two at a time: the two largest batches together no longer fit, and the line says so
+    monkeypatch.setenv("GRIDNAV_WORKERS", "2")
+    try:
+        suite._check_suite(config, maps, jobs, resolved, lambda _: None)
+    except ValueError as err:
+        line = str(err)
+    else:
+        raise AssertionError("two batches over the limit were not refused")
+    assert line.startswith("map ") and "GiB of training state" in line
+    assert "--experiments or --dqn.buffer_size" in line
+    monkeypatch.setattr(preflight, "MAX_STATE_BYTES", largest[0] + largest[1])
+    suite._check_suite(config, maps, jobs, resolved, lambda _: None)

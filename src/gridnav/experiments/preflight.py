@@ -98,10 +98,19 @@ def estimate_state_bytes(config: StudyConfig, obs_size: int) -> int:
 def check_before_training(config: StudyConfig, grid_map, env, log, batch: int = 1) -> None:
     """Refuse a study that cannot fit in memory or whose world rewards a collision or a detour
     (the exact check of gridnav.world.exact), and say when the learners get an oracle.
-    ``batch`` maps train together (a suite's), multiplying the training state."""
+    ``batch`` maps train together, multiplying the training state."""
     from gridnav.world.exact import require_safe_world
 
     need = batch * estimate_state_bytes(config, env.observation_size)
+    refuse_over_limit(need, config, env, batch)
+    require_safe_world(grid_map, config.world, learner_discounts(config))
+    for oracle in config.oracles:
+        log(f"note: ORACLE information for the learners: {oracle}")
+
+
+def refuse_over_limit(need: int, config: StudyConfig, env, batch: int = 1) -> None:
+    """Raise, naming the estimate and the flag that lowers it, where ``need`` bytes of training
+    state (``config``'s, ``batch`` maps at once) exceed what a study may use."""
     limit, limit_words = memory_limit()
     if need > limit:
         maps = f" x {batch} maps" if batch > 1 else ""
@@ -111,6 +120,11 @@ def check_before_training(config: StudyConfig, grid_map, env, log, batch: int = 
             f"training state; allowed at most {limit_words}; lower it with "
             f"{lowering_flags(config, env.observation_size)}"
         )
-    require_safe_world(grid_map, config.world, learner_discounts(config))
-    for oracle in config.oracles:
-        log(f"note: ORACLE information for the learners: {oracle}")
+
+
+def batch_state_bytes(config: StudyConfig, learner: str, obs_size: int, maps: int) -> int:
+    """Rough bytes of one learner's training state on ``maps`` maps trained as one batch (a
+    suite's unit of work), as :func:`estimate_state_bytes` counts them."""
+    n, m = config.protocol.experiments, config.protocol.episodes
+    per = _learner_state_bytes(config.algos[learner], obs_size, config.connectivity)
+    return maps * n * (13 * m + per)

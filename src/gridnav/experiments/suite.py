@@ -385,13 +385,13 @@ def _run_suite_locked(
     maps = resolve_maps(config)
     groups = shape_groups(maps)
     resolved = suite_jobs.resolved_configs(config, maps)
-    _check_suite(config, groups, resolved, log)
+    jobs = suite_jobs.make_jobs(config, groups, resolved)
+    _check_suite(config, maps, jobs, resolved, log)
     work = work_dir(out)
     resumed = prepare_work(work, config, "suite.json")
     source = first_source(work, source)
     if resumed:
         log(f"resuming the unfinished suite in {work}")
-    jobs = suite_jobs.make_jobs(config, groups, resolved)
     if ray is not None:  # then every batch is done, and the local pass below only loads them
         suite_jobs.train_ray(ray, jobs, work, progress, chunk_steps)
     local_bars = progress and ray is None
@@ -415,22 +415,41 @@ def _run_suite_locked(
     return out
 
 
-def _check_suite(config: SuiteConfig, groups, resolved: dict, log) -> None:
-    """Every map's world passes the exact check and the batch fits in memory, before any
-    training starts."""
-    from gridnav.experiments.preflight import check_before_training
+def _check_suite(config: SuiteConfig, maps, jobs, resolved: dict, log) -> None:
+    """Every map's world passes the exact check, and the batches that may train at once fit in
+    memory, before any training starts."""
+    from gridnav.experiments.preflight import (
+        batch_state_bytes,
+        check_before_training,
+        refuse_over_limit,
+    )
+    from gridnav.parallel import workers
     from gridnav.world.env import GridNavEnv
 
-    quiet = config.study.oracles  # said once below, not once per map
-    for group in groups:
-        for m in group:
-            study = resolved[m.folder][0]
-            env = GridNavEnv.for_world(m.grid_map, study.world, study.observation)
-            try:
-                check_before_training(study, m.grid_map, env, lambda _: None, len(group))
-            except ValueError as err:
-                raise ValueError(f"map {m.spec!r}: {err}") from None
-    for oracle in quiet:
+    for m in maps:  # the exact check and each map's own study, alone
+        study = resolved[m.folder][0]
+        env = GridNavEnv.for_world(m.grid_map, study.world, study.observation)
+        try:
+            check_before_training(study, m.grid_map, env, lambda _: None)
+        except ValueError as err:
+            raise ValueError(f"map {m.spec!r}: {err}") from None
+    # Up to workers() batches train at once (suite_jobs.train_jobs): the largest of them bound
+    # the peak, not a whole shape group, which the rule may split into batches of its own.
+    sized = []
+    for job in jobs:
+        env = GridNavEnv.for_world(job.maps[0].grid_map, job.study.world, job.study.observation)
+        need = batch_state_bytes(job.study, job.learner, env.observation_size, len(job.maps))
+        sized.append((need, job, env))
+    sized.sort(key=lambda x: -x[0])
+    at_once = sized[: workers(len(jobs))]
+    if at_once:
+        _, job, env = at_once[0]
+        together = sum(len(x[1].maps) for x in at_once)
+        try:
+            refuse_over_limit(sum(x[0] for x in at_once), job.study, env, together)
+        except ValueError as err:
+            raise ValueError(f"map {job.maps[0].spec!r}: {err}") from None
+    for oracle in config.study.oracles:  # said once here, not once per map
         log(f"note: ORACLE information for the learners: {oracle}")
 
 

@@ -109,7 +109,11 @@ def _add_eval_parser(nsub) -> None:
     """``navigator eval`` and its options."""
     p = nsub.add_parser("eval", help="a navigator policy on held-out maps, MovingAI files, folders")
     p.add_argument("--policy", default=None, help="a policy file (default: the pretrained one)")
-    p.add_argument("--families", default="all", help="'all' or comma-separated family names")
+    p.add_argument(
+        "--families",
+        default="all",
+        help="'all', comma-separated family names, or 'none' (only --movingai and --maps)",
+    )
     p.add_argument("--sizes", default="10,20", help="map sides, comma-separated (8..32)")
     p.add_argument("--per-cell", type=int, default=1000, help="held-out maps per family and size")
     p.add_argument(
@@ -196,7 +200,12 @@ def cmd_eval(args) -> int:
 
     if args.per_cell < 1:
         raise ValueError(f"per-cell: got {args.per_cell}, allowed an integer >= 1")
-    families, sizes = procgen.check_families(args.families), procgen.check_sizes(args.sizes)
+    # 'none': only the MovingAI maps and the map folder given (a user's own maps)
+    none = args.families.strip() == "none"
+    families = () if none else procgen.check_families(args.families)
+    if none and not (args.movingai or args.maps):
+        raise ValueError("families: got 'none' with no --movingai and no --maps; nothing to run")
+    sizes = procgen.check_sizes(args.sizes)
     if args.placement not in procgen.PLACEMENTS:
         raise ValueError(f"placement: got {args.placement!r}, allowed family or random")
     from gridnav.experiments.navigator import evaluate

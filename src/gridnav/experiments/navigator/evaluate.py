@@ -260,7 +260,8 @@ def write(
         out / "eval.json",
         {
             "command": command,
-            "policy": str(policy.path),
+            "policy": policy_name(policy.path),
+            "policy_sha256": _sha256(policy.path),
             "planner_assisted": policy.planner_assisted,
             "spec": policy.spec,
             "act": act,
@@ -269,6 +270,22 @@ def write(
         },
     )
     return out
+
+
+def policy_name(path) -> str:
+    """How a result names its policy: the packaged one by its place in the package (not this
+    machine's path to it), any other as given."""
+    from gridnav.experiments.navigator.policyfile import packaged
+
+    if Path(path).resolve() == packaged():
+        return "gridnav/policies/navigator.npz (packaged)"
+    return str(path)
+
+
+def _sha256(path) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def markdown(csv_path: Path, command: str) -> str:
