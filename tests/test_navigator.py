@@ -324,3 +324,29 @@ def test_a_short_training_beats_a_random_policy_on_held_out_maps(tmp_path):
     trained = np.mean([t for t, _ in successes.values()])
     random_walk = np.mean([r for _, r in successes.values()])
     assert trained >= random_walk + 0.3, successes
+
+
+def test_a_policy_file_from_before_subgoal_ties_observes_the_first_tied_move():
+    import json as _json
+
+    from gridnav import runfolder
+    from gridnav.experiments.navigator import policyfile
+
+    path = policyfile.packaged()
+    header = _json.loads(str(runfolder.read_npz(path, "policy")["__header__"]))
+    policy = policyfile.load(path)
+    if "subgoal_ties" not in header["spec"]:  # the shipped file predates the field
+        assert policy.spec["subgoal_ties"] is False
+    world = policy.world(32)
+    assert world.subgoal_ties is policy.spec["subgoal_ties"]
+    policy.check(world.spec())  # the world it builds is the one it was trained for
+
+
+def test_subgoal_ties_is_a_train_option():
+    from gridnav.cli import build_parser
+    from gridnav.experiments.navigator.commands import config_from_args
+
+    args = build_parser().parse_args(["navigator", "train", "--subgoal", "--subgoal-ties"])
+    config = config_from_args(args)
+    assert config.subgoal_ties and config.world.subgoal_ties
+    assert config.world.spec()["subgoal_ties"] is True

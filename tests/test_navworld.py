@@ -525,6 +525,58 @@ def test_with_the_whole_map_sensed_the_subgoal_follows_the_true_shortest_path():
     assert checked == len(true) - 1 > 30
 
 
+TIES = NavWorld(canvas=8, radius=2, sense_radius=8, sweeps=64, subgoal=True, subgoal_ties=True)
+
+
+def test_with_ties_the_subgoal_is_every_move_that_starts_a_shortest_path():
+    obstacles, size, _, goal = ascii_map(WALLS)
+    true = bfs(obstacles, goal)
+    reset, _ = dyn_programs(TIES)
+    first_reset, _ = dyn_programs(NavWorld(canvas=8, radius=2, sense_radius=8, sweeps=64))
+    several = 0
+    for cell, d in true.items():
+        if d == 0:
+            continue
+        args = (
+            jnp.asarray(obstacles),
+            jnp.asarray(size, jnp.int32),
+            jnp.asarray(cell, jnp.int32),
+            jnp.asarray(goal, jnp.int32),
+            jnp.int32(0),
+            jnp.int32(100),
+        )
+        obs, state = reset(*args)
+        moves = {a for a in range(4) if subgoal_of(TIES, obs)[a] == 1}
+        # by hand: the moves onto a free neighbour one move closer to the goal
+        closer = {
+            a
+            for a in range(4)
+            if true.get((cell[0] + int(MOVES[a][0]), cell[1] + int(MOVES[a][1]))) == d - 1
+        }
+        assert moves == closer, f"from {cell}"
+        assert np.array_equal(np.asarray(TIES.planner_moves(state)), [a in moves for a in range(4)])
+        # without ties the planner's move is the first of them in Action order
+        _, plain = first_reset(*args)
+        assert int(TIES.subgoal_move(plain)) == min(moves)
+        several += len(moves) > 1
+    assert several >= 3  # the map has cells where moves tie
+
+
+def test_the_imitation_term_of_tied_moves_is_the_log_of_their_summed_probability():
+    from gridnav.agents.navigator import imitation_term
+
+    logp = jnp.log(jnp.asarray([[0.1, 0.2, 0.3, 0.4], [0.25, 0.25, 0.25, 0.25]]))
+    expert = jnp.asarray([[False, True, False, True], [False, False, False, False]])
+    # the second state has no planner move: it is left out of the mean
+    assert float(imitation_term(logp, expert, True)) == pytest.approx(-np.log(0.6), rel=1e-6)
+    one = jnp.asarray([[False, False, True, False], [True, False, False, False]])
+    both = (-np.log(0.3) - np.log(0.25)) / 2
+    assert float(imitation_term(logp, one, False)) == pytest.approx(both, rel=1e-6)
+    assert float(imitation_term(logp, one, True)) == pytest.approx(both, rel=1e-6)
+    valid = jnp.asarray([True, False])
+    assert float(imitation_term(logp, one, False, valid)) == pytest.approx(-np.log(0.3), rel=1e-6)
+
+
 # --- the subgoal as a policy on held-out maps ---------------------------------------------------
 
 FOLLOW = NavWorld(canvas=20, radius=5, subgoal=True)

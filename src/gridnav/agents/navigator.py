@@ -51,7 +51,7 @@ class Rollout(NamedTuple):
     collided: jax.Array  # bool[T, E]
     ep_collisions: jax.Array  # i32[T, E], the ended episode's collisions (where done)
     length: jax.Array  # i32[T, E], the ended episode's steps (where done)
-    expert: jax.Array  # i32[T, E], the belief planner's move (-1: none), for imitation
+    expert: jax.Array  # bool[T, E, 4], the belief planner's moves (NavWorld.planner_moves)
 
 
 def time_limit(size, steps_per_cell: float):
@@ -116,9 +116,7 @@ def ppo_loss(params, batch, config: NavigatorConfig, window: int):
     policy_loss = -jnp.minimum(ratio * adv, clipped * adv).mean()
     value_loss = 0.5 * ((value - returns) ** 2).mean()
     entropy = -(jnp.exp(logp_all) * logp_all).sum(-1).mean()
-    has = expert >= 0
-    expert_logp = jnp.take_along_axis(logp_all, jnp.maximum(expert, 0)[:, None], -1)[:, 0]
-    imitation = -jnp.where(has, expert_logp, 0.0).sum() / jnp.maximum(has.sum(), 1)
+    imitation = imitation_term(logp_all, expert, config.subgoal_ties)
     total = (
         policy_loss
         + config.vf_coef * value_loss
@@ -126,6 +124,20 @@ def ppo_loss(params, batch, config: NavigatorConfig, window: int):
         + config.imitation * imitation
     )
     return total, (policy_loss, value_loss, entropy, imitation)
+
+
+def imitation_term(logp_all, expert, ties: bool, valid=None):
+    """The mean over the states where the planner has a move (and ``valid``) of
+    ``-log P(the policy picks one of the planner's moves)``: the cross-entropy to the planner's
+    move, and with ``ties`` (``subgoal_ties``: several moves may tie) a loss that any
+    distribution over the tied moves minimises, leaving the choice among them to PPO."""
+    has = expert.any(-1) if valid is None else expert.any(-1) & valid
+    if ties:  # -1e9, not -inf: a state without a planner move stays finite (and masked out)
+        expert_logp = jax.nn.logsumexp(jnp.where(expert, logp_all, -1e9), axis=-1)
+    else:  # one move: its log-probability, read as it always was (the same bits)
+        move = jnp.argmax(expert, -1)
+        expert_logp = jnp.take_along_axis(logp_all, move[..., None], -1)[..., 0]
+    return -jnp.where(has, expert_logp, 0.0).sum() / jnp.maximum(has.sum(), 1)
 
 
 def ppo_epochs(optimizer, config: NavigatorConfig, window: int, carry, data, key):
@@ -162,7 +174,7 @@ def rollout_metrics(roll: Rollout, terms) -> dict:
         "value_loss": terms[1].mean(),
         "entropy": terms[2].mean(),
         "imitation_loss": terms[3].mean(),
-        "agrees_with_planner": (roll.action == roll.expert).mean(),
+        "agrees_with_planner": jnp.take_along_axis(roll.expert, roll.action[..., None], -1).mean(),
     }
 
 
@@ -221,7 +233,7 @@ def make_trainer(config: NavigatorConfig):
         """COLLECT ONE STEP of every world (auto-reset onto its queue)."""
         params, env, obs, queue, pos, ep_coll = carry
         logits, value = policy(params, obs)
-        expert = jax.vmap(world.subgoal_move)(env)
+        expert = jax.vmap(world.planner_moves)(env)
         action = jax.random.categorical(key, logits)
         logp = jax.nn.log_softmax(logits)[jnp.arange(E), action]
         next_obs, nxt, reward, term, trunc, info = jax.vmap(world.step, (0, 0, None))(

@@ -39,6 +39,10 @@ class NavigatorConfig:
     """Map sides trained on (each in [8, 32]; every map is square)."""
     subgoal: bool = False
     """PLANNER-ASSISTED: observe the first move of a shortest path on the belief map."""
+    subgoal_ties: bool = False
+    """The belief planner's moves, imitated (and observed with subgoal), are every move that
+    starts a shortest belief path, not the first of them in Action order: among tied moves
+    PPO's own return picks."""
     radius: int = 5
     """Half-width of the observed window (2 * radius + 1 cells)."""
     heading: bool = True
@@ -142,7 +146,7 @@ class NavigatorConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= high:
                 raise ValueError(f"{name}: got {value!r}, allowed an integer in [1, {high}]")
-        for name in ("subgoal", "heading"):
+        for name in ("subgoal", "subgoal_ties", "heading"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
 
@@ -156,7 +160,9 @@ class NavigatorConfig:
         """The :class:`~gridnav.world.navworld.NavWorld` trained in."""
         from gridnav.world.navworld import NavWorld
 
-        return NavWorld(self.canvas, self.radius, 1, self.heading, self.subgoal, self.sweeps)
+        return NavWorld(
+            self.canvas, self.radius, 1, self.heading, self.subgoal, self.sweeps, self.subgoal_ties
+        )
 
     @property
     def params(self):

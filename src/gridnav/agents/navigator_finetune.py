@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import optax
 
 from gridnav.agents import navigator_net as net
-from gridnav.agents.navigator import gae, time_limit
+from gridnav.agents.navigator import gae, imitation_term, time_limit
 from gridnav.agents.navigator_config import FinetuneConfig, NavigatorConfig
 from gridnav.world.navworld import NavState, NavWorld
 
@@ -69,7 +69,7 @@ class Step(NamedTuple):
     done: jax.Array  # bool[T], the episode ended (goal or time-out)
     truncated: jax.Array  # bool[T], it ended by the time limit
     next_obs: jax.Array  # f32[T, D], the true next observation (before a reset)
-    expert: jax.Array  # i32[T], the belief planner's move (-1: none)
+    expert: jax.Array  # bool[T, 4], the belief planner's moves (NavWorld.planner_moves)
     valid: jax.Array  # bool[T], the step belongs to one of the M episodes
 
 
@@ -90,9 +90,7 @@ def masked_loss(params, batch, nav: NavigatorConfig, window: int):
     policy_loss = -mean(jnp.minimum(ratio * adv, clipped * adv))
     value_loss = 0.5 * mean((value - returns) ** 2)
     entropy = mean(-(jnp.exp(logp_all) * logp_all).sum(-1))
-    has = (expert >= 0) & valid
-    expert_logp = jnp.take_along_axis(logp_all, jnp.maximum(expert, 0)[:, None], -1)[:, 0]
-    imitation = -jnp.where(has, expert_logp, 0.0).sum() / jnp.maximum(has.sum(), 1)
+    imitation = imitation_term(logp_all, expert, nav.subgoal_ties, valid)
     return (
         policy_loss + nav.vf_coef * value_loss - nav.ent_coef * entropy + nav.imitation * imitation
     )
@@ -129,7 +127,7 @@ def make_collect(nav: NavigatorConfig, world: NavWorld, reset, episodes: int):
         logits, value = net.apply(state.params, state.obs, window)
         action = jax.random.categorical(key, logits)
         logp = jax.nn.log_softmax(logits)[action]
-        expert = world.subgoal_move(state.env)
+        expert = world.planner_moves(state.env)
         next_obs, nxt, reward, term, trunc, info = world.step(state.env, action, env_params)
         done, valid = term | trunc, state.episode < M
         step = Step(state.obs, action, logp, value, reward, done, trunc, next_obs, expert, valid)

@@ -20,7 +20,8 @@ as ``known`` (cells sensed) and ``visited`` (cells stood on). The observation is
   it, so the observation never depends on the canvas;
 - the heading (the last move made, one-hot; zeros before the first) when ``heading``;
 - **planner-assisted** only (``subgoal``): the first move of a shortest path to the goal on the
-  belief map (unknown cells counted free), one-hot. It uses only what the robot sensed.
+  belief map (unknown cells counted free), one-hot; with ``subgoal_ties``, every move that
+  starts such a path (multi-hot). It uses only what the robot sensed.
 
 The belief distance ``dist`` (moves to the goal on the belief map, unknown cells free) is kept
 in the state and tightened by ``sweeps`` Bellman relaxations per step, as the world's belief
@@ -101,6 +102,9 @@ class NavWorld:
     """PLANNER-ASSISTED: observe the first move of a shortest path on the belief map."""
     sweeps: int = 8
     """Bellman relaxations of the belief distance per step."""
+    subgoal_ties: bool = False
+    """The planner's moves are every move that starts a shortest belief path (the subgoal
+    observed as their multi-hot), not only the first of them in Action order."""
 
     def __post_init__(self):
         for name, low, high in (
@@ -112,7 +116,7 @@ class NavWorld:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
                 raise ValueError(f"{name}: got {value!r}, allowed an integer in [{low}, {high}]")
-        for name in ("heading", "subgoal"):
+        for name in ("heading", "subgoal", "subgoal_ties"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, allowed true or false")
 
@@ -147,6 +151,7 @@ class NavWorld:
             "offset_clip": OFFSET_CLIP,
             "heading": self.heading,
             "subgoal": self.subgoal,
+            "subgoal_ties": self.subgoal_ties,
             "actions": ["UP", "RIGHT", "DOWN", "LEFT"],
             "observation_size": self.observation_size,
         }
@@ -244,17 +249,31 @@ class NavWorld:
         return self.observe(moved), moved, reward, reached, truncated, info
 
     # ------------------------------------------------------------------ observation
-    def subgoal_move(self, state: NavState):
-        """i32[]: the move to the believed-free neighbour with the smallest belief distance
-        (ties: the first in Action order); -1 when no neighbour is believed free."""
+    def _neighbour_dist(self, state: NavState):
+        """f32[4]: the belief distance of each neighbour, ``big`` where it is believed blocked."""
         blocked = jnp.pad(self.belief_obstacles(state), 1, constant_values=True)
         big = float(self.canvas * self.canvas)
         dist = jnp.pad(state.dist, 1, constant_values=big)
         x, y = state.pos[0] + 1, state.pos[1] + 1
         moves = jnp.asarray(MOVES[:4])
         nx, ny = x + moves[:, 0], y + moves[:, 1]
-        h = jnp.where(blocked[ny, nx], big, dist[ny, nx])
+        return jnp.where(blocked[ny, nx], big, dist[ny, nx]), big
+
+    def subgoal_move(self, state: NavState):
+        """i32[]: the move to the believed-free neighbour with the smallest belief distance
+        (ties: the first in Action order); -1 when no neighbour is believed free."""
+        h, big = self._neighbour_dist(state)
         return jnp.where(h.min() < big, jnp.argmin(h), -1).astype(jnp.int32)
+
+    def planner_moves(self, state: NavState):
+        """bool[4]: the belief planner's moves, the imitation target and (planner-assisted) the
+        subgoal observed: with ``subgoal_ties`` every move to a believed-free neighbour of the
+        smallest belief distance, else only the first of them (:meth:`subgoal_move`); none
+        when no neighbour is believed free."""
+        if not self.subgoal_ties:
+            return jax.nn.one_hot(self.subgoal_move(state), NUM_ACTIONS) > 0
+        h, big = self._neighbour_dist(state)
+        return (h == h.min()) & (h < big)
 
     def observe(self, state: NavState) -> jax.Array:
         """f32[observation_size]: the window's channels (flattened), then the extras."""
@@ -276,7 +295,7 @@ class NavWorld:
         if self.heading:
             parts.append(jax.nn.one_hot(state.heading, NUM_ACTIONS))
         if self.subgoal:
-            parts.append(jax.nn.one_hot(self.subgoal_move(state), NUM_ACTIONS))
+            parts.append(self.planner_moves(state).astype(jnp.float32))
         return jnp.concatenate(parts)
 
 

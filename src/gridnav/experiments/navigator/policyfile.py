@@ -48,6 +48,7 @@ class NavigatorPolicy:
             s["heading"],
             s["subgoal"],
             self.header["network"]["sweeps"],
+            s["subgoal_ties"],
         )
 
     def check(self, spec: dict) -> None:
@@ -109,6 +110,8 @@ def load(path) -> NavigatorPolicy:
     from gridnav.agents.navigator_net import conv_out
 
     spec, network = header["spec"], header["network"]
+    # a file written before the field existed observed (and imitated) the first tied move
+    spec.setdefault("subgoal_ties", False)
     side = 2 * spec["radius"] + 1
     flat = conv_out(side) ** 2 * network["conv"][1] + spec["observation_size"] - 4 * side * side
     if params["dense"]["w"].shape != (flat, network["hidden"]):
