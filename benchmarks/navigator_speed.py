@@ -68,7 +68,7 @@ def main(argv=None) -> int:
         )
 
     finish(env_step(env))
-    expert = jax.jit(jax.vmap(world.subgoal_move))  # the planner's move, for imitation
+    expert = jax.jit(jax.vmap(world.planner_moves))  # the planner's moves, for imitation
     finish(expert(env))
     params = state.params
     rollout_obs = jnp.zeros((E * T, world.observation_size))

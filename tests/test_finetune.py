@@ -209,3 +209,18 @@ def _text(path):
 def _npz(path):
     np.savez(path, **{"['q']['w']": np.zeros((2, 2), np.float32)})
     return path
+
+
+def test_a_finetune_folder_from_before_subgoal_ties_is_the_same_finetuning():
+    from gridnav.experiments.navigator.finetune import _same
+
+    spec = {"radius": 5, "subgoal": True, "subgoal_ties": False}
+    new = {"map": "paper", "policy": {"file": "a/P.npz", "sha256": "ab" * 32, "spec": spec}}
+    new["policy"]["config"] = {"updates": 80, "subgoal_ties": False}
+    old = json.loads(json.dumps(new))
+    del old["policy"]["spec"]["subgoal_ties"], old["policy"]["config"]["subgoal_ties"]
+    old["policy"]["file"] = "b/P.npz"  # the same policy by its digest, wherever it lies
+    assert _same(old, new) == []
+    ties = json.loads(json.dumps(new))
+    ties["policy"]["spec"]["subgoal_ties"] = True
+    assert _same(old, ties) == ["policy"]

@@ -326,20 +326,39 @@ def test_a_short_training_beats_a_random_policy_on_held_out_maps(tmp_path):
     assert trained >= random_walk + 0.3, successes
 
 
-def test_a_policy_file_from_before_subgoal_ties_observes_the_first_tied_move():
-    import json as _json
-
-    from gridnav import runfolder
+def test_a_policy_file_from_before_subgoal_ties_observes_the_first_tied_move(tmp_path):
     from gridnav.experiments.navigator import policyfile
 
-    path = policyfile.packaged()
-    header = _json.loads(str(runfolder.read_npz(path, "policy")["__header__"]))
-    policy = policyfile.load(path)
-    if "subgoal_ties" not in header["spec"]:  # the shipped file predates the field
-        assert policy.spec["subgoal_ties"] is False
+    with np.load(policyfile.packaged()) as z:
+        arrays = {k: z[k] for k in z.files}
+    header = json.loads(str(arrays["__header__"]))
+    assert header["spec"]["subgoal_ties"] is True  # the shipped policy picks among ties
+    del header["spec"]["subgoal_ties"]  # as a file written before the field existed
+    arrays["__header__"] = np.asarray(json.dumps(header))
+    old = tmp_path / "old.npz"
+    np.savez(old, **arrays)
+    policy = policyfile.load(old)
+    assert policy.spec["subgoal_ties"] is False
     world = policy.world(32)
-    assert world.subgoal_ties is policy.spec["subgoal_ties"]
+    assert world.subgoal_ties is False and world.subgoal is True
     policy.check(world.spec())  # the world it builds is the one it was trained for
+    shipped = policyfile.load(policyfile.packaged())
+    assert shipped.world(32).subgoal_ties is True
+
+
+def test_a_run_folder_from_before_subgoal_ties_still_matches_its_config(tmp_path):
+    from gridnav.agents.navigator_config import NavigatorConfig, identity
+    from gridnav.experiments.navigator.train import _check_folder
+
+    config = NavigatorConfig(**TINY)
+    saved = config.to_dict()
+    del saved["subgoal_ties"]
+    (tmp_path / "config.json").write_text(json.dumps(saved))
+    _check_folder(tmp_path, config)  # no error: the old folder is this run
+    assert identity(config.to_dict()) == saved
+    ties = NavigatorConfig(**TINY, subgoal_ties=True)
+    with pytest.raises(ValueError, match="fields differ: subgoal_ties"):
+        _check_folder(tmp_path, ties)
 
 
 def test_subgoal_ties_is_a_train_option():
@@ -350,3 +369,21 @@ def test_subgoal_ties_is_a_train_option():
     config = config_from_args(args)
     assert config.subgoal_ties and config.world.subgoal_ties
     assert config.world.spec()["subgoal_ties"] is True
+
+
+def test_families_none_with_per_map_is_refused(tmp_path):
+    r = run_cli(
+        "navigator", "eval", "--families", "none", "--movingai", "tests/data/sample.map",
+        "--per-map", "dqn", "--out", tmp_path / "e",
+    )  # fmt: skip
+    assert_one_error_line(r, "per-map: trains on family cells")
+    assert not (tmp_path / "e").exists()
+
+
+def test_subgoal_ties_without_a_use_is_refused(tmp_path):
+    r = run_cli(
+        "navigator", "train", "--no-subgoal", "--subgoal-ties", "--imitation", "0",
+        "--out", tmp_path / "x",
+    )  # fmt: skip
+    assert_one_error_line(r, "subgoal_ties: got true with subgoal off and imitation 0")
+    assert not (tmp_path / "x").exists()

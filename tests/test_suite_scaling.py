@@ -144,7 +144,8 @@ def test_the_memory_check_counts_the_batches_that_train_at_once(monkeypatch):
         line = str(err)
     else:
         raise AssertionError("two batches over the limit were not refused")
-    assert line.startswith("map ") and "GiB of training state" in line
+    assert line.startswith("experiments: the 2 largest batches") and "GiB of training state" in line
+    assert "GRIDNAV_WORKERS=1" in line
     assert "--experiments or --dqn.buffer_size" in line
     monkeypatch.setattr(preflight, "MAX_STATE_BYTES", largest[0] + largest[1])
     suite._check_suite(config, maps, jobs, resolved, lambda _: None)

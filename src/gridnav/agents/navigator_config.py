@@ -13,6 +13,17 @@ ACT_RULES = ("revisit", "masked", "greedy")
 DEFAULT_ACT = ACT_RULES[0]
 
 
+ADDED_FIELDS = {"subgoal_ties": False}
+"""Config and spec fields added after run folders and policy files were written, each with the
+value under which the code behaves as it did before the field existed."""
+
+
+def identity(fields: dict) -> dict:
+    """A config or spec dict as it identifies a run or a policy: an added field at its earlier
+    behaviour's value is left out, so a file written before the field still matches."""
+    return {k: v for k, v in fields.items() if not (k in ADDED_FIELDS and v == ADDED_FIELDS[k])}
+
+
 def check_act(act) -> str:
     """``act`` if it names a rule; a ValueError naming the allowed ones otherwise."""
     if act not in ACT_RULES:
@@ -140,6 +151,11 @@ class NavigatorConfig:
             raise ValueError(f"conv: got {self.conv!r}, allowed two positive channel counts")
         object.__setattr__(self, "conv", tuple(self.conv))
         self._check_world()
+        if self.subgoal_ties and not self.subgoal and self.imitation == 0:
+            raise ValueError(
+                "subgoal_ties: got true with subgoal off and imitation 0, where nothing uses "
+                "the planner's moves; allowed with --subgoal or an imitation weight above 0"
+            )
 
     def _check_world(self):
         for name, high in (("radius", 32), ("sweeps", 1024)):

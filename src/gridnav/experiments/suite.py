@@ -418,11 +418,7 @@ def _run_suite_locked(
 def _check_suite(config: SuiteConfig, maps, jobs, resolved: dict, log) -> None:
     """Every map's world passes the exact check, and the batches that may train at once fit in
     memory, before any training starts."""
-    from gridnav.experiments.preflight import (
-        batch_state_bytes,
-        check_before_training,
-        refuse_over_limit,
-    )
+    from gridnav.experiments.preflight import batch_state_bytes, check_before_training, memory_limit
     from gridnav.parallel import workers
     from gridnav.world.env import GridNavEnv
 
@@ -433,22 +429,28 @@ def _check_suite(config: SuiteConfig, maps, jobs, resolved: dict, log) -> None:
             check_before_training(study, m.grid_map, env, lambda _: None)
         except ValueError as err:
             raise ValueError(f"map {m.spec!r}: {err}") from None
-    # Up to workers() batches train at once (suite_jobs.train_jobs): the largest of them bound
-    # the peak, not a whole shape group, which the rule may split into batches of its own.
+    # Up to workers() batches train at once on this machine (suite_jobs.train_jobs; on Ray each
+    # task is one batch, so this bounds a worker of the same size too): the largest of them
+    # bound the peak, not a whole shape group, which the rule may split into batches.
     sized = []
     for job in jobs:
         env = GridNavEnv.for_world(job.maps[0].grid_map, job.study.world, job.study.observation)
         need = batch_state_bytes(job.study, job.learner, env.observation_size, len(job.maps))
-        sized.append((need, job, env))
+        sized.append((need, job))
     sized.sort(key=lambda x: -x[0])
     at_once = sized[: workers(len(jobs))]
-    if at_once:
-        _, job, env = at_once[0]
-        together = sum(len(x[1].maps) for x in at_once)
-        try:
-            refuse_over_limit(sum(x[0] for x in at_once), job.study, env, together)
-        except ValueError as err:
-            raise ValueError(f"map {job.maps[0].spec!r}: {err}") from None
+    need, limit = sum(x[0] for x in at_once), memory_limit()
+    if at_once and need > limit[0]:
+        job = at_once[0][1]
+        algo = job.study.algos[job.learner]
+        field = next((f for f in ("buffer_size", "n_steps") if hasattr(algo, f)), None)
+        flag = f" or --{job.learner}.{field} (now {getattr(algo, field)})" if field else ""
+        raise ValueError(
+            f"experiments: the {len(at_once)} largest batches that train at once ("
+            + ", ".join(f"{j.label} x {len(j.maps)} maps" for _, j in at_once)
+            + f") need about {need / 1024**3:.1f} GiB of training state; allowed at most "
+            f"{limit[1]}; lower it with --experiments{flag}, or GRIDNAV_WORKERS=1"
+        )
     for oracle in config.study.oracles:  # said once here, not once per map
         log(f"note: ORACLE information for the learners: {oracle}")
 

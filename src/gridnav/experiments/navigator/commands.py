@@ -205,6 +205,8 @@ def cmd_eval(args) -> int:
     families = () if none else procgen.check_families(args.families)
     if none and not (args.movingai or args.maps):
         raise ValueError("families: got 'none' with no --movingai and no --maps; nothing to run")
+    if none and args.per_map is not None:
+        raise ValueError("per-map: trains on family cells, allowed only with --families not 'none'")
     sizes = procgen.check_sizes(args.sizes)
     if args.placement not in procgen.PLACEMENTS:
         raise ValueError(f"placement: got {args.placement!r}, allowed family or random")

@@ -121,9 +121,15 @@ def companion_config(target: FinetuneTarget, config, ft) -> dict:
 def _same(old: dict, new: dict) -> list[str]:
     """The top-level fields that differ, the policy compared by its digest, not its path."""
 
+    from gridnav.agents.navigator_config import identity
+
     def key(d):
         d = dict(d)
-        d["policy"] = {k: v for k, v in dict(d.get("policy") or {}).items() if k != "file"}
+        policy = {k: v for k, v in dict(d.get("policy") or {}).items() if k != "file"}
+        for part in ("spec", "config"):  # a folder from before a field was added still matches
+            if isinstance(policy.get(part), dict):
+                policy[part] = identity(policy[part])
+        d["policy"] = policy
         return d
 
     a, b = key(old), key(new)

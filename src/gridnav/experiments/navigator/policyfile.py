@@ -110,8 +110,10 @@ def load(path) -> NavigatorPolicy:
     from gridnav.agents.navigator_net import conv_out
 
     spec, network = header["spec"], header["network"]
-    # a file written before the field existed observed (and imitated) the first tied move
-    spec.setdefault("subgoal_ties", False)
+    from gridnav.agents.navigator_config import ADDED_FIELDS
+
+    for field, before in ADDED_FIELDS.items():  # a file from before the field behaves so
+        spec.setdefault(field, before)
     side = 2 * spec["radius"] + 1
     flat = conv_out(side) ** 2 * network["conv"][1] + spec["observation_size"] - 4 * side * side
     if params["dense"]["w"].shape != (flat, network["hidden"]):

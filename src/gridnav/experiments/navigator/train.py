@@ -59,8 +59,9 @@ def _check_folder(out: Path, config) -> None:
     saved = out / "config.json"
     if not saved.exists():
         return
-    old = json.loads(saved.read_text())
-    new = config.to_dict()
+    from gridnav.agents.navigator_config import identity
+
+    old, new = identity(json.loads(saved.read_text())), identity(config.to_dict())
     differ = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
     if differ:
         raise ValueError(
@@ -159,7 +160,10 @@ def _train(config, out, eval_every, eval_maps, checkpoint_every, progress, log):
     source = source_state()  # the code the run starts with (a change by its end is flagged)
     init, update = make_trainer(config)
     state = jax.jit(init)(jax.random.key(config.seed))
-    meta = {"config": json.dumps(config.to_dict(), sort_keys=True)}
+    from gridnav.agents.navigator_config import identity
+
+    # identity(): a checkpoint written before a field was added still resumes
+    meta = {"config": json.dumps(identity(config.to_dict()), sort_keys=True)}
     ckpt = out / "checkpoint.npz"
     rows = []
     if ckpt.exists():
