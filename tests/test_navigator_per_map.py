@@ -55,3 +55,32 @@ def test_a_bad_per_map_learner_is_one_line_before_any_work(tmp_path):
     r = run_cli("navigator", "eval", "--per-map", "dqn", "--per-map-maps", "0", "--out", out)
     assert_one_error_line(r, "per-map-maps")
     assert not out.exists()
+
+
+def test_per_map_episodes_hold_where_the_map_s_rule_would_double_them(tmp_path, monkeypatch):
+    from gridnav.experiments import suite, suite_jobs
+    from gridnav.experiments.scaling import scaled_config
+
+    seen = {}
+
+    def fake_run_suite(config, out, **_):
+        seen["config"] = config
+        raise RuntimeError("stop before training")
+
+    monkeypatch.setattr(suite, "run_suite", fake_run_suite)
+    batch = evaluate.held_out("maze", 20, 4, "family")  # maps 2 and 3 mislead above the rule's
+    options = dict(learners=["dqn"], maps=4, experiments=3, episodes=40, seed=0)
+    with pytest.raises(RuntimeError, match="stop before training"):
+        per_map.cell_rows(batch, "maze 20x20", "maze", 20, options, tmp_path)
+    config = seen["config"]
+    maps = suite.resolve_maps(config)
+    resolved = suite_jobs.resolved_configs(config, maps)
+    sparse = 0
+    for m in maps:
+        study = resolved[m.folder][0]
+        assert study.protocol.episodes == 40 and study.protocol.experiments == 3
+        alone = scaled_config(type(config.study)(map=m.spec), m.grid_map)[0]
+        if study.world.potential == "none":  # the rule picked the sparse reward here, and
+            sparse += 1  # with no episodes given it doubles them
+            assert alone.protocol.episodes == 2 * type(config.study)().protocol.episodes
+    assert sparse == 2

@@ -58,7 +58,10 @@ def cell_rows(batch, cell: str, family: str, size: int, options: dict, out: Path
             write_ascii(m, path)
         files.append(str(path))
     protocol = ProtocolConfig(options["experiments"], options["episodes"], options["seed"])
-    study = StudyConfig(methods=tuple(options["learners"]), protocol=protocol)
+    # given: --per-map-episodes holds on every map; the map's rule, which doubles the episodes
+    # where it picks the sparse reward, sets only what the user left to it
+    given = frozenset({"protocol.experiments", "protocol.episodes"})
+    study = StudyConfig(methods=tuple(options["learners"]), protocol=protocol, given=given)
     config = SuiteConfig(maps=tuple(files), study=study, name=f"per-map-{slug}")
     suite = run_suite(
         config,
