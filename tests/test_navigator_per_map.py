@@ -69,7 +69,8 @@ def test_per_map_episodes_hold_where_the_map_s_rule_would_double_them(tmp_path, 
 
     monkeypatch.setattr(suite, "run_suite", fake_run_suite)
     batch = evaluate.held_out("maze", 20, 4, "family")  # maps 2 and 3 mislead above the rule's
-    options = dict(learners=["dqn"], maps=4, experiments=3, episodes=40, seed=0)
+    # 500, the protocol's class default: a value that differs from it the rule keeps anyway
+    options = dict(learners=["dqn"], maps=4, experiments=3, episodes=500, seed=0)
     with pytest.raises(RuntimeError, match="stop before training"):
         per_map.cell_rows(batch, "maze 20x20", "maze", 20, options, tmp_path)
     config = seen["config"]
@@ -78,7 +79,7 @@ def test_per_map_episodes_hold_where_the_map_s_rule_would_double_them(tmp_path, 
     sparse = 0
     for m in maps:
         study = resolved[m.folder][0]
-        assert study.protocol.episodes == 40 and study.protocol.experiments == 3
+        assert study.protocol.episodes == 500 and study.protocol.experiments == 3
         alone = scaled_config(type(config.study)(map=m.spec), m.grid_map)[0]
         if study.world.potential == "none":  # the rule picked the sparse reward here, and
             sparse += 1  # with no episodes given it doubles them
