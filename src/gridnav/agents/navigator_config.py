@@ -49,7 +49,8 @@ class NavigatorConfig:
     sizes: tuple = (10, 20)
     """Map sides trained on (each in [8, 32]; every map is square)."""
     subgoal: bool = False
-    """PLANNER-ASSISTED: observe the first move of a shortest path on the belief map."""
+    """PLANNER-ASSISTED: observe the first move of a shortest path on the belief map (every
+    move that starts one, with subgoal_ties)."""
     subgoal_ties: bool = False
     """The belief planner's moves, imitated (and observed with subgoal), are every move that
     starts a shortest belief path, not the first of them in Action order: among tied moves

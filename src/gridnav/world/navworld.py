@@ -99,7 +99,8 @@ class NavWorld:
     heading: bool = True
     """Observe the last move made (one-hot)."""
     subgoal: bool = False
-    """PLANNER-ASSISTED: observe the first move of a shortest path on the belief map."""
+    """PLANNER-ASSISTED: observe the first move of a shortest path on the belief map (every
+    move that starts one, with ``subgoal_ties``)."""
     sweeps: int = 8
     """Bellman relaxations of the belief distance per step."""
     subgoal_ties: bool = False

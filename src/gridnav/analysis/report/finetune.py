@@ -49,7 +49,9 @@ def _world_words(config: dict) -> str:
     nav, spec = policy.get("config") or {}, policy.get("spec") or {}
     seen = "an egocentric window of its belief (what its own sensor reported this episode), the "
     seen += "goal's offset" + (", its heading" if spec.get("heading") else "")
-    if policy.get("planner_assisted"):
+    if policy.get("planner_assisted") and spec.get("subgoal_ties"):
+        seen += " and, PLANNER-ASSISTED, every move that starts a shortest path on its belief map"
+    elif policy.get("planner_assisted"):
         seen += " and, PLANNER-ASSISTED, the first move of a shortest path on its belief map"
     return (
         f"It observes {seen}. Its reward is its training's (goal {nav.get('goal_reward')}, step "
