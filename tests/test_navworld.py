@@ -500,6 +500,19 @@ S#.#.##.
 """
 
 
+def reset_args(obstacles, size, start, goal, limit=100):
+    """``NavWorld.reset``'s arguments for a text map's arrays from ``start`` (optimal unset)."""
+    i32 = jnp.int32
+    return (
+        jnp.asarray(obstacles),
+        jnp.asarray(size, i32),
+        jnp.asarray(start, i32),
+        jnp.asarray(goal, i32),
+        i32(0),
+        i32(limit),
+    )
+
+
 def test_with_the_whole_map_sensed_the_subgoal_follows_the_true_shortest_path():
     world = NavWorld(canvas=8, radius=2, sense_radius=8, sweeps=64, subgoal=True)
     obstacles, size, s0, goal = ascii_map(WALLS)
@@ -509,14 +522,7 @@ def test_with_the_whole_map_sensed_the_subgoal_follows_the_true_shortest_path():
     for cell, d in true.items():
         if d == 0:
             continue
-        obs, _ = reset(
-            jnp.asarray(obstacles),
-            jnp.asarray(size, jnp.int32),
-            jnp.asarray(cell, jnp.int32),
-            jnp.asarray(goal, jnp.int32),
-            jnp.int32(0),
-            jnp.int32(100),
-        )
+        obs, _ = reset(*reset_args(obstacles, size, cell, goal))
         hot = subgoal_of(world, obs)
         dx, dy = MOVES[int(hot.argmax())]
         assert hot.sum() == 1
@@ -537,14 +543,7 @@ def test_with_ties_the_subgoal_is_every_move_that_starts_a_shortest_path():
     for cell, d in true.items():
         if d == 0:
             continue
-        args = (
-            jnp.asarray(obstacles),
-            jnp.asarray(size, jnp.int32),
-            jnp.asarray(cell, jnp.int32),
-            jnp.asarray(goal, jnp.int32),
-            jnp.int32(0),
-            jnp.int32(100),
-        )
+        args = reset_args(obstacles, size, cell, goal)
         obs, state = reset(*args)
         moves = {a for a in range(4) if subgoal_of(TIES, obs)[a] == 1}
         # by hand: the moves onto a free neighbour one move closer to the goal

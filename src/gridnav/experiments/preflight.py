@@ -75,14 +75,27 @@ def _largest_learner(config: StudyConfig, obs_size: int) -> tuple[str | None, in
     return best, largest
 
 
-def lowering_flags(config: StudyConfig, obs_size: int) -> str:
-    """The options that lower a study's training state, its largest learner's first."""
-    name, _ = _largest_learner(config, obs_size)
-    algo = config.algos.get(name) if name else None
+def learner_flags(name: str | None, algo) -> str:
+    """The options that lower one learner's training state (``--experiments`` first)."""
     for field in ("buffer_size", "n_steps"):
         if algo is not None and hasattr(algo, field):
             return f"--experiments or --{name}.{field} (now {getattr(algo, field)})"
     return "--experiments or --episodes"
+
+
+def lowering_flags(config: StudyConfig, obs_size: int) -> str:
+    """The options that lower a study's training state, its largest learner's first."""
+    name, _ = _largest_learner(config, obs_size)
+    return learner_flags(name, config.algos.get(name) if name else None)
+
+
+def batch_state_bytes(config: StudyConfig, learner: str | None, obs_size: int, maps: int) -> int:
+    """Rough bytes of one learner's training state on ``maps`` maps trained as one batch (a
+    suite's unit of work): see :func:`estimate_state_bytes`."""
+    n, m = config.protocol.experiments, config.protocol.episodes
+    algo = None if learner is None else config.algos[learner]
+    per = 0 if algo is None else _learner_state_bytes(algo, obs_size, config.connectivity)
+    return maps * n * (13 * m + per)
 
 
 def estimate_state_bytes(config: StudyConfig, obs_size: int) -> int:
@@ -90,9 +103,8 @@ def estimate_state_bytes(config: StudyConfig, obs_size: int) -> int:
     included: their replay buffer or rollout also keeps a mask of allowed moves), with the
     networks, their optimiser moments and gradients, and PPO's minibatch activations
     (``benchmarks/memory.py`` checks it against the measured peak)."""
-    n, m = config.protocol.experiments, config.protocol.episodes
-    _, largest = _largest_learner(config, obs_size)
-    return n * (13 * m + largest)
+    name, _ = _largest_learner(config, obs_size)
+    return batch_state_bytes(config, name, obs_size, 1)
 
 
 def check_before_training(config: StudyConfig, grid_map, env, log, batch: int = 1) -> None:
@@ -102,15 +114,6 @@ def check_before_training(config: StudyConfig, grid_map, env, log, batch: int = 
     from gridnav.world.exact import require_safe_world
 
     need = batch * estimate_state_bytes(config, env.observation_size)
-    refuse_over_limit(need, config, env, batch)
-    require_safe_world(grid_map, config.world, learner_discounts(config))
-    for oracle in config.oracles:
-        log(f"note: ORACLE information for the learners: {oracle}")
-
-
-def refuse_over_limit(need: int, config: StudyConfig, env, batch: int = 1) -> None:
-    """Raise, naming the estimate and the flag that lowers it, where ``need`` bytes of training
-    state (``config``'s, ``batch`` maps at once) exceed what a study may use."""
     limit, limit_words = memory_limit()
     if need > limit:
         maps = f" x {batch} maps" if batch > 1 else ""
@@ -120,11 +123,6 @@ def refuse_over_limit(need: int, config: StudyConfig, env, batch: int = 1) -> No
             f"training state; allowed at most {limit_words}; lower it with "
             f"{lowering_flags(config, env.observation_size)}"
         )
-
-
-def batch_state_bytes(config: StudyConfig, learner: str, obs_size: int, maps: int) -> int:
-    """Rough bytes of one learner's training state on ``maps`` maps trained as one batch (a
-    suite's unit of work), as :func:`estimate_state_bytes` counts them."""
-    n, m = config.protocol.experiments, config.protocol.episodes
-    per = _learner_state_bytes(config.algos[learner], obs_size, config.connectivity)
-    return maps * n * (13 * m + per)
+    require_safe_world(grid_map, config.world, learner_discounts(config))
+    for oracle in config.oracles:
+        log(f"note: ORACLE information for the learners: {oracle}")

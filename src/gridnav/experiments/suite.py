@@ -418,7 +418,12 @@ def _run_suite_locked(
 def _check_suite(config: SuiteConfig, maps, jobs, resolved: dict, log) -> None:
     """Every map's world passes the exact check, and the batches that may train at once fit in
     memory, before any training starts."""
-    from gridnav.experiments.preflight import batch_state_bytes, check_before_training, memory_limit
+    from gridnav.experiments.preflight import (
+        batch_state_bytes,
+        check_before_training,
+        learner_flags,
+        memory_limit,
+    )
     from gridnav.parallel import workers
     from gridnav.world.env import GridNavEnv
 
@@ -442,14 +447,12 @@ def _check_suite(config: SuiteConfig, maps, jobs, resolved: dict, log) -> None:
     need, limit = sum(x[0] for x in at_once), memory_limit()
     if at_once and need > limit[0]:
         job = at_once[0][1]
-        algo = job.study.algos[job.learner]
-        field = next((f for f in ("buffer_size", "n_steps") if hasattr(algo, f)), None)
-        flag = f" or --{job.learner}.{field} (now {getattr(algo, field)})" if field else ""
+        flags = learner_flags(job.learner, job.study.algos[job.learner])
         raise ValueError(
             f"experiments: the {len(at_once)} largest batches that train at once ("
             + ", ".join(f"{j.label} x {len(j.maps)} maps" for _, j in at_once)
             + f") need about {need / 1024**3:.1f} GiB of training state; allowed at most "
-            f"{limit[1]}; lower it with --experiments{flag}, or GRIDNAV_WORKERS=1"
+            f"{limit[1]}; lower it with {flags}, or GRIDNAV_WORKERS=1"
         )
     for oracle in config.study.oracles:  # said once here, not once per map
         log(f"note: ORACLE information for the learners: {oracle}")
